@@ -1,0 +1,55 @@
+//! Typed errors of the replay library, and how each maps to a gRPC status.
+
+use tonic::{Code, Status};
+
+/// Why an episode was refused; every message names the field at fault.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EpisodeError {
+    #[error("env_id: unknown env {env_id:?}; this server knows {known}")]
+    UnknownEnv { env_id: String, known: String },
+    #[error("actions: the episode has no steps")]
+    Empty,
+    #[error("actions: {steps} steps is more than the server's limit of {max} (--max-episode-steps)")]
+    TooLong { steps: usize, max: usize },
+    #[error("{field}: {actual} values, expected {expected} ({shape})")]
+    Shape { field: &'static str, actual: usize, expected: usize, shape: &'static str },
+    #[error("{field}: value {value} at index {index} is not finite")]
+    NonFinite { field: &'static str, index: usize, value: f32 },
+}
+
+impl From<&EpisodeError> for Status {
+    fn from(e: &EpisodeError) -> Self {
+        Status::invalid_argument(e.to_string())
+    }
+}
+
+/// Why a sample or read request failed.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum RequestError {
+    #[error("env_id: unknown env {env_id:?}; this server knows {known}")]
+    UnknownEnv { env_id: String, known: String },
+    #[error("env_id: required, since the server holds {tables} tables ({ids})")]
+    AmbiguousEnv { tables: usize, ids: String },
+    #[error("env_id: the server holds no episodes yet, so env_id must name the table")]
+    NoTable,
+    #[error("batch_size: {requested} is more than the server's limit of {max}")]
+    BatchTooLarge { requested: u32, max: u32 },
+    #[error("rate limiter: no batch of {batch} transitions became available within {waited_ms} ms ({reason})")]
+    Timeout { batch: u64, waited_ms: u64, reason: String },
+    #[error("server is shutting down")]
+    ShuttingDown,
+}
+
+impl From<RequestError> for Status {
+    fn from(e: RequestError) -> Self {
+        let code = match e {
+            RequestError::UnknownEnv { .. } | RequestError::AmbiguousEnv { .. } | RequestError::NoTable => {
+                Code::InvalidArgument
+            }
+            RequestError::BatchTooLarge { .. } => Code::ResourceExhausted,
+            RequestError::Timeout { .. } => Code::DeadlineExceeded,
+            RequestError::ShuttingDown => Code::Unavailable,
+        };
+        Status::new(code, e.to_string())
+    }
+}

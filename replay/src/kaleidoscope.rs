@@ -1,0 +1,93 @@
+//! Kaleidoscope Experience Replay: which copies of a real episode are stored, and the check
+//! that a copy stays over the table.
+
+use rand::Rng;
+
+use crate::episode::EpisodeData;
+use crate::reflection::{Isometry, Transform};
+use crate::task::{GOAL_DIM, Task};
+
+/// The set of copies made of every real episode.
+///
+/// The default is the authors' code with n_KER = 8: the real episode, 7 reflections at
+/// θ ~ U(0, θmax), and the θ = 0 mirror of each of those 8 — 16 trajectories in all (the
+/// mirror of a reflection at θ is a rotation by −2θ about the pivot). The paper's text
+/// ("n random symmetries") is `reflections = n, mirror = false`. KER is off with
+/// `reflections = 0, mirror = false`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KerConfig {
+    /// Random reflection planes per real episode.
+    pub reflections: usize,
+    /// Also store the table's own mirror (θ = 0) of the real episode and of every reflection.
+    pub mirror: bool,
+    /// Refuse copies that leave the table where the real episode did not.
+    pub workspace_check: bool,
+}
+
+impl Default for KerConfig {
+    fn default() -> Self {
+        Self { reflections: 7, mirror: true, workspace_check: true }
+    }
+}
+
+impl KerConfig {
+    /// Trajectories stored per real episode when none is refused, the real one included.
+    pub fn trajectories(&self) -> usize {
+        (1 + self.reflections) * if self.mirror { 2 } else { 1 }
+    }
+
+    /// The transforms of the copies (not the identity), drawn fresh for each episode.
+    pub fn draw(&self, task: &Task, rng: &mut impl Rng) -> Vec<Transform> {
+        let mut out: Vec<Transform> = (0..self.reflections)
+            .map(|_| Transform::Reflection(rng.random::<f64>() * task.theta_max))
+            .collect();
+        if self.mirror {
+            let mirrors: Vec<Transform> = std::iter::once(Transform::Identity)
+                .chain(out.iter().copied())
+                .map(|t| t.mirrored())
+                .collect();
+            out.extend(mirrors);
+        }
+        out
+    }
+}
+
+/// A KER copy of a real episode.
+#[derive(Debug, Clone)]
+pub struct KerCopy {
+    pub transform: Transform,
+    pub data: EpisodeData,
+}
+
+/// The outcome of augmenting one real episode.
+#[derive(Debug, Default)]
+pub struct Augmented {
+    pub copies: Vec<KerCopy>,
+    /// Copies refused by the workspace check.
+    pub rejected: usize,
+}
+
+/// Makes the copies of `real`; runs without any lock held.
+pub fn augment(task: &Task, config: &KerConfig, real: &EpisodeData, rng: &mut impl Rng) -> Augmented {
+    let mut result = Augmented::default();
+    for transform in config.draw(task, rng) {
+        let data = Isometry::new(transform, task.pivot).episode(task, real);
+        if config.workspace_check && leaves_workspace(task, real, &data) {
+            result.rejected += 1;
+        } else {
+            result.copies.push(KerCopy { transform, data });
+        }
+    }
+    result
+}
+
+/// True when some goal point (achieved or desired) is over the table in the real episode
+/// but not in the copy. Achieved goals are the object (the gripper for Reach), so this
+/// checks that the object stays on the table wherever it was on it.
+pub fn leaves_workspace(task: &Task, real: &EpisodeData, copy: &EpisodeData) -> bool {
+    let inside = |p: &[f32]| task.workspace.contains(p[0] as f64, p[1] as f64);
+    fn points(e: &EpisodeData) -> impl Iterator<Item = &[f32]> {
+        e.achieved_goals.chunks_exact(GOAL_DIM).chain(std::iter::once(&e.desired_goal[..]))
+    }
+    points(real).zip(points(copy)).any(|(was, is)| inside(was) && !inside(is))
+}

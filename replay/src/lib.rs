@@ -1,0 +1,29 @@
+//! The KER/GER replay server: stores real episodes with their Kaleidoscope (KER)
+//! reflections and serves HER + GER relabelled minibatches over gRPC.
+//!
+//! A map of the crate, in the order data flows through it:
+//! - [`task`]: the table of per-task constants (layouts, pivot, θmax, thresholds, GER mode,
+//!   workspace);
+//! - [`episode`]: validation of a wire episode into the stored form;
+//! - [`reflection`]: the maths of one reflection or rotation applied to an episode;
+//! - [`kaleidoscope`]: KER, which copies are made of an episode and the workspace check;
+//! - [`table`]: the FIFO store counted in transitions;
+//! - [`rate_limiter`]: the samples-per-insert limiter between actors and the learner;
+//! - [`sampler`]: HER + GER relabelling of a minibatch;
+//! - [`stats`]: counters, rates and success rates;
+//! - [`server`]: the transport-independent core tying these together per task;
+//! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
+//! - [`synthetic`]: Fetch-shaped episodes without MuJoCo, for tests and benchmarks.
+
+pub mod episode;
+pub mod error;
+pub mod kaleidoscope;
+pub mod rate_limiter;
+pub mod reflection;
+pub mod sampler;
+pub mod server;
+pub mod service;
+pub mod stats;
+pub mod synthetic;
+pub mod table;
+pub mod task;

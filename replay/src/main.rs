@@ -1,0 +1,237 @@
+//! `replay`: run the KER/GER replay server, or query a running one.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use ker_proto::v1 as pb;
+use pb::replay_service_client::ReplayServiceClient;
+use replay::kaleidoscope::KerConfig;
+use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
+use replay::sampler::SamplerConfig;
+use replay::server::{Replay, ReplayConfig};
+use replay::service::{MessageLimits, serve};
+use tracing_subscriber::EnvFilter;
+
+#[derive(Parser)]
+#[command(version, about = "KER/GER replay server: stores Fetch episodes with their KER reflections and serves HER + GER minibatches over gRPC")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the server until SIGINT or SIGTERM.
+    Serve(ServeArgs),
+    /// Print a running server's statistics.
+    Stats(StatsArgs),
+}
+
+#[derive(Args)]
+struct ServeArgs {
+    /// Address to listen on (gRPC, with health and reflection).
+    #[arg(long, env = "REPLAY_LISTEN", default_value = "127.0.0.1:50051")]
+    listen: SocketAddr,
+    /// Transitions each task's table holds, KER copies included (DDPG+HER's buffer: 1e6).
+    #[arg(long, default_value_t = 1_000_000)]
+    capacity: u64,
+    /// Longest episode accepted, in steps.
+    #[arg(long, default_value_t = 1000)]
+    max_episode_steps: usize,
+    /// Largest batch (before GER) a client may request.
+    #[arg(long, default_value_t = 65_536)]
+    max_batch_size: u32,
+    /// Largest gRPC message accepted, in bytes (larger: RESOURCE_EXHAUSTED/OUT_OF_RANGE).
+    #[arg(long, default_value_t = 4 << 20)]
+    max_message_bytes: usize,
+    /// KER: random reflection planes per real episode, θ ~ U(0, θmax) (authors: 7, i.e. n_KER = 8 with the real one).
+    #[arg(long, default_value_t = 7)]
+    ker_reflections: usize,
+    /// KER: also store the table's θ = 0 mirror of the real episode and of every reflection (the authors' code does).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    ker_mirror: bool,
+    /// KER: refuse (and count) copies whose object or goal leaves the table where the real one did not.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    ker_workspace_check: bool,
+    /// HER: probability of replacing a goal by a future achieved goal (replay_k = 4).
+    #[arg(long, default_value_t = 0.8)]
+    her_future_p: f64,
+    /// GER: jittered goals added per sampled transition (0 = GER off; never for FetchReach).
+    #[arg(long, default_value_t = 4)]
+    ger_copies: usize,
+    /// GER: radius of the ball the goal offsets are drawn from, metres.
+    #[arg(long, default_value_t = 0.05)]
+    ger_radius: f64,
+    /// Rate limiter: real transitions stored before the first sample.
+    #[arg(long, default_value_t = 100)]
+    min_size: u64,
+    /// Rate limiter: target sampled transitions per inserted real transition (paper: 40 × 256 / 50 = 204.8; 0 = no ratio).
+    #[arg(long, default_value_t = 204.8)]
+    samples_per_insert: f64,
+    /// Rate limiter: how far either side may run ahead, in sampled transitions (default: 10 episodes' worth).
+    #[arg(long, default_value_t = 102_400.0)]
+    spi_tolerance: f64,
+    /// Rate limiter: what an actor ahead of the learner meets.
+    #[arg(long, value_enum, default_value_t = InsertPolicy::Wait)]
+    insert_policy: InsertPolicy,
+    /// How long a sample request waits for the rate limiter when it does not say, in ms.
+    #[arg(long, default_value_t = 30_000)]
+    sample_timeout_ms: u64,
+    /// Seed for augmentation and unseeded sampling (default: from the OS).
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Format {
+    Table,
+    Json,
+}
+
+#[derive(Args)]
+struct StatsArgs {
+    /// Server address.
+    #[arg(long, env = "REPLAY_ADDR", default_value = "http://127.0.0.1:50051")]
+    addr: String,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    format: Format,
+}
+
+impl ServeArgs {
+    fn config(&self) -> ReplayConfig {
+        ReplayConfig {
+            capacity: self.capacity,
+            max_episode_steps: self.max_episode_steps,
+            max_batch_size: self.max_batch_size,
+            ker: KerConfig {
+                reflections: self.ker_reflections,
+                mirror: self.ker_mirror,
+                workspace_check: self.ker_workspace_check,
+            },
+            sampler: SamplerConfig {
+                future_p: self.her_future_p,
+                ger_copies: self.ger_copies,
+                ger_radius: self.ger_radius,
+            },
+            rate_limit: RateLimiterConfig {
+                min_size: self.min_size,
+                samples_per_insert: self.samples_per_insert,
+                tolerance: self.spi_tolerance,
+                insert_policy: self.insert_policy,
+            },
+            sample_timeout: Duration::from_millis(self.sample_timeout_ms),
+            seed: self.seed,
+        }
+    }
+}
+
+#[tokio::main]
+async fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .init();
+    match Cli::parse().command {
+        Command::Serve(args) => run_server(args).await,
+        Command::Stats(args) => print_stats(args).await,
+    }
+}
+
+async fn run_server(args: ServeArgs) -> Result<()> {
+    let replay = Arc::new(Replay::new(args.config())?);
+    let listener = tokio::net::TcpListener::bind(args.listen)
+        .await
+        .with_context(|| format!("cannot listen on {} (is another server there? pick one with --listen)", args.listen))?;
+    let local = listener.local_addr()?;
+    tracing::info!(addr = %local, config = ?replay.config(), "replay server listening");
+    let limits = MessageLimits { max_decode_bytes: args.max_message_bytes, ..MessageLimits::default() };
+    serve(replay, listener, limits, shutdown_signal()).await?;
+    tracing::info!("replay server stopped");
+    Ok(())
+}
+
+/// Resolves on the first SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+}
+
+async fn print_stats(args: StatsArgs) -> Result<()> {
+    let mut client = ReplayServiceClient::connect(args.addr.clone())
+        .await
+        .with_context(|| format!("cannot reach the replay server at {} (start it with `replay serve`, or pass --addr)", args.addr))?;
+    let stats = client.stats(pb::StatsRequest {}).await?.into_inner();
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&stats)?),
+        Format::Table => print!("{}", stats_table(&stats)),
+    }
+    Ok(())
+}
+
+/// One row per table, one column per figure, plus per-actor counts.
+fn stats_table(s: &pb::StatsResponse) -> String {
+    let mut out = format!(
+        "uptime {:.0} s, {} invalid episodes refused, {:.1} MiB stored\n",
+        s.uptime_s,
+        s.invalid_episodes,
+        s.memory_bytes as f64 / (1 << 20) as f64
+    );
+    if s.tables.is_empty() {
+        out.push_str("no tables yet (no episode received)\n");
+        return out;
+    }
+    out.push_str(&format!(
+        "{:<22} {:>9} {:>10} {:>9} {:>10} {:>8} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7}\n",
+        "env", "real ep", "real tr", "aug ep", "aug tr", "rejected", "evicted", "ins/s", "smp/s", "spi", "train", "eval"
+    ));
+    for t in &s.tables {
+        out.push_str(&format!(
+            "{:<22} {:>9} {:>10} {:>9} {:>10} {:>8} {:>8} {:>9.0} {:>9.0} {:>7.1} {:>7.2} {:>7.2}\n",
+            t.env_id,
+            t.real_episodes,
+            t.real_transitions,
+            t.augmented_episodes,
+            t.augmented_transitions,
+            t.copies_rejected,
+            t.evicted_episodes,
+            t.inserts_per_s,
+            t.samples_per_s,
+            t.samples_per_insert,
+            t.train_success_rate,
+            t.eval_success_rate
+        ));
+    }
+    for t in &s.tables {
+        for a in &t.actors {
+            out.push_str(&format!(
+                "  {} actor {:<20} {:>7} episodes {:>9} transitions {:>5} eval, policy v{}\n",
+                t.env_id, a.actor_id, a.episodes, a.transitions, a.eval_episodes, a.last_policy_version
+            ));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid() {
+        let cli = Cli::try_parse_from(["replay", "serve"]).unwrap();
+        let Command::Serve(args) = cli.command else { panic!("parsed the wrong subcommand") };
+        assert_eq!(args.config(), ReplayConfig::default());
+    }
+
+    #[test]
+    fn bad_values_get_clap_errors() {
+        let err = Cli::try_parse_from(["replay", "serve", "--capacity", "lots"]).err().expect("refused");
+        assert!(err.to_string().contains("--capacity"), "{err}");
+    }
+}

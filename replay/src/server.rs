@@ -1,0 +1,327 @@
+//! The replay server's core, independent of the transport: one table per task, each with
+//! its rate limiter and stats, and the insert, sample, stats and read operations that the
+//! gRPC service (and any other transport) call.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, RwLock};
+use std::time::{Duration, Instant};
+
+use ker_proto::v1 as pb;
+use rand::SeedableRng;
+use rand::rngs::SmallRng;
+use tonic::Code;
+
+use crate::episode::validate;
+use crate::error::RequestError;
+use crate::kaleidoscope::{KerConfig, augment};
+use crate::rate_limiter::{RateLimiter, RateLimiterConfig};
+use crate::reflection::Transform;
+use crate::sampler::{SamplerConfig, build_batch};
+use crate::stats::TableStats;
+use crate::table::Table;
+use crate::task::{self, Task};
+
+/// Everything the server is configured with; the binary's flags map onto it one to one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayConfig {
+    /// Transitions each table holds, KER copies included (DDPG+HER: 1e6).
+    pub capacity: u64,
+    /// Longest episode accepted.
+    pub max_episode_steps: usize,
+    /// Largest batch (before GER) a client may ask for.
+    pub max_batch_size: u32,
+    pub ker: KerConfig,
+    pub sampler: SamplerConfig,
+    pub rate_limit: RateLimiterConfig,
+    /// How long a sample waits for the rate limiter when the request does not say.
+    pub sample_timeout: Duration,
+    /// Seeds augmentation and unseeded sampling, for reproducible runs; None: from entropy.
+    pub seed: Option<u64>,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self {
+            capacity: 1_000_000,
+            max_episode_steps: 1000,
+            max_batch_size: 65_536,
+            ker: KerConfig::default(),
+            sampler: SamplerConfig::default(),
+            rate_limit: RateLimiterConfig::default(),
+            sample_timeout: Duration::from_secs(30),
+            seed: None,
+        }
+    }
+}
+
+/// Why a configuration cannot work.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ConfigError {
+    #[error(
+        "--capacity {capacity} cannot hold one real episode of {steps} steps with its {trajectories} KER trajectories; raise it to at least {needed}"
+    )]
+    CapacityTooSmall { capacity: u64, steps: usize, trajectories: usize, needed: u64 },
+    #[error("--min-size must be at least 1 (sampling needs something stored)")]
+    MinSizeZero,
+    #[error("--her-future-p {0} must be within [0, 1]")]
+    FutureP(f64),
+    #[error("--ger-radius {0} must be finite and non-negative")]
+    GerRadius(f64),
+    #[error("--spi-tolerance {0} must be positive when --samples-per-insert is set")]
+    Tolerance(f64),
+}
+
+impl ReplayConfig {
+    pub fn check(&self) -> Result<(), ConfigError> {
+        let trajectories = self.ker.trajectories();
+        let needed = (trajectories * self.max_episode_steps) as u64;
+        if self.capacity < needed {
+            return Err(ConfigError::CapacityTooSmall {
+                capacity: self.capacity,
+                steps: self.max_episode_steps,
+                trajectories,
+                needed,
+            });
+        }
+        if self.rate_limit.min_size == 0 {
+            return Err(ConfigError::MinSizeZero);
+        }
+        if !(0.0..=1.0).contains(&self.sampler.future_p) {
+            return Err(ConfigError::FutureP(self.sampler.future_p));
+        }
+        if !(self.sampler.ger_radius.is_finite() && self.sampler.ger_radius >= 0.0) {
+            return Err(ConfigError::GerRadius(self.sampler.ger_radius));
+        }
+        if self.rate_limit.samples_per_insert > 0.0 && self.rate_limit.tolerance.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+            return Err(ConfigError::Tolerance(self.rate_limit.tolerance));
+        }
+        Ok(())
+    }
+}
+
+/// One task's store with its rate limiter and stats.
+#[derive(Debug)]
+pub struct EnvTable {
+    pub task: &'static Task,
+    pub table: Table,
+    pub limiter: RateLimiter,
+    pub stats: TableStats,
+}
+
+impl EnvTable {
+    fn stats_message(&self) -> pb::TableStats {
+        let occ = self.table.occupancy();
+        let lim = self.limiter.state();
+        let cfg = self.limiter.config();
+        let mut out = pb::TableStats {
+            env_id: self.task.env_id.to_owned(),
+            capacity_transitions: self.table.capacity(),
+            real_episodes: occ.real_episodes,
+            real_transitions: occ.real_transitions,
+            augmented_episodes: occ.augmented_episodes,
+            augmented_transitions: occ.augmented_transitions,
+            target_samples_per_insert: cfg.samples_per_insert,
+            tolerance: cfg.tolerance,
+            inserts_waiting: lim.inserts_waiting,
+            samples_waiting: lim.samples_waiting,
+            memory_bytes: occ.bytes,
+            ..Default::default()
+        };
+        self.stats.fill(lim.inserted, lim.sampled, &mut out);
+        out
+    }
+}
+
+/// The server's state, shared by every connection.
+#[derive(Debug)]
+pub struct Replay {
+    config: ReplayConfig,
+    tables: RwLock<BTreeMap<&'static str, Arc<EnvTable>>>,
+    /// Episode ids, unique across tables; 0 is never used (it means "not stored").
+    ids: Arc<AtomicU64>,
+    /// Each augmentation and unseeded sample takes the next stream of the seeded generator.
+    rng_streams: AtomicU64,
+    invalid_episodes: AtomicU64,
+    started: Instant,
+}
+
+impl Replay {
+    pub fn new(config: ReplayConfig) -> Result<Self, ConfigError> {
+        config.check()?;
+        Ok(Self {
+            config,
+            tables: RwLock::default(),
+            ids: Arc::new(AtomicU64::new(1)),
+            rng_streams: AtomicU64::new(0),
+            invalid_episodes: AtomicU64::new(0),
+            started: Instant::now(),
+        })
+    }
+
+    pub fn config(&self) -> &ReplayConfig {
+        &self.config
+    }
+
+    /// Validates, rate-limits, augments and stores one episode; never fails as a call: a
+    /// bad episode is answered by an ack that carries the error.
+    pub async fn insert(&self, episode: pb::Episode) -> pb::InsertAck {
+        let sequence = episode.sequence;
+        let valid = match validate(episode, self.config.max_episode_steps) {
+            Ok(v) => v,
+            Err(e) => {
+                self.invalid_episodes.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(error = %e, sequence, "episode refused");
+                return pb::InsertAck { sequence, error_code: Code::InvalidArgument as i32, error: e.to_string(), ..Default::default() };
+            }
+        };
+        let env = self.table(valid.task);
+        let steps = valid.data.steps();
+        let success = valid.data.successes[steps - 1];
+        env.stats.record_episode(&valid.actor_id, steps, success, valid.eval, valid.policy_version);
+        if valid.eval {
+            env.stats.counters.eval_episodes.fetch_add(1, Ordering::Relaxed);
+            return pb::InsertAck { sequence, ..Default::default() };
+        }
+        env.limiter.insert(steps as u64).await;
+        let augmented = augment(valid.task, &self.config.ker, &valid.data, &mut self.rng(None));
+        let stored = 1 + augmented.copies.len();
+        let inserted = env.table.insert(valid.data, augmented.copies);
+        let c = &env.stats.counters;
+        c.inserted_episodes.fetch_add(1, Ordering::Relaxed);
+        c.copies_rejected.fetch_add(augmented.rejected as u64, Ordering::Relaxed);
+        c.evicted_episodes.fetch_add(inserted.evicted, Ordering::Relaxed);
+        pb::InsertAck {
+            sequence,
+            episode_id: inserted.id,
+            copies_stored: stored as u32,
+            copies_rejected: augmented.rejected as u32,
+            ..Default::default()
+        }
+    }
+
+    /// Checks a sample request without waiting: the table it names and its batch size.
+    pub fn check_sample(&self, request: &pb::SampleRequest) -> Result<(), RequestError> {
+        self.plan(request).map(drop)
+    }
+
+    fn plan(&self, request: &pb::SampleRequest) -> Result<(Arc<EnvTable>, u32, Duration), RequestError> {
+        let env = self.resolve(&request.env_id)?;
+        let batch = match request.batch_size {
+            0 => 256,
+            b if b > self.config.max_batch_size => {
+                return Err(RequestError::BatchTooLarge { requested: b, max: self.config.max_batch_size });
+            }
+            b => b,
+        };
+        let timeout = match request.timeout_ms {
+            0 => self.config.sample_timeout,
+            ms => Duration::from_millis(ms as u64),
+        };
+        Ok((env, batch, timeout))
+    }
+
+    /// One HER + GER batch, after the rate limiter admits it.
+    pub async fn sample(&self, request: &pb::SampleRequest) -> Result<pb::Batch, RequestError> {
+        let (env, batch, timeout) = self.plan(request)?;
+        let deadline = tokio::time::Instant::now() + timeout;
+        env.limiter.sample(batch as u64, deadline).await.map_err(|b| RequestError::Timeout {
+            batch: batch as u64,
+            waited_ms: timeout.as_millis() as u64,
+            reason: b.0,
+        })?;
+        let mut rng = self.rng(Some(request.seed).filter(|&s| s != 0));
+        let drawn = env.table.draw(batch as usize, &mut rng).ok_or(RequestError::NoTable)?;
+        let out = build_batch(env.task, &self.config.sampler, &drawn, &mut rng);
+        env.stats.counters.sampled_batches.fetch_add(1, Ordering::Relaxed);
+        Ok(out)
+    }
+
+    pub fn stats(&self) -> pb::StatsResponse {
+        let tables: Vec<pb::TableStats> = self.tables_now().iter().map(|t| t.stats_message()).collect();
+        pb::StatsResponse {
+            uptime_s: self.started.elapsed().as_secs_f64(),
+            invalid_episodes: self.invalid_episodes.load(Ordering::Relaxed),
+            memory_bytes: tables.iter().map(|t| t.memory_bytes).sum(),
+            tables,
+        }
+    }
+
+    /// Stored episodes with their origin, oldest first.
+    pub fn read(&self, request: &pb::ReadEpisodesRequest) -> Result<Vec<pb::StoredEpisode>, RequestError> {
+        let env = self.resolve(&request.env_id)?;
+        let limit = if request.limit == 0 { usize::MAX } else { request.limit as usize };
+        Ok(env
+            .table
+            .read(request.after_id, limit, request.real_only)
+            .iter()
+            .map(|e| {
+                let transform = match e.transform {
+                    Transform::Identity => pb::TransformKind::Identity,
+                    Transform::Reflection(_) => pb::TransformKind::Reflection,
+                    Transform::Rotation(_) => pb::TransformKind::Rotation,
+                };
+                pb::StoredEpisode {
+                    id: e.id,
+                    source_id: e.source_id,
+                    transform: transform as i32,
+                    angle: e.transform.angle(),
+                    episode: Some(e.data.to_proto(env.task.env_id)),
+                }
+            })
+            .collect())
+    }
+
+    /// The table a request names: an empty name is fine when there is exactly one; a known
+    /// task without a table gets an empty one (a learner may start before the actors).
+    fn resolve(&self, env_id: &str) -> Result<Arc<EnvTable>, RequestError> {
+        if env_id.is_empty() {
+            let tables = self.tables_now();
+            return match tables.len() {
+                0 => Err(RequestError::NoTable),
+                1 => Ok(Arc::clone(&tables[0])),
+                n => Err(RequestError::AmbiguousEnv {
+                    tables: n,
+                    ids: tables.iter().map(|t| t.task.env_id).collect::<Vec<_>>().join(", "),
+                }),
+            };
+        }
+        let task = task::find(env_id)
+            .ok_or_else(|| RequestError::UnknownEnv { env_id: env_id.to_owned(), known: task::known_ids() })?;
+        Ok(self.table(task))
+    }
+
+    fn table(&self, task: &'static Task) -> Arc<EnvTable> {
+        if let Some(t) = self.tables.read().unwrap_or_else(|e| e.into_inner()).get(task.env_id) {
+            return Arc::clone(t);
+        }
+        let mut tables = self.tables.write().unwrap_or_else(|e| e.into_inner());
+        let entry = tables.entry(task.env_id).or_insert_with(|| {
+            tracing::info!(env_id = task.env_id, "new table");
+            Arc::new(EnvTable {
+                task,
+                table: Table::new(self.config.capacity, Arc::clone(&self.ids)),
+                limiter: RateLimiter::new(self.config.rate_limit),
+                stats: TableStats::new(),
+            })
+        });
+        Arc::clone(entry)
+    }
+
+    fn tables_now(&self) -> Vec<Arc<EnvTable>> {
+        self.tables.read().unwrap_or_else(|e| e.into_inner()).values().cloned().collect()
+    }
+
+    /// A generator for one operation: from `seed` when given, else the next stream of the
+    /// server's seed (or entropy).
+    fn rng(&self, seed: Option<u64>) -> SmallRng {
+        match (seed, self.config.seed) {
+            (Some(s), _) => SmallRng::seed_from_u64(s),
+            (None, Some(base)) => {
+                let stream = self.rng_streams.fetch_add(1, Ordering::Relaxed);
+                SmallRng::seed_from_u64(base ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+            }
+            (None, None) => SmallRng::from_os_rng(),
+        }
+    }
+}
