@@ -1,1 +1,159 @@
-fn main() {}
+//! Insert with KER and sample with HER + GER, in process and over loopback gRPC.
+//!
+//! `cargo bench -p replay --bench replay`. Throughput is reported in real transitions per
+//! second for inserts (each stored with 15 KER copies) and in 256-batches per second for
+//! samples (each with 4 GER goals per transition, 1,280 training rows).
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use ker_proto::v1 as pb;
+use pb::replay_service_client::ReplayServiceClient;
+use rand::SeedableRng;
+use rand::rngs::SmallRng;
+use replay::kaleidoscope::KerConfig;
+use replay::rate_limiter::RateLimiterConfig;
+use replay::server::{Replay, ReplayConfig};
+use replay::service::{MessageLimits, serve};
+use replay::{synthetic, task};
+use tokio::runtime::Runtime;
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::transport::Channel;
+
+const ENV: &str = "FetchPush-v4";
+/// Episodes per measured insert iteration over gRPC (one stream, all acks awaited).
+const INSERT_CHUNK: usize = 64;
+/// Batches per measured SampleStream iteration.
+const STREAM_CHUNK: u64 = 64;
+
+fn config() -> ReplayConfig {
+    ReplayConfig {
+        ker: KerConfig { workspace_check: false, ..KerConfig::default() },
+        rate_limit: RateLimiterConfig { min_size: 1, samples_per_insert: 0.0, ..Default::default() },
+        seed: Some(1),
+        ..Default::default()
+    }
+}
+
+fn episodes(n: usize) -> Vec<pb::Episode> {
+    let task = task::find(ENV).unwrap();
+    let mut rng = SmallRng::seed_from_u64(2);
+    (0..n).map(|_| synthetic::episode(task, 50, &mut rng)).collect()
+}
+
+/// A server on a loopback port with `fill` real episodes stored, and a client.
+fn start(rt: &Runtime, fill: usize) -> (Arc<Replay>, ReplayServiceClient<Channel>) {
+    rt.block_on(async {
+        let replay = Arc::new(Replay::new(config()).unwrap());
+        for e in episodes(fill) {
+            replay.insert(e).await;
+        }
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = format!("http://{}", listener.local_addr().unwrap());
+        tokio::spawn(serve(Arc::clone(&replay), listener, MessageLimits::default(), std::future::pending()));
+        let client = ReplayServiceClient::connect(addr).await.unwrap().max_decoding_message_size(64 << 20);
+        (replay, client)
+    })
+}
+
+fn insert(c: &mut Criterion) {
+    let rt = Runtime::new().unwrap();
+    let (replay, client) = start(&rt, 0);
+    let pool = episodes(256);
+    let mut g = c.benchmark_group("insert_ker16");
+    g.throughput(Throughput::Elements(50));
+    let mut i = 0;
+    g.bench_function("in_process", |b| {
+        b.to_async(&rt).iter_batched(
+            || {
+                i += 1;
+                pool[i % pool.len()].clone()
+            },
+            |e| {
+                let replay = Arc::clone(&replay);
+                async move { replay.insert(e).await }
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    g.throughput(Throughput::Elements(50 * INSERT_CHUNK as u64));
+    g.bench_function("grpc_stream", |b| {
+        b.to_async(&rt).iter_batched(
+            || pool[..INSERT_CHUNK].to_vec(),
+            |chunk| {
+                let mut client = client.clone();
+                async move {
+                    let (tx, rx) = mpsc::channel(INSERT_CHUNK);
+                    for e in chunk {
+                        tx.send(e).await.unwrap();
+                    }
+                    drop(tx);
+                    let mut acks = client.insert(ReceiverStream::new(rx)).await.unwrap().into_inner();
+                    let mut n = 0;
+                    while acks.message().await.unwrap().is_some() {
+                        n += 1;
+                    }
+                    assert_eq!(n, INSERT_CHUNK);
+                }
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    g.finish();
+}
+
+fn sample(c: &mut Criterion) {
+    let rt = Runtime::new().unwrap();
+    // 1,000 real episodes × 16 trajectories × 50 steps = 800,000 stored transitions.
+    let (replay, client) = start(&rt, 1000);
+    let request = pb::SampleRequest { env_id: ENV.into(), batch_size: 256, ..Default::default() };
+    let mut g = c.benchmark_group("sample_256_her_ger");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("in_process", |b| {
+        b.to_async(&rt).iter(|| {
+            let replay = Arc::clone(&replay);
+            let request = request.clone();
+            async move { replay.sample(&request).await.unwrap() }
+        })
+    });
+    let env = task::find(ENV).unwrap();
+    let table = replay::table::Table::new(1_000_000, env.obs_dim, 1000, Default::default());
+    let mut rng = SmallRng::seed_from_u64(3);
+    for e in episodes(1000) {
+        let data = replay::episode::validate(e, 1000).unwrap().data;
+        let copies = replay::kaleidoscope::augment(env, &config().ker, &data, &mut rng).copies;
+        table.insert(data, copies);
+    }
+    g.bench_function("draw_and_build", |b| {
+        b.iter(|| replay::sampler::build_batch(env, &config().sampler, &table, 256, &mut rng).unwrap())
+    });
+    g.bench_function("grpc_unary", |b| {
+        b.to_async(&rt).iter(|| {
+            let mut client = client.clone();
+            let request = request.clone();
+            async move { client.sample(request).await.unwrap() }
+        })
+    });
+    g.throughput(Throughput::Elements(STREAM_CHUNK));
+    g.bench_function("grpc_stream", |b| {
+        b.to_async(&rt).iter(|| {
+            let mut client = client.clone();
+            let request = request.clone();
+            async move {
+                let req = pb::SampleStreamRequest { request: Some(request), count: STREAM_CHUNK };
+                let mut s = client.sample_stream(req).await.unwrap().into_inner();
+                while s.message().await.unwrap().is_some() {}
+            }
+        })
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20).measurement_time(Duration::from_secs(5)).warm_up_time(Duration::from_secs(1));
+    targets = insert, sample
+}
+criterion_main!(benches);

@@ -25,24 +25,18 @@ impl EpisodeData {
         self.successes.len()
     }
 
-    /// Bytes held by the arrays, for the memory figure in Stats.
-    pub fn heap_bytes(&self) -> usize {
-        4 * (self.observations.capacity() + self.achieved_goals.capacity() + self.actions.capacity())
-            + self.successes.capacity()
-    }
-
     pub fn achieved_goal(&self, t: usize) -> &[f32] {
         &self.achieved_goals[t * GOAL_DIM..(t + 1) * GOAL_DIM]
     }
 
-    pub fn to_proto(&self, env_id: &str) -> pb::Episode {
+    pub fn into_proto(self, env_id: &str) -> pb::Episode {
         pb::Episode {
             env_id: env_id.to_owned(),
-            observations: self.observations.clone(),
-            achieved_goals: self.achieved_goals.clone(),
+            observations: self.observations,
+            achieved_goals: self.achieved_goals,
             desired_goal: self.desired_goal.to_vec(),
-            actions: self.actions.clone(),
-            successes: self.successes.clone(),
+            actions: self.actions,
+            successes: self.successes,
             ..Default::default()
         }
     }

@@ -44,7 +44,7 @@ struct ServeArgs {
     /// Largest batch (before GER) a client may request.
     #[arg(long, default_value_t = 65_536)]
     max_batch_size: u32,
-    /// Largest gRPC message accepted, in bytes (larger: RESOURCE_EXHAUSTED/OUT_OF_RANGE).
+    /// Largest gRPC message accepted, in bytes (a larger episode gets RESOURCE_EXHAUSTED).
     #[arg(long, default_value_t = 4 << 20)]
     max_message_bytes: usize,
     /// KER: random reflection planes per real episode, θ ~ U(0, θmax) (authors: 7, i.e. n_KER = 8 with the real one).

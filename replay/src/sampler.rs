@@ -1,12 +1,10 @@
-//! HER + GER at sample time (`shared/DESIGN.md` §4): builds one minibatch from transitions
-//! the table drew, with no lock held.
+//! HER + GER at sample time (`shared/DESIGN.md` §4): draws and relabels one minibatch.
 
-use std::sync::Arc;
-
+use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;
 use rand::Rng;
 
-use crate::table::StoredEpisode;
+use crate::table::Table;
 use crate::task::{ACTION_DIM, GOAL_DIM, GoalAugment, Task};
 
 /// Relabelling settings. Defaults are the authors' (replay_k = 4, n_GER = 4, radius equal
@@ -54,63 +52,75 @@ pub fn ball_offset(r: f64, rng: &mut impl Rng) -> [f64; 3] {
     }
 }
 
-/// The HER goal of transition `t`: with probability `future_p` the achieved goal at a step
-/// t' uniform in t+1 ..= T, else the episode's own goal.
-fn her_goal<'a>(ep: &'a StoredEpisode, t: usize, future_p: f64, rng: &mut impl Rng) -> (&'a [f32], bool) {
-    if rng.random::<f64>() < future_p {
-        let future = rng.random_range(t + 1..=ep.data.steps());
-        (ep.data.achieved_goal(future), true)
-    } else {
-        (&ep.data.desired_goal, false)
-    }
-}
+/// Draws under one read lock at most this many transitions, so inserts are never held up
+/// for a whole batch.
+const CHUNK: usize = 64;
 
-/// Builds the wire batch for the drawn `(episode, step)` pairs.
-pub fn build_batch(
-    task: &Task,
-    config: &SamplerConfig,
-    drawn: &[(Arc<StoredEpisode>, usize)],
-    rng: &mut impl Rng,
-) -> pb::Batch {
-    let b = drawn.len();
+/// Draws `size` transitions from `table` and relabels them; None when the table is empty.
+///
+/// Under the read lock, a chunk at a time: the transition's rows and its HER goal (with
+/// probability `future_p` the achieved goal at a step t' uniform in t+1 ..= T, else the
+/// episode's goal). Without a lock: the GER goals and every reward.
+pub fn build_batch(task: &Task, config: &SamplerConfig, table: &Table, size: usize, rng: &mut impl Rng) -> Option<pb::Batch> {
     let d = task.obs_dim;
     let copies = config.goal_copies(task);
-    let mut batch = pb::Batch {
+    let mut observations = Vec::with_capacity(size * d);
+    let mut next_observations = Vec::with_capacity(size * d);
+    let mut next_achieved = Vec::with_capacity(size * GOAL_DIM);
+    let mut actions = Vec::with_capacity(size * ACTION_DIM);
+    let mut goals = vec![0.0f32; copies * size * GOAL_DIM];
+    let mut her_relabelled = Vec::with_capacity(size);
+    let mut episode_ids = Vec::with_capacity(size);
+    let mut steps = Vec::with_capacity(size);
+    while episode_ids.len() < size {
+        let view = table.view();
+        if view.is_empty() {
+            return None;
+        }
+        for _ in 0..CHUNK.min(size - episode_ids.len()) {
+            let i = episode_ids.len();
+            let (ep, t) = view.draw(rng);
+            observations.extend_from_slice(view.observation(&ep, t));
+            next_observations.extend_from_slice(view.observation(&ep, t + 1));
+            next_achieved.extend_from_slice(view.achieved_goal(&ep, t + 1));
+            actions.extend_from_slice(view.action(&ep, t));
+            let relabel = rng.random::<f64>() < config.future_p;
+            let goal = if relabel { view.achieved_goal(&ep, rng.random_range(t + 1..=ep.steps)) } else { &ep.desired_goal };
+            goals[i * GOAL_DIM..(i + 1) * GOAL_DIM].copy_from_slice(goal);
+            her_relabelled.push(relabel);
+            episode_ids.push(ep.id);
+            steps.push(t as u32);
+        }
+    }
+    let (her_goals, ger_goals) = goals.split_at_mut(size * GOAL_DIM);
+    for copy in ger_goals.chunks_exact_mut(size * GOAL_DIM) {
+        copy.copy_from_slice(her_goals);
+        for goal in copy.chunks_exact_mut(GOAL_DIM) {
+            jitter(task, config.ger_radius, goal, rng);
+        }
+    }
+    let rewards: Vec<f32> = goals
+        .chunks_exact(GOAL_DIM)
+        .enumerate()
+        .map(|(row, goal)| reward(task, &next_achieved[(row % size) * GOAL_DIM..(row % size + 1) * GOAL_DIM], goal))
+        .collect();
+    Some(pb::Batch {
         env_id: task.env_id.to_owned(),
-        size: b as u32,
+        size: size as u32,
         goal_copies: copies as u32,
         obs_dim: d as u32,
         goal_dim: GOAL_DIM as u32,
         action_dim: ACTION_DIM as u32,
-        observations: Vec::with_capacity(b * d),
-        next_observations: Vec::with_capacity(b * d),
-        next_achieved_goals: Vec::with_capacity(b * GOAL_DIM),
-        actions: Vec::with_capacity(b * ACTION_DIM),
-        goals: vec![0.0; copies * b * GOAL_DIM],
-        rewards: vec![0.0; copies * b],
-        her_relabelled: Vec::with_capacity(b),
-    };
-    for (i, (ep, t)) in drawn.iter().enumerate() {
-        let t = *t;
-        let data = &ep.data;
-        batch.observations.extend_from_slice(&data.observations[t * d..(t + 1) * d]);
-        batch.next_observations.extend_from_slice(&data.observations[(t + 1) * d..(t + 2) * d]);
-        let next_ag = data.achieved_goal(t + 1);
-        batch.next_achieved_goals.extend_from_slice(next_ag);
-        batch.actions.extend_from_slice(&data.actions[t * ACTION_DIM..(t + 1) * ACTION_DIM]);
-        let (goal, relabelled) = her_goal(ep, t, config.future_p, rng);
-        batch.her_relabelled.push(relabelled);
-        for c in 0..copies {
-            let row = c * b + i;
-            let out = &mut batch.goals[row * GOAL_DIM..(row + 1) * GOAL_DIM];
-            out.copy_from_slice(goal);
-            if c > 0 {
-                jitter(task, config.ger_radius, out, rng);
-            }
-            batch.rewards[row] = reward(task, next_ag, out);
-        }
-    }
-    batch
+        observations: to_bytes(observations),
+        next_observations: to_bytes(next_observations),
+        next_achieved_goals: to_bytes(next_achieved),
+        actions: to_bytes(actions),
+        goals: to_bytes(goals),
+        rewards: to_bytes(rewards),
+        her_relabelled,
+        episode_ids,
+        steps,
+    })
 }
 
 /// Moves a goal by a GER offset, as the task's mode says.

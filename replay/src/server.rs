@@ -19,7 +19,7 @@ use crate::rate_limiter::{RateLimiter, RateLimiterConfig};
 use crate::reflection::Transform;
 use crate::sampler::{SamplerConfig, build_batch};
 use crate::stats::TableStats;
-use crate::table::Table;
+use crate::table::{EpisodeIds, Table};
 use crate::task::{self, Task};
 
 /// Everything the server is configured with; the binary's flags map onto it one to one.
@@ -138,8 +138,8 @@ impl EnvTable {
 pub struct Replay {
     config: ReplayConfig,
     tables: RwLock<BTreeMap<&'static str, Arc<EnvTable>>>,
-    /// Episode ids, unique across tables; 0 is never used (it means "not stored").
-    ids: Arc<AtomicU64>,
+    /// Episode ids, unique across tables.
+    ids: Arc<EpisodeIds>,
     /// Each augmentation and unseeded sample takes the next stream of the seeded generator.
     rng_streams: AtomicU64,
     invalid_episodes: AtomicU64,
@@ -152,7 +152,7 @@ impl Replay {
         Ok(Self {
             config,
             tables: RwLock::default(),
-            ids: Arc::new(AtomicU64::new(1)),
+            ids: Arc::default(),
             rng_streams: AtomicU64::new(0),
             invalid_episodes: AtomicU64::new(0),
             started: Instant::now(),
@@ -231,8 +231,7 @@ impl Replay {
             reason: b.0,
         })?;
         let mut rng = self.rng(Some(request.seed).filter(|&s| s != 0));
-        let drawn = env.table.draw(batch as usize, &mut rng).ok_or(RequestError::NoTable)?;
-        let out = build_batch(env.task, &self.config.sampler, &drawn, &mut rng);
+        let out = build_batch(env.task, &self.config.sampler, &env.table, batch as usize, &mut rng).ok_or(RequestError::NoTable)?;
         env.stats.counters.sampled_batches.fetch_add(1, Ordering::Relaxed);
         Ok(out)
     }
@@ -254,19 +253,19 @@ impl Replay {
         Ok(env
             .table
             .read(request.after_id, limit, request.real_only)
-            .iter()
-            .map(|e| {
-                let transform = match e.transform {
+            .into_iter()
+            .map(|(meta, data)| {
+                let transform = match meta.transform {
                     Transform::Identity => pb::TransformKind::Identity,
                     Transform::Reflection(_) => pb::TransformKind::Reflection,
                     Transform::Rotation(_) => pb::TransformKind::Rotation,
                 };
                 pb::StoredEpisode {
-                    id: e.id,
-                    source_id: e.source_id,
+                    id: meta.id,
+                    source_id: meta.source_id,
                     transform: transform as i32,
-                    angle: e.transform.angle(),
-                    episode: Some(e.data.to_proto(env.task.env_id)),
+                    angle: meta.transform.angle(),
+                    episode: Some(data.into_proto(env.task.env_id)),
                 }
             })
             .collect())
@@ -300,7 +299,7 @@ impl Replay {
             tracing::info!(env_id = task.env_id, "new table");
             Arc::new(EnvTable {
                 task,
-                table: Table::new(self.config.capacity, Arc::clone(&self.ids)),
+                table: Table::new(self.config.capacity, task.obs_dim, self.config.max_episode_steps, Arc::clone(&self.ids)),
                 limiter: RateLimiter::new(self.config.rate_limit),
                 stats: TableStats::new(),
             })

@@ -18,6 +18,8 @@ use crate::server::Replay;
 
 /// Batches a SampleStream keeps ready ahead of the client.
 const PREFETCH: usize = 4;
+/// Episodes ReadEpisodes copies out under one read lock.
+const READ_PAGE: usize = 64;
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
@@ -57,7 +59,7 @@ impl ReplayService for Service {
                     None => break,
                     Some(Ok(episode)) => Ok(replay.insert(episode).await),
                     // A transport error or an oversize message: report it and end the stream.
-                    Some(Err(status)) => Err(status),
+                    Some(Err(status)) => Err(oversize_to_resource_exhausted(status)),
                 };
                 let last = reply.is_err();
                 if tx.send(reply).await.is_err() || last {
@@ -117,16 +119,53 @@ impl ReplayService for Service {
         &self,
         request: Request<pb::ReadEpisodesRequest>,
     ) -> Result<Response<Self::ReadEpisodesStream>, Status> {
-        let episodes = self.replay.read(&request.into_inner())?;
-        Ok(Response::new(Box::pin(tokio_stream::iter(episodes.into_iter().map(Ok)))))
+        let request = request.into_inner();
+        // Fail a bad request at once, then page through the table, so the read lock is
+        // held for one page at a time however much is read.
+        self.replay.read(&pb::ReadEpisodesRequest { limit: 1, ..request.clone() })?;
+        let (tx, rx) = mpsc::channel(READ_PAGE);
+        let replay = Arc::clone(&self.replay);
+        tokio::spawn(async move {
+            let mut left = if request.limit == 0 { u64::MAX } else { request.limit as u64 };
+            let mut after_id = request.after_id;
+            while left > 0 {
+                let page = READ_PAGE.min(left as usize) as u32;
+                let episodes = match replay.read(&pb::ReadEpisodesRequest { after_id, limit: page, ..request.clone() }) {
+                    Ok(e) if e.is_empty() => break,
+                    Ok(e) => e,
+                    Err(e) => {
+                        let _ = tx.send(Err(e.into())).await;
+                        break;
+                    }
+                };
+                left -= episodes.len() as u64;
+                after_id = episodes.last().map_or(after_id, |e| e.id);
+                for e in episodes {
+                    if tx.send(Ok(e)).await.is_err() {
+                        return;
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+/// tonic refuses an oversize message with OUT_OF_RANGE; gRPC's convention (and our
+/// clients) expect RESOURCE_EXHAUSTED and the flag to raise.
+fn oversize_to_resource_exhausted(status: Status) -> Status {
+    if status.code() == tonic::Code::OutOfRange && status.message().contains("too large") {
+        Status::resource_exhausted(format!("episode: {} (raise it with --max-message-bytes)", status.message()))
+    } else {
+        status
     }
 }
 
 /// Limits on what one message may be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MessageLimits {
-    /// Largest message decoded; larger ones are refused with RESOURCE_EXHAUSTED (or
-    /// OUT_OF_RANGE, as tonic reports it) before they are read.
+    /// Largest message decoded; larger episodes are refused with RESOURCE_EXHAUSTED before
+    /// they are read.
     pub max_decode_bytes: usize,
     pub max_encode_bytes: usize,
 }
@@ -135,6 +174,14 @@ impl Default for MessageLimits {
     fn default() -> Self {
         Self { max_decode_bytes: 4 << 20, max_encode_bytes: 64 << 20 }
     }
+}
+
+/// Small messages (acks, unary batches) must not wait for Nagle's algorithm: without this a
+/// request–response round trip on loopback takes 40 ms (delayed ACK).
+fn nodelay(conn: std::io::Result<tokio::net::TcpStream>) -> std::io::Result<tokio::net::TcpStream> {
+    let conn = conn?;
+    conn.set_nodelay(true)?;
+    Ok(conn)
 }
 
 /// Serves `replay` on `listener` with health and reflection until `shutdown` resolves; then
@@ -167,6 +214,6 @@ pub async fn serve(
         .add_service(health)
         .add_service(reflection)
         .add_service(service)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), signal)
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener).map(nodelay), signal)
         .await
 }

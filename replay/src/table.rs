@@ -1,9 +1,14 @@
-//! The store of one task: episodes in insertion order, counted in transitions, evicted FIFO
-//! as whole episodes.
+//! The store of one task: a ring of rows in structure-of-arrays layout, counted in
+//! transitions, evicting whole episodes oldest first.
 //!
-//! Each episode is an immutable `Arc` holding its own arrays (structure of arrays), so a
-//! sampler clones the few `Arc`s it drew under a short read lock and builds its batch with no
-//! lock held, and an insert holds the write lock only to push pointers and evict.
+//! An episode of T steps takes T+1 consecutive rows: row t holds observation t, achieved
+//! goal t, action t and the success flag after step t (the last row has no action). Rows
+//! live in one flat array per field, so gathering a transition is a few independent reads
+//! at computed offsets, with no pointer chasing and no reference counting.
+//!
+//! Locking: an insert holds the write lock only to copy rows in and evict; augmentation
+//! happens before. A sampler holds the read lock for a chunk of draws at a time
+//! ([`Table::view`]), never for a whole batch.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -14,20 +19,28 @@ use rand::Rng;
 use crate::episode::EpisodeData;
 use crate::kaleidoscope::KerCopy;
 use crate::reflection::Transform;
+use crate::task::{ACTION_DIM, GOAL_DIM};
 
-/// One stored trajectory, real or augmented.
-#[derive(Debug)]
-pub struct StoredEpisode {
+/// Where one stored trajectory lives and what it is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeMeta {
     pub id: u64,
     /// The real episode it was made from (its own id for a real one).
     pub source_id: u64,
     pub transform: Transform,
-    pub data: EpisodeData,
+    /// First row.
+    pub start: usize,
+    pub steps: usize,
+    pub desired_goal: [f32; GOAL_DIM],
 }
 
-impl StoredEpisode {
+impl EpisodeMeta {
     pub fn is_real(&self) -> bool {
         self.transform == Transform::Identity
+    }
+
+    fn rows(&self) -> usize {
+        self.steps + 1
     }
 }
 
@@ -38,6 +51,7 @@ pub struct Occupancy {
     pub real_transitions: u64,
     pub augmented_episodes: u64,
     pub augmented_transitions: u64,
+    /// Bytes of the row arrays allocated so far (they grow to the ring's size, then stay).
     pub bytes: u64,
 }
 
@@ -46,29 +60,32 @@ impl Occupancy {
         self.real_transitions + self.augmented_transitions
     }
 
-    fn add(&mut self, ep: &StoredEpisode, sign: i64) {
-        let steps = ep.data.steps() as u64;
+    fn count(&mut self, ep: &EpisodeMeta, add: bool) {
         let (episodes, transitions) = if ep.is_real() {
             (&mut self.real_episodes, &mut self.real_transitions)
         } else {
             (&mut self.augmented_episodes, &mut self.augmented_transitions)
         };
-        let bytes = ep.data.heap_bytes() as u64;
-        if sign > 0 {
+        if add {
             *episodes += 1;
-            *transitions += steps;
-            self.bytes += bytes;
+            *transitions += ep.steps as u64;
         } else {
             *episodes -= 1;
-            *transitions -= steps;
-            self.bytes -= bytes;
+            *transitions -= ep.steps as u64;
         }
     }
 }
 
 #[derive(Debug, Default)]
 struct Inner {
-    episodes: VecDeque<Arc<StoredEpisode>>,
+    observations: Vec<f32>,
+    achieved_goals: Vec<f32>,
+    actions: Vec<f32>,
+    successes: Vec<bool>,
+    /// Oldest first; their rows follow each other around the ring.
+    episodes: VecDeque<EpisodeMeta>,
+    /// The next row to write.
+    head: usize,
     occupancy: Occupancy,
     /// The longest episode ever stored, the bound for rejection sampling by length.
     longest: usize,
@@ -78,10 +95,32 @@ struct Inner {
 #[derive(Debug)]
 pub struct Table {
     capacity: u64,
+    obs_dim: usize,
+    /// Rows of the ring: the capacity plus one row per 50-step episode plus one longest
+    /// episode of slack for the wrap. Shorter episodes use more rows per transition and
+    /// are evicted by rows before the transition capacity is reached.
+    ring_rows: usize,
     /// Shared by all tables of a server so that episode ids are unique across them; drawn
     /// under this table's write lock so that ids ascend in storage order.
-    ids: Arc<AtomicU64>,
+    ids: Arc<EpisodeIds>,
     inner: RwLock<Inner>,
+}
+
+/// The source of episode ids; the first is 1, since 0 means "not stored" on the wire.
+#[derive(Debug)]
+pub struct EpisodeIds(AtomicU64);
+
+impl Default for EpisodeIds {
+    fn default() -> Self {
+        Self(AtomicU64::new(1))
+    }
+}
+
+impl EpisodeIds {
+    /// Reserves `n` consecutive ids and returns the first.
+    fn take(&self, n: u64) -> u64 {
+        self.0.fetch_add(n, Ordering::Relaxed)
+    }
 }
 
 /// Where an inserted episode went.
@@ -92,9 +131,68 @@ pub struct Inserted {
     pub evicted: u64,
 }
 
+/// A read-locked view of a table, for gathering transitions.
+pub struct View<'a> {
+    inner: RwLockReadGuard<'a, Inner>,
+    obs_dim: usize,
+}
+
+impl View<'_> {
+    pub fn is_empty(&self) -> bool {
+        self.inner.episodes.is_empty()
+    }
+
+    /// A transition uniform over all stored transitions: an episode uniformly, accepted
+    /// with probability steps / longest, then a step uniformly in it. The view must not be
+    /// empty.
+    pub fn draw(&self, rng: &mut impl Rng) -> (EpisodeMeta, usize) {
+        let eps = &self.inner.episodes;
+        loop {
+            let ep = eps[rng.random_range(0..eps.len())];
+            let t = rng.random_range(0..self.inner.longest);
+            if t < ep.steps {
+                return (ep, t);
+            }
+        }
+    }
+
+    /// Observation `t` of an episode, for t in 0..=steps.
+    pub fn observation(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
+        let row = ep.start + t;
+        &self.inner.observations[row * self.obs_dim..(row + 1) * self.obs_dim]
+    }
+
+    pub fn achieved_goal(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
+        let row = ep.start + t;
+        &self.inner.achieved_goals[row * GOAL_DIM..(row + 1) * GOAL_DIM]
+    }
+
+    /// Action `t`, for t in 0..steps.
+    pub fn action(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
+        let row = ep.start + t;
+        &self.inner.actions[row * ACTION_DIM..(row + 1) * ACTION_DIM]
+    }
+
+    /// The whole trajectory, copied out.
+    pub fn episode(&self, ep: &EpisodeMeta) -> EpisodeData {
+        let rows = ep.start..ep.start + ep.rows();
+        let d = self.obs_dim;
+        EpisodeData {
+            observations: self.inner.observations[rows.start * d..rows.end * d].to_vec(),
+            achieved_goals: self.inner.achieved_goals[rows.start * GOAL_DIM..rows.end * GOAL_DIM].to_vec(),
+            desired_goal: ep.desired_goal,
+            actions: self.inner.actions[rows.start * ACTION_DIM..(rows.end - 1) * ACTION_DIM].to_vec(),
+            successes: self.inner.successes[rows.start + 1..rows.end].to_vec(),
+        }
+    }
+}
+
 impl Table {
-    pub fn new(capacity: u64, ids: Arc<AtomicU64>) -> Self {
-        Self { capacity, ids, inner: RwLock::default() }
+    /// `max_steps` bounds the episodes it will be given (the server's limit).
+    pub fn new(capacity: u64, obs_dim: usize, max_steps: usize, ids: Arc<EpisodeIds>) -> Self {
+        let capacity_rows = capacity as usize;
+        let ring_rows = capacity_rows + capacity_rows.div_ceil(50) + max_steps + 1;
+        Self { capacity, obs_dim, ring_rows, ids, inner: RwLock::default() }
     }
 
     pub fn capacity(&self) -> u64 {
@@ -105,56 +203,88 @@ impl Table {
     /// oldest episodes until the table is within capacity again.
     pub fn insert(&self, real: EpisodeData, copies: Vec<KerCopy>) -> Inserted {
         let mut inner = self.exclusive();
-        let id = self.ids.fetch_add(1 + copies.len() as u64, Ordering::Relaxed);
+        let id = self.ids.take(1 + copies.len() as u64);
         let group = std::iter::once((Transform::Identity, real)).chain(copies.into_iter().map(|c| (c.transform, c.data)));
-        for (offset, (transform, data)) in group.enumerate() {
-            let ep = Arc::new(StoredEpisode { id: id + offset as u64, source_id: id, transform, data });
-            inner.longest = inner.longest.max(ep.data.steps());
-            inner.occupancy.add(&ep, 1);
-            inner.episodes.push_back(ep);
-        }
         let mut evicted = 0;
-        while inner.occupancy.transitions() > self.capacity {
-            let Some(old) = inner.episodes.pop_front() else { break };
-            inner.occupancy.add(&old, -1);
-            evicted += 1;
+        for (offset, (transform, data)) in group.enumerate() {
+            let meta = EpisodeMeta {
+                id: id + offset as u64,
+                source_id: id,
+                transform,
+                start: 0,
+                steps: data.steps(),
+                desired_goal: data.desired_goal,
+            };
+            evicted += self.append(&mut inner, meta, &data);
         }
         Inserted { id, evicted }
     }
 
-    /// Draws `n` transitions uniformly over all stored transitions: an episode uniformly,
-    /// accepted with probability steps / longest, then a step uniformly in it. None when the
-    /// table is empty.
-    pub fn draw(&self, n: usize, rng: &mut impl Rng) -> Option<Vec<(Arc<StoredEpisode>, usize)>> {
-        let inner = self.shared();
-        let len = inner.episodes.len();
-        if len == 0 {
-            return None;
-        }
-        let mut out = Vec::with_capacity(n);
-        while out.len() < n {
-            let ep = &inner.episodes[rng.random_range(0..len)];
-            let t = rng.random_range(0..inner.longest);
-            if t < ep.data.steps() {
-                out.push((Arc::clone(ep), t));
+    /// Writes one trajectory at the head (wrapping to row 0 when it does not fit before the
+    /// ring's end), evicting whatever it overwrites and whatever exceeds the capacity.
+    fn append(&self, inner: &mut Inner, mut meta: EpisodeMeta, data: &EpisodeData) -> u64 {
+        let rows = meta.rows();
+        let old_head = inner.head;
+        let wrap = old_head + rows > self.ring_rows;
+        let start = if wrap { 0 } else { old_head };
+        let mut evicted = 0;
+        while let Some(front) = inner.episodes.front().copied() {
+            let overlaps = front.start < start + rows && front.start + front.rows() > start;
+            let skipped = wrap && front.start >= old_head;
+            let over = inner.occupancy.transitions() + meta.steps as u64 > self.capacity;
+            if !(overlaps || skipped || over) {
+                break;
             }
+            inner.episodes.pop_front();
+            inner.occupancy.count(&front, false);
+            evicted += 1;
         }
-        Some(out)
+        let d = self.obs_dim;
+        let end = start + rows;
+        if inner.successes.len() < end {
+            // Grow geometrically, but never past the ring's size.
+            let rows = end.max(2 * inner.successes.len()).min(self.ring_rows);
+            grow(&mut inner.observations, rows * d, end * d);
+            grow(&mut inner.achieved_goals, rows * GOAL_DIM, end * GOAL_DIM);
+            grow(&mut inner.actions, rows * ACTION_DIM, end * ACTION_DIM);
+            grow(&mut inner.successes, rows, end);
+            inner.occupancy.bytes = (4 * (inner.observations.capacity()
+                + inner.achieved_goals.capacity()
+                + inner.actions.capacity())
+                + inner.successes.capacity()) as u64;
+        }
+        inner.observations[start * d..end * d].copy_from_slice(&data.observations);
+        inner.achieved_goals[start * GOAL_DIM..end * GOAL_DIM].copy_from_slice(&data.achieved_goals);
+        inner.actions[start * ACTION_DIM..(end - 1) * ACTION_DIM].copy_from_slice(&data.actions);
+        inner.successes[start] = false;
+        inner.successes[start + 1..end].copy_from_slice(&data.successes);
+        meta.start = start;
+        inner.head = end;
+        inner.longest = inner.longest.max(meta.steps);
+        inner.occupancy.count(&meta, true);
+        inner.episodes.push_back(meta);
+        evicted
     }
 
-    /// Stored episodes with an id above `after_id`, oldest first.
-    pub fn read(&self, after_id: u64, limit: usize, real_only: bool) -> Vec<Arc<StoredEpisode>> {
-        let inner = self.shared();
-        let start = inner.episodes.partition_point(|e| e.id <= after_id);
-        inner.episodes.range(start..).filter(|e| !real_only || e.is_real()).take(limit).cloned().collect()
+    /// Holds the read lock for one chunk of work; keep it short.
+    pub fn view(&self) -> View<'_> {
+        View { inner: self.shared(), obs_dim: self.obs_dim }
+    }
+
+    /// Stored episodes with an id above `after_id`, oldest first, copied out.
+    pub fn read(&self, after_id: u64, limit: usize, real_only: bool) -> Vec<(EpisodeMeta, EpisodeData)> {
+        let view = self.view();
+        let eps = &view.inner.episodes;
+        let first = eps.partition_point(|e| e.id <= after_id);
+        eps.range(first..).filter(|e| !real_only || e.is_real()).take(limit).map(|e| (*e, view.episode(e))).collect()
     }
 
     pub fn occupancy(&self) -> Occupancy {
         self.shared().occupancy
     }
 
-    // A panic while holding the lock leaves the data consistent (every mutation above is
-    // completed before anything can panic), so poisoning is ignored.
+    // Every mutation above completes before anything can panic, so a poisoned lock still
+    // guards consistent data.
     fn shared(&self) -> RwLockReadGuard<'_, Inner> {
         self.inner.read().unwrap_or_else(|e| e.into_inner())
     }
@@ -162,4 +292,12 @@ impl Table {
     fn exclusive(&self) -> RwLockWriteGuard<'_, Inner> {
         self.inner.write().unwrap_or_else(|e| e.into_inner())
     }
+}
+
+/// Makes room for `capacity` values (exactly) and fills up to `len` with defaults.
+fn grow<T: Default + Clone>(v: &mut Vec<T>, capacity: usize, len: usize) {
+    if v.capacity() < capacity {
+        v.reserve_exact(capacity - v.len());
+    }
+    v.resize(len, T::default());
 }

@@ -1,49 +1,67 @@
 //! HER + GER statistics of the sampler on stored synthetic episodes.
 
-use std::sync::Arc;
-use std::sync::atomic::AtomicU64;
+use std::collections::HashMap;
 
+use ker_proto::floats::from_bytes;
+use ker_proto::v1 as pb;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
-use replay::episode::validate;
+use replay::episode::{EpisodeData, validate};
 use replay::sampler::{SamplerConfig, ball_offset, build_batch, reward};
 use replay::synthetic;
-use replay::table::{StoredEpisode, Table};
+use replay::table::Table;
 use replay::task::{self, GoalAugment, Task};
 
-/// A table of `n` synthetic episodes of `task`, with nothing augmented.
-fn table(task: &Task, n: u64) -> Table {
-    let table = Table::new(1_000_000, Arc::new(AtomicU64::new(1)));
+/// A table of episodes of `task` with the given lengths, nothing augmented.
+fn table_of(task: &Task, lengths: &[usize]) -> Table {
+    let table = Table::new(1_000_000, task.obs_dim, 1000, Default::default());
     let mut rng = SmallRng::seed_from_u64(11);
-    for _ in 0..n {
-        table.insert(validate(synthetic::episode(task, 50, &mut rng), 1000).unwrap().data, vec![]);
+    for &steps in lengths {
+        table.insert(validate(synthetic::episode(task, steps, &mut rng), 1000).unwrap().data, vec![]);
     }
     table
 }
 
-fn draw(table: &Table, n: usize, seed: u64) -> Vec<(Arc<StoredEpisode>, usize)> {
-    table.draw(n, &mut SmallRng::seed_from_u64(seed)).unwrap()
+fn table(task: &Task, n: usize) -> Table {
+    table_of(task, &vec![50; n])
+}
+
+fn sample(task: &Task, config: &SamplerConfig, table: &Table, n: usize, seed: u64) -> pb::Batch {
+    build_batch(task, config, table, n, &mut SmallRng::seed_from_u64(seed)).unwrap()
+}
+
+fn floats(b: &[u8]) -> Vec<f32> {
+    from_bytes("test", b).unwrap()
+}
+
+fn stored(table: &Table) -> HashMap<u64, EpisodeData> {
+    table.read(0, usize::MAX, false).into_iter().map(|(m, d)| (m.id, d)).collect()
 }
 
 #[test]
 fn her_relabels_the_configured_fraction_with_future_achieved_goals() {
     let task = task::find("FetchPush-v4").unwrap();
     let t = table(task, 40);
-    let drawn = draw(&t, 20_000, 1);
+    let episodes = stored(&t);
     let config = SamplerConfig::default();
-    let batch = build_batch(task, &config, &drawn, &mut SmallRng::seed_from_u64(2));
+    let batch = sample(task, &config, &t, 20_000, 1);
     let relabelled = batch.her_relabelled.iter().filter(|&&r| r).count() as f64 / 20_000.0;
     assert!((relabelled - 0.8).abs() < 0.015, "{relabelled}");
-    for (i, (ep, step)) in drawn.iter().enumerate() {
-        let goal = &batch.goals[i * 3..i * 3 + 3];
+    let (goals, obs, actions) = (floats(&batch.goals), floats(&batch.observations), floats(&batch.actions));
+    for i in 0..20_000 {
+        let ep = &episodes[&batch.episode_ids[i]];
+        let step = batch.steps[i] as usize;
+        assert_eq!(&obs[i * 25..(i + 1) * 25], &ep.observations[step * 25..(step + 1) * 25]);
+        assert_eq!(&actions[i * 4..(i + 1) * 4], &ep.actions[step * 4..(step + 1) * 4]);
+        let goal = &goals[i * 3..i * 3 + 3];
         if batch.her_relabelled[i] {
-            let found = (step + 1..=ep.data.steps()).any(|f| ep.data.achieved_goal(f) == goal);
+            let found = (step + 1..=ep.steps()).any(|f| ep.achieved_goal(f) == goal);
             assert!(found, "goal {goal:?} is not an achieved goal after step {step}");
         } else {
-            assert_eq!(goal, &ep.data.desired_goal);
+            assert_eq!(goal, &ep.desired_goal);
         }
     }
-    let none = build_batch(task, &SamplerConfig { future_p: 0.0, ..config }, &drawn[..1000], &mut SmallRng::seed_from_u64(3));
+    let none = sample(task, &SamplerConfig { future_p: 0.0, ..config }, &t, 1000, 3);
     assert!(none.her_relabelled.iter().all(|r| !r));
 }
 
@@ -51,19 +69,18 @@ fn her_relabels_the_configured_fraction_with_future_achieved_goals() {
 fn ger_offsets_fill_the_success_ball_uniformly() {
     let task = task::find("FetchPickAndPlace-v4").unwrap();
     let t = table(task, 40);
-    let drawn = draw(&t, 10_000, 4);
-    let config = SamplerConfig::default();
-    let batch = build_batch(task, &config, &drawn, &mut SmallRng::seed_from_u64(5));
+    let batch = sample(task, &SamplerConfig::default(), &t, 10_000, 4);
     assert_eq!(batch.goal_copies, 5);
-    assert_eq!(batch.goals.len(), 5 * 10_000 * 3);
+    let goals = floats(&batch.goals);
+    assert_eq!(goals.len(), 5 * 10_000 * 3);
     let b = 10_000;
     let mut inner = 0usize;
     let mut mean = [0.0f64; 3];
     let mut n = 0usize;
     for c in 1..5 {
         for i in 0..b {
-            let base = &batch.goals[i * 3..i * 3 + 3];
-            let g = &batch.goals[(c * b + i) * 3..(c * b + i) * 3 + 3];
+            let base = &goals[i * 3..i * 3 + 3];
+            let g = &goals[(c * b + i) * 3..(c * b + i) * 3 + 3];
             let o: Vec<f64> = (0..3).map(|k| (g[k] - base[k]) as f64).collect();
             let r = o.iter().map(|x| x * x).sum::<f64>().sqrt();
             assert!(r <= 0.05 + 1e-6, "offset {r} outside the ball");
@@ -103,14 +120,15 @@ fn ball_offset_radius_follows_the_cube_root_law() {
 fn rewards_agree_with_the_relabelled_goals() {
     for task in replay::task::TASKS {
         let t = table(task, 20);
-        let drawn = draw(&t, 2000, 7);
-        let batch = build_batch(task, &SamplerConfig::default(), &drawn, &mut SmallRng::seed_from_u64(8));
+        let batch = sample(task, &SamplerConfig::default(), &t, 2000, 7);
+        let (next_ag, goals, rewards) = (floats(&batch.next_achieved_goals), floats(&batch.goals), floats(&batch.rewards));
         let b = batch.size as usize;
+        assert_eq!(rewards.len(), batch.goal_copies as usize * b);
         let mut successes = 0;
         for row in 0..batch.goal_copies as usize * b {
             let i = row % b;
-            let r = reward(task, &batch.next_achieved_goals[i * 3..i * 3 + 3], &batch.goals[row * 3..row * 3 + 3]);
-            assert_eq!(batch.rewards[row], r, "{} row {row}", task.env_id);
+            let r = reward(task, &next_ag[i * 3..i * 3 + 3], &goals[row * 3..row * 3 + 3]);
+            assert_eq!(rewards[row], r, "{} row {row}", task.env_id);
             successes += (r == 0.0) as usize;
         }
         assert!(successes > 0, "{}: HER should make some successes", task.env_id);
@@ -122,12 +140,12 @@ fn slide_jitters_in_the_plane_and_clips_to_the_table() {
     let task = task::find("FetchSlide-v4").unwrap();
     let GoalAugment::Planar { x, y } = task.goal_augment else { panic!("Slide is planar") };
     let t = table(task, 20);
-    let drawn = draw(&t, 5000, 9);
-    let batch = build_batch(task, &SamplerConfig { ger_radius: 0.5, ..Default::default() }, &drawn, &mut SmallRng::seed_from_u64(10));
+    let batch = sample(task, &SamplerConfig { ger_radius: 0.5, ..Default::default() }, &t, 5000, 9);
+    let goals = floats(&batch.goals);
     let b = 5000;
     let mut clipped = 0;
     for row in b..5 * b {
-        let (g, base) = (&batch.goals[row * 3..row * 3 + 3], &batch.goals[(row % b) * 3..(row % b) * 3 + 3]);
+        let (g, base) = (&goals[row * 3..row * 3 + 3], &goals[(row % b) * 3..(row % b) * 3 + 3]);
         assert_eq!(g[2], base[2], "z is never jittered");
         assert!((x.0..=x.1).contains(&g[0]) && (y.0..=y.1).contains(&g[1]), "{g:?}");
         clipped += (g[0] == x.0 || g[0] == x.1 || g[1] == y.0 || g[1] == y.1) as usize;
@@ -139,15 +157,15 @@ fn slide_jitters_in_the_plane_and_clips_to_the_table() {
 fn reach_has_no_ger() {
     let task = task::find("FetchReach-v4").unwrap();
     let t = table(task, 5);
-    let batch = build_batch(task, &SamplerConfig::default(), &draw(&t, 256, 11), &mut SmallRng::seed_from_u64(12));
-    assert_eq!((batch.goal_copies, batch.goals.len(), batch.obs_dim), (1, 256 * 3, 10));
+    let batch = sample(task, &SamplerConfig::default(), &t, 256, 11);
+    assert_eq!((batch.goal_copies, batch.goals.len(), batch.obs_dim), (1, 256 * 3 * 4, 10));
 }
 
 #[test]
 fn seeded_batches_are_reproducible() {
     let task = task::find("FetchPush-v4").unwrap();
     let t = table(task, 10);
-    let make = |seed| build_batch(task, &SamplerConfig::default(), &draw(&t, 256, seed), &mut SmallRng::seed_from_u64(seed));
+    let make = |seed| sample(task, &SamplerConfig::default(), &t, 256, seed);
     assert_eq!(make(13), make(13));
     assert_ne!(make(13).goals, make(14).goals);
 }
@@ -155,12 +173,15 @@ fn seeded_batches_are_reproducible() {
 #[test]
 fn draws_are_uniform_over_transitions_not_episodes() {
     let task = task::find("FetchPush-v4").unwrap();
-    let table = Table::new(1_000_000, Arc::new(AtomicU64::new(1)));
-    let mut rng = SmallRng::seed_from_u64(15);
-    for steps in [10, 90] {
-        table.insert(validate(synthetic::episode(task, steps, &mut rng), 1000).unwrap().data, vec![]);
-    }
-    let drawn = table.draw(20_000, &mut rng).unwrap();
-    let long = drawn.iter().filter(|(e, _)| e.data.steps() == 90).count() as f64 / 20_000.0;
+    let t = table_of(task, &[10, 90]);
+    let batch = sample(task, &SamplerConfig::default(), &t, 20_000, 15);
+    let long_id = t.read(0, 2, false)[1].0.id;
+    let long = batch.episode_ids.iter().filter(|&&id| id == long_id).count() as f64 / 20_000.0;
     assert!((long - 0.9).abs() < 0.01, "{long}");
+}
+
+#[test]
+fn an_empty_table_gives_no_batch() {
+    let task = task::find("FetchPush-v4").unwrap();
+    assert!(build_batch(task, &SamplerConfig::default(), &table(task, 0), 1, &mut SmallRng::seed_from_u64(16)).is_none());
 }

@@ -1,8 +1,5 @@
 //! The store: FIFO eviction of whole episodes within capacity, ids, read-back.
 
-use std::sync::Arc;
-use std::sync::atomic::AtomicU64;
-
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::episode::validate;
@@ -14,7 +11,7 @@ use replay::task;
 fn evicts_whole_episodes_oldest_first_within_capacity() {
     let task = task::find("FetchPush-v4").unwrap();
     let mut rng = SmallRng::seed_from_u64(1);
-    let table = Table::new(2_000, Arc::new(AtomicU64::new(1)));
+    let table = Table::new(2_000, task.obs_dim, 1000, Default::default());
     let mut evicted = 0;
     let mut ids = vec![];
     for _ in 0..10 {
@@ -33,18 +30,38 @@ fn evicts_whole_episodes_oldest_first_within_capacity() {
     assert_eq!(evicted, 160 - 40);
     let left = table.read(0, usize::MAX, false);
     assert_eq!(left.len(), 40);
-    assert_eq!(left[0].id, 121, "the oldest left is right after the last evicted");
-    assert!(left.windows(2).all(|w| w[0].id < w[1].id));
+    assert_eq!(left[0].0.id, 121, "the oldest left is right after the last evicted");
+    assert!(left.windows(2).all(|w| w[0].0.id < w[1].0.id));
     let real = table.read(0, usize::MAX, true);
-    assert_eq!(real.iter().map(|e| e.id).collect::<Vec<_>>(), vec![129, 145]);
-    assert!(real.iter().all(|e| e.source_id == e.id));
-    assert_eq!(table.read(130, 3, false).iter().map(|e| e.id).collect::<Vec<_>>(), vec![131, 132, 133]);
+    assert_eq!(real.iter().map(|e| e.0.id).collect::<Vec<_>>(), vec![129, 145]);
+    assert!(real.iter().all(|e| e.0.source_id == e.0.id));
+    assert_eq!(table.read(130, 3, false).iter().map(|e| e.0.id).collect::<Vec<_>>(), vec![131, 132, 133]);
     assert_eq!(occ.real_episodes, 2, "{occ:?}");
-    assert!(occ.bytes >= 40 * (51 * 25 + 51 * 3 + 50 * 4) * 4);
+    assert!(occ.bytes >= 40 * (51 * 25 + 51 * 3 + 51 * 4) * 4);
 }
 
 #[test]
-fn an_empty_table_draws_nothing() {
-    let table = Table::new(100, Arc::new(AtomicU64::new(1)));
-    assert!(table.draw(1, &mut SmallRng::seed_from_u64(2)).is_none());
+fn the_ring_wraps_and_read_back_matches_what_was_stored() {
+    let task = task::find("FetchReach-v4").unwrap();
+    let mut rng = SmallRng::seed_from_u64(2);
+    // Episodes of varied length force wraps at uneven places.
+    let table = Table::new(500, task.obs_dim, 60, Default::default());
+    let mut sent = std::collections::VecDeque::new();
+    for i in 0..200 {
+        let data = validate(replay::synthetic::episode(task, 5 + (i * 7) % 55, &mut rng), 1000).unwrap().data;
+        let id = table.insert(data.clone(), vec![]).id;
+        sent.push_back((id, data));
+        let occ = table.occupancy();
+        assert!(occ.transitions() <= 500);
+        let stored = table.read(0, usize::MAX, false);
+        while sent.front().is_some_and(|(id, _)| *id < stored[0].0.id) {
+            sent.pop_front();
+        }
+        assert_eq!(stored.len(), sent.len(), "evictions are oldest first");
+        for ((meta, data), (id, want)) in stored.iter().zip(&sent) {
+            assert_eq!((meta.id, data), (*id, want));
+        }
+    }
+    // Row limits may evict before the transition capacity; never by much.
+    assert!(table.occupancy().transitions() > 500 - 2 * 60);
 }
