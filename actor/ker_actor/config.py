@@ -1,0 +1,31 @@
+"""Actor settings; defaults follow OpenAI baselines' DDPG+HER as used by the paper."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ActorConfig:
+    env_id: str = "FetchPush-v4"
+    replay: str = "127.0.0.1:50051"
+    # None: no learner; act at random.
+    learner: str | None = "127.0.0.1:50052"
+    # Envs stepped together in one process (baselines' rollout_batch_size = 2).
+    envs: int = 2
+    seed: int = 0
+    # Episodes this process collects; 0 = until stopped.
+    episodes: int = 0
+    # Deterministic policy, no noise, episodes flagged eval.
+    eval: bool = False
+    # Probability of a uniform random action (baselines' random_eps = 0.3).
+    random_eps: float = 0.3
+    # Gaussian noise on the policy's action, times max_u (baselines' noise_eps = 0.2).
+    noise_eps: float = 0.2
+    actor_id: str = "actor"
+    # Unacknowledged episodes allowed in flight before collection waits.
+    max_in_flight: int = 64
+    # How long to wait for the replay server at start before giving up.
+    connect_timeout_s: float = 30.0
+    # Seconds between progress lines; 0 = none.
+    progress_interval_s: float = 5.0

@@ -1,0 +1,103 @@
+"""Steps M goal-conditioned envs together, one batched policy call per step, and cuts
+their episodes into the arrays the replay server stores."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import gymnasium as gym
+import gymnasium_robotics
+import numpy as np
+
+gym.register_envs(gymnasium_robotics)
+
+
+class EnvError(ValueError):
+    """The env id is unknown or the env is not goal-conditioned."""
+
+
+@dataclass
+class EpisodeArrays:
+    observations: np.ndarray  # (T+1, obs_dim)
+    achieved_goals: np.ndarray  # (T+1, goal_dim)
+    desired_goal: np.ndarray  # (goal_dim,)
+    actions: np.ndarray  # (T, action_dim)
+    successes: np.ndarray  # (T,) bool
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+
+def make_env(env_id: str) -> gym.Env:
+    try:
+        env = gym.make(env_id)
+    except gym.error.Error as e:
+        fetch = ", ".join(f"Fetch{t}-v4" for t in ("Reach", "Push", "Slide", "PickAndPlace"))
+        raise EnvError(f"unknown env {env_id!r} ({e}); try one of {fetch}") from None
+    space = env.observation_space
+    if not (isinstance(space, gym.spaces.Dict) and {"observation", "achieved_goal", "desired_goal"} <= set(space.spaces)):
+        env.close()
+        raise EnvError(f"{env_id!r} is not goal-conditioned: its observation must be a dict with observation, achieved_goal and desired_goal")
+    return env
+
+
+# A policy maps (obs (M, d), goal (M, g)) to actions (M, a).
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class Rollout:
+    """M envs of one id, reset and run to the end of an episode together."""
+
+    def __init__(self, env_id: str, n_envs: int, seed: int):
+        self.envs = [make_env(env_id) for _ in range(n_envs)]
+        self.action_space = self.envs[0].action_space
+        self.episodes_started = 0
+        self.seed = seed
+
+    def close(self) -> None:
+        for e in self.envs:
+            e.close()
+
+    def run(self, policy: Policy, should_stop: Callable[[], bool] = lambda: False) -> list[EpisodeArrays]:
+        """One episode from each env; [] when stopped part-way (partial episodes are dropped)."""
+        current = []
+        for env in self.envs:
+            o, _ = env.reset(seed=self.seed + self.episodes_started)
+            self.episodes_started += 1
+            current.append(o)
+        m = len(self.envs)
+        obs = [[o["observation"]] for o in current]
+        ag = [[o["achieved_goal"]] for o in current]
+        goals = [o["desired_goal"].copy() for o in current]
+        actions = [[] for _ in range(m)]
+        successes = [[] for _ in range(m)]
+        running = list(range(m))
+        while running:
+            if should_stop():
+                return []
+            batch_obs = np.stack([obs[i][-1] for i in running])
+            batch_goal = np.stack([goals[i] for i in running])
+            u = policy(batch_obs, batch_goal)
+            still = []
+            for k, i in enumerate(running):
+                a = np.clip(u[k], self.action_space.low, self.action_space.high)
+                o, _, terminated, truncated, info = self.envs[i].step(a)
+                obs[i].append(o["observation"])
+                ag[i].append(o["achieved_goal"])
+                actions[i].append(a)
+                successes[i].append(bool(info.get("is_success", False)))
+                if not (terminated or truncated):
+                    still.append(i)
+            running = still
+        return [
+            EpisodeArrays(
+                observations=np.asarray(obs[i], dtype=np.float32),
+                achieved_goals=np.asarray(ag[i], dtype=np.float32),
+                desired_goal=np.asarray(goals[i], dtype=np.float32),
+                actions=np.asarray(actions[i], dtype=np.float32),
+                successes=np.asarray(successes[i], dtype=bool),
+            )
+            for i in range(m)
+        ]

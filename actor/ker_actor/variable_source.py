@@ -1,0 +1,69 @@
+"""Keeps the newest policy the learner publishes, from its WatchPolicy stream."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import grpc
+
+from .policy import NumpyPolicy
+from .wire import policy_pb2, policy_pb2_grpc
+
+log = logging.getLogger(__name__)
+
+
+class PolicySource:
+    """Watches the learner in a background thread; ``current()`` never blocks.
+
+    Until the learner has published a policy (or while it is unreachable), ``current()``
+    is None and the actor acts at random; after it goes away the last policy is kept.
+    """
+
+    def __init__(self, address: str | None, obs_dim: int, goal_dim: int, retry_s: float = 2.0):
+        self.address = address
+        self.obs_dim = obs_dim
+        self.goal_dim = goal_dim
+        self.retry_s = retry_s
+        self._policy: NumpyPolicy | None = None
+        self._stop = threading.Event()
+        self._thread = None
+        if address:
+            self._thread = threading.Thread(target=self._run, name="policy-source", daemon=True)
+            self._thread.start()
+
+    def current(self) -> NumpyPolicy | None:
+        return self._policy
+
+    @property
+    def version(self) -> int:
+        p = self._policy
+        return p.version if p else 0
+
+    def close(self) -> None:
+        self._stop.set()
+
+    def _run(self) -> None:
+        warned = False
+        while not self._stop.is_set():
+            channel = grpc.insecure_channel(self.address)
+            try:
+                stub = policy_pb2_grpc.PolicyServiceStub(channel)
+                for msg in stub.WatchPolicy(policy_pb2.PolicyRequest(have_version=self.version)):
+                    if self._stop.is_set():
+                        return
+                    if msg.layers and msg.version > self.version:
+                        try:
+                            self._policy = NumpyPolicy.from_proto(msg, self.obs_dim, self.goal_dim)
+                        except ValueError as e:
+                            log.error("learner sent a policy that does not fit this env: %s", e)
+                    warned = False
+            except grpc.RpcError as e:
+                if not warned:
+                    log.warning("no learner at %s (%s); acting with %s", self.address, e.code(),
+                                f"policy v{self.version}" if self._policy else "random actions")
+                    warned = True
+            finally:
+                channel.close()
+            time.sleep(self.retry_s)
