@@ -1,0 +1,185 @@
+"""``ker-actor``: collect Fetch episodes with the learner's policy and stream them to the
+replay server, in P processes of M envs each."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import multiprocessing as mp
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+from .config import ActorConfig
+
+log = logging.getLogger("ker_actor")
+
+DEFAULTS = ActorConfig()
+
+
+def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
+    p = argparse.ArgumentParser(
+        prog="ker-actor",
+        description="Collect episodes of a goal-conditioned gymnasium env (MuJoCo Fetch) and stream them to the KER/GER replay server.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--env", default=DEFAULTS.env_id, help="gymnasium env id: FetchReach-v4, FetchPush-v4, FetchSlide-v4, FetchPickAndPlace-v4, or any env with a dict observation (observation, achieved_goal, desired_goal)")
+    p.add_argument("--replay", default=DEFAULTS.replay, help="replay server address HOST:PORT")
+    p.add_argument("--learner", default=DEFAULTS.learner, help="learner address HOST:PORT for policy weights; 'none' acts at random")
+    p.add_argument("--envs", type=int, default=DEFAULTS.envs, help="envs stepped together in each process (batched inference)")
+    p.add_argument("--processes", type=int, default=1, help="actor processes, one per core is a good start")
+    p.add_argument("--seed", type=int, default=DEFAULTS.seed, help="base seed; process i uses seed + 1000 * i")
+    p.add_argument("--episodes", type=int, default=DEFAULTS.episodes, help="episodes per process, 0 = until stopped")
+    p.add_argument("--eval", action="store_true", help="deterministic policy without noise; episodes are flagged eval (counted, not trained on)")
+    p.add_argument("--random-eps", type=float, default=DEFAULTS.random_eps, help="probability of a uniform random action")
+    p.add_argument("--noise-eps", type=float, default=DEFAULTS.noise_eps, help="std of the Gaussian noise added to the policy's action")
+    p.add_argument("--actor-id", default=None, help="name in the replay server's per-actor stats (default: HOST-PID); process i adds -i")
+    p.add_argument("--max-in-flight", type=int, default=DEFAULTS.max_in_flight, help="unacknowledged episodes before collection waits")
+    p.add_argument("--connect-timeout", type=float, default=DEFAULTS.connect_timeout_s, help="seconds to wait for the replay server at start")
+    p.add_argument("--progress-interval", type=float, default=DEFAULTS.progress_interval_s, help="seconds between progress lines, 0 = none")
+    a = p.parse_args(argv)
+    for name in ("envs", "processes"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name} must be at least 1")
+    if a.episodes < 0:
+        p.error("--episodes must be 0 (until stopped) or more")
+    if not (0 <= a.random_eps <= 1) or a.noise_eps < 0:
+        p.error("--random-eps must be within [0, 1] and --noise-eps non-negative")
+    config = ActorConfig(
+        env_id=a.env,
+        replay=a.replay,
+        learner=None if a.learner in (None, "", "none") else a.learner,
+        envs=a.envs,
+        seed=a.seed,
+        episodes=a.episodes,
+        eval=a.eval,
+        random_eps=a.random_eps,
+        noise_eps=a.noise_eps,
+        actor_id=a.actor_id or f"{socket.gethostname()}-{os.getpid()}",
+        max_in_flight=a.max_in_flight,
+        connect_timeout_s=a.connect_timeout,
+        progress_interval_s=a.progress_interval,
+    )
+    return config, a.processes
+
+
+class Stop:
+    """Set by SIGINT/SIGTERM: the partial episode is dropped and acks are flushed."""
+
+    def __init__(self):
+        self.event = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.event.set())
+
+    def __call__(self) -> bool:
+        return self.event.is_set()
+
+
+def run_actor(config: ActorConfig, stop=None) -> int:
+    """One process: M envs, one replay stream, one policy watcher. Returns an exit code."""
+    from .adder import EpisodeAdder, ReplayUnreachable, to_proto, wait_for_server
+    from .policy import explore
+    from .rollout import EnvError, Rollout
+    from .variable_source import PolicySource
+
+    stop = stop or Stop()
+    try:
+        rollout = Rollout(config.env_id, config.envs, config.seed)
+    except EnvError as e:
+        print(f"ker-actor: {e}", file=sys.stderr)
+        return 2
+    try:
+        wait_for_server(config.replay, config.connect_timeout_s)
+    except ReplayUnreachable as e:
+        print(f"ker-actor: {e}", file=sys.stderr)
+        rollout.close()
+        return 3
+    space = rollout.envs[0].observation_space
+    obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
+    source = PolicySource(config.learner, obs_dim, goal_dim)
+    adder = EpisodeAdder(config.replay, max_in_flight=config.max_in_flight)
+    rng = np.random.default_rng(config.seed)
+    low, high = rollout.action_space.low, rollout.action_space.high
+    max_u = float(high.max())
+
+    def act(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        policy = source.current()
+        if policy is None:
+            return rng.uniform(low, high, size=(obs.shape[0],) + low.shape).astype(np.float32)
+        u = policy(obs, goal)
+        return u if config.eval else explore(u, rng, config.noise_eps, config.random_eps, max_u)
+
+    episodes = steps = 0
+    recent = deque(maxlen=100)
+    started = last_print = time.monotonic()
+    try:
+        while not stop() and (config.episodes == 0 or episodes < config.episodes):
+            version = source.version
+            batch = rollout.run(act, stop)
+            if config.episodes:
+                batch = batch[: config.episodes - episodes]
+            for ep in batch:
+                adder.add(to_proto(config.env_id, ep, config.actor_id, version, config.eval))
+                episodes += 1
+                steps += ep.steps
+                recent.append(bool(ep.successes[-1]))
+            now = time.monotonic()
+            if config.progress_interval_s and now - last_print >= config.progress_interval_s:
+                last_print = now
+                print(
+                    f"[{config.actor_id}] {episodes} episodes, {steps / (now - started):.0f} steps/s, "
+                    f"success {np.mean(recent) if recent else 0:.2f} (last {len(recent)}), policy v{source.version}, "
+                    f"{adder.unacked} unacked",
+                    flush=True,
+                )
+    finally:
+        flushed = adder.close(timeout_s=10.0)
+        source.close()
+        rollout.close()
+    if not flushed:
+        print(f"ker-actor: {adder.unacked} episodes were not acknowledged by {config.replay}", file=sys.stderr)
+        return 4
+    print(f"[{config.actor_id}] done: {episodes} episodes, {adder.acked} acknowledged, {adder.stored_copies} trajectories stored, {len(adder.rejected)} refused", flush=True)
+    return 1 if adder.rejected else 0
+
+
+def _child(config: ActorConfig) -> None:
+    sys.exit(run_actor(config))
+
+
+def main(argv: list[str] | None = None) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    config, processes = parse_args(argv)
+    if processes == 1:
+        sys.exit(run_actor(config))
+    # SIGINT from a terminal reaches the whole process group; SIGTERM to the parent is
+    # forwarded, so each child drops its partial episode and flushes its acks.
+    ctx = mp.get_context("spawn")
+    children = []
+    for i in range(processes):
+        child_config = dataclasses.replace(config, seed=config.seed + 1000 * i, actor_id=f"{config.actor_id}-{i}")
+        proc = ctx.Process(target=_child, args=(child_config,), name=f"ker-actor-{i}")
+        proc.start()
+        children.append(proc)
+
+    def forward(sig, _frame):
+        for c in children:
+            if c.is_alive():
+                os.kill(c.pid, signal.SIGTERM)
+
+    signal.signal(signal.SIGTERM, forward)
+    signal.signal(signal.SIGINT, forward)
+    for c in children:
+        c.join()
+    sys.exit(max(c.exitcode if c.exitcode is not None and c.exitcode >= 0 else 1 for c in children))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""Fixtures: the real ``replay`` binary on a free loopback port."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import grpc
+import pytest
+
+from ker_actor.wire import replay_pb2, replay_pb2_grpc
+
+ROOT = Path(__file__).resolve().parents[2]
+REPLAY_BIN = Path(os.environ.get("KER_REPLAY_BIN", ROOT / "target" / "debug" / "replay"))
+# Real transitions are stored at once and sampling is free: these tests drive inserts only.
+FREE = ["--samples-per-insert", "0", "--min-size", "1"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ReplayProcess:
+    def __init__(self, port: int, args: list[str], log_path: Path):
+        self.port = port
+        self.address = f"127.0.0.1:{port}"
+        self.args = args
+        self.log_path = log_path
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> ReplayProcess:
+        if not REPLAY_BIN.exists():
+            pytest.fail(f"{REPLAY_BIN} is missing: build it with `cargo build -p replay` (tests/run.sh does)")
+        log = open(self.log_path, "ab")
+        self.proc = subprocess.Popen([str(REPLAY_BIN), "serve", "--listen", self.address, *self.args], stdout=log, stderr=log)
+        channel = grpc.insecure_channel(self.address)
+        try:
+            grpc.channel_ready_future(channel).result(timeout=20)
+        except grpc.FutureTimeoutError:
+            self.kill()
+            pytest.fail(f"replay did not start on {self.address}: {self.log_path.read_text()[-2000:]}")
+        finally:
+            channel.close()
+        return self
+
+    def kill(self) -> None:
+        if self.proc and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGKILL)
+            self.proc.wait(10)
+
+    def stop(self) -> int:
+        self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(10)
+
+    def stats(self) -> replay_pb2.StatsResponse:
+        with grpc.insecure_channel(self.address) as channel:
+            return replay_pb2_grpc.ReplayServiceStub(channel).Stats(replay_pb2.StatsRequest(), timeout=10)
+
+    def table(self, env_id: str) -> replay_pb2.TableStats:
+        for t in self.stats().tables:
+            if t.env_id == env_id:
+                return t
+        raise AssertionError(f"no table {env_id} in {self.stats()}")
+
+
+@pytest.fixture
+def replay_server(tmp_path):
+    """Starts replay servers (``start(*extra_args, port=None)``) and kills them afterwards."""
+    started: list[ReplayProcess] = []
+
+    def start(*args: str, port: int | None = None) -> ReplayProcess:
+        p = ReplayProcess(port or free_port(), FREE + list(args), tmp_path / f"replay-{len(started)}.log")
+        started.append(p)
+        return p.start()
+
+    yield start
+    for p in started:
+        p.kill()
+
+
+def run_actor_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "ker_actor.cli", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )

@@ -1,0 +1,64 @@
+"""The numpy forward pass on known weights, the proto's layout, and exploration."""
+
+import numpy as np
+import pytest
+
+from ker_actor.policy import NumpyPolicy, explore
+from ker_actor.wire import policy_pb2
+
+
+def layer(w, b, act):
+    w = np.asarray(w, dtype=np.float32)
+    return policy_pb2.Layer(inputs=w.shape[0], outputs=w.shape[1], weight=w.ravel(), bias=b, activation=act)
+
+
+def small_policy(clip=5.0):
+    # obs_dim 2, goal_dim 1: inputs 3 -> 2 hidden (relu) -> 1 output (tanh).
+    return policy_pb2.Policy(
+        version=7,
+        obs=policy_pb2.Normalizer(mean=[1.0, 0.0], std=[2.0, 1.0], clip=clip),
+        goal=policy_pb2.Normalizer(mean=[0.5], std=[0.5], clip=clip),
+        layers=[
+            layer([[1.0, -1.0], [0.5, 0.0], [0.0, 2.0]], [0.1, -0.2], policy_pb2.ACTIVATION_RELU),
+            layer([[1.0], [-0.5]], [0.0], policy_pb2.ACTIVATION_TANH),
+        ],
+        max_action=2.0,
+    )
+
+
+def test_forward_pass_on_known_weights():
+    p = NumpyPolicy.from_proto(small_policy(), obs_dim=2, goal_dim=1)
+    assert p.version == 7
+    obs = np.array([[3.0, 1.0], [1.0, -2.0]], dtype=np.float32)
+    goal = np.array([[1.0], [0.0]], dtype=np.float32)
+    # Row 0: x = [(3-1)/2, 1, (1-0.5)/0.5] = [1, 1, 1]; h = relu([1.6, 0.8]); y = tanh(1.6 - 0.4).
+    # Row 1: x = [0, -2, -1]; h = relu([-1.1, -2.2]) = 0; y = tanh(0).
+    np.testing.assert_allclose(p(obs, goal), [[2.0 * np.tanh(1.2)], [0.0]], rtol=1e-6)
+
+
+def test_inputs_are_clipped_after_normalising():
+    p = NumpyPolicy.from_proto(small_policy(clip=1.0), obs_dim=2, goal_dim=1)
+    far = p(np.array([[1e6, 0.0]], np.float32), np.array([[0.5]], np.float32))
+    edge = p(np.array([[3.0, 0.0]], np.float32), np.array([[0.5]], np.float32))
+    np.testing.assert_allclose(far, edge)
+
+
+def test_policies_that_do_not_fit_are_refused():
+    with pytest.raises(ValueError, match=r"layers\[0\].inputs: 3, expected 4"):
+        NumpyPolicy.from_proto(small_policy(), obs_dim=3, goal_dim=1)
+    bad = small_policy()
+    bad.obs.std[0] = 0.0
+    with pytest.raises(ValueError, match="obs.std"):
+        NumpyPolicy.from_proto(bad, obs_dim=2, goal_dim=1)
+
+
+def test_exploration_adds_noise_and_randomises_the_configured_share():
+    rng = np.random.default_rng(1)
+    zero = np.zeros((20_000, 4), dtype=np.float32)
+    noisy = explore(zero, rng, noise_eps=0.2, random_eps=0.0)
+    assert abs(noisy.std() - 0.2) < 0.01
+    u = explore(zero, rng, noise_eps=0.2, random_eps=0.3)
+    assert np.all(np.abs(u) <= 1.0)
+    # Noise of std 0.2 almost never passes 0.8; uniform random actions do a fifth of the time.
+    assert abs((np.abs(u[:, 0]) > 0.8).mean() - 0.3 * 0.2) < 0.01
+    np.testing.assert_array_equal(explore(zero + 2.0, rng, 0.0, 0.0), zero + 1.0)

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Makes the actors' venv (.venv, or $KER_VENV) with the pinned dependencies of
+# actor/requirements.txt, installs the actor package into it, and generates the gRPC stubs
+# from proto/. Re-running it is cheap: it reinstalls only when the pins change.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+venv=${KER_VENV:-$root/.venv}
+python=${PYTHON:-$(command -v python3.11 || command -v python3)}
+
+if [ ! -x "$venv/bin/python" ]; then
+  echo "setup-venv: creating $venv with $($python --version)"
+  "$python" -m venv "$venv"
+fi
+want=$(cat "$root/actor/requirements.txt" "$root/actor/pyproject.toml" | sha256sum | cut -d' ' -f1)
+stamp="$venv/.ker-requirements"
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  echo "setup-venv: installing actor/requirements.txt into $venv"
+  "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements.txt"
+  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps -e "$root/actor"
+  echo "$want" > "$stamp"
+fi
+"$venv/bin/python" -m ker_actor.wire
