@@ -7,11 +7,12 @@ cd "$(dirname "$0")/.."
 
 echo "== set-up"
 scripts/setup-venv.sh
-cargo build --locked --workspace --bins
+# One optimised build serves the binaries, the tests and the end-to-end run.
+cargo build --locked --release --workspace --bins
 
 echo "== rust tests"
-cargo test --locked --workspace
-cargo check --locked --workspace --benches --quiet
+cargo test --locked --release --workspace
+cargo check --locked --release --workspace --benches --quiet
 
 echo "== python tests"
-.venv/bin/python -m pytest actor/tests -q -p no:cacheprovider
+.venv/bin/python -m pytest actor/tests tests -q -p no:cacheprovider

@@ -12,6 +12,7 @@ import logging
 import threading
 import time
 from collections import OrderedDict
+from typing import Callable
 
 import grpc
 
@@ -74,10 +75,12 @@ class EpisodeAdder:
         self._thread = threading.Thread(target=self._run, name="episode-adder", daemon=True)
         self._thread.start()
 
-    def add(self, episode: replay_pb2.Episode) -> int:
-        """Queues an episode (waiting while too many are unacknowledged); returns its sequence."""
+    def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = lambda: False) -> int:
+        """Queues an episode, waiting while too many are unacknowledged (unless
+        ``should_stop()`` turns true: then it is queued at once for the final flush);
+        returns its sequence."""
         with self._cond:
-            while len(self._pending) >= self.max_in_flight and not self._closing:
+            while len(self._pending) >= self.max_in_flight and not self._closing and not should_stop():
                 self._cond.wait(0.1)
             seq = self._next_sequence
             self._next_sequence += 1

@@ -43,6 +43,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument("--actor-id", default=None, help="name in the replay server's per-actor stats (default: HOST-PID); process i adds -i")
     p.add_argument("--max-in-flight", type=int, default=DEFAULTS.max_in_flight, help="unacknowledged episodes before collection waits")
     p.add_argument("--connect-timeout", type=float, default=DEFAULTS.connect_timeout_s, help="seconds to wait for the replay server at start")
+    p.add_argument("--pause", type=float, default=DEFAULTS.pause_s, help="seconds to pause after each round of --envs episodes (paces an eval actor)")
     p.add_argument("--progress-interval", type=float, default=DEFAULTS.progress_interval_s, help="seconds between progress lines, 0 = none")
     a = p.parse_args(argv)
     for name in ("envs", "processes"):
@@ -65,6 +66,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         actor_id=a.actor_id or f"{socket.gethostname()}-{os.getpid()}",
         max_in_flight=a.max_in_flight,
         connect_timeout_s=a.connect_timeout,
+        pause_s=a.pause,
         progress_interval_s=a.progress_interval,
     )
     return config, a.processes
@@ -82,7 +84,7 @@ class Stop:
         return self.event.is_set()
 
 
-def run_actor(config: ActorConfig, stop=None) -> int:
+def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     """One process: M envs, one replay stream, one policy watcher. Returns an exit code."""
     from .adder import EpisodeAdder, ReplayUnreachable, to_proto, wait_for_server
     from .policy import explore
@@ -126,10 +128,12 @@ def run_actor(config: ActorConfig, stop=None) -> int:
             if config.episodes:
                 batch = batch[: config.episodes - episodes]
             for ep in batch:
-                adder.add(to_proto(config.env_id, ep, config.actor_id, version, config.eval))
+                adder.add(to_proto(config.env_id, ep, config.actor_id, version, config.eval), stop)
                 episodes += 1
                 steps += ep.steps
                 recent.append(bool(ep.successes[-1]))
+            if config.pause_s and batch:
+                stop.event.wait(config.pause_s)
             now = time.monotonic()
             if config.progress_interval_s and now - last_print >= config.progress_interval_s:
                 last_print = now

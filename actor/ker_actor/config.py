@@ -23,9 +23,13 @@ class ActorConfig:
     # Gaussian noise on the policy's action, times max_u (baselines' noise_eps = 0.2).
     noise_eps: float = 0.2
     actor_id: str = "actor"
-    # Unacknowledged episodes allowed in flight before collection waits.
-    max_in_flight: int = 64
+    # Unacknowledged episodes allowed in flight before collection waits. Small, so that
+    # when the replay server's rate limiter holds inserts back, collection waits too
+    # instead of running ahead with a stale policy.
+    max_in_flight: int = 4
     # How long to wait for the replay server at start before giving up.
     connect_timeout_s: float = 30.0
+    # Seconds to pause after each round of M episodes (an eval actor's pacing); 0 = none.
+    pause_s: float = 0.0
     # Seconds between progress lines; 0 = none.
     progress_interval_s: float = 5.0

@@ -15,7 +15,7 @@ import pytest
 from ker_actor.wire import replay_pb2, replay_pb2_grpc
 
 ROOT = Path(__file__).resolve().parents[2]
-REPLAY_BIN = Path(os.environ.get("KER_REPLAY_BIN", ROOT / "target" / "debug" / "replay"))
+REPLAY_BIN = Path(os.environ.get("KER_REPLAY_BIN", ROOT / "target" / "release" / "replay"))
 # Real transitions are stored at once and sampling is free: these tests drive inserts only.
 FREE = ["--samples-per-insert", "0", "--min-size", "1"]
 
@@ -36,7 +36,7 @@ class ReplayProcess:
 
     def start(self) -> ReplayProcess:
         if not REPLAY_BIN.exists():
-            pytest.fail(f"{REPLAY_BIN} is missing: build it with `cargo build -p replay` (tests/run.sh does)")
+            pytest.fail(f"{REPLAY_BIN} is missing: build it with `cargo build --release -p replay` (tests/run.sh does)")
         log = open(self.log_path, "ab")
         self.proc = subprocess.Popen([str(REPLAY_BIN), "serve", "--listen", self.address, *self.args], stdout=log, stderr=log)
         channel = grpc.insecure_channel(self.address)

@@ -181,6 +181,7 @@ impl Replay {
         env.stats.record_episode(&valid.actor_id, steps, success, valid.eval, valid.policy_version);
         if valid.eval {
             env.stats.counters.eval_episodes.fetch_add(1, Ordering::Relaxed);
+            env.stats.counters.eval_successes.fetch_add(success as u64, Ordering::Relaxed);
             return pb::InsertAck { sequence, ..Default::default() };
         }
         env.limiter.insert(steps as u64).await;

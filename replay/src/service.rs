@@ -57,7 +57,13 @@ impl ReplayService for Service {
                 };
                 let reply = match next {
                     None => break,
-                    Some(Ok(episode)) => Ok(replay.insert(episode).await),
+                    // An insert waiting on the rate limiter is abandoned at shutdown: it was
+                    // not acknowledged, so the actor resends it to the next server.
+                    Some(Ok(episode)) => tokio::select! {
+                        biased;
+                        _ = shutdown.cancelled() => break,
+                        ack = replay.insert(episode) => Ok(ack),
+                    },
                     // A transport error or an oversize message: report it and end the stream.
                     Some(Err(status)) => Err(oversize_to_resource_exhausted(status)),
                 };

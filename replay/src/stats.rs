@@ -19,6 +19,7 @@ pub struct Counters {
     pub copies_rejected: AtomicU64,
     pub evicted_episodes: AtomicU64,
     pub eval_episodes: AtomicU64,
+    pub eval_successes: AtomicU64,
     pub sampled_batches: AtomicU64,
 }
 
@@ -75,6 +76,7 @@ impl TableStats {
         out.copies_rejected = load(&c.copies_rejected);
         out.evicted_episodes = load(&c.evicted_episodes);
         out.eval_episodes = load(&c.eval_episodes);
+        out.eval_successes = load(&c.eval_successes);
         out.sampled_batches = load(&c.sampled_batches);
         out.sampled_transitions = sampled_transitions;
         out.samples_per_insert = ratio(out.sampled_transitions as f64, out.inserted_real_transitions as f64);

@@ -181,7 +181,7 @@ async fn eval_episodes_count_in_success_rates_but_are_not_stored() {
     let acks = insert_all(&mut client, vec![good, bad, push_episode(3)]).await;
     assert_eq!((acks[0].episode_id, acks[0].copies_stored, acks[0].error_code), (0, 0, 0));
     let t = &table_stats(&mut client).await.tables[0];
-    assert_eq!((t.eval_episodes, t.recent_eval_episodes, t.eval_success_rate), (2, 2, 0.5));
+    assert_eq!((t.eval_episodes, t.eval_successes, t.recent_eval_episodes, t.eval_success_rate), (2, 1, 2, 0.5));
     assert_eq!((t.real_episodes, t.recent_train_episodes), (1, 1));
     assert_eq!(t.actors[0].eval_episodes, 2);
     server.stop().await;

@@ -1,0 +1,220 @@
+//! The DDPG + HER training step (baselines' `DDPG`): critic regression on clipped
+//! one-step targets from the target networks, actor ascent on the critic with an L2
+//! penalty on actions, polyak-averaged targets, and the running input normalisers.
+
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use ker_proto::v1 as pb;
+use serde::{Deserialize, Serialize};
+
+use crate::batch::TrainBatch;
+use crate::config::DdpgConfig;
+use crate::networks::Mlp;
+use crate::normalizer::Normalizer;
+
+/// Sizes of the task, taken from the first batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Dims {
+    pub obs: usize,
+    pub goal: usize,
+    pub action: usize,
+}
+
+/// Losses of one update, for progress output.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub q_mean: f32,
+}
+
+pub struct Ddpg {
+    pub config: DdpgConfig,
+    pub dims: Dims,
+    /// The autodiff device the main networks train on.
+    device: Device,
+    actor: Mlp,
+    critic: Mlp,
+    /// On the plain device: never differentiated.
+    target_actor: Mlp,
+    target_critic: Mlp,
+    actor_optim: ModuleOptimizer,
+    critic_optim: ModuleOptimizer,
+    pub obs_norm: Normalizer,
+    pub goal_norm: Normalizer,
+    pub updates: u64,
+}
+
+/// Network parameters and normalisers, for checkpoints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DdpgState {
+    pub config: DdpgConfig,
+    pub dims: Dims,
+    pub updates: u64,
+    pub actor: Vec<(Vec<f32>, Vec<f32>)>,
+    pub critic: Vec<(Vec<f32>, Vec<f32>)>,
+    pub target_actor: Vec<(Vec<f32>, Vec<f32>)>,
+    pub target_critic: Vec<(Vec<f32>, Vec<f32>)>,
+    pub obs_norm: Normalizer,
+    pub goal_norm: Normalizer,
+}
+
+impl Ddpg {
+    /// `device` is a plain device; the networks train on its autodiff decoration.
+    pub fn new(config: DdpgConfig, dims: Dims, device: &Device) -> Self {
+        let device = device.clone().autodiff();
+        let inputs = dims.obs + dims.goal;
+        let actor = Mlp::new(inputs, config.hidden, config.layers, dims.action, &device);
+        let critic = Mlp::new(inputs + dims.action, config.hidden, config.layers, 1, &device);
+        let adam = AdamConfig::new().with_epsilon(config.adam_epsilon);
+        Self {
+            target_actor: actor.valid(),
+            target_critic: critic.valid(),
+            actor,
+            critic,
+            actor_optim: adam.init(),
+            critic_optim: adam.init(),
+            obs_norm: Normalizer::new(dims.obs, config.norm_eps, config.norm_clip, config.clip_obs),
+            goal_norm: Normalizer::new(dims.goal, config.norm_eps, config.norm_clip, config.clip_obs),
+            updates: 0,
+            config,
+            dims,
+            device,
+        }
+    }
+
+    /// Normalised network inputs [o, g] of every row of a batch, and the same for o'.
+    fn inputs(&self, batch: &TrainBatch) -> (Vec<f32>, Vec<f32>) {
+        let (om, os) = (self.obs_norm.mean(), self.obs_norm.std());
+        let (gm, gs) = (self.goal_norm.mean(), self.goal_norm.std());
+        let mut goals = batch.goals.clone();
+        self.goal_norm.apply(&mut goals, &gm, &gs);
+        let join = |obs: &[f32]| {
+            let mut o = obs.to_vec();
+            self.obs_norm.apply(&mut o, &om, &os);
+            let mut x = Vec::with_capacity(batch.rows * (self.dims.obs + self.dims.goal));
+            for (orow, grow) in o.chunks_exact(self.dims.obs).zip(goals.chunks_exact(self.dims.goal)) {
+                x.extend_from_slice(orow);
+                x.extend_from_slice(grow);
+            }
+            x
+        };
+        (join(&batch.observations), join(&batch.next_observations))
+    }
+
+    /// One update of the critic and the actor on a batch; moves the targets every
+    /// `target_every` updates.
+    pub fn update(&mut self, batch: &TrainBatch) -> UpdateStats {
+        self.obs_norm.update(&batch.observations);
+        self.goal_norm.update(&batch.goals);
+        let c = &self.config;
+        let n = batch.rows;
+        let width = self.dims.obs + self.dims.goal;
+        let (x, x2) = self.inputs(batch);
+        let plain = self.device.clone().inner();
+
+        // y = clip(r + γ·Q'(o', g, μ'(o', g)), −clip_return, 0), without gradients.
+        let x2 = Tensor::<2>::from_data(TensorData::new(x2, [n, width]), &plain);
+        let a2 = self.target_actor.act(x2.clone(), c.max_u).div_scalar(c.max_u);
+        let q2 = self.target_critic.forward(Tensor::cat(vec![x2, a2], 1));
+        let r = Tensor::<2>::from_data(TensorData::new(batch.rewards.clone(), [n, 1]), &plain);
+        let y = (r + q2.mul_scalar(c.gamma)).clamp(-c.clip_return, 0.0);
+        let y = Tensor::<2>::from_data(y.into_data(), &self.device);
+
+        let x = Tensor::<2>::from_data(TensorData::new(x, [n, width]), &self.device);
+        let u: Vec<f32> = batch.actions.iter().map(|a| a / c.max_u).collect();
+        let u = Tensor::<2>::from_data(TensorData::new(u, [n, self.dims.action]), &self.device);
+        let q = self.critic.forward(Tensor::cat(vec![x.clone(), u], 1));
+        let q_mean = scalar(q.clone().mean());
+        let critic_loss = (q - y).square().mean();
+        let critic_value = scalar(critic_loss.clone());
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
+        self.critic = self.critic_optim.step(c.critic_lr, self.critic.clone(), grads);
+
+        let pi = self.actor.act(x.clone(), c.max_u).div_scalar(c.max_u);
+        let q_pi = self.critic.forward(Tensor::cat(vec![x, pi.clone()], 1));
+        let actor_loss = q_pi.mean().neg() + pi.square().mean().mul_scalar(c.action_l2);
+        let actor_value = scalar(actor_loss.clone());
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        self.actor = self.actor_optim.step(c.actor_lr, self.actor.clone(), grads);
+
+        self.updates += 1;
+        if self.updates % c.target_every == 0 {
+            self.target_actor = std::mem::replace(&mut self.target_actor, self.actor.valid()).polyak_from(&self.actor, c.polyak);
+            self.target_critic = std::mem::replace(&mut self.target_critic, self.critic.valid()).polyak_from(&self.critic, c.polyak);
+        }
+        UpdateStats { critic_loss: critic_value, actor_loss: actor_value, q_mean }
+    }
+
+    /// The deterministic policy μ(o, g) the actors run, in the wire layout.
+    pub fn policy(&self, version: u64, env_id: &str) -> pb::Policy {
+        pb::Policy {
+            version,
+            env_id: env_id.to_owned(),
+            obs: Some(self.obs_norm.to_proto()),
+            goal: Some(self.goal_norm.to_proto()),
+            layers: self.actor.valid().to_proto_layers(),
+            max_action: self.config.max_u,
+            updates: self.updates,
+        }
+    }
+
+    /// Actions of the current actor for raw observations and goals (rows), as the actors
+    /// would compute them: for tests against the numpy forward pass.
+    pub fn act(&self, observations: &[f32], goals: &[f32]) -> Vec<f32> {
+        let rows = goals.len() / self.dims.goal;
+        let batch = TrainBatch {
+            rows,
+            observations: observations.to_vec(),
+            next_observations: observations.to_vec(),
+            goals: goals.to_vec(),
+            actions: vec![0.0; rows * self.dims.action],
+            rewards: vec![0.0; rows],
+        };
+        let (x, _) = self.inputs(&batch);
+        let plain = self.device.clone().inner();
+        let x = Tensor::<2>::from_data(TensorData::new(x, [rows, self.dims.obs + self.dims.goal]), &plain);
+        self.actor.valid().act(x, self.config.max_u).into_data().try_to_vec::<f32>().expect("f32 actions")
+    }
+
+    pub fn state(&self) -> DdpgState {
+        DdpgState {
+            config: self.config.clone(),
+            dims: self.dims,
+            updates: self.updates,
+            actor: self.actor.export(),
+            critic: self.critic.export(),
+            target_actor: self.target_actor.export(),
+            target_critic: self.target_critic.export(),
+            obs_norm: self.obs_norm.clone(),
+            goal_norm: self.goal_norm.clone(),
+        }
+    }
+
+    /// Rebuilds a learner from a checkpoint's state and optimiser bytes.
+    pub fn restore(state: DdpgState, actor_optim: Vec<u8>, critic_optim: Vec<u8>, device: &Device) -> Result<Self, String> {
+        let mut d = Self::new(state.config.clone(), state.dims, device);
+        let plain = d.device.clone().inner();
+        d.actor = d.actor.import(&state.actor, &d.device)?;
+        d.critic = d.critic.import(&state.critic, &d.device)?;
+        d.target_actor = d.target_actor.import(&state.target_actor, &plain)?;
+        d.target_critic = d.target_critic.import(&state.target_critic, &plain)?;
+        d.actor_optim = d.actor_optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(actor_optim)).map_err(|e| format!("actor optimiser: {e:?}"))?;
+        d.critic_optim = d.critic_optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(critic_optim)).map_err(|e| format!("critic optimiser: {e:?}"))?;
+        d.obs_norm = state.obs_norm;
+        d.goal_norm = state.goal_norm;
+        d.updates = state.updates;
+        Ok(d)
+    }
+
+    /// The two optimisers' states (Adam moments and step counts).
+    pub fn optimizer_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), String> {
+        let a = self.actor_optim.into_bytes().map_err(|e| format!("actor optimiser: {e:?}"))?;
+        let c = self.critic_optim.into_bytes().map_err(|e| format!("critic optimiser: {e:?}"))?;
+        Ok((a.to_vec(), c.to_vec()))
+    }
+}
+
+fn scalar(t: Tensor<1>) -> f32 {
+    t.into_data().try_to_vec::<f32>().expect("f32 scalar")[0]
+}

@@ -1,0 +1,77 @@
+//! Minibatches from the replay server's SampleStream, decoded in a background task and
+//! queued ahead of the training step, so it never waits on the network while data is
+//! available. Reconnects by itself when the server goes away.
+
+use std::time::Duration;
+
+use ker_proto::v1 as pb;
+use pb::replay_service_client::ReplayServiceClient;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+use tonic::Code;
+
+use crate::batch::TrainBatch;
+
+/// How long one sample waits on the replay server's rate limiter before the stream is
+/// asked again (waiting is normal: the learner is ahead of the actors).
+const SAMPLE_TIMEOUT_MS: u32 = 5_000;
+
+/// Starts the prefetch task; batches arrive on the returned channel, `depth` at most queued.
+pub fn spawn(addr: String, env_id: String, batch_size: u32, depth: usize, shutdown: CancellationToken) -> mpsc::Receiver<TrainBatch> {
+    let (tx, rx) = mpsc::channel(depth.max(1));
+    tokio::spawn(run(addr, env_id, batch_size, tx, shutdown));
+    rx
+}
+
+async fn run(addr: String, env_id: String, batch_size: u32, tx: mpsc::Sender<TrainBatch>, shutdown: CancellationToken) {
+    let request = pb::SampleRequest { env_id, batch_size, seed: 0, timeout_ms: SAMPLE_TIMEOUT_MS };
+    let mut backoff = Duration::from_millis(200);
+    let mut warned = false;
+    while !shutdown.is_cancelled() {
+        let stream = async {
+            let mut client = ReplayServiceClient::connect(addr.clone()).await.map_err(|e| e.to_string())?.max_decoding_message_size(256 << 20);
+            let req = pb::SampleStreamRequest { request: Some(request.clone()), count: 0 };
+            client.sample_stream(req).await.map(|r| r.into_inner()).map_err(|s| s.to_string())
+        };
+        let mut stream = tokio::select! {
+            _ = shutdown.cancelled() => return,
+            s = stream => match s {
+                Ok(s) => s,
+                Err(e) => {
+                    if !warned {
+                        tracing::warn!(addr, error = %e, "replay server unavailable; retrying");
+                        warned = true;
+                    }
+                    tokio::time::sleep(backoff).await;
+                    backoff = (backoff * 2).min(Duration::from_secs(5));
+                    continue;
+                }
+            },
+        };
+        warned = false;
+        backoff = Duration::from_millis(200);
+        loop {
+            let next = tokio::select! {
+                _ = shutdown.cancelled() => return,
+                m = stream.message() => m,
+            };
+            match next {
+                Ok(Some(batch)) => match TrainBatch::from_proto(&batch) {
+                    Ok(b) => {
+                        if tx.send(b).await.is_err() {
+                            return;
+                        }
+                    }
+                    Err(e) => tracing::error!(error = %e, "malformed batch from the replay server; skipped"),
+                },
+                Ok(None) => break,
+                // The rate limiter held the batch back: the actors are behind. Ask again.
+                Err(s) if s.code() == Code::DeadlineExceeded => break,
+                Err(s) => {
+                    tracing::warn!(addr, status = %s, "sample stream broke; reconnecting");
+                    break;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,134 @@
+//! The training step learns, checkpoints restore exactly, and the policy the actors get
+//! computes what burn computes (the numpy side of that check is actor/tests/test_parity.py).
+
+use std::path::PathBuf;
+
+use burn::prelude::Device;
+use ker_proto::floats::to_bytes;
+use ker_proto::v1 as pb;
+use learner::batch::TrainBatch;
+use learner::checkpoint::{self, Checkpoint};
+use learner::config::DdpgConfig;
+use learner::ddpg::{Ddpg, Dims};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+const DIMS: Dims = Dims { obs: 10, goal: 3, action: 4 };
+
+/// A batch where reaching is rewarded exactly when the goal is close to the first three
+/// observation values.
+fn batch(rng: &mut SmallRng, n: usize) -> TrainBatch {
+    let mut f = |k: usize, scale: f32| (0..k).map(|_| (rng.random::<f32>() * 2.0 - 1.0) * scale).collect::<Vec<f32>>();
+    let observations = f(n * DIMS.obs, 1.0);
+    let goals = f(n * DIMS.goal, 1.0);
+    let actions = f(n * DIMS.action, 1.0);
+    let next_observations = f(n * DIMS.obs, 1.0);
+    let rewards = (0..n)
+        .map(|i| {
+            let d: f32 = (0..3).map(|k| (next_observations[i * DIMS.obs + k] - goals[i * 3 + k]).powi(2)).sum();
+            if d.sqrt() < 0.5 { 0.0 } else { -1.0 }
+        })
+        .collect();
+    TrainBatch { rows: n, observations, next_observations, goals, actions, rewards }
+}
+
+fn small() -> DdpgConfig {
+    DdpgConfig { hidden: 32, layers: 2, target_every: 5, ..DdpgConfig::default() }
+}
+
+#[test]
+fn the_critic_fits_a_fixed_batch() {
+    let mut rng = SmallRng::seed_from_u64(1);
+    let b = batch(&mut rng, 128);
+    let mut d = Ddpg::new(small(), DIMS, &Device::flex());
+    let first = d.update(&b).critic_loss;
+    let mut last = first;
+    for _ in 0..150 {
+        last = d.update(&b).critic_loss;
+    }
+    assert!(last < first * 0.5, "critic loss {first} -> {last}");
+    assert_eq!(d.updates, 151);
+}
+
+#[test]
+fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
+    let mut rng = SmallRng::seed_from_u64(2);
+    let mut d = Ddpg::new(small(), DIMS, &Device::flex());
+    for _ in 0..7 {
+        d.update(&batch(&mut rng, 64));
+    }
+    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
+    let ck = Checkpoint {
+        format: checkpoint::FORMAT,
+        env_id: "FetchReach-v4".into(),
+        policy_version: 3,
+        elapsed_s: 12.5,
+        state: d.state(),
+        actor_optim,
+        critic_optim,
+    };
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ckpt-test");
+    let _ = std::fs::remove_dir_all(&dir);
+    checkpoint::save(&dir, &ck).unwrap();
+    checkpoint::save(&dir, &ck).unwrap();
+    let back = checkpoint::load_latest(&dir).unwrap().expect("a checkpoint");
+    assert_eq!(back, ck);
+    let mut restored = Ddpg::restore(back.state, back.actor_optim, back.critic_optim, &Device::flex()).unwrap();
+    let probe = batch(&mut rng, 16);
+    assert_eq!(d.act(&probe.observations, &probe.goals), restored.act(&probe.observations, &probe.goals));
+    // The next update is the same: Adam's moments came back too.
+    let next = batch(&mut rng, 64);
+    assert_eq!(d.update(&next), restored.update(&next));
+    assert_eq!(d.act(&probe.observations, &probe.goals), restored.act(&probe.observations, &probe.goals));
+    assert!(checkpoint::load_latest(&dir.join("none")).unwrap().is_none());
+}
+
+#[test]
+fn a_wire_batch_trains_through_the_same_path() {
+    let b = pb::Batch {
+        size: 2,
+        goal_copies: 1,
+        obs_dim: 10,
+        goal_dim: 3,
+        action_dim: 4,
+        observations: to_bytes(vec![0.1; 20]),
+        next_observations: to_bytes(vec![0.2; 20]),
+        actions: to_bytes(vec![0.5; 8]),
+        goals: to_bytes(vec![0.3; 6]),
+        rewards: to_bytes(vec![-1.0, 0.0]),
+        ..Default::default()
+    };
+    let mut d = Ddpg::new(small(), DIMS, &Device::flex());
+    let s = d.update(&TrainBatch::from_proto(&b).unwrap());
+    assert!(s.critic_loss.is_finite() && s.actor_loss.is_finite());
+}
+
+/// Writes burn's actions for known inputs next to the policy message the actors would
+/// receive; the Python test runs numpy's forward pass on the same file.
+#[test]
+fn writes_the_policy_parity_vector() {
+    let mut rng = SmallRng::seed_from_u64(3);
+    let mut d = Ddpg::new(DdpgConfig::default(), DIMS, &Device::flex());
+    for _ in 0..3 {
+        d.update(&batch(&mut rng, 256));
+    }
+    let probe = batch(&mut rng, 32);
+    let actions = d.act(&probe.observations, &probe.goals);
+    assert!(actions.iter().all(|a| a.abs() <= 1.0));
+    let vector = serde_json::json!({
+        "policy": d.policy(9, "FetchReach-v4"),
+        "obs_dim": DIMS.obs,
+        "goal_dim": DIMS.goal,
+        "observations": probe.observations,
+        "goals": probe.goals,
+        "actions": actions,
+    });
+    let path = parity_path();
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(&path, serde_json::to_vec(&vector).unwrap()).unwrap();
+}
+
+/// `target/policy-parity.json`, where actor/tests/test_parity.py reads it.
+fn parity_path() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).parent().unwrap().join("policy-parity.json")
+}

@@ -1,0 +1,53 @@
+"""Draws a learning curve: eval success against real env steps, from one or more
+progress.csv files (one line each, labelled by --label or the run folder's name).
+
+    .venv/bin/python scripts/plot.py runs/x/progress.csv [more.csv ...] -o curve.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def read(path: Path) -> tuple[list[int], list[float]]:
+    steps, success = [], []
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            if row["eval_success"]:
+                steps.append(int(row["env_steps"]))
+                success.append(float(row["eval_success"]))
+    return steps, success
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("csv", nargs="+", type=Path)
+    p.add_argument("-o", "--output", type=Path, required=True)
+    p.add_argument("--label", action="append", help="one per csv, in order")
+    p.add_argument("--title", default=None)
+    a = p.parse_args()
+    labels = a.label or [c.parent.name for c in a.csv]
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for path, label in zip(a.csv, labels):
+        steps, success = read(path)
+        ax.plot(steps, success, marker="o", markersize=3, label=label)
+    ax.set_xlabel("real env steps")
+    ax.set_ylabel("eval success (mean of >= 10 episodes)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title(a.title or ", ".join(labels))
+    fig.tight_layout()
+    fig.savefig(a.output)
+    print(f"wrote {a.output}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,119 @@
+#!/usr/bin/env bash
+# The main job: the whole system on one machine, no Docker. Builds what it needs (release
+# binaries, the venv), starts the replay server, the learner, P training actors and one eval
+# actor, shows the learner's progress, and leaves progress.csv, curve.png, checkpoints and
+# every log in the run folder. Ctrl-C stops everything cleanly.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+
+usage() {
+  cat <<EOF
+usage: scripts/run.sh [options] [-- learner options]
+
+  --env ID                 task (default FetchPush-v4)
+  --actors P               training actor processes (default: cores - 1, at least 1)
+  --envs M                 envs per actor process (default 2)
+  --max-env-steps N        stop after N real env steps (default 100000; 0 = until Ctrl-C)
+  --stop-at-eval-success X stop once eval success reaches X (default: never)
+  --plain-her              turn KER and GER off (the baseline)
+  --run-dir DIR            run folder (default runs/ENV-DATE)
+  --resume                 continue the learner from the run folder's checkpoint
+  --replay-port N          replay server port (default 50051)
+  --learner-port N         learner's policy port (default 50052)
+  --seed N                 actors' base seed (default 0)
+Everything after -- goes to the learner (see target/release/learner --help).
+EOF
+}
+
+env_id=FetchPush-v4
+actors=$(( $(nproc) > 1 ? $(nproc) - 1 : 1 ))
+envs=2
+max_env_steps=100000
+stop_at=""
+plain=0
+run_dir=""
+resume=()
+replay_port=50051
+learner_port=50052
+seed=0
+learner_extra=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --env) env_id=$2; shift 2 ;;
+    --actors) actors=$2; shift 2 ;;
+    --envs) envs=$2; shift 2 ;;
+    --max-env-steps) max_env_steps=$2; shift 2 ;;
+    --stop-at-eval-success) stop_at=$2; shift 2 ;;
+    --plain-her) plain=1; shift ;;
+    --run-dir) run_dir=$2; shift 2 ;;
+    --resume) resume=(--resume); shift ;;
+    --replay-port) replay_port=$2; shift 2 ;;
+    --learner-port) learner_port=$2; shift 2 ;;
+    --seed) seed=$2; shift 2 ;;
+    -h|--help) usage; exit 0 ;;
+    --) shift; learner_extra=("$@"); break ;;
+    *) echo "run.sh: unknown option $1" >&2; usage >&2; exit 2 ;;
+  esac
+done
+run_dir=${run_dir:-runs/$env_id-$(date +%Y%m%d-%H%M%S)}
+mkdir -p "$run_dir"
+
+echo "== building release binaries (first time: several minutes)"
+cargo build --release --locked -p replay -p learner
+echo "== python venv"
+scripts/setup-venv.sh
+
+augment=()
+if [ "$plain" = 1 ]; then
+  augment=(--ker-reflections 0 --ker-mirror false --ger-copies 0)
+fi
+# Stops processes in order (actors, so they flush to a live server; then the learner,
+# which writes its checkpoint; then the replay server), each with SIGTERM and up to 15 s.
+stop_in_order() {
+  for p in "$@"; do kill -TERM "$p" 2>/dev/null || true; done
+  for _ in $(seq 1 150); do
+    alive=0
+    for p in "$@"; do kill -0 "$p" 2>/dev/null && alive=1; done
+    [ "$alive" = 0 ] && return
+    sleep 0.1
+  done
+  for p in "$@"; do kill -KILL "$p" 2>/dev/null || true; done
+}
+actor_learner_pid=""
+replay_pid=""
+stop_all() {
+  trap - INT TERM EXIT
+  echo "== stopping"
+  stop_in_order "${actor_pids[@]}"
+  [ -n "$learner_pid" ] && stop_in_order "$learner_pid"
+  [ -n "$replay_pid" ] && stop_in_order "$replay_pid"
+  if [ -s "$run_dir/progress.csv" ]; then
+    .venv/bin/python scripts/plot.py "$run_dir/progress.csv" -o "$run_dir/curve.png" --label "$env_id" || true
+  fi
+  echo "== run folder: $run_dir (progress.csv, curve.png, checkpoints/, *.log)"
+}
+trap stop_all INT TERM EXIT
+
+replay_addr=127.0.0.1:$replay_port
+learner_addr=127.0.0.1:$learner_port
+echo "== replay server on $replay_addr"
+target/release/replay serve --listen "$replay_addr" "${augment[@]}" >"$run_dir/replay.log" 2>&1 &
+replay_pid=$!
+echo "== learner on $learner_addr"
+learner_args=(--replay "http://$replay_addr" --listen "$learner_addr" --env "$env_id" --run-dir "$run_dir" --max-env-steps "$max_env_steps" "${resume[@]}")
+[ -n "$stop_at" ] && learner_args+=(--stop-at-eval-success "$stop_at")
+target/release/learner "${learner_args[@]}" "${learner_extra[@]}" >"$run_dir/learner.out" 2>"$run_dir/learner.log" &
+learner_pid=$!
+tail -n +1 -f --pid="$learner_pid" "$run_dir/learner.out" &
+echo "== $actors actor process(es) x $envs envs, and one eval actor"
+.venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
+  --seed "$seed" --actor-id train --progress-interval 30 >"$run_dir/actors.log" 2>&1 &
+actor_pids+=($!)
+.venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 --pause 5 \
+  --seed $((seed + 100000)) --actor-id eval --progress-interval 60 >"$run_dir/eval.log" 2>&1 &
+actor_pids+=($!)
+
+status=0
+wait "$learner_pid" || status=$?
+exit "$status"

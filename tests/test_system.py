@@ -1,0 +1,44 @@
+"""The whole system through the README's main command: FetchReach-v4 learns to >= 0.95
+eval success within a few minutes, leaving its CSV, curve and checkpoint, and Ctrl-C-style
+shutdown leaves no process behind."""
+
+from __future__ import annotations
+
+import csv
+import socket
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_fetch_reach_learns_end_to_end(tmp_path):
+    run_dir = tmp_path / "reach"
+    replay_port, learner_port = free_port(), free_port()
+    r = subprocess.run(
+        [str(ROOT / "scripts" / "run.sh"), "--env", "FetchReach-v4", "--actors", "1", "--max-env-steps", "40000",
+         "--stop-at-eval-success", "0.95", "--run-dir", str(run_dir), "--replay-port", str(replay_port),
+         "--learner-port", str(learner_port), "--", "--log-interval-s", "5"],
+        capture_output=True, text=True, timeout=600, cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    rows = list(csv.DictReader(open(run_dir / "progress.csv")))
+    evals = [float(row["eval_success"]) for row in rows if row["eval_success"]]
+    assert evals and max(evals) >= 0.95, rows
+    assert int(rows[-1]["env_steps"]) <= 40000 and int(rows[-1]["updates"]) > 0
+    assert (run_dir / "curve.png").stat().st_size > 1000
+    assert (run_dir / "checkpoints" / "LATEST").exists()
+    assert not listening(replay_port) and not listening(learner_port), "every service stopped"
+    leftover = subprocess.run(["pgrep", "-f", f"127.0.0.1:{replay_port}"], capture_output=True, text=True).stdout
+    assert leftover == "", f"orphan processes: {leftover}"
