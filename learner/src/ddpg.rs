@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::batch::TrainBatch;
 use crate::config::DdpgConfig;
-use crate::networks::Mlp;
+use crate::networks::{LayerParams, Mlp};
 use crate::normalizer::Normalizer;
 
 /// Sizes of the task, taken from the first batch.
@@ -51,10 +51,10 @@ pub struct DdpgState {
     pub config: DdpgConfig,
     pub dims: Dims,
     pub updates: u64,
-    pub actor: Vec<(Vec<f32>, Vec<f32>)>,
-    pub critic: Vec<(Vec<f32>, Vec<f32>)>,
-    pub target_actor: Vec<(Vec<f32>, Vec<f32>)>,
-    pub target_critic: Vec<(Vec<f32>, Vec<f32>)>,
+    pub actor: Vec<LayerParams>,
+    pub critic: Vec<LayerParams>,
+    pub target_actor: Vec<LayerParams>,
+    pub target_critic: Vec<LayerParams>,
     pub obs_norm: Normalizer,
     pub goal_norm: Normalizer,
 }

@@ -1,8 +1,10 @@
 //! The actor and critic MLPs: `layers` hidden ReLU layers of `hidden` units and a linear
 //! output; the actor ends in tanh.
 
+use burn::module::{Param, ParamId};
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
+use serde::{Deserialize, Serialize};
 use burn::tensor::activation::{relu, tanh};
 use ker_proto::v1 as pb;
 
@@ -75,33 +77,50 @@ impl Mlp {
             .collect()
     }
 
-    /// Every parameter as (weight, bias) float vectors, for checkpoints.
-    pub fn export(&self) -> Vec<(Vec<f32>, Vec<f32>)> {
-        self.layers.iter().map(|l| (floats(l.weight.val()), l.bias.as_ref().map_or_else(Vec::new, |b| floats(b.val())))).collect()
+    /// Every parameter with its id (the optimiser's state is keyed by it), for checkpoints.
+    pub fn export(&self) -> Vec<LayerParams> {
+        self.layers
+            .iter()
+            .map(|l| {
+                let bias = l.bias.as_ref().expect("layers are built with a bias");
+                LayerParams { weight_id: l.weight.id.val(), weight: floats(l.weight.val()), bias_id: bias.id.val(), bias: floats(bias.val()) }
+            })
+            .collect()
     }
 
     /// The inverse of [`Mlp::export`]; shapes must match this network's.
-    pub fn import(self, params: &[(Vec<f32>, Vec<f32>)], device: &Device) -> Result<Mlp, String> {
+    pub fn import(self, params: &[LayerParams], device: &Device) -> Result<Mlp, String> {
         if params.len() != self.layers.len() {
             return Err(format!("{} layers in the checkpoint, {} in the network", params.len(), self.layers.len()));
         }
         let layers = self
             .layers
-            .into_iter()
+            .iter()
             .zip(params)
-            .map(|(l, (w, b))| {
+            .map(|(l, p)| {
                 let [i, o] = l.weight.val().dims();
-                if w.len() != i * o || b.len() != o {
-                    return Err(format!("a layer of {i}x{o} cannot take {} weights and {} biases", w.len(), b.len()));
+                if p.weight.len() != i * o || p.bias.len() != o {
+                    return Err(format!("a layer of {i}x{o} cannot take {} weights and {} biases", p.weight.len(), p.bias.len()));
                 }
-                Ok(Linear {
-                    weight: l.weight.map(|_| Tensor::from_data(TensorData::new(w.clone(), [i, o]), device)),
-                    bias: l.bias.map(|p| p.map(|_| Tensor::from_data(TensorData::new(b.clone(), [o]), device))),
-                })
+                let mut weight = Param::from_tensor(Tensor::from_data(TensorData::new(p.weight.clone(), [i, o]), device));
+                weight.id = ParamId::from(p.weight_id);
+                let mut bias = Param::from_tensor(Tensor::from_data(TensorData::new(p.bias.clone(), [o]), device));
+                bias.id = ParamId::from(p.bias_id);
+                Ok(Linear { weight, bias: Some(bias) })
             })
             .collect::<Result<_, _>>()?;
         Ok(Mlp { layers })
     }
+}
+
+/// One layer's parameters as a checkpoint stores them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LayerParams {
+    pub weight_id: u64,
+    /// inputs × outputs, row-major.
+    pub weight: Vec<f32>,
+    pub bias_id: u64,
+    pub bias: Vec<f32>,
 }
 
 fn floats<const D: usize>(t: Tensor<D>) -> Vec<f32> {

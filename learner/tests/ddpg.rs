@@ -72,7 +72,16 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     checkpoint::save(&dir, &ck).unwrap();
     checkpoint::save(&dir, &ck).unwrap();
     let back = checkpoint::load_latest(&dir).unwrap().expect("a checkpoint");
-    assert_eq!(back, ck);
+    for (name, same) in [
+        ("meta", (back.format, &back.env_id, back.policy_version, back.elapsed_s) == (ck.format, &ck.env_id, ck.policy_version, ck.elapsed_s)),
+        ("networks", back.state.actor == ck.state.actor && back.state.critic == ck.state.critic),
+        ("targets", back.state.target_actor == ck.state.target_actor && back.state.target_critic == ck.state.target_critic),
+        ("normalisers", back.state.obs_norm == ck.state.obs_norm && back.state.goal_norm == ck.state.goal_norm),
+        ("optimisers", back.actor_optim == ck.actor_optim && back.critic_optim == ck.critic_optim),
+        ("config", back.state.config == ck.state.config && back.state.updates == ck.state.updates),
+    ] {
+        assert!(same, "the checkpoint's {name} did not come back");
+    }
     let mut restored = Ddpg::restore(back.state, back.actor_optim, back.critic_optim, &Device::flex()).unwrap();
     let probe = batch(&mut rng, 16);
     assert_eq!(d.act(&probe.observations, &probe.goals), restored.act(&probe.observations, &probe.goals));
