@@ -59,8 +59,10 @@ done
 run_dir=${run_dir:-runs/$env_id-$(date +%Y%m%d-%H%M%S)}
 mkdir -p "$run_dir"
 
-echo "== building release binaries (first time: several minutes)"
-cargo build --release --locked -p replay -p learner
+if [ "${KER_SKIP_BUILD:-0}" != 1 ]; then
+  echo "== building release binaries (first time: several minutes)"
+  cargo build --release --locked -p replay -p learner
+fi
 echo "== python venv"
 scripts/setup-venv.sh
 
@@ -98,20 +100,21 @@ trap stop_all INT TERM EXIT
 replay_addr=127.0.0.1:$replay_port
 learner_addr=127.0.0.1:$learner_port
 echo "== replay server on $replay_addr"
-target/release/replay serve --listen "$replay_addr" "${augment[@]}" >"$run_dir/replay.log" 2>&1 &
+target/release/replay serve --listen "$replay_addr" "${augment[@]}" >>"$run_dir/replay.log" 2>&1 &
 replay_pid=$!
 echo "== learner on $learner_addr"
 learner_args=(--replay "http://$replay_addr" --listen "$learner_addr" --env "$env_id" --run-dir "$run_dir" --max-env-steps "$max_env_steps" "${resume[@]}")
 [ -n "$stop_at" ] && learner_args+=(--stop-at-eval-success "$stop_at")
-target/release/learner "${learner_args[@]}" "${learner_extra[@]}" >"$run_dir/learner.out" 2>"$run_dir/learner.log" &
+shown=$(stat -c %s "$run_dir/learner.out" 2>/dev/null || echo 0)
+target/release/learner "${learner_args[@]}" "${learner_extra[@]}" >>"$run_dir/learner.out" 2>>"$run_dir/learner.log" &
 learner_pid=$!
-tail -n +1 -f --pid="$learner_pid" "$run_dir/learner.out" &
+tail -c +$((shown + 1)) -f --pid="$learner_pid" "$run_dir/learner.out" &
 echo "== $actors actor process(es) x $envs envs, and one eval actor"
 .venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
-  --seed "$seed" --actor-id train --progress-interval 30 >"$run_dir/actors.log" 2>&1 &
+  --seed "$seed" --actor-id train --progress-interval 30 >>"$run_dir/actors.log" 2>&1 &
 actor_pids+=($!)
 .venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 --pause 5 \
-  --seed $((seed + 100000)) --actor-id eval --progress-interval 60 >"$run_dir/eval.log" 2>&1 &
+  --seed $((seed + 100000)) --actor-id eval --progress-interval 60 >>"$run_dir/eval.log" 2>&1 &
 actor_pids+=($!)
 
 status=0

@@ -7,12 +7,11 @@ cd "$(dirname "$0")/.."
 
 echo "== set-up"
 scripts/setup-venv.sh
-# One optimised build serves the binaries, the tests and the end-to-end run.
-cargo build --locked --release --workspace --bins
 
+# One optimised build serves the tests, the binaries the Python tests start, and the
+# end-to-end run (benches run once each, in test mode).
 echo "== rust tests"
-cargo test --locked --release --workspace
-cargo check --locked --release --workspace --benches --quiet
+cargo test --locked --release --workspace --all-targets
 
 echo "== python tests"
-.venv/bin/python -m pytest actor/tests tests -q -p no:cacheprovider
+KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -p no:cacheprovider

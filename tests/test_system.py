@@ -23,16 +23,20 @@ def listening(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def test_fetch_reach_learns_end_to_end(tmp_path):
-    run_dir = tmp_path / "reach"
-    replay_port, learner_port = free_port(), free_port()
+def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -> None:
     r = subprocess.run(
         [str(ROOT / "scripts" / "run.sh"), "--env", "FetchReach-v4", "--actors", "1", "--max-env-steps", "40000",
          "--stop-at-eval-success", "0.95", "--run-dir", str(run_dir), "--replay-port", str(replay_port),
-         "--learner-port", str(learner_port), "--", "--log-interval-s", "5"],
+         "--learner-port", str(learner_port), *extra, "--", "--log-interval-s", "5"],
         capture_output=True, text=True, timeout=600, cwd=ROOT,
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+
+
+def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
+    run_dir = tmp_path / "reach"
+    replay_port, learner_port = free_port(), free_port()
+    run_reach(run_dir, replay_port, learner_port)
     rows = list(csv.DictReader(open(run_dir / "progress.csv")))
     evals = [float(row["eval_success"]) for row in rows if row["eval_success"]]
     assert evals and max(evals) >= 0.95, rows
@@ -42,3 +46,11 @@ def test_fetch_reach_learns_end_to_end(tmp_path):
     assert not listening(replay_port) and not listening(learner_port), "every service stopped"
     leftover = subprocess.run(["pgrep", "-f", f"127.0.0.1:{replay_port}"], capture_output=True, text=True).stdout
     assert leftover == "", f"orphan processes: {leftover}"
+
+    # The learner continues from its checkpoint: same curve file, clock and versions go on.
+    run_reach(run_dir, replay_port, learner_port, "--resume")
+    assert "resumed from checkpoint" in (run_dir / "learner.log").read_text()
+    more = list(csv.DictReader(open(run_dir / "progress.csv")))
+    assert len(more) > len(rows)
+    assert float(more[-1]["wall_s"]) > float(rows[-1]["wall_s"])
+    assert int(more[-1]["policy_version"]) > int(rows[-1]["policy_version"])

@@ -109,3 +109,37 @@ def test_sigterm_drops_the_partial_episode_and_flushes(replay_server):
     sent = int(done.split("done: ")[1].split(" episodes")[0])
     assert sent >= 1 and f"{sent} acknowledged" in done
     assert server.table("FetchReach-v4").real_episodes == sent
+
+
+def test_stats_cli_prints_json_and_a_table(replay_server):
+    import json
+    import subprocess
+
+    from conftest import REPLAY_BIN
+
+    server = replay_server()
+    adder = EpisodeAdder(server.address)
+    for i in range(2):
+        adder.add(to_proto("FetchReach-v4", synthetic(i), "cli", 3, False))
+    assert adder.close(timeout_s=20)
+    out = subprocess.run([str(REPLAY_BIN), "stats", "--addr", f"http://{server.address}", "--format", "json"],
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    stats = json.loads(out.stdout)
+    table = stats["tables"][0]
+    assert (table["env_id"], table["real_episodes"], table["inserted_real_transitions"]) == ("FetchReach-v4", 2, 100)
+    assert table["actors"] == [{"actor_id": "cli", "episodes": 2, "transitions": 100, "eval_episodes": 0, "last_policy_version": 3}]
+    text = subprocess.run([str(REPLAY_BIN), "stats", "--addr", f"http://{server.address}"],
+                          capture_output=True, text=True, timeout=30).stdout
+    assert "FetchReach-v4" in text and "actor cli" in text
+    down = subprocess.run([str(REPLAY_BIN), "stats", "--addr", "http://127.0.0.1:1"], capture_output=True, text=True, timeout=30)
+    assert down.returncode != 0 and "cannot reach the replay server at http://127.0.0.1:1" in down.stderr
+
+
+def test_the_server_stops_cleanly_on_sigterm(replay_server):
+    server = replay_server()
+    adder = EpisodeAdder(server.address)
+    adder.add(to_proto("FetchReach-v4", synthetic(0), "s", 0, False))
+    assert adder.flush(20)
+    assert server.stop() == 0, "SIGTERM ends open streams and exits 0"
+    adder.close(timeout_s=0.5)

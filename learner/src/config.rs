@@ -69,6 +69,33 @@ impl DdpgConfig {
     pub fn from_toml(text: &str) -> Result<Self, toml::de::Error> {
         toml::from_str(text)
     }
+
+    /// Applies `key=value` overrides, values in TOML syntax.
+    pub fn with_overrides(&self, pairs: &[String]) -> Result<Self, OverrideError> {
+        let mut table = toml::Table::try_from(self).expect("the config serialises to a table");
+        for pair in pairs {
+            let (key, value) = pair.split_once('=').ok_or_else(|| OverrideError::Syntax(pair.clone()))?;
+            let key = key.trim();
+            if !table.contains_key(key) {
+                let fields: Vec<&str> = table.keys().map(String::as_str).collect();
+                return Err(OverrideError::UnknownKey { key: key.to_owned(), fields: fields.join(", ") });
+            }
+            let parsed: toml::Table =
+                format!("v = {value}").parse().map_err(|_| OverrideError::Syntax(pair.clone()))?;
+            table.insert(key.to_owned(), parsed["v"].clone());
+        }
+        table.try_into().map_err(|e: toml::de::Error| OverrideError::Value(e.message().to_owned()))
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum OverrideError {
+    #[error("{0:?} is not KEY=VALUE with a TOML value (e.g. gamma=0.95)")]
+    Syntax(String),
+    #[error("unknown hyper-parameter {key:?}; the fields are {fields}")]
+    UnknownKey { key: String, fields: String },
+    #[error("{0}")]
+    Value(String),
 }
 
 #[cfg(test)]
@@ -81,5 +108,15 @@ mod tests {
         assert_eq!((c.gamma, c.hidden, c.polyak), (0.9, 64, 0.95));
         let err = DdpgConfig::from_toml("gama = 0.9").unwrap_err().to_string();
         assert!(err.contains("gama"), "{err}");
+    }
+
+    #[test]
+    fn cli_overrides_name_fields_and_check_types() {
+        let c = DdpgConfig::default().with_overrides(&["batch_size=1280".into(), "polyak = 0.9".into()]).unwrap();
+        assert_eq!((c.batch_size, c.polyak, c.gamma), (1280, 0.9, 0.98));
+        let unknown = DdpgConfig::default().with_overrides(&["batchsize=1".into()]).unwrap_err();
+        assert!(matches!(&unknown, OverrideError::UnknownKey { fields, .. } if fields.contains("batch_size")));
+        assert!(DdpgConfig::default().with_overrides(&["gamma".into()]).is_err());
+        assert!(DdpgConfig::default().with_overrides(&["batch_size=\"big\"".into()]).is_err());
     }
 }

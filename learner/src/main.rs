@@ -44,12 +44,10 @@ struct Cli {
     /// TOML file overriding any DDPG hyper-parameter (see learner/src/config.rs for the fields).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Transitions per batch before GER (overrides the config; baselines: 256).
-    #[arg(long)]
-    batch_size: Option<u32>,
-    /// Updates between policy publications (overrides the config; baselines' cycle: 40).
-    #[arg(long)]
-    publish_every: Option<u64>,
+    /// Override one hyper-parameter after --config, in TOML syntax: `--set gamma=0.95`,
+    /// `--set batch_size=512` (repeatable; fields and defaults in learner/src/config.rs).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Compute device.
     #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
     device: DeviceKind,
@@ -97,11 +95,8 @@ fn ddpg_config(cli: &Cli) -> Result<DdpgConfig> {
         }
         None => DdpgConfig::default(),
     };
-    if let Some(b) = cli.batch_size {
-        c.batch_size = b;
-    }
-    if let Some(p) = cli.publish_every {
-        c.publish_every = p;
+    if !cli.set.is_empty() {
+        c = c.with_overrides(&cli.set).context("--set")?;
     }
     if c.batch_size == 0 || c.publish_every == 0 || c.target_every == 0 {
         bail!("batch_size, publish_every and target_every must be positive");
@@ -299,5 +294,29 @@ async fn table_stats(
             *client = None;
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_parse_and_overrides_apply() {
+        let cli = Cli::try_parse_from(["learner", "--set", "batch_size=1280", "--set", "gamma=0.9"]).unwrap();
+        let c = ddpg_config(&cli).unwrap();
+        assert_eq!((c.batch_size, c.gamma, c.polyak), (1280, 0.9, 0.95));
+        assert_eq!(cli.env, "FetchPush-v4");
+    }
+
+    #[test]
+    fn bad_settings_are_refused_with_the_fix() {
+        let cli = Cli::try_parse_from(["learner", "--set", "batch_size=0"]).unwrap();
+        assert!(ddpg_config(&cli).unwrap_err().to_string().contains("must be positive"));
+        let cli = Cli::try_parse_from(["learner", "--set", "lr=0.1"]).unwrap();
+        let err = format!("{:#}", ddpg_config(&cli).unwrap_err());
+        assert!(err.contains("actor_lr"), "{err}");
+        #[cfg(not(feature = "cuda"))]
+        assert!(device(DeviceKind::Cuda).unwrap_err().to_string().contains("--features cuda"));
     }
 }

@@ -7,8 +7,7 @@ use ker_proto::v1 as pb;
 use pb::policy_service_server::{PolicyService, PolicyServiceServer};
 use tokio::net::TcpListener;
 use tokio::sync::watch;
-use tokio_stream::wrappers::TcpListenerStream;
-use tokio_stream::{Stream, StreamExt};
+use tokio_stream::Stream;
 use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status};
 
@@ -95,14 +94,9 @@ pub async fn serve(publisher: Publisher, listener: TcpListener, shutdown: Cancel
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<PolicyServiceServer<Service>>().await;
     let service = PolicyServiceServer::new(Service { publisher, shutdown: shutdown.clone() }).max_encoding_message_size(64 << 20);
-    let incoming = TcpListenerStream::new(listener).map(|c| {
-        let c = c?;
-        c.set_nodelay(true)?;
-        Ok::<_, std::io::Error>(c)
-    });
     tonic::transport::Server::builder()
         .add_service(health)
         .add_service(service)
-        .serve_with_incoming_shutdown(incoming, shutdown.cancelled_owned())
+        .serve_with_incoming_shutdown(ker_proto::transport::incoming(listener), shutdown.cancelled_owned())
         .await
 }

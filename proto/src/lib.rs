@@ -12,3 +12,4 @@ pub mod v1 {
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("ker_descriptor");
 
 pub mod floats;
+pub mod transport;

@@ -9,7 +9,7 @@ use ker_proto::v1 as pb;
 use pb::replay_service_server::{ReplayService, ReplayServiceServer};
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
-use tokio_stream::wrappers::{ReceiverStream, TcpListenerStream};
+use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::{Stream, StreamExt};
 use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status, Streaming};
@@ -182,14 +182,6 @@ impl Default for MessageLimits {
     }
 }
 
-/// Small messages (acks, unary batches) must not wait for Nagle's algorithm: without this a
-/// request–response round trip on loopback takes 40 ms (delayed ACK).
-fn nodelay(conn: std::io::Result<tokio::net::TcpStream>) -> std::io::Result<tokio::net::TcpStream> {
-    let conn = conn?;
-    conn.set_nodelay(true)?;
-    Ok(conn)
-}
-
 /// Serves `replay` on `listener` with health and reflection until `shutdown` resolves; then
 /// ends open streams (acks already computed are flushed) and returns.
 pub async fn serve(
@@ -220,6 +212,6 @@ pub async fn serve(
         .add_service(health)
         .add_service(reflection)
         .add_service(service)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener).map(nodelay), signal)
+        .serve_with_incoming_shutdown(ker_proto::transport::incoming(listener), signal)
         .await
 }

@@ -1,0 +1,84 @@
+"""The learner's DDPG update (learner/src/ddpg.rs) in PyTorch, same networks, batch sizes
+and hyper-parameters, for a speed comparison. Prints one JSON line per batch size.
+
+    .bench-venv/bin/python learner/bench/torch_ddpg.py [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import time
+
+import torch
+from torch import nn
+
+OBS, GOAL, ACT = 25, 3, 4
+GAMMA, CLIP_RETURN, POLYAK, ACTION_L2, LR = 0.98, 50.0, 0.95, 1.0, 1e-3
+
+
+def mlp(inputs: int, outputs: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(inputs, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(),
+                         nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, outputs))
+
+
+class Ddpg:
+    def __init__(self):
+        self.actor, self.critic = mlp(OBS + GOAL, ACT), mlp(OBS + GOAL + ACT, 1)
+        self.target_actor, self.target_critic = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=LR, eps=1e-8)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=LR, eps=1e-8)
+        self.mean, self.std = torch.zeros(OBS + GOAL), torch.ones(OBS + GOAL)
+        self.updates = 0
+
+    def update(self, o, o2, g, u, r):
+        # Normalise as the learner does (statistics update included in the cost).
+        x = torch.cat([o, g], 1)
+        self.mean = 0.99 * self.mean + 0.01 * x.mean(0)
+        self.std = 0.99 * self.std + 0.01 * x.std(0)
+        x = ((x - self.mean) / self.std).clamp(-5, 5)
+        x2 = ((torch.cat([o2, g], 1) - self.mean) / self.std).clamp(-5, 5)
+        with torch.no_grad():
+            a2 = torch.tanh(self.target_actor(x2))
+            y = (r + GAMMA * self.target_critic(torch.cat([x2, a2], 1))).clamp(-CLIP_RETURN, 0)
+        q = self.critic(torch.cat([x, u], 1))
+        critic_loss = (q - y).pow(2).mean()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        pi = torch.tanh(self.actor(x))
+        actor_loss = -self.critic(torch.cat([x, pi], 1)).mean() + ACTION_L2 * pi.pow(2).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.updates += 1
+        if self.updates % 40 == 0:
+            with torch.no_grad():
+                for t, s in zip(list(self.target_actor.parameters()) + list(self.target_critic.parameters()),
+                                list(self.actor.parameters()) + list(self.critic.parameters())):
+                    t.mul_(POLYAK).add_((1 - POLYAK) * s)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--threads", type=int, default=torch.get_num_threads())
+    a = p.parse_args()
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(0)
+    for rows in (256, 1280):
+        ddpg = Ddpg()
+        batches = [[torch.rand(rows, d) * 2 - 1 for d in (OBS, OBS, GOAL, ACT)] + [-(torch.arange(rows) % 2).float()[:, None]]
+                   for _ in range(4)]
+        measured = 400 if rows == 256 else 100
+        for i in range(20):
+            ddpg.update(*batches[i % 4])
+        start = time.perf_counter()
+        for i in range(measured):
+            ddpg.update(*batches[i % 4])
+        per_s = measured / (time.perf_counter() - start)
+        print(json.dumps({"impl": f"torch-{torch.__version__}-{a.threads}thr", "batch": rows, "updates_per_s": round(per_s, 1)}))
+
+
+if __name__ == "__main__":
+    main()

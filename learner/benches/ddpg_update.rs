@@ -1,0 +1,48 @@
+//! DDPG updates per second of the learner's training step at batch 256 (HER) and 1,280
+//! (256 with 4 GER goals each), FetchPush dimensions, burn's flex CPU backend.
+//!
+//! `cargo bench -p learner --bench ddpg_update` prints one JSON line per batch size;
+//! `learner/bench/compare_torch.sh` puts them beside the same update in PyTorch. Under
+//! `cargo test` it runs a few updates only, as a smoke test.
+
+use std::time::Instant;
+
+use burn::prelude::Device;
+use learner::batch::TrainBatch;
+use learner::config::DdpgConfig;
+use learner::ddpg::{Ddpg, Dims};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+const DIMS: Dims = Dims { obs: 25, goal: 3, action: 4 };
+
+fn batch(rows: usize, rng: &mut SmallRng) -> TrainBatch {
+    let mut f = |n: usize| (0..n).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect::<Vec<f32>>();
+    TrainBatch {
+        rows,
+        observations: f(rows * DIMS.obs),
+        next_observations: f(rows * DIMS.obs),
+        goals: f(rows * DIMS.goal),
+        actions: f(rows * DIMS.action),
+        rewards: (0..rows).map(|i| -((i % 2) as f32)).collect(),
+    }
+}
+
+fn main() {
+    let full = std::env::args().any(|a| a == "--bench");
+    let mut rng = SmallRng::seed_from_u64(1);
+    for rows in [256, 1280] {
+        let mut ddpg = Ddpg::new(DdpgConfig::default(), DIMS, &Device::flex());
+        let batches: Vec<TrainBatch> = (0..4).map(|_| batch(rows, &mut rng)).collect();
+        let (warmup, measured) = if full { (20, if rows == 256 { 400 } else { 100 }) } else { (1, 2) };
+        for b in batches.iter().cycle().take(warmup) {
+            ddpg.update(b);
+        }
+        let start = Instant::now();
+        for b in batches.iter().cycle().take(measured) {
+            ddpg.update(b);
+        }
+        let per_s = measured as f64 / start.elapsed().as_secs_f64();
+        println!("{{\"impl\": \"burn-flex\", \"batch\": {rows}, \"updates_per_s\": {per_s:.1}}}");
+    }
+}
