@@ -31,7 +31,7 @@ pub struct FloatsError {
 
 /// Reads a float array field.
 pub fn from_bytes(field: &'static str, bytes: &[u8]) -> Result<Vec<f32>, FloatsError> {
-    if bytes.len() % 4 != 0 {
+    if !bytes.len().is_multiple_of(4) {
         return Err(FloatsError { field, len: bytes.len() });
     }
     Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
