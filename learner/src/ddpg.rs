@@ -83,23 +83,23 @@ impl Ddpg {
         }
     }
 
-    /// Normalised network inputs [o, g] of every row of a batch, and the same for o'.
-    fn inputs(&self, batch: &TrainBatch) -> (Vec<f32>, Vec<f32>) {
+    /// Normalised network inputs [o, g] for each set of observation rows, all paired with
+    /// the same goal rows.
+    fn inputs<const N: usize>(&self, observations: [&[f32]; N], goals: &[f32]) -> [Vec<f32>; N] {
         let (om, os) = (self.obs_norm.mean(), self.obs_norm.std());
         let (gm, gs) = (self.goal_norm.mean(), self.goal_norm.std());
-        let mut goals = batch.goals.clone();
+        let mut goals = goals.to_vec();
         self.goal_norm.apply(&mut goals, &gm, &gs);
-        let join = |obs: &[f32]| {
+        observations.map(|obs| {
             let mut o = obs.to_vec();
             self.obs_norm.apply(&mut o, &om, &os);
-            let mut x = Vec::with_capacity(batch.rows * (self.dims.obs + self.dims.goal));
+            let mut x = Vec::with_capacity(o.len() + goals.len());
             for (orow, grow) in o.chunks_exact(self.dims.obs).zip(goals.chunks_exact(self.dims.goal)) {
                 x.extend_from_slice(orow);
                 x.extend_from_slice(grow);
             }
             x
-        };
-        (join(&batch.observations), join(&batch.next_observations))
+        })
     }
 
     /// One update of the critic and the actor on a batch; moves the targets every
@@ -110,7 +110,7 @@ impl Ddpg {
         let c = &self.config;
         let n = batch.rows;
         let width = self.dims.obs + self.dims.goal;
-        let (x, x2) = self.inputs(batch);
+        let [x, x2] = self.inputs([&batch.observations, &batch.next_observations], &batch.goals);
         let plain = self.device.clone().inner();
 
         // y = clip(r + γ·Q'(o', g, μ'(o', g)), −clip_return, 0), without gradients.
@@ -163,15 +163,7 @@ impl Ddpg {
     /// would compute them: for tests against the numpy forward pass.
     pub fn act(&self, observations: &[f32], goals: &[f32]) -> Vec<f32> {
         let rows = goals.len() / self.dims.goal;
-        let batch = TrainBatch {
-            rows,
-            observations: observations.to_vec(),
-            next_observations: observations.to_vec(),
-            goals: goals.to_vec(),
-            actions: vec![0.0; rows * self.dims.action],
-            rewards: vec![0.0; rows],
-        };
-        let (x, _) = self.inputs(&batch);
+        let [x] = self.inputs([observations], goals);
         let plain = self.device.clone().inner();
         let x = Tensor::<2>::from_data(TensorData::new(x, [rows, self.dims.obs + self.dims.goal]), &plain);
         self.actor.valid().act(x, self.config.max_u).into_data().try_to_vec::<f32>().expect("f32 actions")
