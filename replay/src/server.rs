@@ -321,7 +321,8 @@ impl Replay {
                 let stream = self.rng_streams.fetch_add(1, Ordering::Relaxed);
                 SmallRng::seed_from_u64(base ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
             }
-            (None, None) => SmallRng::from_os_rng(),
+            // Seeded from the thread-local generator: no system call on the hot path.
+            (None, None) => SmallRng::from_rng(&mut rand::rng()),
         }
     }
 }
