@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Makes the actors' venv (.venv, or $KER_VENV) with the pinned dependencies of
-# actor/requirements.txt, installs the actor package into it, and generates the gRPC stubs
+# Makes the repo's venv (.venv, or $KER_VENV) with the pinned dependencies of
+# actor/requirements-dev.txt (the actor's, plus test and plotting tools), installs the actor package into it, and generates the gRPC stubs
 # from proto/. Re-running it is cheap: it reinstalls only when the pins change.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -11,11 +11,11 @@ if [ ! -x "$venv/bin/python" ]; then
   echo "setup-venv: creating $venv with $($python --version)"
   "$python" -m venv "$venv"
 fi
-want=$(cat "$root/actor/requirements.txt" "$root/actor/pyproject.toml" | sha256sum | cut -d' ' -f1)
+want=$(cat "$root/actor/requirements.txt" "$root/actor/requirements-dev.txt" "$root/actor/pyproject.toml" | sha256sum | cut -d' ' -f1)
 stamp="$venv/.ker-requirements"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "setup-venv: installing actor/requirements.txt into $venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements.txt"
+  echo "setup-venv: installing actor/requirements-dev.txt into $venv"
+  "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements-dev.txt"
   "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps -e "$root/actor"
   echo "$want" > "$stamp"
 fi

@@ -14,4 +14,4 @@ echo "== rust tests"
 cargo test --locked --release --workspace --all-targets
 
 echo "== python tests"
-KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -p no:cacheprovider
+KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider

@@ -24,6 +24,16 @@ log = logging.getLogger("ker_actor")
 DEFAULTS = ActorConfig()
 
 
+def seed_arg(text: str) -> int:
+    """An int, or ``random``: a fresh 31-bit seed from the OS."""
+    if text == "random":
+        return int.from_bytes(os.urandom(4), "little") >> 1
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'random', got {text!r}") from None
+
+
 def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p = argparse.ArgumentParser(
         prog="ker-actor",
@@ -35,7 +45,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument("--learner", default=DEFAULTS.learner, help="learner address HOST:PORT for policy weights; 'none' acts at random")
     p.add_argument("--envs", type=int, default=DEFAULTS.envs, help="envs stepped together in each process (batched inference)")
     p.add_argument("--processes", type=int, default=1, help="actor processes, one per core is a good start")
-    p.add_argument("--seed", type=int, default=DEFAULTS.seed, help="base seed; process i uses seed + 1000 * i")
+    p.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="base seed, or 'random' (drawn from the OS and printed; for replicas started from one command line, e.g. compose's --scale); process i uses seed + 1000 * i")
     p.add_argument("--episodes", type=int, default=DEFAULTS.episodes, help="episodes per process, 0 = until stopped")
     p.add_argument("--eval", action="store_true", help="deterministic policy without noise; episodes are flagged eval (counted, not trained on)")
     p.add_argument("--random-eps", type=float, default=DEFAULTS.random_eps, help="probability of a uniform random action")
@@ -161,6 +171,7 @@ def _child(config: ActorConfig) -> None:
 def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     config, processes = parse_args(argv)
+    log.info("actor %s on %s: seed %d, %d process(es) x %d envs", config.actor_id, config.env_id, config.seed, processes, config.envs)
     if processes == 1:
         sys.exit(run_actor(config))
     # SIGINT from a terminal reaches the whole process group; SIGTERM to the parent is

@@ -28,6 +28,9 @@ enum Command {
     Serve(ServeArgs),
     /// Print a running server's statistics.
     Stats(StatsArgs),
+    /// Ask a gRPC server (this one, or the learner) for its health; exit 0 only when SERVING.
+    /// The probe containers' health checks run.
+    Health(HealthArgs),
 }
 
 #[derive(Args)]
@@ -101,6 +104,19 @@ struct StatsArgs {
     format: Format,
 }
 
+#[derive(Args)]
+struct HealthArgs {
+    /// Server address.
+    #[arg(long, env = "REPLAY_ADDR", default_value = "http://127.0.0.1:50051")]
+    addr: String,
+    /// Service to ask about; empty means the server as a whole.
+    #[arg(long, default_value = "")]
+    service: String,
+    /// Give up after this many milliseconds.
+    #[arg(long, default_value_t = 2_000)]
+    timeout_ms: u64,
+}
+
 impl ServeArgs {
     fn config(&self) -> ReplayConfig {
         ReplayConfig {
@@ -138,6 +154,7 @@ async fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Serve(args) => run_server(args).await,
         Command::Stats(args) => print_stats(args).await,
+        Command::Health(args) => check_health(args).await,
     }
 }
 
@@ -172,6 +189,27 @@ async fn print_stats(args: StatsArgs) -> Result<()> {
         Format::Json => println!("{}", serde_json::to_string_pretty(&stats)?),
         Format::Table => print!("{}", stats_table(&stats)),
     }
+    Ok(())
+}
+
+async fn check_health(args: HealthArgs) -> Result<()> {
+    use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+    let ask = async {
+        let endpoint = tonic::transport::Endpoint::from_shared(args.addr.clone())
+            .with_context(|| format!("--addr {:?} is not a URI like http://127.0.0.1:50051", args.addr))?;
+        let channel = endpoint
+            .connect()
+            .await
+            .with_context(|| format!("cannot reach {} (is the server up? pass --addr)", args.addr))?;
+        let mut client = HealthClient::new(channel);
+        let reply = client.check(HealthCheckRequest { service: args.service.clone() }).await?.into_inner();
+        anyhow::Ok(reply.status())
+    };
+    let status = tokio::time::timeout(Duration::from_millis(args.timeout_ms), ask)
+        .await
+        .with_context(|| format!("{} did not answer within {} ms (--timeout-ms)", args.addr, args.timeout_ms))??;
+    println!("{}", status.as_str_name());
+    anyhow::ensure!(status == ServingStatus::Serving, "{} reports {:?} for service {:?}", args.addr, status, args.service);
     Ok(())
 }
 

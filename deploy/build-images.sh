@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Builds the two images, ker-server (replay + learner) and ker-actor, tagged $KER_TAG
+# (default latest), from the standard Dockerfiles in deploy/docker/. What this needs and a
+# registry would normally give, it makes here:
+#  - the base image debian:bookworm-slim: pulled if a registry answers, else a Debian
+#    bookworm minbase root file system from debootstrap, turned into that tag with
+#    `docker import`;
+#  - the Rust binaries: `cargo build --release` on the host (KER_SKIP_BUILD=1 skips it),
+#    copied without debug info into target/docker/bin/;
+#  - the actor's wheels: downloaded on the host into target/docker/wheels/, installed in
+#    the image without an index (containers here cannot reach PyPI through the host's proxy).
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+tag=${KER_TAG:-latest}
+base=debian:bookworm-slim
+mirror=${KER_DEBIAN_MIRROR:-http://deb.debian.org/debian}
+
+if ! docker info >/dev/null 2>&1; then
+  echo "build-images: no Docker engine answers (docker info failed); start dockerd first" >&2
+  exit 1
+fi
+
+if docker image inspect "$base" >/dev/null 2>&1; then
+  echo "== base image $base: present"
+elif docker pull "$base" >/dev/null 2>&1; then
+  echo "== base image $base: pulled"
+else
+  echo "== base image $base: no registry; building it with debootstrap from $mirror"
+  if ! command -v debootstrap >/dev/null; then
+    if [ "$(id -u)" = 0 ]; then
+      apt-get install -y --no-install-recommends debootstrap >/dev/null
+    else
+      echo "build-images: debootstrap is missing: sudo apt-get install debootstrap" >&2
+      exit 1
+    fi
+  fi
+  [ "$(id -u)" = 0 ] || { echo "build-images: debootstrap needs root: run this script with sudo" >&2; exit 1; }
+  work=$(mktemp -d)
+  trap 'rm -rf "$work"' EXIT
+  debootstrap --variant=minbase bookworm "$work/rootfs" "$mirror" >"$work/debootstrap.log" 2>&1 \
+    || { tail -20 "$work/debootstrap.log" >&2; exit 1; }
+  # What the official slim image leaves out too: docs, man pages, locales, apt caches.
+  rm -rf "$work"/rootfs/usr/share/{doc,man,info,locale}/* "$work"/rootfs/var/cache/apt/* "$work"/rootfs/var/lib/apt/lists/*
+  tar -C "$work/rootfs" -c . | docker import --change 'CMD ["bash"]' --message "debootstrap minbase bookworm" - "$base" >/dev/null
+fi
+
+if [ "${KER_SKIP_BUILD:-0}" != 1 ]; then
+  echo "== release binaries"
+  cargo build --release --locked -p replay -p learner
+fi
+mkdir -p target/docker/bin target/docker/wheels
+for bin in replay learner; do
+  [ -x "target/release/$bin" ] || { echo "build-images: target/release/$bin is missing: run cargo build --release -p $bin" >&2; exit 1; }
+  objcopy --strip-debug "target/release/$bin" "target/docker/bin/$bin"
+done
+
+echo "== actor wheels into target/docker/wheels/"
+python=${PYTHON:-$(command -v python3.11 || command -v python3)}
+"$python" -m pip download --quiet --disable-pip-version-check --only-binary=:all: \
+  -r actor/requirements.txt -d target/docker/wheels
+
+echo "== ker-server:$tag"
+docker build --quiet -t "ker-server:$tag" -f deploy/docker/server.Dockerfile . >/dev/null
+echo "== ker-actor:$tag"
+docker build --quiet -t "ker-actor:$tag" --build-arg OFFLINE=1 -f deploy/docker/actor.Dockerfile . >/dev/null
+docker image ls --format '{{.Repository}}:{{.Tag}}  {{.Size}}' | grep -E "^(ker-server|ker-actor):$tag "

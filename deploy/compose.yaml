@@ -1,0 +1,104 @@
+# KER/GER on one host: the replay server, the learner, N training actors, one eval actor.
+#
+#   deploy/build-images.sh                                  # ker-server, ker-actor images
+#   docker-compose -f deploy/compose.yaml -p ker up -d --scale actor=4
+#   target/release/replay stats --addr http://127.0.0.1:50051
+#   docker-compose -f deploy/compose.yaml -p ker down       # add -v to drop the volumes
+#
+# Written for the Compose Specification without a `version:` key, which docker-compose
+# 1.29 (this machine's) and Docker Compose v2 both read. Every setting below comes from an
+# environment variable (or deploy/.env-style file passed with --env-file); the defaults
+# are the paper's (see README, "Running with Docker Compose").
+
+x-actor: &actor
+  image: ker-actor:${KER_TAG:-latest}
+  restart: on-failure
+  depends_on:
+    replay:
+      condition: service_healthy
+  init: true
+  stop_grace_period: 20s
+
+services:
+  replay:
+    image: ker-server:${KER_TAG:-latest}
+    command:
+      - replay
+      - serve
+      - --listen=0.0.0.0:50051
+      - --capacity=${KER_REPLAY_CAPACITY:-1000000}
+      - --ker-reflections=${KER_REFLECTIONS:-7}
+      - --ker-mirror=${KER_MIRROR:-true}
+      - --ger-copies=${KER_GER_COPIES:-4}
+      - --samples-per-insert=${KER_SAMPLES_PER_INSERT:-204.8}
+    environment:
+      RUST_LOG: ${KER_LOG:-info}
+    ports:
+      - ${KER_BIND:-127.0.0.1}:${KER_REPLAY_PORT:-50051}:50051
+    healthcheck:
+      test: [CMD, replay, health, --addr=http://127.0.0.1:50051]
+      interval: 5s
+      timeout: 3s
+      retries: 12
+      start_period: 5s
+    restart: on-failure
+    init: true
+    stop_grace_period: 20s
+
+  learner:
+    image: ker-server:${KER_TAG:-latest}
+    command:
+      - learner
+      - --replay=http://replay:50051
+      - --listen=0.0.0.0:50052
+      - --env=${KER_ENV:-FetchPush-v4}
+      - --run-dir=/var/lib/ker/runs/${KER_RUN:-default}
+      - --resume
+      - --max-env-steps=${KER_MAX_ENV_STEPS:-0}
+      - --checkpoint-interval-s=${KER_CHECKPOINT_INTERVAL_S:-300}
+    environment:
+      RUST_LOG: ${KER_LOG:-info}
+    volumes:
+      - learner-runs:/var/lib/ker/runs
+    ports:
+      - ${KER_BIND:-127.0.0.1}:${KER_LEARNER_PORT:-50052}:50052
+    depends_on:
+      replay:
+        condition: service_healthy
+    healthcheck:
+      test: [CMD, replay, health, --addr=http://127.0.0.1:50052]
+      interval: 5s
+      timeout: 3s
+      retries: 12
+      start_period: 5s
+    restart: on-failure
+    init: true
+    # The learner writes its checkpoint on SIGTERM.
+    stop_grace_period: 60s
+
+  actor:
+    <<: *actor
+    command:
+      - --env=${KER_ENV:-FetchPush-v4}
+      - --replay=replay:50051
+      - --learner=learner:50052
+      - --envs=${KER_ACTOR_ENVS:-2}
+      - --processes=${KER_ACTOR_PROCESSES:-1}
+      - --seed=random
+      - --connect-timeout=120
+
+  eval-actor:
+    <<: *actor
+    command:
+      - --env=${KER_ENV:-FetchPush-v4}
+      - --replay=replay:50051
+      - --learner=learner:50052
+      - --eval
+      - --envs=10
+      - --pause=${KER_EVAL_PAUSE_S:-5}
+      - --seed=100000
+      - --actor-id=eval
+      - --connect-timeout=120
+
+volumes:
+  learner-runs:

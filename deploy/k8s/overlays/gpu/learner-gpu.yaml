@@ -1,0 +1,21 @@
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: ker-learner
+spec:
+  template:
+    spec:
+      containers:
+        - name: learner
+          image: ker-server-cuda:latest
+          args:
+            - learner
+            - --replay=http://replay:50051
+            - --listen=0.0.0.0:50052
+            - --env=$(KER_ENV)
+            - --run-dir=/var/lib/ker/runs/default
+            - --resume
+            - --max-env-steps=$(KER_MAX_ENV_STEPS)
+            - --device=cuda
+          resources:
+            limits: {nvidia.com/gpu: 1, memory: 8Gi}

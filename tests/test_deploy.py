@@ -1,0 +1,150 @@
+"""Deployment: the Kubernetes base and its GPU overlay render and pass the Kubernetes schema;
+the compose file, with images built here, runs the whole system, scales its actors, and
+`down` leaves nothing behind. The compose test needs a Docker engine and skips, saying so,
+when none answers."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import grpc
+import pytest
+import yaml
+
+from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPOSE = ROOT / "deploy" / "compose.yaml"
+K8S = ROOT / "deploy" / "k8s"
+VENV_BIN = Path(sys.executable).parent
+
+
+def kubectl() -> str:
+    """kubectl from PATH; as root, Debian's kubernetes-client is installed when it is missing."""
+    found = shutil.which("kubectl")
+    if found is None and os.geteuid() == 0:
+        subprocess.run(["apt-get", "install", "-y", "--no-install-recommends", "kubernetes-client"],
+                       check=True, capture_output=True, timeout=600)
+        found = shutil.which("kubectl")
+    if found is None:
+        pytest.skip("no kubectl on PATH and not root to install Debian's kubernetes-client")
+    return found
+
+
+@pytest.mark.parametrize("kustomization", ["base", "overlays/gpu"])
+def test_k8s_renders_and_validates(kustomization, tmp_path):
+    r = subprocess.run([kubectl(), "kustomize", str(K8S / kustomization)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rendered = tmp_path / "rendered.yaml"
+    rendered.write_text(r.stdout)
+    docs = {(d["kind"], d["metadata"]["name"]): d for d in yaml.safe_load_all(r.stdout)}
+    kinds = {k for k, _ in docs}
+    assert {"StatefulSet", "Deployment", "Service", "ConfigMap", "PersistentVolumeClaim"} <= kinds, kinds
+    v = subprocess.run([str(VENV_BIN / "kubernetes-validate"), "--strict", "--quiet", str(rendered)],
+                       capture_output=True, text=True, timeout=120)
+    assert v.returncode == 0 and "ERROR" not in v.stdout, v.stdout + v.stderr
+
+    def container(kind: str, name: str) -> dict:
+        return docs[(kind, name)]["spec"]["template"]["spec"]["containers"][0]
+
+    # The replay server has a volume; the learner and replay are probed through gRPC health.
+    assert docs[("StatefulSet", "ker-replay")]["spec"]["volumeClaimTemplates"]
+    for kind, name, port in [("StatefulSet", "ker-replay", 50051), ("Deployment", "ker-learner", 50052)]:
+        c = container(kind, name)
+        assert c["readinessProbe"]["grpc"]["port"] == port and c["livenessProbe"]["grpc"]["port"] == port
+    # Every $(VAR) in an argument is a key of the generated ConfigMap the pod reads.
+    config = next(d for (k, _), d in docs.items() if k == "ConfigMap")
+    for (kind, name), d in docs.items():
+        if kind in ("StatefulSet", "Deployment"):
+            c = container(kind, name)
+            assert c["envFrom"][0]["configMapRef"]["name"] == config["metadata"]["name"]
+            for arg in c["args"]:
+                if "$(" in arg:
+                    key = arg.split("$(", 1)[1].split(")", 1)[0]
+                    assert key in config["data"], f"{name}: {arg} names no ConfigMap key"
+    learner = container("Deployment", "ker-learner")
+    if kustomization == "overlays/gpu":
+        assert "--device=cuda" in learner["args"] and learner["resources"]["limits"]["nvidia.com/gpu"] == 1
+    else:
+        assert "nvidia.com/gpu" not in learner["resources"].get("limits", {})
+
+
+def docker_answers() -> str | None:
+    """None when a Docker engine and docker-compose answer, else why not."""
+    if shutil.which("docker") is None or shutil.which("docker-compose") is None:
+        return "docker or docker-compose is not installed"
+    r = subprocess.run(["docker", "info"], capture_output=True, text=True, timeout=60)
+    return None if r.returncode == 0 else f"no Docker engine answers: {r.stderr.strip()[:200]}"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(what: str, check, timeout_s: float):
+    deadline = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < deadline:
+        try:
+            last = check()
+            if last:
+                return last
+        except grpc.RpcError as e:
+            last = e.code()
+        time.sleep(2)
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what} (last: {last})")
+
+
+def training_actors(stub) -> set[str]:
+    stats = stub.Stats(replay_pb2.StatsRequest(), timeout=5)
+    return {a.actor_id for t in stats.tables for a in t.actors if a.episodes > 0}
+
+
+@pytest.mark.skipif(docker_answers() is not None, reason=str(docker_answers()))
+def test_compose_runs_scales_and_leaves_nothing():
+    project = f"kertest{os.getpid()}"
+    replay_port, learner_port = free_port(), free_port()
+    env = dict(os.environ, KER_ENV="FetchReach-v4", KER_REPLAY_PORT=str(replay_port),
+               KER_LEARNER_PORT=str(learner_port), KER_TAG="test")
+    build = subprocess.run([str(ROOT / "deploy" / "build-images.sh")], env=env, capture_output=True, text=True, timeout=1200)
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    compose = ["docker-compose", "-f", str(COMPOSE), "-p", project]
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(compose + list(args), env=env, capture_output=True, text=True, timeout=300)
+
+    try:
+        up = run("up", "-d", "--scale", "actor=2")
+        assert up.returncode == 0, up.stderr
+        replay = replay_pb2_grpc.ReplayServiceStub(grpc.insecure_channel(f"127.0.0.1:{replay_port}"))
+        learner = policy_pb2_grpc.PolicyServiceStub(grpc.insecure_channel(f"127.0.0.1:{learner_port}"))
+        two = wait_for("episodes from 2 training actors", lambda: len(training_actors(replay)) >= 2 and training_actors(replay), 300)
+        assert len(two) == 2, two
+        wait_for("learner updates", lambda: learner.GetPolicy(policy_pb2.PolicyRequest(), timeout=5).updates > 0, 300)
+
+        up = run("up", "-d", "--scale", "actor=3", "--no-recreate")
+        assert up.returncode == 0, up.stderr
+        three = wait_for("a third actor", lambda: len(training_actors(replay)) >= 3 and training_actors(replay), 300)
+        assert two < three and len(three) == 3, (two, three)
+    except AssertionError:
+        print(run("logs", "--tail", "30").stdout[-6000:])
+        raise
+    finally:
+        down = run("down", "--volumes", "--remove-orphans")
+    assert down.returncode == 0, down.stderr
+    label = f"label=com.docker.compose.project={project}"
+    for what in (["ps", "-a"], ["network", "ls"], ["volume", "ls"]):
+        left = subprocess.run(["docker", *what, "-q", "--filter", label], capture_output=True, text=True).stdout.split()
+        assert left == [], f"docker {' '.join(what)} still lists {left}"
+    # The containers' programs, as the host sees them, are gone too.
+    for cmd in ("--listen=0.0.0.0:5005", "/opt/ker/bin/python -m ker_actor"):
+        left = subprocess.run(["pgrep", "-af", cmd], capture_output=True, text=True).stdout
+        assert left == "", f"processes left: {left}"
