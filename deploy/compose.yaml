@@ -31,8 +31,15 @@ services:
       - --ker-mirror=${KER_MIRROR:-true}
       - --ger-copies=${KER_GER_COPIES:-4}
       - --samples-per-insert=${KER_SAMPLES_PER_INSERT:-204.8}
+      # Shared memory beside gRPC, for the shm profile's actors (idle, it costs nothing).
+      - --shm
     environment:
       RUST_LOG: ${KER_LOG:-info}
+    # iceoryx2 needs its /dev/shm and /tmp/iceoryx2 shared with the shm actors.
+    ipc: shareable
+    shm_size: ${KER_SHM_SIZE:-1g}
+    volumes:
+      - iceoryx2:/tmp/iceoryx2
     ports:
       - ${KER_BIND:-127.0.0.1}:${KER_REPLAY_PORT:-50051}:50051
     healthcheck:
@@ -87,6 +94,23 @@ services:
       - --seed=random
       - --connect-timeout=120
 
+  # `--profile shm`: actors on this host that hand episodes over iceoryx2 shared memory
+  # (scale with --scale actor-shm=N); they share the replay server's IPC namespace.
+  actor-shm:
+    <<: *actor
+    profiles: [shm]
+    ipc: service:replay
+    volumes:
+      - iceoryx2:/tmp/iceoryx2
+    command:
+      - --env=${KER_ENV:-FetchPush-v4}
+      - --transport=shm
+      - --learner=learner:50052
+      - --envs=${KER_ACTOR_ENVS:-2}
+      - --processes=${KER_ACTOR_PROCESSES:-1}
+      - --seed=random
+      - --connect-timeout=120
+
   eval-actor:
     <<: *actor
     command:
@@ -102,3 +126,4 @@ services:
 
 volumes:
   learner-runs:
+  iceoryx2:

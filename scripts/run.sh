@@ -22,6 +22,8 @@ usage: scripts/run.sh [options] [-- learner options]
   --replay-port N          replay server port (default 50051)
   --learner-port N         learner's policy port (default 50052)
   --seed N                 actors' base seed (default 0)
+  --transport grpc|shm     how actors hand episodes to the replay server (default grpc;
+                           shm: iceoryx2 shared memory, service ker/run-REPLAYPORT)
 Everything after -- goes to the learner (see target/release/learner --help).
 EOF
 }
@@ -37,6 +39,7 @@ resume=()
 replay_port=50051
 learner_port=50052
 seed=0
+transport=grpc
 learner_extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -51,11 +54,16 @@ while [ $# -gt 0 ]; do
     --replay-port) replay_port=$2; shift 2 ;;
     --learner-port) learner_port=$2; shift 2 ;;
     --seed) seed=$2; shift 2 ;;
+    --transport) transport=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     --) shift; learner_extra=("$@"); break ;;
     *) echo "run.sh: unknown option $1" >&2; usage >&2; exit 2 ;;
   esac
 done
+case "$transport" in
+  grpc|shm) ;;
+  *) echo "run.sh: --transport must be grpc or shm, not $transport" >&2; exit 2 ;;
+esac
 run_dir=${run_dir:-runs/$env_id-$(date +%Y%m%d-%H%M%S)}
 mkdir -p "$run_dir"
 
@@ -66,9 +74,14 @@ fi
 echo "== python venv"
 scripts/setup-venv.sh
 
-augment=()
+replay_args=()
+actor_transport=(--transport "$transport")
+if [ "$transport" = shm ]; then
+  replay_args+=(--shm --shm-service "ker/run-$replay_port")
+  actor_transport+=(--shm-service "ker/run-$replay_port")
+fi
 if [ "$plain" = 1 ]; then
-  augment=(--ker-reflections 0 --ker-mirror false --ger-copies 0)
+  replay_args+=(--ker-reflections 0 --ker-mirror false --ger-copies 0)
 fi
 # Stops processes in order (actors, so they flush to a live server; then the learner,
 # which writes its checkpoint; then the replay server), each with SIGTERM and up to 15 s.
@@ -100,7 +113,7 @@ trap stop_all INT TERM EXIT
 replay_addr=127.0.0.1:$replay_port
 learner_addr=127.0.0.1:$learner_port
 echo "== replay server on $replay_addr"
-target/release/replay serve --listen "$replay_addr" "${augment[@]}" >>"$run_dir/replay.log" 2>&1 &
+target/release/replay serve --listen "$replay_addr" "${replay_args[@]}" >>"$run_dir/replay.log" 2>&1 &
 replay_pid=$!
 echo "== learner on $learner_addr"
 learner_args=(--replay "http://$replay_addr" --listen "$learner_addr" --env "$env_id" --run-dir "$run_dir" --max-env-steps "$max_env_steps" "${resume[@]}")
@@ -111,10 +124,10 @@ learner_pid=$!
 tail -c +$((shown + 1)) -f --pid="$learner_pid" "$run_dir/learner.out" &
 echo "== $actors actor process(es) x $envs envs, and one eval actor"
 .venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
-  --seed "$seed" --actor-id train --progress-interval 30 >>"$run_dir/actors.log" 2>&1 &
+  --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30 >>"$run_dir/actors.log" 2>&1 &
 actor_pids+=($!)
 .venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 --pause 5 \
-  --seed $((seed + 100000)) --actor-id eval --progress-interval 60 >>"$run_dir/eval.log" 2>&1 &
+  --seed $((seed + 100000)) "${actor_transport[@]}" --actor-id eval --progress-interval 60 >>"$run_dir/eval.log" 2>&1 &
 actor_pids+=($!)
 
 status=0

@@ -1,6 +1,6 @@
 """Deployment: the Kubernetes base and its GPU overlay render and pass the Kubernetes schema;
-the compose file, with images built here, runs the whole system, scales its actors, and
-`down` leaves nothing behind. The compose test needs a Docker engine and skips, saying so,
+the compose file, with images built here, runs the whole system, scales its actors (gRPC
+ones, then a shared-memory one in another container), and `down` leaves nothing behind. The compose test needs a Docker engine and skips, saying so,
 when none answers."""
 
 from __future__ import annotations
@@ -116,13 +116,13 @@ def test_compose_runs_scales_and_leaves_nothing():
                KER_LEARNER_PORT=str(learner_port), KER_TAG="test")
     build = subprocess.run([str(ROOT / "deploy" / "build-images.sh")], env=env, capture_output=True, text=True, timeout=1200)
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
-    compose = ["docker-compose", "-f", str(COMPOSE), "-p", project]
+    compose = ["docker-compose", "-f", str(COMPOSE), "-p", project, "--profile", "shm"]
 
     def run(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run(compose + list(args), env=env, capture_output=True, text=True, timeout=300)
 
     try:
-        up = run("up", "-d", "--scale", "actor=2")
+        up = run("up", "-d", "--scale", "actor=2", "--scale", "actor-shm=0")
         assert up.returncode == 0, up.stderr
         replay = replay_pb2_grpc.ReplayServiceStub(grpc.insecure_channel(f"127.0.0.1:{replay_port}"))
         learner = policy_pb2_grpc.PolicyServiceStub(grpc.insecure_channel(f"127.0.0.1:{learner_port}"))
@@ -130,10 +130,18 @@ def test_compose_runs_scales_and_leaves_nothing():
         assert len(two) == 2, two
         wait_for("learner updates", lambda: learner.GetPolicy(policy_pb2.PolicyRequest(), timeout=5).updates > 0, 300)
 
-        up = run("up", "-d", "--scale", "actor=3", "--no-recreate")
+        up = run("up", "-d", "--scale", "actor=3", "--scale", "actor-shm=0", "--no-recreate")
         assert up.returncode == 0, up.stderr
         three = wait_for("a third actor", lambda: len(training_actors(replay)) >= 3 and training_actors(replay), 300)
         assert two < three and len(three) == 3, (two, three)
+        assert replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes == 0
+
+        # The shm profile's actor reaches the replay server through shared memory across containers.
+        up = run("up", "-d", "--scale", "actor=3", "--scale", "actor-shm=1", "--no-recreate")
+        assert up.returncode == 0, up.stderr
+        wait_for("episodes over shared memory", lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes > 0, 300)
+        four = wait_for("the shm actor in the stats", lambda: len(training_actors(replay)) >= 4 and training_actors(replay), 300)
+        assert three < four, (three, four)
     except AssertionError:
         print(run("logs", "--tail", "30").stdout[-6000:])
         raise

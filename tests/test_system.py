@@ -1,6 +1,6 @@
 """The whole system through the README's main command: FetchReach-v4 learns to >= 0.95
 eval success within a few minutes, leaving its CSV, curve and checkpoint, and Ctrl-C-style
-shutdown leaves no process behind."""
+shutdown leaves no process behind; then it resumes, over the shared-memory transport."""
 
 from __future__ import annotations
 
@@ -47,8 +47,10 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     leftover = subprocess.run(["pgrep", "-f", f"127.0.0.1:{replay_port}"], capture_output=True, text=True).stdout
     assert leftover == "", f"orphan processes: {leftover}"
 
-    # The learner continues from its checkpoint: same curve file, clock and versions go on.
-    run_reach(run_dir, replay_port, learner_port, "--resume")
+    # The learner continues from its checkpoint: same curve file, clock and versions go on;
+    # this time the actors hand their episodes over iceoryx2 shared memory.
+    run_reach(run_dir, replay_port, learner_port, "--resume", "--transport", "shm")
+    assert "shared-memory listener ready" in (run_dir / "replay.log").read_text()
     assert "resumed from checkpoint" in (run_dir / "learner.log").read_text()
     more = list(csv.DictReader(open(run_dir / "progress.csv")))
     assert len(more) > len(rows)

@@ -41,7 +41,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--env", default=DEFAULTS.env_id, help="gymnasium env id: FetchReach-v4, FetchPush-v4, FetchSlide-v4, FetchPickAndPlace-v4, or any env with a dict observation (observation, achieved_goal, desired_goal)")
-    p.add_argument("--replay", default=DEFAULTS.replay, help="replay server address HOST:PORT")
+    p.add_argument("--replay", default=DEFAULTS.replay, help="replay server address HOST:PORT (--transport grpc)")
+    p.add_argument("--transport", choices=["grpc", "shm"], default=DEFAULTS.transport, help="how episodes reach the replay server: gRPC, or iceoryx2 shared memory with a server on this host started with --shm")
+    p.add_argument("--shm-service", default=DEFAULTS.shm_service, help="iceoryx2 service name, as the server's --shm-service")
     p.add_argument("--learner", default=DEFAULTS.learner, help="learner address HOST:PORT for policy weights; 'none' acts at random")
     p.add_argument("--envs", type=int, default=DEFAULTS.envs, help="envs stepped together in each process (batched inference)")
     p.add_argument("--processes", type=int, default=1, help="actor processes, one per core is a good start")
@@ -66,6 +68,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     config = ActorConfig(
         env_id=a.env,
         replay=a.replay,
+        transport=a.transport,
+        shm_service=a.shm_service,
         learner=None if a.learner in (None, "", "none") else a.learner,
         envs=a.envs,
         seed=a.seed,
@@ -97,6 +101,7 @@ class Stop:
 def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     """One process: M envs, one replay stream, one policy watcher. Returns an exit code."""
     from .adder import EpisodeAdder, ReplayUnreachable, to_proto, wait_for_server
+    from .shm import ShmEpisodeAdder
     from .policy import explore
     from .rollout import EnvError, Rollout
     from .variable_source import PolicySource
@@ -108,7 +113,11 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         print(f"ker-actor: {e}", file=sys.stderr)
         return 2
     try:
-        wait_for_server(config.replay, config.connect_timeout_s)
+        if config.transport == "shm":
+            adder = ShmEpisodeAdder(config.shm_service, config.max_in_flight, config.connect_timeout_s)
+        else:
+            wait_for_server(config.replay, config.connect_timeout_s)
+            adder = EpisodeAdder(config.replay, max_in_flight=config.max_in_flight)
     except ReplayUnreachable as e:
         print(f"ker-actor: {e}", file=sys.stderr)
         rollout.close()
@@ -116,7 +125,6 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     space = rollout.envs[0].observation_space
     obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
     source = PolicySource(config.learner, obs_dim, goal_dim)
-    adder = EpisodeAdder(config.replay, max_in_flight=config.max_in_flight)
     rng = np.random.default_rng(config.seed)
     low, high = rollout.action_space.low, rollout.action_space.high
     max_u = float(high.max())
@@ -158,7 +166,8 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         source.close()
         rollout.close()
     if not flushed:
-        print(f"ker-actor: {adder.unacked} episodes were not acknowledged by {config.replay}", file=sys.stderr)
+        where = config.shm_service if config.transport == "shm" else config.replay
+        print(f"ker-actor: {adder.unacked} episodes were not acknowledged by {where}", file=sys.stderr)
         return 4
     print(f"[{config.actor_id}] done: {episodes} episodes, {adder.acked} acknowledged, {adder.stored_copies} trajectories stored, {len(adder.rejected)} refused", flush=True)
     return 1 if adder.rejected else 0

@@ -9,6 +9,10 @@ from dataclasses import dataclass
 class ActorConfig:
     env_id: str = "FetchPush-v4"
     replay: str = "127.0.0.1:50051"
+    # "grpc", or "shm": iceoryx2 shared memory to a replay server on this host (`--shm`).
+    transport: str = "grpc"
+    # The server's --shm-service.
+    shm_service: str = "ker/v1/episodes"
     # None: no learner; act at random.
     learner: str | None = "127.0.0.1:50052"
     # Envs stepped together in one process (baselines' rollout_batch_size = 2).

@@ -58,6 +58,14 @@ class ReplayProcess:
         self.proc.send_signal(signal.SIGTERM)
         return self.proc.wait(10)
 
+    def close(self) -> None:
+        """Stops a server still running (SIGTERM, so it releases its shared memory), or kills it."""
+        if self.proc and self.proc.poll() is None:
+            try:
+                self.stop()
+            except subprocess.TimeoutExpired:
+                self.kill()
+
     def stats(self) -> replay_pb2.StatsResponse:
         with grpc.insecure_channel(self.address) as channel:
             return replay_pb2_grpc.ReplayServiceStub(channel).Stats(replay_pb2.StatsRequest(), timeout=10)
@@ -81,7 +89,7 @@ def replay_server(tmp_path):
 
     yield start
     for p in started:
-        p.kill()
+        p.close()
 
 
 def run_actor_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

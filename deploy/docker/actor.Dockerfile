@@ -27,7 +27,8 @@ FROM runtime
 COPY --from=build /opt/ker /opt/ker
 COPY --from=build /app /app
 RUN groupadd --system --gid 10001 ker \
- && useradd --system --uid 10001 --gid ker --home-dir /app --no-create-home ker
+ && useradd --system --uid 10001 --gid ker --home-dir /app --no-create-home ker \
+ && install -d -o ker -g ker /tmp/iceoryx2
 ENV PYTHONPATH=/app/actor PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
 WORKDIR /app
 USER ker

@@ -5,7 +5,7 @@
 FROM debian:bookworm-slim
 RUN groupadd --system --gid 10001 ker \
  && useradd --system --uid 10001 --gid ker --home-dir /var/lib/ker --create-home ker \
- && install -d -o ker -g ker /var/lib/ker/runs
+ && install -d -o ker -g ker /var/lib/ker/runs /tmp/iceoryx2
 COPY target/docker/bin/replay target/docker/bin/learner /usr/local/bin/
 USER ker
 WORKDIR /var/lib/ker

@@ -53,3 +53,10 @@ impl From<RequestError> for Status {
         Status::new(code, e.to_string())
     }
 }
+
+/// Why the shared-memory transport could not start.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ShmError {
+    #[error("shared memory: {0}")]
+    Setup(String),
+}

@@ -13,6 +13,8 @@
 //! - [`stats`]: counters, rates and success rates;
 //! - [`server`]: the transport-independent core tying these together per task;
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
+//! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the
+//!   header both languages declare;
 //! - [`synthetic`]: Fetch-shaped episodes without MuJoCo, for tests and benchmarks.
 
 pub mod episode;
@@ -23,6 +25,8 @@ pub mod reflection;
 pub mod sampler;
 pub mod server;
 pub mod service;
+pub mod shm;
+pub mod shm_payload;
 pub mod stats;
 pub mod synthetic;
 pub mod table;

@@ -13,6 +13,9 @@ use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
 use replay::sampler::SamplerConfig;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
+use replay::shm::{ShmConfig, ShmListener};
+use replay::shm_payload::EpisodeHeader;
+use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
 
 #[derive(Parser)]
@@ -28,6 +31,8 @@ enum Command {
     Serve(ServeArgs),
     /// Print a running server's statistics.
     Stats(StatsArgs),
+    /// Print the shared-memory request header's layout as JSON (for the actors' test).
+    ShmLayout,
     /// Ask a gRPC server (this one, or the learner) for its health; exit 0 only when SERVING.
     /// The probe containers' health checks run.
     Health(HealthArgs),
@@ -86,6 +91,18 @@ struct ServeArgs {
     /// Seed for augmentation and unseeded sampling (default: from the OS).
     #[arg(long)]
     seed: Option<u64>,
+    /// Also take episodes from actors on this host over iceoryx2 shared memory (`ker-actor --transport shm`).
+    #[arg(long)]
+    shm: bool,
+    /// Shared memory: the iceoryx2 service name actors use (the event service adds /ready).
+    #[arg(long, default_value = "ker/v1/episodes")]
+    shm_service: String,
+    /// Shared memory: actor processes admitted at once (each joining or leaving costs the server a scan proportional to this times --shm-max-in-flight).
+    #[arg(long, default_value_t = 80)]
+    shm_max_actors: usize,
+    /// Shared memory: unanswered episodes per actor (an actor asking for more gets this many).
+    #[arg(long, default_value_t = 4)]
+    shm_max_in_flight: usize,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -143,6 +160,15 @@ impl ServeArgs {
             seed: self.seed,
         }
     }
+
+    fn shm_config(&self) -> ShmConfig {
+        ShmConfig {
+            service: self.shm_service.clone(),
+            max_actors: self.shm_max_actors,
+            max_in_flight: self.shm_max_in_flight,
+            max_episode_bytes: self.max_message_bytes,
+        }
+    }
 }
 
 #[tokio::main]
@@ -154,6 +180,10 @@ async fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Serve(args) => run_server(args).await,
         Command::Stats(args) => print_stats(args).await,
+        Command::ShmLayout => {
+            println!("{}", serde_json::to_string_pretty(&EpisodeHeader::layout())?);
+            Ok(())
+        }
         Command::Health(args) => check_health(args).await,
     }
 }
@@ -166,7 +196,24 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     let local = listener.local_addr()?;
     tracing::info!(addr = %local, config = ?replay.config(), "replay server listening");
     let limits = MessageLimits { max_decode_bytes: args.max_message_bytes, ..MessageLimits::default() };
-    serve(replay, listener, limits, shutdown_signal()).await?;
+    let shutdown = CancellationToken::new();
+    let shm = if args.shm {
+        let config = args.shm_config();
+        Some(ShmListener::start(replay.clone(), config, shutdown.clone()).context("cannot start the shared-memory transport (--shm)")?)
+    } else {
+        None
+    };
+    let on_signal = shutdown.clone();
+    tokio::spawn(async move {
+        shutdown_signal().await;
+        on_signal.cancel();
+    });
+    let served = serve(replay, listener, limits, shutdown.clone().cancelled_owned()).await;
+    shutdown.cancel();
+    if let Some(shm) = shm {
+        tokio::task::spawn_blocking(move || shm.join()).await?;
+    }
+    served?;
     tracing::info!("replay server stopped");
     Ok(())
 }
@@ -221,6 +268,12 @@ fn stats_table(s: &pb::StatsResponse) -> String {
         s.invalid_episodes,
         s.memory_bytes as f64 / (1 << 20) as f64
     );
+    if let Some(shm) = s.shm.as_ref().filter(|m| !m.service.is_empty()) {
+        out.push_str(&format!(
+            "shared memory {:?}: {} episodes, {} malformed, {} acks undelivered, {} dead actors reclaimed\n",
+            shm.service, shm.episodes, shm.malformed, shm.undelivered_acks, shm.dead_actors
+        ));
+    }
     if s.tables.is_empty() {
         out.push_str("no tables yet (no episode received)\n");
         return out;

@@ -18,7 +18,7 @@ use crate::kaleidoscope::{KerConfig, augment};
 use crate::rate_limiter::{RateLimiter, RateLimiterConfig};
 use crate::reflection::Transform;
 use crate::sampler::{SamplerConfig, build_batch};
-use crate::stats::TableStats;
+use crate::stats::{ShmCounters, TableStats};
 use crate::table::{EpisodeIds, Table};
 use crate::task::{self, Task};
 
@@ -143,6 +143,8 @@ pub struct Replay {
     /// Each augmentation and unseeded sample takes the next stream of the seeded generator.
     rng_streams: AtomicU64,
     invalid_episodes: AtomicU64,
+    /// Counted by the shared-memory transport, reported with the rest.
+    pub shm: ShmCounters,
     started: Instant,
 }
 
@@ -155,6 +157,7 @@ impl Replay {
             ids: Arc::default(),
             rng_streams: AtomicU64::new(0),
             invalid_episodes: AtomicU64::new(0),
+            shm: ShmCounters::default(),
             started: Instant::now(),
         })
     }
@@ -243,6 +246,7 @@ impl Replay {
             uptime_s: self.started.elapsed().as_secs_f64(),
             invalid_episodes: self.invalid_episodes.load(Ordering::Relaxed),
             memory_bytes: tables.iter().map(|t| t.memory_bytes).sum(),
+            shm: Some(self.shm.message()),
             tables,
         }
     }

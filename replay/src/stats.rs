@@ -23,6 +23,33 @@ pub struct Counters {
     pub sampled_batches: AtomicU64,
 }
 
+/// The shared-memory transport's counters (see [`crate::shm`]).
+#[derive(Debug, Default)]
+pub struct ShmCounters {
+    service: std::sync::OnceLock<String>,
+    pub episodes: AtomicU64,
+    pub malformed: AtomicU64,
+    pub undelivered_acks: AtomicU64,
+    pub dead_actors: AtomicU64,
+}
+
+impl ShmCounters {
+    /// Marks the transport as on, under this service name.
+    pub fn set_service(&self, name: &str) {
+        let _ = self.service.set(name.to_owned());
+    }
+
+    pub fn message(&self) -> pb::ShmStats {
+        pb::ShmStats {
+            service: self.service.get().cloned().unwrap_or_default(),
+            episodes: self.episodes.load(Ordering::Relaxed),
+            malformed: self.malformed.load(Ordering::Relaxed),
+            undelivered_acks: self.undelivered_acks.load(Ordering::Relaxed),
+            dead_actors: self.dead_actors.load(Ordering::Relaxed),
+        }
+    }
+}
+
 #[derive(Debug, Default)]
 struct Recent {
     train: VecDeque<bool>,

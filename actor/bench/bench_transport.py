@@ -1,0 +1,166 @@
+"""Shared memory (iceoryx2) against gRPC, from 1, 4 and 16 actor processes to one replay
+server on this machine, in the same run: episodes/s, latency from send to ack (stored), and
+CPU per episode on the server and on the actors.
+
+    .venv/bin/python actor/bench/bench_transport.py [--actors 1 4 16] [--episodes 400] [--ker]
+
+Each actor process sends pre-encoded synthetic FetchPush episodes (50 steps) as fast as the
+acks allow; the server runs with the rate limiter off and, unless --ker, KER off, so that
+the server's CPU is the transport's and the store's, not the augmentation's (which costs
+the same on both transports). Throughput runs keep 4 episodes in flight per actor; latency
+runs keep 1, so the figure is one round trip under the load of N actors. CPU is counted
+from the common start until every actor has its acks, with all actors connected: the steady
+state (with iceoryx2 0.10, an actor joining or leaving costs the server a one-off scan; see
+replay/src/shm.rs). Prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+REPLAY_BIN = ROOT / "target" / "release" / "replay"
+
+
+def synthetic_episode(rng, actor_id: str):
+    import numpy as np
+
+    from ker_actor.wire import replay_pb2
+
+    return replay_pb2.Episode(
+        env_id="FetchPush-v4", observations=rng.uniform(-0.05, 0.05, 51 * 25) + np.tile([1.3, 0.75, 0.5] * 8 + [0.0], 51),
+        achieved_goals=np.tile([1.3, 0.75, 0.42], 51), desired_goal=[1.35, 0.8, 0.42],
+        actions=rng.uniform(-1, 1, 200), successes=[False] * 50, actor_id=actor_id)
+
+
+def sender(args: argparse.Namespace) -> None:
+    """One actor process: waits for the common start time, sends, prints its figures."""
+    import numpy as np
+
+    from ker_actor.adder import EpisodeAdder
+    from ker_actor.shm import ShmEpisodeAdder
+
+    rng = np.random.default_rng(os.getpid())
+    episodes = [synthetic_episode(rng, f"bench-{os.getpid()}") for _ in range(min(args.episodes, 64))]
+    if args.transport == "shm":
+        adder = ShmEpisodeAdder(args.target, max_in_flight=args.in_flight, connect_timeout_s=30)
+    else:
+        adder = EpisodeAdder(args.target, max_in_flight=args.in_flight)
+    time.sleep(max(0.0, args.start_at - time.time()))
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    latencies = []
+    for i in range(args.episodes):
+        ep = episodes[i % len(episodes)]
+        if args.in_flight == 1:
+            sent = time.perf_counter()
+            adder.add(ep)
+            adder.flush(30)
+            latencies.append(time.perf_counter() - sent)
+        else:
+            adder.add(ep)
+    ok = adder.flush(60)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    lat = ",".join(f"{x:.6f}" for x in latencies)
+    print(f"RESULT {int(ok)} {adder.acked} {wall:.6f} {cpu:.6f} {lat}", flush=True)
+    # Connected until the parent has read the server's CPU: leaving is not part of the steady state.
+    sys.stdin.read()
+    adder.close(5)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def proc_cpu_s(pid: int) -> float:
+    """CPU time of every thread of a process, from the scheduler's nanosecond counters."""
+    return sum(int(open(f"/proc/{pid}/task/{t}/schedstat").read().split()[0]) for t in os.listdir(f"/proc/{pid}/task")) / 1e9
+
+
+def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bool) -> dict:
+    port, service = free_port(), f"ker/bench/{uuid.uuid4().hex[:8]}"
+    augment = [] if ker else ["--ker-reflections", "0", "--ker-mirror", "false"]
+    server = subprocess.Popen([str(REPLAY_BIN), "serve", "--listen", f"127.0.0.1:{port}", "--shm", "--shm-service", service,
+                               "--samples-per-insert", "0", "--capacity", "100000", *augment],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        target = service if transport == "shm" else f"127.0.0.1:{port}"
+        start_at = time.time() + 3.0 + 0.25 * actors
+        senders = [subprocess.Popen([sys.executable, __file__, "--sender", "--transport", transport, "--target", target,
+                                     "--episodes", str(episodes), "--in-flight", str(in_flight), "--start-at", str(start_at)],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
+                   for _ in range(actors)]
+        time.sleep(max(0.0, start_at - time.time()))
+        server_cpu0, t0 = proc_cpu_s(server.pid), time.perf_counter()
+        results = []
+        for s in senders:
+            line = ""
+            while not line.startswith("RESULT"):
+                line = s.stdout.readline()
+                if not line:
+                    raise RuntimeError(f"a {transport} sender died before it finished")
+            results.append(line.strip().split(" ", 5)[1:])
+        wall = time.perf_counter() - t0
+        server_cpu = proc_cpu_s(server.pid) - server_cpu0
+        for s in senders:
+            s.communicate(timeout=60)
+    finally:
+        server.send_signal(signal.SIGTERM)
+        server.wait(20)
+    acked = sum(int(r[1]) for r in results)
+    assert all(r[0] == "1" for r in results) and acked == actors * episodes, f"{transport}: lost episodes: {results}"
+    latencies = sorted(float(x) for r in results if len(r) > 4 and r[4] for x in r[4].split(","))
+    return {
+        "episodes_per_s": acked / wall,
+        "server_us_per_episode": 1e6 * server_cpu / acked,
+        "actor_us_per_episode": 1e6 * sum(float(r[3]) for r in results) / acked,
+        "p50_ms": 1e3 * statistics.median(latencies) if latencies else None,
+        "p99_ms": 1e3 * latencies[int(0.99 * (len(latencies) - 1))] if latencies else None,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--actors", type=int, nargs="+", default=[1, 4, 16], help="actor process counts to compare")
+    p.add_argument("--episodes", type=int, default=2000, help="episodes per actor process in the throughput runs (latency runs: a quarter)")
+    p.add_argument("--ker", action="store_true", help="keep KER on in the server (16 trajectories per episode)")
+    p.add_argument("--sender", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--transport", help=argparse.SUPPRESS)
+    p.add_argument("--target", help=argparse.SUPPRESS)
+    p.add_argument("--in-flight", type=int, default=4, help=argparse.SUPPRESS)
+    p.add_argument("--start-at", type=float, default=0.0, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.sender:
+        sender(args)
+        return
+    if not REPLAY_BIN.exists():
+        sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
+    print(f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per actor (throughput), {max(1, args.episodes // 4)} (latency); "
+          f"{os.cpu_count()} cores\n")
+    print("| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode | latency p50 ms | p99 ms |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for n in args.actors:
+        rows = {}
+        for transport in ("grpc", "shm"):
+            tp = run_case(transport, n, 4, args.episodes, args.ker)
+            lat = run_case(transport, n, 1, max(1, args.episodes // 4), args.ker)
+            rows[transport] = tp
+            print(f"| {n} | {transport} | {tp['episodes_per_s']:.0f} | {tp['server_us_per_episode']:.0f} | "
+                  f"{tp['actor_us_per_episode']:.0f} | {lat['p50_ms']:.2f} | {lat['p99_ms']:.2f} |", flush=True)
+        ratio = rows["grpc"]["server_us_per_episode"] / rows["shm"]["server_us_per_episode"]
+        print(f"| {n} | grpc / shm | | {ratio:.1f}x | | | |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

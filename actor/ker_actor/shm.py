@@ -1,0 +1,187 @@
+"""Hands episodes to a replay server on this host over iceoryx2 shared memory.
+
+The same contract as :class:`ker_actor.adder.EpisodeAdder` over gRPC: every episode is kept
+until the server acknowledges it (the ack is an encoded ``ker.v1.InsertAck``, routed back
+to this client by iceoryx2's request-response service), at most ``max_in_flight`` are
+unacknowledged, and a request the server dropped (it died or restarted) is sent again, so
+delivery is at-least-once. After each request the actor notifies the server's event
+service, which is what wakes the server; nothing on either side busy-polls while idle.
+
+All iceoryx2 calls happen on the thread that made the adder (its objects are not
+thread-safe), so the adder has no thread of its own: ``add`` collects acks as it goes, and
+while it waits for room it sleeps in growing steps of at most ``MAX_NAP_S``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import time
+from collections import OrderedDict
+from typing import Callable
+
+import iceoryx2 as iox2
+
+from .adder import ReplayUnreachable
+from .shm_payload import FORMAT, EpisodeHeader
+from .wire import replay_pb2
+
+log = logging.getLogger(__name__)
+
+# Longest sleep between looks at the acks while waiting; short, since an ack is usually
+# a few hundred microseconds away.
+MAX_NAP_S = 0.002
+# How long a request whose server went away waits before it is sent again.
+RESEND_AFTER_S = 0.5
+# First guess of an episode's encoded size (a Fetch episode of 50 steps is about 7 KB);
+# iceoryx2 grows the segment by powers of two when one is larger.
+INITIAL_SLICE_BYTES = 16 << 10
+
+iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+
+
+class _Pending:
+    """One unacknowledged episode: its bytes, and the request in flight (None: to resend)."""
+
+    __slots__ = ("data", "response", "sent_at")
+
+    def __init__(self, data: bytes):
+        self.data = data
+        self.response = None
+        self.sent_at = 0.0
+
+
+class ShmEpisodeAdder:
+    """Sends episodes over shared memory and tracks their acknowledgements."""
+
+    def __init__(self, service: str = "ker/v1/episodes", max_in_flight: int = 4, connect_timeout_s: float = 30.0):
+        self.service_name = service
+        self.max_in_flight = max_in_flight
+        self._node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(iox2.ServiceType.Ipc)
+        deadline = time.monotonic() + connect_timeout_s
+        while True:
+            try:
+                rr = (
+                    self._node.service_builder(iox2.ServiceName.new(service))
+                    .request_response(iox2.Slice[ctypes.c_uint8], iox2.Slice[ctypes.c_uint8])
+                    .request_header(EpisodeHeader)
+                    .open()
+                )
+                event = self._node.service_builder(iox2.ServiceName.new(f"{service}/ready")).event().open()
+                break
+            except Exception as e:  # iceoryx2 raises one exception type per failure cause
+                if time.monotonic() >= deadline:
+                    raise ReplayUnreachable(
+                        f"no replay server serves shared-memory service {service!r} within {connect_timeout_s:g} s "
+                        f"({type(e).__name__}: {e}): start it with `replay serve --shm --shm-service {service}` "
+                        f"on this host, or use --transport grpc"
+                    ) from None
+                time.sleep(0.2)
+        limit = rr.static_config.max_active_requests_per_client
+        if max_in_flight > limit:
+            log.warning("--max-in-flight %d is more than the server's --shm-max-in-flight %d; using %d", max_in_flight, limit, limit)
+            self.max_in_flight = limit
+        self._client = (
+            rr.client_builder().initial_max_slice_len(INITIAL_SLICE_BYTES).allocation_strategy(iox2.AllocationStrategy.PowerOfTwo).create()
+        )
+        self._notifier = event.notifier_builder().create()
+        # Sequence -> pending episode, oldest first.
+        self._pending: OrderedDict[int, _Pending] = OrderedDict()
+        self._next_sequence = 1
+        self.acked = 0
+        self.stored_copies = 0
+        self.rejected: list[replay_pb2.InsertAck] = []
+        self.reconnects = 0
+
+    def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = lambda: False) -> int:
+        """Sends an episode, first waiting while too many are unacknowledged (unless
+        ``should_stop()`` turns true); returns its sequence."""
+        nap = 0.0001
+        while True:
+            self._collect()
+            if len(self._pending) < self.max_in_flight or should_stop():
+                break
+            time.sleep(nap)
+            nap = min(nap * 2, MAX_NAP_S)
+        seq = self._next_sequence
+        self._next_sequence += 1
+        episode.sequence = seq
+        pending = _Pending(episode.SerializeToString())
+        self._pending[seq] = pending
+        self._send(seq, pending)
+        return seq
+
+    @property
+    def unacked(self) -> int:
+        return len(self._pending)
+
+    def flush(self, timeout_s: float) -> bool:
+        """Waits until every episode is acknowledged; False on timeout."""
+        deadline = time.monotonic() + timeout_s
+        nap = 0.0001
+        while True:
+            self._collect()
+            if not self._pending:
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(nap)
+            nap = min(nap * 2, MAX_NAP_S)
+
+    def close(self, timeout_s: float = 10.0) -> bool:
+        """Flushes, then releases the shared-memory ports; returns whether everything was
+        acknowledged."""
+        flushed = self.flush(timeout_s)
+        for p in self._pending.values():
+            if p.response is not None:
+                p.response.delete()
+        self._pending.clear()
+        self._notifier.delete()
+        self._client.delete()
+        return flushed
+
+    def _send(self, seq: int, pending: _Pending) -> None:
+        data = pending.data
+        request = self._client.loan_slice_uninit(len(data))
+        ctypes.memmove(request.payload().as_ptr(), data, len(data))
+        header = request.user_header().contents
+        header.format = FORMAT
+        header.payload_len = len(data)
+        header.sequence = seq
+        pending.response = request.assume_init().send()
+        pending.sent_at = time.monotonic()
+        self._notifier.notify()
+
+    def _collect(self) -> None:
+        """Takes every ack that arrived; sends again what a vanished server dropped."""
+        now = time.monotonic()
+        for seq, p in list(self._pending.items()):
+            if p.response is not None:
+                response = p.response.receive()
+                if response is not None:
+                    self._on_ack(seq, p, response)
+                    continue
+                if p.response.is_connected or now - p.sent_at < RESEND_AFTER_S:
+                    continue
+                p.response.delete()
+                p.response = None
+                self.reconnects += 1
+                log.warning("shared-memory request %d lost its server; sending it again", seq)
+            if now - p.sent_at >= RESEND_AFTER_S:
+                try:
+                    self._send(seq, p)
+                except Exception as e:  # no server yet: try again later
+                    p.sent_at = now
+                    log.warning("cannot send shared-memory request %d yet (%s: %s)", seq, type(e).__name__, e)
+
+    def _on_ack(self, seq: int, p: _Pending, response) -> None:
+        ack = replay_pb2.InsertAck.FromString(bytes(response.payload().as_memory_view()))
+        response.delete()
+        p.response.delete()
+        del self._pending[seq]
+        self.acked += 1
+        if ack.error_code:
+            self.rejected.append(ack)
+            log.error("replay server refused episode %d: %s", seq, ack.error)
+        else:
+            self.stored_copies += ack.copies_stored

@@ -1,0 +1,29 @@
+"""The shared-memory request header, the Python twin of ``replay/src/shm_payload.rs``.
+
+A request is this header plus a byte slice holding one encoded ``ker.v1.Episode`` (the
+message of ``proto/``); the response a byte slice holding one ``ker.v1.InsertAck``. iceoryx2
+refuses to connect the two sides when the type name, size or alignment differ, and
+``actor/tests/test_shm.py`` checks every field's offset against ``replay shm-layout``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+# Bumped whenever the header or the payload's meaning changes (Rust: FORMAT).
+FORMAT = 1
+
+
+class EpisodeHeader(ctypes.Structure):
+    _fields_ = [
+        # FORMAT of the sender.
+        ("format", ctypes.c_uint32),
+        # Bytes of the encoded episode; the slice is exactly this long.
+        ("payload_len", ctypes.c_uint32),
+        # The episode's sequence, so that a payload that does not decode can still be acked.
+        ("sequence", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "ker_v1_EpisodeHeader"

@@ -1,0 +1,177 @@
+"""The iceoryx2 shared-memory transport against the real replay binary: the header layout
+matches across languages, episodes round-trip with acks, bad payloads are refused and
+counted, a killed actor is reclaimed while the server keeps serving, 16 actors at once
+lose nothing, and an idle server sleeps."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import numpy as np
+
+from conftest import REPLAY_BIN, ROOT, run_actor_cli
+from ker_actor.shm import ShmEpisodeAdder
+from ker_actor.shm_payload import FORMAT, EpisodeHeader
+from ker_actor.wire import replay_pb2
+
+# A process that streams synthetic FetchPush episodes over shared memory: N of them (0 =
+# until killed), then prints how many were acknowledged.
+SENDER = """
+import sys, numpy as np
+from ker_actor.shm import ShmEpisodeAdder
+from ker_actor.wire import replay_pb2
+service, count, actor_id = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+rng = np.random.default_rng(abs(hash(actor_id)) % 2**32)
+adder = ShmEpisodeAdder(service, max_in_flight=4, connect_timeout_s=20)
+sent = 0
+while count == 0 or sent < count:
+    adder.add(replay_pb2.Episode(
+        env_id="FetchPush-v4", observations=rng.uniform(-0.05, 0.05, 51 * 25) + np.tile([1.3, 0.75, 0.5] * 8 + [0.0], 51),
+        achieved_goals=np.tile([1.3, 0.75, 0.42], 51), desired_goal=[1.35, 0.8, 0.42],
+        actions=rng.uniform(-1, 1, 200), successes=[False] * 50, actor_id=actor_id))
+    sent += 1
+flushed = adder.close(20)
+print("acked", adder.acked, "flushed", flushed, flush=True)
+"""
+
+
+def service_name() -> str:
+    return f"ker/test/{uuid.uuid4().hex[:12]}"
+
+
+def start_sender(service: str, count: int, actor_id: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", SENDER, service, str(count), actor_id], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def episode(rng: np.random.Generator, **fields) -> replay_pb2.Episode:
+    base = dict(env_id="FetchReach-v4", observations=rng.uniform(-1, 1, 51 * 10), achieved_goals=rng.uniform(-1, 1, 51 * 3),
+                desired_goal=[1.3, 0.7, 0.5], actions=rng.uniform(-1, 1, 50 * 4), successes=[False] * 50, actor_id="unit")
+    base.update(fields)
+    return replay_pb2.Episode(**base)
+
+
+def wait_until(what: str, check, timeout_s: float = 20.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = check()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_header_layout_matches_the_server():
+    layout = json.loads(subprocess.run([str(REPLAY_BIN), "shm-layout"], capture_output=True, text=True, check=True).stdout)
+    assert layout["type_name"] == EpisodeHeader.type_name()
+    assert layout["format"] == FORMAT
+    assert (layout["size"], layout["align"]) == (ctypes.sizeof(EpisodeHeader), ctypes.alignment(EpisodeHeader))
+    python_fields = [[name, getattr(EpisodeHeader, name).offset, getattr(EpisodeHeader, name).size] for name, _ in EpisodeHeader._fields_]
+    assert layout["fields"] == python_fields
+
+
+def test_cli_round_trip_over_shm(replay_server):
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service, "--ker-workspace-check", "false")
+    r = run_actor_cli("--env", "FetchPush-v4", "--transport", "shm", "--shm-service", service, "--learner", "none",
+                      "--episodes", "4", "--envs", "2", "--actor-id", "shm")
+    assert r.returncode == 0, r.stderr
+    assert "done: 4 episodes, 4 acknowledged, 64 trajectories stored, 0 refused" in r.stdout
+    stats = server.stats()
+    assert (stats.shm.service, stats.shm.episodes, stats.shm.malformed) == (service, 4, 0)
+    t = server.table("FetchPush-v4")
+    assert (t.real_episodes, t.augmented_episodes) == (4, 4 * 15)
+    assert [(a.actor_id, a.episodes) for a in t.actors] == [("shm", 4)]
+
+
+def test_malformed_and_non_finite_payloads_are_refused_and_counted(replay_server):
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service)
+    adder = ShmEpisodeAdder(service, connect_timeout_s=10)
+    rng = np.random.default_rng(0)
+    try:
+        # A header whose length disagrees with the payload, sent by hand.
+        data = episode(rng, sequence=99).SerializeToString()
+        request = adder._client.loan_slice_uninit(len(data))
+        ctypes.memmove(request.payload().as_ptr(), data, len(data))
+        header = request.user_header().contents
+        header.format, header.payload_len, header.sequence = FORMAT, len(data) + 5, 99
+        pending = request.assume_init().send()
+        adder._notifier.notify()
+        response = wait_until("the ack of the malformed request", pending.receive)
+        ack = replay_pb2.InsertAck.FromString(bytes(response.payload().as_memory_view()))
+        assert (ack.sequence, ack.error_code) == (99, 3) and ack.error.startswith("header.payload_len"), ack
+        response.delete()
+        pending.delete()
+
+        obs = rng.uniform(-1, 1, 51 * 10)
+        obs[17] = np.nan
+        adder.add(episode(rng, observations=obs))
+        adder.add(episode(rng))
+        assert adder.flush(10)
+        assert len(adder.rejected) == 1 and "observations" in adder.rejected[0].error and "finite" in adder.rejected[0].error
+    finally:
+        adder.close(5)
+    stats = server.stats()
+    assert (stats.shm.malformed, stats.invalid_episodes, stats.shm.episodes) == (1, 1, 2)
+    assert server.table("FetchReach-v4").real_episodes == 1
+
+
+def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service)
+    victim = start_sender(service, 0, "victim")
+    wait_until("the victim's episodes", lambda: server.stats().shm.episodes >= 20)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait(10)
+    wait_until("the dead actor's resources reclaimed", lambda: server.stats().shm.dead_actors >= 1)
+    survivor = start_sender(service, 10, "survivor")
+    out, err = survivor.communicate(timeout=60)
+    assert survivor.returncode == 0 and "acked 10 flushed True" in out, err
+    actors = {a.actor_id: a.episodes for a in server.table("FetchPush-v4").actors}
+    assert actors["survivor"] == 10 and actors["victim"] >= 20
+    assert "reclaimed its shared memory" in server.log_path.read_text()
+
+
+def test_sixteen_actors_at_once_deliver_every_episode(replay_server):
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service, "--capacity", "2000000")
+    senders = [start_sender(service, 25, f"a{i}") for i in range(16)]
+    for s in senders:
+        out, err = s.communicate(timeout=180)
+        assert s.returncode == 0 and "acked 25 flushed True" in out, err
+    stats = server.stats()
+    assert (stats.shm.episodes, stats.shm.malformed, stats.shm.undelivered_acks) == (400, 0, 0)
+    t = server.table("FetchPush-v4")
+    assert t.real_episodes == 400 and t.evicted_episodes == 0
+    assert sorted(a.actor_id for a in t.actors) == sorted(f"a{i}" for i in range(16))
+    assert all(a.episodes == 25 for a in t.actors)
+
+
+def test_idle_server_sleeps(replay_server):
+    """No busy polling: an idle server with the shm listener uses well under 5 % of a core."""
+    server = replay_server("--shm", "--shm-service", service_name())
+    time.sleep(1.0)
+    ticks = os.sysconf("SC_CLK_TCK")
+
+    def cpu_s() -> float:
+        fields = open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / ticks
+
+    before = cpu_s()
+    time.sleep(4.0)
+    assert cpu_s() - before < 0.2, "the idle server burns CPU"
+
+
+def test_actor_without_server_says_how_to_start_one():
+    r = run_actor_cli("--env", "FetchReach-v4", "--transport", "shm", "--shm-service", service_name(), "--learner", "none",
+                      "--episodes", "1", "--connect-timeout", "1")
+    assert r.returncode == 3
+    assert "replay serve --shm" in r.stderr
