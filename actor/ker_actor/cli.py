@@ -56,11 +56,14 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument("--max-in-flight", type=int, default=DEFAULTS.max_in_flight, help="unacknowledged episodes before collection waits")
     p.add_argument("--connect-timeout", type=float, default=DEFAULTS.connect_timeout_s, help="seconds to wait for the replay server at start")
     p.add_argument("--pause", type=float, default=DEFAULTS.pause_s, help="seconds to pause after each round of --envs episodes (paces an eval actor)")
+    p.add_argument("--learner-grace", type=float, default=DEFAULTS.learner_grace_s, help="stop (exit code 5) once the learner has been unreachable this many seconds, counted from the start until first contact; 0 = keep collecting forever")
     p.add_argument("--progress-interval", type=float, default=DEFAULTS.progress_interval_s, help="seconds between progress lines, 0 = none")
     a = p.parse_args(argv)
     for name in ("envs", "processes"):
         if getattr(a, name) < 1:
             p.error(f"--{name} must be at least 1")
+    if a.learner_grace < 0:
+        p.error("--learner-grace must be 0 (never stop) or more seconds")
     if a.episodes < 0:
         p.error("--episodes must be 0 (until stopped) or more")
     if not (0 <= a.random_eps <= 1) or a.noise_eps < 0:
@@ -82,6 +85,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         connect_timeout_s=a.connect_timeout,
         pause_s=a.pause,
         progress_interval_s=a.progress_interval,
+        learner_grace_s=a.learner_grace,
     )
     return config, a.processes
 
@@ -137,16 +141,28 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         return u if config.eval else explore(u, rng, config.noise_eps, config.random_eps, max_u)
 
     episodes = steps = 0
+    learner_gone = False
+
+    def learner_lost() -> bool:
+        """True (once said, for good) when the learner has been away longer than the grace."""
+        nonlocal learner_gone
+        if not learner_gone and config.learner_grace_s and source.unreachable_for() > config.learner_grace_s:
+            learner_gone = True
+            print(f"ker-actor: the learner at {config.learner} has been unreachable for more than "
+                  f"{config.learner_grace_s:g} s (--learner-grace); stopping", file=sys.stderr, flush=True)
+        return learner_gone
+
     recent = deque(maxlen=100)
     started = last_print = time.monotonic()
     try:
-        while not stop() and (config.episodes == 0 or episodes < config.episodes):
+        while not stop() and not learner_lost() and (config.episodes == 0 or episodes < config.episodes):
             version = source.version
             batch = rollout.run(act, stop)
             if config.episodes:
                 batch = batch[: config.episodes - episodes]
             for ep in batch:
-                adder.add(to_proto(config.env_id, ep, config.actor_id, version, config.eval), stop)
+                # A rate limiter waiting for a learner that is gone would hold this add forever.
+                adder.add(to_proto(config.env_id, ep, config.actor_id, version, config.eval), lambda: stop() or learner_lost())
                 episodes += 1
                 steps += ep.steps
                 recent.append(bool(ep.successes[-1]))
@@ -165,6 +181,9 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         flushed = adder.close(timeout_s=10.0)
         source.close()
         rollout.close()
+    if learner_gone:
+        print(f"[{config.actor_id}] stopped without a learner: {episodes} episodes, {adder.acked} acknowledged, {adder.unacked} not", flush=True)
+        return 5
     if not flushed:
         where = config.shm_service if config.transport == "shm" else config.replay
         print(f"ker-actor: {adder.unacked} episodes were not acknowledged by {where}", file=sys.stderr)

@@ -35,5 +35,8 @@ class ActorConfig:
     connect_timeout_s: float = 30.0
     # Seconds to pause after each round of M episodes (an eval actor's pacing); 0 = none.
     pause_s: float = 0.0
+    # Stop (exit code 5) once the learner has been unreachable this long, seconds; 0 = never.
+    # Long enough for a learner restart from its checkpoint.
+    learner_grace_s: float = 600.0
     # Seconds between progress lines; 0 = none.
     progress_interval_s: float = 5.0

@@ -135,7 +135,7 @@ class ShmEpisodeAdder:
         for p in self._pending.values():
             if p.response is not None:
                 p.response.delete()
-        self._pending.clear()
+                p.response = None
         self._notifier.delete()
         self._client.delete()
         return flushed

@@ -27,6 +27,9 @@ class PolicySource:
         self.goal_dim = goal_dim
         self.retry_s = retry_s
         self._policy: NumpyPolicy | None = None
+        # Since when the learner has been unreachable (monotonic s), None while connected;
+        # counted from the start until the first contact.
+        self._down_since: float | None = time.monotonic()
         self._stop = threading.Event()
         self._thread = None
         if address:
@@ -41,6 +44,11 @@ class PolicySource:
         p = self._policy
         return p.version if p else 0
 
+    def unreachable_for(self) -> float:
+        """Seconds the learner has been unreachable, 0 while connected (always 0 without one)."""
+        since = self._down_since
+        return 0.0 if since is None or not self.address else time.monotonic() - since
+
     def close(self) -> None:
         self._stop.set()
 
@@ -49,6 +57,8 @@ class PolicySource:
         while not self._stop.is_set():
             channel = grpc.insecure_channel(self.address)
             try:
+                grpc.channel_ready_future(channel).result(timeout=self.retry_s)
+                self._down_since = None
                 stub = policy_pb2_grpc.PolicyServiceStub(channel)
                 for msg in stub.WatchPolicy(policy_pb2.PolicyRequest(have_version=self.version)):
                     if self._stop.is_set():
@@ -59,9 +69,12 @@ class PolicySource:
                         except ValueError as e:
                             log.error("learner sent a policy that does not fit this env: %s", e)
                     warned = False
-            except grpc.RpcError as e:
+            except (grpc.RpcError, grpc.FutureTimeoutError) as e:
+                if self._down_since is None:
+                    self._down_since = time.monotonic()
                 if not warned:
-                    log.warning("no learner at %s (%s); acting with %s", self.address, e.code(),
+                    code = e.code() if isinstance(e, grpc.RpcError) else "not reachable"
+                    log.warning("no learner at %s (%s); acting with %s", self.address, code,
                                 f"policy v{self.version}" if self._policy else "random actions")
                     warned = True
             finally:

@@ -79,11 +79,12 @@ class ReplayProcess:
 
 @pytest.fixture
 def replay_server(tmp_path):
-    """Starts replay servers (``start(*extra_args, port=None)``) and kills them afterwards."""
+    """Starts replay servers (``start(*extra_args, port=None, rate_limited=False)``; the
+    paper's rate limiter only when asked) and stops them afterwards."""
     started: list[ReplayProcess] = []
 
-    def start(*args: str, port: int | None = None) -> ReplayProcess:
-        p = ReplayProcess(port or free_port(), FREE + list(args), tmp_path / f"replay-{len(started)}.log")
+    def start(*args: str, port: int | None = None, rate_limited: bool = False) -> ReplayProcess:
+        p = ReplayProcess(port or free_port(), ([] if rate_limited else FREE) + list(args), tmp_path / f"replay-{len(started)}.log")
         started.append(p)
         return p.start()
 

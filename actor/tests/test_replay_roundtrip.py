@@ -143,3 +143,16 @@ def test_the_server_stops_cleanly_on_sigterm(replay_server):
     assert adder.flush(20)
     assert server.stop() == 0, "SIGTERM ends open streams and exits 0"
     adder.close(timeout_s=0.5)
+
+
+def test_actor_stops_when_the_learner_stays_away(replay_server):
+    """With the paper's rate limiter an actor would otherwise wait for a learner forever."""
+    server = replay_server(rate_limited=True)
+    started = time.monotonic()
+    r = run_actor_cli("--env", "FetchReach-v4", "--replay", server.address, "--learner", "127.0.0.1:9",
+                      "--envs", "2", "--learner-grace", "4", timeout=120)
+    assert r.returncode == 5, r.stdout + r.stderr
+    assert "unreachable for more than 4 s (--learner-grace)" in r.stderr
+    assert "stopped without a learner" in r.stdout
+    assert time.monotonic() - started < 60
+    assert server.table("FetchReach-v4").real_episodes > 0
