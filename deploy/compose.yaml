@@ -33,12 +33,16 @@ services:
       - --samples-per-insert=${KER_SAMPLES_PER_INSERT:-204.8}
       # Shared memory beside gRPC, for the shm profile's actors (idle, it costs nothing).
       - --shm
+      # The store survives restarts: checkpointed here on an interval and at shutdown.
+      - --data-dir=/var/lib/ker/replay
+      - --checkpoint-interval-s=${KER_REPLAY_CHECKPOINT_INTERVAL_S:-300}
     environment:
       RUST_LOG: ${KER_LOG:-info}
-    # iceoryx2 needs its /dev/shm and /tmp/iceoryx2 shared with the shm actors.
-    ipc: shareable
-    shm_size: ${KER_SHM_SIZE:-1g}
+    # iceoryx2 keeps segments in /dev/shm and bookkeeping in /tmp/iceoryx2: both are
+    # volumes shared with the shm actors, so that they outlive a restart of either side.
     volumes:
+      - replay-data:/var/lib/ker/replay
+      - iceoryx2-shm:/dev/shm
       - iceoryx2:/tmp/iceoryx2
     ports:
       - ${KER_BIND:-127.0.0.1}:${KER_REPLAY_PORT:-50051}:50051
@@ -50,7 +54,8 @@ services:
       start_period: 5s
     restart: on-failure
     init: true
-    stop_grace_period: 20s
+    # The last checkpoint is written on SIGTERM.
+    stop_grace_period: 60s
 
   learner:
     image: ker-server:${KER_TAG:-latest}
@@ -95,12 +100,12 @@ services:
       - --connect-timeout=120
 
   # `--profile shm`: actors on this host that hand episodes over iceoryx2 shared memory
-  # (scale with --scale actor-shm=N); they share the replay server's IPC namespace.
+  # (scale with --scale actor-shm=N), through the replay server's two iceoryx2 volumes.
   actor-shm:
     <<: *actor
     profiles: [shm]
-    ipc: service:replay
     volumes:
+      - iceoryx2-shm:/dev/shm
       - iceoryx2:/tmp/iceoryx2
     command:
       - --env=${KER_ENV:-FetchPush-v4}
@@ -125,5 +130,12 @@ services:
       - --connect-timeout=120
 
 volumes:
+  replay-data:
   learner-runs:
   iceoryx2:
+  # A tmpfs of its own (not the host's /dev/shm), sized by KER_SHM_SIZE.
+  iceoryx2-shm:
+    driver_opts:
+      type: tmpfs
+      device: tmpfs
+      o: size=${KER_SHM_SIZE:-1g},mode=1777

@@ -1,6 +1,7 @@
 """Deployment: the Kubernetes base and its GPU overlay render and pass the Kubernetes schema;
 the compose file, with images built here, runs the whole system, scales its actors (gRPC
-ones, then a shared-memory one in another container), and `down` leaves nothing behind. The compose test needs a Docker engine and skips, saying so,
+ones, then a shared-memory one in another container), keeps the replay store across a
+restart of its container, and `down` leaves nothing behind. The compose test needs a Docker engine and skips, saying so,
 when none answers."""
 
 from __future__ import annotations
@@ -53,8 +54,12 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
     def container(kind: str, name: str) -> dict:
         return docs[(kind, name)]["spec"]["template"]["spec"]["containers"][0]
 
-    # The replay server has a volume; the learner and replay are probed through gRPC health.
-    assert docs[("StatefulSet", "ker-replay")]["spec"]["volumeClaimTemplates"]
+    # The replay server keeps its checkpoints on its volume; replay and learner are probed
+    # through gRPC health.
+    assert docs[("StatefulSet", "ker-replay")]["spec"]["volumeClaimTemplates"][0]["metadata"]["name"] == "data"
+    replay_c = container("StatefulSet", "ker-replay")
+    mount = next(m["mountPath"] for m in replay_c["volumeMounts"] if m["name"] == "data")
+    assert f"--data-dir={mount}" in replay_c["args"]
     for kind, name, port in [("StatefulSet", "ker-replay", 50051), ("Deployment", "ker-learner", 50052)]:
         c = container(kind, name)
         assert c["readinessProbe"]["grpc"]["port"] == port and c["livenessProbe"]["grpc"]["port"] == port
@@ -142,6 +147,17 @@ def test_compose_runs_scales_and_leaves_nothing():
         wait_for("episodes over shared memory", lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes > 0, 300)
         four = wait_for("the shm actor in the stats", lambda: len(training_actors(replay)) >= 4 and training_actors(replay), 300)
         assert three < four, (three, four)
+
+        # The replay store outlives its container: checkpointed to its volume on stop,
+        # restored on start.
+        held = replay.Stats(replay_pb2.StatsRequest(), timeout=5).tables[0].real_episodes
+        assert run("stop", "replay").returncode == 0
+        assert "replay checkpoint written" in run("logs", "replay").stdout
+        assert run("start", "replay").returncode == 0
+        restored = wait_for("the restored store", lambda: "store restored" in run("logs", "replay").stdout, 120)
+        assert restored
+        back = wait_for("stats after the restart", lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).tables, 120)
+        assert back[0].real_episodes >= min(held, 1), (held, back[0].real_episodes)
     except AssertionError:
         print(run("logs", "--tail", "30").stdout[-6000:])
         raise

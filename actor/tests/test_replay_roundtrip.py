@@ -156,3 +156,17 @@ def test_actor_stops_when_the_learner_stays_away(replay_server):
     assert "stopped without a learner" in r.stdout
     assert time.monotonic() - started < 60
     assert server.table("FetchReach-v4").real_episodes > 0
+
+
+def test_store_survives_a_restart_with_data_dir(replay_server, tmp_path):
+    data = tmp_path / "store"
+    server = replay_server("--data-dir", str(data), "--ker-workspace-check", "false")
+    r = run_actor_cli("--env", "FetchPush-v4", "--replay", server.address, "--learner", "none", "--episodes", "3", "--envs", "1")
+    assert r.returncode == 0, r.stderr
+    assert server.stop() == 0
+    assert (data / "replay.ckpt").exists() and "replay checkpoint written" in server.log_path.read_text()
+
+    again = replay_server("--data-dir", str(data), port=server.port)
+    t = again.table("FetchPush-v4")
+    assert (t.real_episodes, t.augmented_episodes) == (3, 45)
+    assert "store restored" in again.log_path.read_text()

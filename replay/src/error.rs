@@ -60,3 +60,22 @@ pub enum ShmError {
     #[error("shared memory: {0}")]
     Setup(String),
 }
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum PersistError {
+    #[error("cannot {action} {path}: {source}")]
+    Io { action: &'static str, path: std::path::PathBuf, source: std::io::Error },
+    #[error("{path}: {problem}; move it away to start empty, or restore a good copy")]
+    Corrupt { path: std::path::PathBuf, problem: String },
+}
+
+impl PersistError {
+    pub fn io(action: &'static str, path: &std::path::Path, source: std::io::Error) -> Self {
+        Self::Io { action, path: path.to_owned(), source }
+    }
+
+    pub fn corrupt(path: &std::path::Path, problem: &str) -> Self {
+        Self::Corrupt { path: path.to_owned(), problem: problem.to_owned() }
+    }
+}

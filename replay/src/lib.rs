@@ -12,6 +12,7 @@
 //! - [`sampler`]: HER + GER relabelling of a minibatch;
 //! - [`stats`]: counters, rates and success rates;
 //! - [`server`]: the transport-independent core tying these together per task;
+//! - [`persistence`]: checkpoints of the whole store, written atomically, restored at start;
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
 //! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the
 //!   header both languages declare;
@@ -21,6 +22,7 @@ pub mod episode;
 pub mod error;
 pub mod kaleidoscope;
 pub mod rate_limiter;
+pub mod persistence;
 pub mod reflection;
 pub mod sampler;
 pub mod server;

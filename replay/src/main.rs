@@ -1,6 +1,7 @@
 //! `replay`: run the KER/GER replay server, or query a running one.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -11,6 +12,7 @@ use pb::replay_service_client::ReplayServiceClient;
 use replay::kaleidoscope::KerConfig;
 use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
 use replay::sampler::SamplerConfig;
+use replay::persistence;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
 use replay::shm::{ShmConfig, ShmListener};
@@ -91,6 +93,13 @@ struct ServeArgs {
     /// Seed for augmentation and unseeded sampling (default: from the OS).
     #[arg(long)]
     seed: Option<u64>,
+    /// Keep the store in this directory: restored from DIR/replay.ckpt at start, checkpointed
+    /// there every --checkpoint-interval-s and at shutdown (default: no persistence).
+    #[arg(long, env = "REPLAY_DATA_DIR")]
+    data_dir: Option<PathBuf>,
+    /// Seconds between checkpoints with --data-dir (0: only at shutdown).
+    #[arg(long, default_value_t = 300.0)]
+    checkpoint_interval_s: f64,
     /// Also take episodes from actors on this host over iceoryx2 shared memory (`ker-actor --transport shm`).
     #[arg(long)]
     shm: bool,
@@ -189,7 +198,17 @@ async fn main() -> Result<()> {
 }
 
 async fn run_server(args: ServeArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.checkpoint_interval_s >= 0.0 && args.checkpoint_interval_s.is_finite(),
+        "--checkpoint-interval-s must be 0 (only at shutdown) or more seconds"
+    );
     let replay = Arc::new(Replay::new(args.config())?);
+    if let Some(dir) = &args.data_dir {
+        match persistence::restore(&replay, dir)? {
+            Some(s) => tracing::info!(tables = s.tables, episodes = s.episodes, "store restored from {}", dir.display()),
+            None => tracing::info!("no checkpoint in {} yet; starting empty", dir.display()),
+        }
+    }
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("cannot listen on {} (is another server there? pick one with --listen)", args.listen))?;
@@ -208,10 +227,32 @@ async fn run_server(args: ServeArgs) -> Result<()> {
         shutdown_signal().await;
         on_signal.cancel();
     });
-    let served = serve(replay, listener, limits, shutdown.clone().cancelled_owned()).await;
+    if let Some(dir) = args.data_dir.clone().filter(|_| args.checkpoint_interval_s > 0.0) {
+        let (replay, stop) = (replay.clone(), shutdown.clone());
+        let every = Duration::from_secs_f64(args.checkpoint_interval_s);
+        tokio::spawn(async move {
+            let mut ticks = tokio::time::interval_at(tokio::time::Instant::now() + every, every);
+            loop {
+                tokio::select! {
+                    _ = ticks.tick() => {}
+                    _ = stop.cancelled() => return,
+                }
+                let (replay, dir) = (replay.clone(), dir.clone());
+                match tokio::task::spawn_blocking(move || persistence::write(&replay, &dir)).await {
+                    Ok(Ok(_)) => {}
+                    Ok(Err(e)) => tracing::error!(error = %e, "replay checkpoint failed; the previous one stays"),
+                    Err(e) => tracing::error!(error = %e, "replay checkpoint task failed"),
+                }
+            }
+        });
+    }
+    let served = serve(replay.clone(), listener, limits, shutdown.clone().cancelled_owned()).await;
     shutdown.cancel();
     if let Some(shm) = shm {
         tokio::task::spawn_blocking(move || shm.join()).await?;
+    }
+    if let Some(dir) = args.data_dir.clone() {
+        tokio::task::spawn_blocking(move || persistence::write(&replay, &dir)).await??;
     }
     served?;
     tracing::info!("replay server stopped");

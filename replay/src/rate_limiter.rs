@@ -109,6 +109,16 @@ impl RateLimiter {
         *self.lock()
     }
 
+    /// Sets the counts a checkpoint held, and wakes any waiter to re-check.
+    pub fn restore(&self, inserted: u64, sampled: u64) {
+        {
+            let mut s = self.lock();
+            s.inserted = inserted;
+            s.sampled = sampled;
+        }
+        self.changed.notify_waiters();
+    }
+
     /// Waits (without a deadline) until `transitions` real transitions may be inserted,
     /// and counts them.
     pub async fn insert(&self, transitions: u64) {

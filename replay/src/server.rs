@@ -12,14 +12,14 @@ use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use tonic::Code;
 
-use crate::episode::validate;
+use crate::episode::{EpisodeData, validate};
 use crate::error::RequestError;
 use crate::kaleidoscope::{KerConfig, augment};
 use crate::rate_limiter::{RateLimiter, RateLimiterConfig};
 use crate::reflection::Transform;
 use crate::sampler::{SamplerConfig, build_batch};
 use crate::stats::{ShmCounters, TableStats};
-use crate::table::{EpisodeIds, Table};
+use crate::table::{EpisodeIds, EpisodeMeta, Table};
 use crate::task::{self, Task};
 
 /// Everything the server is configured with; the binary's flags map onto it one to one.
@@ -259,26 +259,13 @@ impl Replay {
             .table
             .read(request.after_id, limit, request.real_only)
             .into_iter()
-            .map(|(meta, data)| {
-                let transform = match meta.transform {
-                    Transform::Identity => pb::TransformKind::Identity,
-                    Transform::Reflection(_) => pb::TransformKind::Reflection,
-                    Transform::Rotation(_) => pb::TransformKind::Rotation,
-                };
-                pb::StoredEpisode {
-                    id: meta.id,
-                    source_id: meta.source_id,
-                    transform: transform as i32,
-                    angle: meta.transform.angle(),
-                    episode: Some(data.into_proto(env.task.env_id)),
-                }
-            })
+            .map(|(meta, data)| stored_episode(&meta, data, env.task.env_id))
             .collect())
     }
 
     /// The table a request names: an empty name is fine when there is exactly one; a known
     /// task without a table gets an empty one (a learner may start before the actors).
-    fn resolve(&self, env_id: &str) -> Result<Arc<EnvTable>, RequestError> {
+    pub(crate) fn resolve(&self, env_id: &str) -> Result<Arc<EnvTable>, RequestError> {
         if env_id.is_empty() {
             let tables = self.tables_now();
             return match tables.len() {
@@ -312,7 +299,11 @@ impl Replay {
         Arc::clone(entry)
     }
 
-    fn tables_now(&self) -> Vec<Arc<EnvTable>> {
+    pub(crate) fn episode_ids(&self) -> &EpisodeIds {
+        &self.ids
+    }
+
+    pub(crate) fn tables_now(&self) -> Vec<Arc<EnvTable>> {
         self.tables.read().unwrap_or_else(|e| e.into_inner()).values().cloned().collect()
     }
 
@@ -328,5 +319,21 @@ impl Replay {
             // Seeded from the thread-local generator: no system call on the hot path.
             (None, None) => SmallRng::from_rng(&mut rand::rng()),
         }
+    }
+}
+
+/// A stored trajectory as the wire (ReadEpisodes) and checkpoints carry it.
+pub(crate) fn stored_episode(meta: &EpisodeMeta, data: EpisodeData, env_id: &str) -> pb::StoredEpisode {
+    let transform = match meta.transform {
+        Transform::Identity => pb::TransformKind::Identity,
+        Transform::Reflection(_) => pb::TransformKind::Reflection,
+        Transform::Rotation(_) => pb::TransformKind::Rotation,
+    };
+    pb::StoredEpisode {
+        id: meta.id,
+        source_id: meta.source_id,
+        transform: transform as i32,
+        angle: meta.transform.angle(),
+        episode: Some(data.into_proto(env_id)),
     }
 }

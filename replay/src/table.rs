@@ -121,6 +121,16 @@ impl EpisodeIds {
     fn take(&self, n: u64) -> u64 {
         self.0.fetch_add(n, Ordering::Relaxed)
     }
+
+    /// The id the next insert gets.
+    pub fn peek_next(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+
+    /// After a restore: ids go on from `next` (never backwards).
+    pub fn restore_next(&self, next: u64) {
+        self.0.fetch_max(next, Ordering::Relaxed);
+    }
 }
 
 /// Where an inserted episode went.
@@ -218,6 +228,14 @@ impl Table {
             evicted += self.append(&mut inner, meta, &data);
         }
         Inserted { id, evicted }
+    }
+
+    /// Puts back one trajectory from a checkpoint, with its id and origin; trajectories
+    /// come oldest first, as they were stored.
+    pub fn restore(&self, id: u64, source_id: u64, transform: Transform, data: EpisodeData) {
+        let mut inner = self.exclusive();
+        let meta = EpisodeMeta { id, source_id, transform, start: 0, steps: data.steps(), desired_goal: data.desired_goal };
+        self.append(&mut inner, meta, &data);
     }
 
     /// Writes one trajectory at the head (wrapping to row 0 when it does not fit before the

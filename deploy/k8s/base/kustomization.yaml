@@ -25,6 +25,8 @@ configMapGenerator:
       - KER_SAMPLES_PER_INSERT=204.8
       # Transitions the replay table holds, KER copies included (DDPG+HER: 1e6).
       - KER_REPLAY_CAPACITY=1000000
+      # Seconds between replay checkpoints (also written on shutdown; 0 = only then).
+      - KER_REPLAY_CHECKPOINT_INTERVAL_S=300
       # Learner stops after this many real env steps (0 = never).
       - KER_MAX_ENV_STEPS=0
       # Envs per actor pod.

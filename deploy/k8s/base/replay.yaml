@@ -1,5 +1,5 @@
-# The replay server: one pod with a stable name and its own volume (the store's data
-# directory), reached through the `replay` Service.
+# The replay server: one pod with a stable name and its own volume (the store's
+# checkpoints, restored when the pod restarts), reached through the `replay` Service.
 apiVersion: v1
 kind: Service
 metadata:
@@ -25,7 +25,8 @@ spec:
       labels: {app.kubernetes.io/name: ker, app.kubernetes.io/component: replay}
     spec:
       securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001, fsGroup: 10001}
-      terminationGracePeriodSeconds: 30
+      # The last checkpoint is written on SIGTERM.
+      terminationGracePeriodSeconds: 60
       containers:
         - name: replay
           image: ker-server:latest
@@ -38,6 +39,8 @@ spec:
             - --ker-mirror=$(KER_MIRROR)
             - --ger-copies=$(KER_GER_COPIES)
             - --samples-per-insert=$(KER_SAMPLES_PER_INSERT)
+            - --data-dir=/var/lib/ker/replay
+            - --checkpoint-interval-s=$(KER_REPLAY_CHECKPOINT_INTERVAL_S)
           envFrom:
             - configMapRef: {name: ker-config}
           ports:
@@ -55,7 +58,7 @@ spec:
             limits: {memory: 4Gi}
           securityContext: {allowPrivilegeEscalation: false, readOnlyRootFilesystem: true}
           volumeMounts:
-            - {name: data, mountPath: /var/lib/ker}
+            - {name: data, mountPath: /var/lib/ker/replay}
   volumeClaimTemplates:
     - metadata:
         name: data

@@ -1,0 +1,189 @@
+//! Checkpoints of the whole store: every table's stored trajectories (real and KER copies,
+//! with their ids and origin) and its rate limiter's counts, so that a restarted server
+//! samples exactly what it held and where the samples-per-insert ratio stood.
+//!
+//! Format (version [`FORMAT`]), in `DIR/replay.ckpt`: the magic `KERRPLY\0`, a little-endian
+//! u32 version, then length-delimited `ker.v1.CheckpointRecord`s (see `proto/ker/v1/
+//! replay.proto`): per table a `table` record followed by its episodes oldest first, then an
+//! `end` record with the totals, without which the file is refused as truncated. A
+//! checkpoint is written to `replay.ckpt.tmp`, fsynced, renamed over the old one and the
+//! directory fsynced, so a crash leaves either the old checkpoint or the new one. Episodes
+//! acknowledged after the last checkpoint are not in it.
+
+use std::fs::{self, File};
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use ker_proto::v1 as pb;
+use pb::checkpoint_record::Record;
+use prost::Message;
+
+use crate::episode::validate;
+use crate::error::PersistError;
+use crate::reflection::Transform;
+use crate::server::{Replay, stored_episode};
+
+/// Bumped whenever the file's layout or a record's meaning changes.
+pub const FORMAT: u32 = 1;
+const MAGIC: &[u8; 8] = b"KERRPLY\0";
+const FILE: &str = "replay.ckpt";
+/// Episodes copied out of a table under one read lock.
+const PAGE: usize = 256;
+
+/// What a checkpoint holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Summary {
+    pub tables: u32,
+    pub episodes: u64,
+    pub bytes: u64,
+}
+
+pub fn path(dir: &Path) -> PathBuf {
+    dir.join(FILE)
+}
+
+/// Writes a checkpoint of `replay` into `dir` (made if missing), atomically.
+pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
+    let started = Instant::now();
+    fs::create_dir_all(dir).map_err(|e| PersistError::io("create", dir, e))?;
+    let tmp = dir.join(format!("{FILE}.tmp"));
+    let file = File::create(&tmp).map_err(|e| PersistError::io("create", &tmp, e))?;
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    let io = |e| PersistError::io("write", &tmp, e);
+    out.write_all(MAGIC).map_err(io)?;
+    out.write_all(&FORMAT.to_le_bytes()).map_err(io)?;
+    let mut summary = Summary::default();
+    // Everything stored up to now; episodes inserted while this runs wait for the next one.
+    let last_id = replay.episode_ids().peek_next() - 1;
+    let record = |r: Record, out: &mut BufWriter<File>| -> Result<u64, PersistError> {
+        let bytes = pb::CheckpointRecord { record: Some(r) }.encode_length_delimited_to_vec();
+        out.write_all(&bytes).map_err(io)?;
+        Ok(bytes.len() as u64)
+    };
+    for env in replay.tables_now() {
+        let limiter = env.limiter.state();
+        summary.bytes += record(
+            Record::Table(pb::CheckpointTable {
+                env_id: env.task.env_id.to_owned(),
+                inserted_transitions: limiter.inserted,
+                sampled_transitions: limiter.sampled,
+            }),
+            &mut out,
+        )?;
+        summary.tables += 1;
+        let mut after = 0;
+        loop {
+            let page = env.table.read(after, PAGE, false);
+            let Some(last) = page.last() else { break };
+            after = last.0.id;
+            for (meta, data) in page.into_iter().filter(|(m, _)| m.id <= last_id) {
+                summary.bytes += record(Record::Episode(stored_episode(&meta, data, env.task.env_id)), &mut out)?;
+                summary.episodes += 1;
+            }
+            if after >= last_id {
+                break;
+            }
+        }
+    }
+    summary.bytes += record(
+        Record::End(pb::CheckpointEnd { tables: summary.tables, episodes: summary.episodes, next_episode_id: last_id + 1 }),
+        &mut out,
+    )?;
+    let file = out.into_inner().map_err(|e| PersistError::io("write", &tmp, e.into_error()))?;
+    file.sync_all().map_err(|e| PersistError::io("fsync", &tmp, e))?;
+    let target = path(dir);
+    fs::rename(&tmp, &target).map_err(|e| PersistError::io("rename into place", &target, e))?;
+    File::open(dir).and_then(|d| d.sync_all()).map_err(|e| PersistError::io("fsync", dir, e))?;
+    tracing::info!(?summary, secs = started.elapsed().as_secs_f64(), path = %target.display(), "replay checkpoint written");
+    Ok(summary)
+}
+
+/// Loads the checkpoint in `dir` into an empty `replay`; None when there is none yet.
+pub fn restore(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistError> {
+    let file_path = path(dir);
+    let file = match File::open(&file_path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(PersistError::io("open", &file_path, e)),
+    };
+    let started = Instant::now();
+    let mut input = BufReader::with_capacity(1 << 20, file);
+    let mut head = [0u8; 12];
+    input.read_exact(&mut head).map_err(|_| PersistError::corrupt(&file_path, "shorter than its 12-byte header"))?;
+    if &head[..8] != MAGIC {
+        return Err(PersistError::corrupt(&file_path, "not a replay checkpoint (bad magic)"));
+    }
+    let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
+    if version != FORMAT {
+        return Err(PersistError::corrupt(&file_path, &format!("format {version}, this server reads format {FORMAT}")));
+    }
+    let mut summary = Summary { bytes: 12, ..Summary::default() };
+    let mut table = None;
+    let mut buf = Vec::new();
+    loop {
+        let Some(len) = read_varint(&mut input).map_err(|e| PersistError::io("read", &file_path, e))? else {
+            return Err(PersistError::corrupt(&file_path, "truncated: no end record"));
+        };
+        buf.resize(len as usize, 0);
+        input.read_exact(&mut buf).map_err(|_| PersistError::corrupt(&file_path, "truncated inside a record"))?;
+        summary.bytes += len + varint_len(len);
+        let record = pb::CheckpointRecord::decode(buf.as_slice())
+            .map_err(|e| PersistError::corrupt(&file_path, &format!("undecodable record: {e}")))?;
+        match record.record {
+            Some(Record::Table(t)) => {
+                let env = replay.resolve(&t.env_id).map_err(|e| PersistError::corrupt(&file_path, &e.to_string()))?;
+                env.limiter.restore(t.inserted_transitions, t.sampled_transitions);
+                summary.tables += 1;
+                table = Some(env);
+            }
+            Some(Record::Episode(stored)) => {
+                let env = table.as_ref().ok_or_else(|| PersistError::corrupt(&file_path, "an episode before any table"))?;
+                let transform = match pb::TransformKind::try_from(stored.transform) {
+                    Ok(pb::TransformKind::Identity) => Transform::Identity,
+                    Ok(pb::TransformKind::Reflection) => Transform::Reflection(stored.angle),
+                    Ok(pb::TransformKind::Rotation) => Transform::Rotation(stored.angle),
+                    Err(_) => return Err(PersistError::corrupt(&file_path, &format!("episode {}: unknown transform", stored.id))),
+                };
+                let episode = stored.episode.ok_or_else(|| PersistError::corrupt(&file_path, &format!("episode {}: no data", stored.id)))?;
+                let valid = validate(episode, replay.config().max_episode_steps)
+                    .map_err(|e| PersistError::corrupt(&file_path, &format!("episode {}: {e}", stored.id)))?;
+                env.table.restore(stored.id, stored.source_id, transform, valid.data);
+                summary.episodes += 1;
+            }
+            Some(Record::End(end)) => {
+                if (end.tables, end.episodes) != (summary.tables, summary.episodes) {
+                    return Err(PersistError::corrupt(&file_path, &format!(
+                        "the end record counts {} tables and {} episodes, the file holds {} and {}",
+                        end.tables, end.episodes, summary.tables, summary.episodes
+                    )));
+                }
+                replay.episode_ids().restore_next(end.next_episode_id);
+                break;
+            }
+            None => return Err(PersistError::corrupt(&file_path, "an empty record")),
+        }
+    }
+    tracing::info!(?summary, secs = started.elapsed().as_secs_f64(), path = %file_path.display(), "replay checkpoint restored");
+    Ok(Some(summary))
+}
+
+/// A protobuf varint, or None at a clean end of input.
+fn read_varint(input: &mut impl Read) -> std::io::Result<Option<u64>> {
+    let mut value = 0u64;
+    for shift in (0..64).step_by(7) {
+        let mut byte = [0u8];
+        if input.read(&mut byte)? == 0 {
+            return if shift == 0 { Ok(None) } else { Err(std::io::ErrorKind::UnexpectedEof.into()) };
+        }
+        value |= u64::from(byte[0] & 0x7f) << shift;
+        if byte[0] & 0x80 == 0 {
+            return Ok(Some(value));
+        }
+    }
+    Err(std::io::Error::new(std::io::ErrorKind::InvalidData, "varint longer than 10 bytes"))
+}
+
+fn varint_len(value: u64) -> u64 {
+    prost::encoding::encoded_len_varint(value) as u64
+}
