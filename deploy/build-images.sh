@@ -29,7 +29,8 @@ else
   echo "== base image $base: no registry; building it with debootstrap from $mirror"
   if ! command -v debootstrap >/dev/null; then
     if [ "$(id -u)" = 0 ]; then
-      apt-get install -y --no-install-recommends debootstrap >/dev/null
+      apt-get install -y --no-install-recommends debootstrap >/dev/null 2>&1 \
+        || { apt-get update >/dev/null && apt-get install -y --no-install-recommends debootstrap >/dev/null; }
     else
       echo "build-images: debootstrap is missing: sudo apt-get install debootstrap" >&2
       exit 1

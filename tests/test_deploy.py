@@ -30,8 +30,10 @@ def kubectl() -> str:
     """kubectl from PATH; as root, Debian's kubernetes-client is installed when it is missing."""
     found = shutil.which("kubectl")
     if found is None and os.geteuid() == 0:
-        subprocess.run(["apt-get", "install", "-y", "--no-install-recommends", "kubernetes-client"],
-                       check=True, capture_output=True, timeout=600)
+        install = ["apt-get", "install", "-y", "--no-install-recommends", "kubernetes-client"]
+        if subprocess.run(install, capture_output=True, timeout=600).returncode != 0:
+            subprocess.run(["apt-get", "update"], check=True, capture_output=True, timeout=600)
+            subprocess.run(install, check=True, capture_output=True, timeout=600)
         found = shutil.which("kubectl")
     if found is None:
         pytest.skip("no kubectl on PATH and not root to install Debian's kubernetes-client")
