@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -19,6 +18,7 @@ import pytest
 import yaml
 
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
+from test_system import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "deploy" / "compose.yaml"
@@ -88,12 +88,6 @@ def docker_answers() -> str | None:
         return "docker or docker-compose is not installed"
     r = subprocess.run(["docker", "info"], capture_output=True, text=True, timeout=60)
     return None if r.returncode == 0 else f"no Docker engine answers: {r.stderr.strip()[:200]}"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for(what: str, check, timeout_s: float):

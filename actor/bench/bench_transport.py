@@ -31,26 +31,16 @@ ROOT = Path(__file__).resolve().parents[2]
 REPLAY_BIN = ROOT / "target" / "release" / "replay"
 
 
-def synthetic_episode(rng, actor_id: str):
-    import numpy as np
-
-    from ker_actor.wire import replay_pb2
-
-    return replay_pb2.Episode(
-        env_id="FetchPush-v4", observations=rng.uniform(-0.05, 0.05, 51 * 25) + np.tile([1.3, 0.75, 0.5] * 8 + [0.0], 51),
-        achieved_goals=np.tile([1.3, 0.75, 0.42], 51), desired_goal=[1.35, 0.8, 0.42],
-        actions=rng.uniform(-1, 1, 200), successes=[False] * 50, actor_id=actor_id)
-
-
 def sender(args: argparse.Namespace) -> None:
     """One actor process: waits for the common start time, sends, prints its figures."""
     import numpy as np
 
     from ker_actor.adder import EpisodeAdder
     from ker_actor.shm import ShmEpisodeAdder
+    from ker_actor.synthetic import push_episode
 
     rng = np.random.default_rng(os.getpid())
-    episodes = [synthetic_episode(rng, f"bench-{os.getpid()}") for _ in range(min(args.episodes, 64))]
+    episodes = [push_episode(rng, f"bench-{os.getpid()}") for _ in range(min(args.episodes, 64))]
     if args.transport == "shm":
         adder = ShmEpisodeAdder(args.target, max_in_flight=args.in_flight, connect_timeout_s=30)
     else:

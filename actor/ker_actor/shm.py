@@ -96,13 +96,7 @@ class ShmEpisodeAdder:
     def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = lambda: False) -> int:
         """Sends an episode, first waiting while too many are unacknowledged (unless
         ``should_stop()`` turns true); returns its sequence."""
-        nap = 0.0001
-        while True:
-            self._collect()
-            if len(self._pending) < self.max_in_flight or should_stop():
-                break
-            time.sleep(nap)
-            nap = min(nap * 2, MAX_NAP_S)
+        self._collect_until(lambda: len(self._pending) < self.max_in_flight or should_stop())
         seq = self._next_sequence
         self._next_sequence += 1
         episode.sequence = seq
@@ -118,15 +112,7 @@ class ShmEpisodeAdder:
     def flush(self, timeout_s: float) -> bool:
         """Waits until every episode is acknowledged; False on timeout."""
         deadline = time.monotonic() + timeout_s
-        nap = 0.0001
-        while True:
-            self._collect()
-            if not self._pending:
-                return True
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(nap)
-            nap = min(nap * 2, MAX_NAP_S)
+        return self._collect_until(lambda: not self._pending, deadline)
 
     def close(self, timeout_s: float = 10.0) -> bool:
         """Flushes, then releases the shared-memory ports; returns whether everything was
@@ -139,6 +125,18 @@ class ShmEpisodeAdder:
         self._notifier.delete()
         self._client.delete()
         return flushed
+
+    def _collect_until(self, done: Callable[[], bool], deadline: float = float("inf")) -> bool:
+        """Collects acks, napping in growing steps, until ``done()``; False at the deadline."""
+        nap = 0.0001
+        while True:
+            self._collect()
+            if done():
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(nap)
+            nap = min(nap * 2, MAX_NAP_S)
 
     def _send(self, seq: int, pending: _Pending) -> None:
         data = pending.data

@@ -26,21 +26,17 @@ from ker_actor.wire import replay_pb2
 SENDER = """
 import sys, numpy as np
 from ker_actor.shm import ShmEpisodeAdder
-from ker_actor.wire import replay_pb2
+from ker_actor.synthetic import push_episode
 service, count, actor_id = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 rng = np.random.default_rng(abs(hash(actor_id)) % 2**32)
 adder = ShmEpisodeAdder(service, max_in_flight=4, connect_timeout_s=20)
 sent = 0
 while count == 0 or sent < count:
-    adder.add(replay_pb2.Episode(
-        env_id="FetchPush-v4", observations=rng.uniform(-0.05, 0.05, 51 * 25) + np.tile([1.3, 0.75, 0.5] * 8 + [0.0], 51),
-        achieved_goals=np.tile([1.3, 0.75, 0.42], 51), desired_goal=[1.35, 0.8, 0.42],
-        actions=rng.uniform(-1, 1, 200), successes=[False] * 50, actor_id=actor_id))
+    adder.add(push_episode(rng, actor_id))
     sent += 1
 flushed = adder.close(20)
 print("acked", adder.acked, "flushed", flushed, flush=True)
 """
-
 
 def service_name() -> str:
     return f"ker/test/{uuid.uuid4().hex[:12]}"

@@ -127,7 +127,7 @@ pub fn restore(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistEr
         };
         buf.resize(len as usize, 0);
         input.read_exact(&mut buf).map_err(|_| PersistError::corrupt(&file_path, "truncated inside a record"))?;
-        summary.bytes += len + varint_len(len);
+        summary.bytes += len + prost::encoding::encoded_len_varint(len) as u64;
         let record = pb::CheckpointRecord::decode(buf.as_slice())
             .map_err(|e| PersistError::corrupt(&file_path, &format!("undecodable record: {e}")))?;
         match record.record {
@@ -182,8 +182,4 @@ fn read_varint(input: &mut impl Read) -> std::io::Result<Option<u64>> {
         }
     }
     Err(std::io::Error::new(std::io::ErrorKind::InvalidData, "varint longer than 10 bytes"))
-}
-
-fn varint_len(value: u64) -> u64 {
-    prost::encoding::encoded_len_varint(value) as u64
 }

@@ -175,7 +175,7 @@ impl Replay {
             Err(e) => {
                 self.invalid_episodes.fetch_add(1, Ordering::Relaxed);
                 tracing::debug!(error = %e, sequence, "episode refused");
-                return pb::InsertAck { sequence, error_code: Code::InvalidArgument as i32, error: e.to_string(), ..Default::default() };
+                return refusal(sequence, e.to_string());
             }
         };
         let env = self.table(valid.task);
@@ -336,4 +336,10 @@ pub(crate) fn stored_episode(meta: &EpisodeMeta, data: EpisodeData, env_id: &str
         angle: meta.transform.angle(),
         episode: Some(data.into_proto(env_id)),
     }
+}
+
+/// The ack of an episode refused as bad input (INVALID_ARGUMENT), `error` naming the field;
+/// the same whichever transport brought it.
+pub(crate) fn refusal(sequence: u64, error: String) -> pb::InsertAck {
+    pb::InsertAck { sequence, error_code: Code::InvalidArgument as i32, error, ..Default::default() }
 }

@@ -30,10 +30,9 @@ use ker_proto::v1 as pb;
 use prost::Message;
 use tokio::runtime::Handle;
 use tokio_util::sync::CancellationToken;
-use tonic::Code;
 
 use crate::error::ShmError;
-use crate::server::Replay;
+use crate::server::{Replay, refusal};
 use crate::shm_payload::{EpisodeHeader, FORMAT};
 
 /// How the shared-memory listener is set up.
@@ -50,14 +49,14 @@ pub struct ShmConfig {
 }
 
 impl Default for ShmConfig {
+    /// Room for 64 actors and an eval actor with spares, and the actors' default in-flight
+    /// 4. Not larger: iceoryx2 0.10 pays for each actor connecting or leaving with a scan
+    /// proportional to max_actors × max_in_flight (measured: 0.5 s of server CPU at
+    /// 128 × 16, 30 ms at 16 × 8).
     fn default() -> Self {
         Self { service: "ker/v1/episodes".into(), max_actors: 80, max_in_flight: 4, max_episode_bytes: 4 << 20 }
     }
 }
-
-// iceoryx2 0.10 pays for an actor connecting or leaving with a scan proportional to
-// max_actors × max_in_flight (about 80 ms of server CPU at the defaults, 0.5 s at 128 × 16),
-// so the limits are sized for the deployment, not set huge.
 
 /// How long the listener sleeps without events before it looks for dead actors and for
 /// shutdown.
@@ -196,8 +195,7 @@ impl Endpoint {
                             Err(error) => {
                                 replay.shm.malformed.fetch_add(1, Ordering::Relaxed);
                                 tracing::debug!(%error, sequence = header.sequence, "malformed shared-memory episode");
-                                let ack = pb::InsertAck { sequence: header.sequence, error_code: Code::InvalidArgument as i32, error, ..Default::default() };
-                                respond(&request, &ack, replay);
+                                respond(&request, &refusal(header.sequence, error), replay);
                             }
                         }
                     }
