@@ -26,6 +26,9 @@ services:
       - replay
       - serve
       - --listen=0.0.0.0:50051
+      # Only this project's containers share the compose network, and the port is published
+      # on the host's loopback (KER_BIND); README "Access" shows TLS and a token instead.
+      - --insecure-remote
       - --capacity=${KER_REPLAY_CAPACITY:-1000000}
       - --ker-reflections=${KER_REFLECTIONS:-7}
       - --ker-mirror=${KER_MIRROR:-true}
@@ -63,6 +66,7 @@ services:
       - learner
       - --replay=http://replay:50051
       - --listen=0.0.0.0:50052
+      - --insecure-remote
       - --env=${KER_ENV:-FetchPush-v4}
       - --run-dir=/var/lib/ker/runs/${KER_RUN:-default}
       - --resume

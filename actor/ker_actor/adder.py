@@ -16,6 +16,7 @@ from typing import Callable
 
 import grpc
 
+from .access import Access, AccessRefused
 from .rollout import EpisodeArrays
 from .wire import replay_pb2, replay_pb2_grpc
 
@@ -40,8 +41,8 @@ def to_proto(env_id: str, ep: EpisodeArrays, actor_id: str, policy_version: int,
     )
 
 
-def wait_for_server(address: str, timeout_s: float) -> None:
-    channel = grpc.insecure_channel(address)
+def wait_for_server(address: str, timeout_s: float, access: Access = Access()) -> None:
+    channel = access.channel(address)
     try:
         grpc.channel_ready_future(channel).result(timeout=timeout_s)
     except grpc.FutureTimeoutError:
@@ -56,8 +57,12 @@ def wait_for_server(address: str, timeout_s: float) -> None:
 class EpisodeAdder:
     """Sends episodes and tracks their acknowledgements, in a background thread."""
 
-    def __init__(self, address: str, max_in_flight: int = 64, backoff_s: tuple[float, float] = (0.2, 5.0)):
+    def __init__(self, address: str, max_in_flight: int = 64, backoff_s: tuple[float, float] = (0.2, 5.0),
+                 access: Access = Access()):
         self.address = address
+        self.access = access
+        # Set when the server refuses the token: nothing will ever be stored, so add() raises.
+        self.refused: str | None = None
         self.max_in_flight = max_in_flight
         self.backoff_s = backoff_s
         # Sequence -> episode, oldest first: everything sent or queued and not yet acked.
@@ -80,8 +85,10 @@ class EpisodeAdder:
         ``should_stop()`` turns true: then it is queued at once for the final flush);
         returns its sequence."""
         with self._cond:
-            while len(self._pending) >= self.max_in_flight and not self._closing and not should_stop():
+            while len(self._pending) >= self.max_in_flight and not self._closing and not should_stop() and not self.refused:
                 self._cond.wait(0.1)
+            if self.refused:
+                raise AccessRefused(f"the replay server at {self.address} refused this actor: {self.refused}")
             seq = self._next_sequence
             self._next_sequence += 1
             episode.sequence = seq
@@ -98,12 +105,12 @@ class EpisodeAdder:
         """Waits until every episode is acknowledged; False on timeout."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
-            while self._pending:
+            while self._pending and not self.refused:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
                 self._cond.wait(min(left, 0.1))
-            return True
+            return not self._pending
 
     def close(self, timeout_s: float = 10.0) -> bool:
         """Flushes, then ends the stream; returns whether everything was acknowledged."""
@@ -143,10 +150,10 @@ class EpisodeAdder:
                     return
                 self._connection += 1
                 connection = self._connection
-            channel = grpc.insecure_channel(self.address)
+            channel = self.access.channel(self.address)
             try:
                 stub = replay_pb2_grpc.ReplayServiceStub(channel)
-                call = stub.Insert(self._requests(connection))
+                call = stub.Insert(self._requests(connection), metadata=self.access.metadata)
                 with self._cond:
                     self._call = call
                 for ack in call:
@@ -158,6 +165,11 @@ class EpisodeAdder:
             except grpc.RpcError as e:
                 code = e.code() if hasattr(e, "code") else None
                 with self._cond:
+                    if code == grpc.StatusCode.UNAUTHENTICATED:
+                        self.refused = f"{e.details()} (--token-file)"
+                        log.error("replay server at %s refused this actor: %s", self.address, self.refused)
+                        self._cond.notify_all()
+                        return
                     if self._closing and (not self._pending or code == grpc.StatusCode.CANCELLED):
                         return
                     if code == grpc.StatusCode.RESOURCE_EXHAUSTED and self._pending:

@@ -58,6 +58,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument("--pause", type=float, default=DEFAULTS.pause_s, help="seconds to pause after each round of --envs episodes (paces an eval actor)")
     p.add_argument("--learner-grace", type=float, default=DEFAULTS.learner_grace_s, help="stop (exit code 5) once the learner has been unreachable this many seconds, counted from the start until first contact; 0 = keep collecting forever")
     p.add_argument("--progress-interval", type=float, default=DEFAULTS.progress_interval_s, help="seconds between progress lines, 0 = none")
+    p.add_argument("--token-file", default=os.environ.get("KER_TOKEN_FILE"),
+                   help="file with the token servers started with --token-file require (env KER_TOKEN_FILE; default: none)")
+    p.add_argument("--tls-ca", default=os.environ.get("KER_TLS_CA"),
+                   help="PEM of the CA that signed the servers' TLS certificates; dials them over TLS (env KER_TLS_CA; default: plain text)")
     a = p.parse_args(argv)
     for name in ("envs", "processes"):
         if getattr(a, name) < 1:
@@ -86,6 +90,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         pause_s=a.pause,
         progress_interval_s=a.progress_interval,
         learner_grace_s=a.learner_grace,
+        token_file=a.token_file,
+        tls_ca=a.tls_ca,
     )
     return config, a.processes
 
@@ -104,6 +110,7 @@ class Stop:
 
 def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     """One process: M envs, one replay stream, one policy watcher. Returns an exit code."""
+    from .access import Access, AccessError, AccessRefused
     from .adder import EpisodeAdder, ReplayUnreachable, to_proto, wait_for_server
     from .shm import ShmEpisodeAdder
     from .policy import explore
@@ -111,6 +118,11 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     from .variable_source import PolicySource
 
     stop = stop or Stop()
+    try:
+        access = Access.from_files(config.token_file, config.tls_ca)
+    except AccessError as e:
+        print(f"ker-actor: {e}", file=sys.stderr)
+        return 2
     try:
         rollout = Rollout(config.env_id, config.envs, config.seed)
     except EnvError as e:
@@ -120,15 +132,15 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         if config.transport == "shm":
             adder = ShmEpisodeAdder(config.shm_service, config.max_in_flight, config.connect_timeout_s)
         else:
-            wait_for_server(config.replay, config.connect_timeout_s)
-            adder = EpisodeAdder(config.replay, max_in_flight=config.max_in_flight)
+            wait_for_server(config.replay, config.connect_timeout_s, access)
+            adder = EpisodeAdder(config.replay, max_in_flight=config.max_in_flight, access=access)
     except ReplayUnreachable as e:
         print(f"ker-actor: {e}", file=sys.stderr)
         rollout.close()
         return 3
     space = rollout.envs[0].observation_space
     obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
-    source = PolicySource(config.learner, obs_dim, goal_dim)
+    source = PolicySource(config.learner, obs_dim, goal_dim, access=access)
     rng = np.random.default_rng(config.seed)
     low, high = rollout.action_space.low, rollout.action_space.high
     max_u = float(high.max())
@@ -154,6 +166,7 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
 
     recent = deque(maxlen=100)
     started = last_print = time.monotonic()
+    refused = None
     try:
         while not stop() and not learner_lost() and (config.episodes == 0 or episodes < config.episodes):
             version = source.version
@@ -177,10 +190,15 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
                     f"{adder.unacked} unacked",
                     flush=True,
                 )
+    except AccessRefused as e:
+        refused = e
     finally:
         flushed = adder.close(timeout_s=10.0)
         source.close()
         rollout.close()
+    if refused:
+        print(f"ker-actor: {refused}", file=sys.stderr)
+        return 6
     if learner_gone:
         print(f"[{config.actor_id}] stopped without a learner: {episodes} episodes, {adder.acked} acknowledged, {adder.unacked} not", flush=True)
         return 5

@@ -40,3 +40,7 @@ class ActorConfig:
     learner_grace_s: float = 600.0
     # Seconds between progress lines; 0 = none.
     progress_interval_s: float = 5.0
+    # The servers' shared token (sent as `authorization: Bearer`), and the CA to verify their
+    # TLS certificates with; None: no token, plain text (loopback).
+    token_file: str | None = None
+    tls_ca: str | None = None

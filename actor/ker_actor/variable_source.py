@@ -8,6 +8,7 @@ import time
 
 import grpc
 
+from .access import Access
 from .policy import NumpyPolicy
 from .wire import policy_pb2, policy_pb2_grpc
 
@@ -21,8 +22,9 @@ class PolicySource:
     is None and the actor acts at random; after it goes away the last policy is kept.
     """
 
-    def __init__(self, address: str | None, obs_dim: int, goal_dim: int, retry_s: float = 2.0):
+    def __init__(self, address: str | None, obs_dim: int, goal_dim: int, retry_s: float = 2.0, access: Access = Access()):
         self.address = address
+        self.access = access
         self.obs_dim = obs_dim
         self.goal_dim = goal_dim
         self.retry_s = retry_s
@@ -55,12 +57,12 @@ class PolicySource:
     def _run(self) -> None:
         warned = False
         while not self._stop.is_set():
-            channel = grpc.insecure_channel(self.address)
+            channel = self.access.channel(self.address)
             try:
                 grpc.channel_ready_future(channel).result(timeout=self.retry_s)
                 self._down_since = None
                 stub = policy_pb2_grpc.PolicyServiceStub(channel)
-                for msg in stub.WatchPolicy(policy_pb2.PolicyRequest(have_version=self.version)):
+                for msg in stub.WatchPolicy(policy_pb2.PolicyRequest(have_version=self.version), metadata=self.access.metadata):
                     if self._stop.is_set():
                         return
                     if msg.layers and msg.version > self.version:
@@ -72,7 +74,9 @@ class PolicySource:
             except (grpc.RpcError, grpc.FutureTimeoutError) as e:
                 if self._down_since is None:
                     self._down_since = time.monotonic()
-                if not warned:
+                if isinstance(e, grpc.RpcError) and e.code() == grpc.StatusCode.UNAUTHENTICATED:
+                    log.error("learner at %s refused this actor: %s (--token-file)", self.address, e.details())
+                elif not warned:
                     code = e.code() if isinstance(e, grpc.RpcError) else "not reachable"
                     log.warning("no learner at %s (%s); acting with %s", self.address, code,
                                 f"policy v{self.version}" if self._policy else "random actions")

@@ -27,8 +27,10 @@ def free_port() -> int:
 
 
 class ReplayProcess:
-    def __init__(self, port: int, args: list[str], log_path: Path):
+    def __init__(self, port: int, args: list[str], log_path: Path, tls_ca: Path | None = None):
         self.port = port
+        # The CA to check that a TLS server is up with; None: plain text.
+        self.tls_ca = tls_ca
         self.address = f"127.0.0.1:{port}"
         self.args = args
         self.log_path = log_path
@@ -39,7 +41,8 @@ class ReplayProcess:
             pytest.fail(f"{REPLAY_BIN} is missing: build it with `cargo build --release -p replay` (tests/run.sh does)")
         log = open(self.log_path, "ab")
         self.proc = subprocess.Popen([str(REPLAY_BIN), "serve", "--listen", self.address, *self.args], stdout=log, stderr=log)
-        channel = grpc.insecure_channel(self.address)
+        channel = (grpc.secure_channel(self.address, grpc.ssl_channel_credentials(self.tls_ca.read_bytes()))
+                   if self.tls_ca else grpc.insecure_channel(self.address))
         try:
             grpc.channel_ready_future(channel).result(timeout=20)
         except grpc.FutureTimeoutError:
@@ -79,12 +82,12 @@ class ReplayProcess:
 
 @pytest.fixture
 def replay_server(tmp_path):
-    """Starts replay servers (``start(*extra_args, port=None, rate_limited=False)``; the
+    """Starts replay servers (``start(*extra_args, port=None, rate_limited=False, tls_ca=None)``; the
     paper's rate limiter only when asked) and stops them afterwards."""
     started: list[ReplayProcess] = []
 
-    def start(*args: str, port: int | None = None, rate_limited: bool = False) -> ReplayProcess:
-        p = ReplayProcess(port or free_port(), ([] if rate_limited else FREE) + list(args), tmp_path / f"replay-{len(started)}.log")
+    def start(*args: str, port: int | None = None, rate_limited: bool = False, tls_ca: Path | None = None) -> ReplayProcess:
+        p = ReplayProcess(port or free_port(), ([] if rate_limited else FREE) + list(args), tmp_path / f"replay-{len(started)}.log", tls_ca)
         started.append(p)
         return p.start()
 

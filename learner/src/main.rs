@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use burn::prelude::Device;
 use clap::{Parser, ValueEnum};
+use ker_proto::access::{Authed, ServerArgs};
 use ker_proto::v1 as pb;
 use learner::checkpoint::{self, Checkpoint};
 use learner::config::DdpgConfig;
@@ -32,9 +33,13 @@ struct Cli {
     /// Replay server to sample from.
     #[arg(long, env = "LEARNER_REPLAY", default_value = "http://127.0.0.1:50051")]
     replay: String,
-    /// Address the policy service listens on (the actors' --learner).
+    /// Address the policy service listens on (the actors' --learner); an address other than
+    /// loopback needs TLS and a token, or --insecure-remote. The token and --tls-ca also
+    /// serve the calls to --replay (an https:// address for TLS).
     #[arg(long, env = "LEARNER_LISTEN", default_value = "127.0.0.1:50052")]
     listen: SocketAddr,
+    #[command(flatten)]
+    access: ServerArgs,
     /// Task to train on (the replay table's env id).
     #[arg(long, default_value = "FetchPush-v4")]
     env: String,
@@ -124,14 +129,20 @@ fn main() -> Result<()> {
         bail!("the checkpoint in {} is for {}, not --env {}", ckpt_dir.display(), ck.env_id, cli.env);
     }
 
+    let access = cli.access.resolve(cli.listen)?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let replay = {
+        let _guard = rt.enter();
+        let (channel, token) = cli.access.client.connect_lazy(&cli.replay).context("--replay")?;
+        ReplayServiceClient::with_interceptor(channel, token)
+    };
     let shutdown = CancellationToken::new();
     let publisher = Publisher::default();
     let listener = rt
         .block_on(tokio::net::TcpListener::bind(cli.listen))
         .with_context(|| format!("cannot listen on {} (pick another with --listen)", cli.listen))?;
     tracing::info!(addr = %cli.listen, "policy service listening");
-    let server = rt.spawn(serve(publisher.clone(), listener, shutdown.clone()));
+    let server = rt.spawn(serve(publisher.clone(), listener, access, shutdown.clone()));
     rt.spawn({
         let shutdown = shutdown.clone();
         async move {
@@ -146,9 +157,9 @@ fn main() -> Result<()> {
     });
     let mut batches = {
         let _guard = rt.enter();
-        prefetch::spawn(cli.replay.clone(), cli.env.clone(), config.batch_size, cli.prefetch, shutdown.clone())
+        prefetch::spawn(replay.clone(), cli.replay.clone(), cli.env.clone(), config.batch_size, cli.prefetch, shutdown.clone())
     };
-    let mut stats_client: Option<ReplayServiceClient<tonic::transport::Channel>> = None;
+    let mut stats_client = replay;
 
     tracing::info!(replay = %cli.replay, env = %cli.env, "waiting for the first batch");
     let Some(first) = rt.block_on(async {
@@ -229,7 +240,7 @@ fn main() -> Result<()> {
         }
         if last_log.elapsed().as_secs_f64() >= cli.log_interval_s {
             let dt = last_log.elapsed().as_secs_f64();
-            let t = rt.block_on(table_stats(&mut stats_client, &cli.replay, &cli.env)).unwrap_or_default();
+            let t = rt.block_on(table_stats(&mut stats_client, &cli.env)).unwrap_or_default();
             let eval = evals.observe(&t);
             let row = Row {
                 wall_s: elapsed_before + started.elapsed().as_secs_f64(),
@@ -279,22 +290,10 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-/// The replay table's stats, connecting (again) when needed; None while it is unreachable.
-async fn table_stats(
-    client: &mut Option<ReplayServiceClient<tonic::transport::Channel>>,
-    addr: &str,
-    env_id: &str,
-) -> Option<pb::TableStats> {
-    if client.is_none() {
-        *client = ReplayServiceClient::connect(addr.to_owned()).await.ok();
-    }
-    match client.as_mut()?.stats(pb::StatsRequest {}).await {
-        Ok(s) => s.into_inner().tables.into_iter().find(|t| t.env_id == env_id),
-        Err(_) => {
-            *client = None;
-            None
-        }
-    }
+/// The replay table's stats; None while the server is unreachable (the channel reconnects).
+async fn table_stats(client: &mut ReplayServiceClient<Authed>, env_id: &str) -> Option<pb::TableStats> {
+    let stats = client.stats(pb::StatsRequest {}).await.ok()?;
+    stats.into_inner().tables.into_iter().find(|t| t.env_id == env_id)
 }
 
 #[cfg(test)]

@@ -3,12 +3,14 @@
 use std::pin::Pin;
 use std::sync::Arc;
 
+use ker_proto::access::{ServeError, ServerAccess};
 use ker_proto::v1 as pb;
 use pb::policy_service_server::{PolicyService, PolicyServiceServer};
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio_stream::Stream;
 use tokio_util::sync::CancellationToken;
+use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status};
 
 /// The learner's handle for publishing; the service reads from it.
@@ -90,13 +92,15 @@ where
 }
 
 /// Serves the policy (with gRPC health) until `shutdown` is cancelled.
-pub async fn serve(publisher: Publisher, listener: TcpListener, shutdown: CancellationToken) -> Result<(), tonic::transport::Error> {
+pub async fn serve(publisher: Publisher, listener: TcpListener, access: ServerAccess, shutdown: CancellationToken) -> Result<(), ServeError> {
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<PolicyServiceServer<Service>>().await;
     let service = PolicyServiceServer::new(Service { publisher, shutdown: shutdown.clone() }).max_encoding_message_size(64 << 20);
-    tonic::transport::Server::builder()
+    access
+        .builder()?
         .add_service(health)
-        .add_service(service)
+        .add_service(InterceptedService::new(service, access.token.clone()))
         .serve_with_incoming_shutdown(ker_proto::transport::incoming(listener), shutdown.cancelled_owned())
-        .await
+        .await?;
+    Ok(())
 }

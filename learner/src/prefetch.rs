@@ -4,6 +4,7 @@
 
 use std::time::Duration;
 
+use ker_proto::access::Authed;
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use tokio::sync::mpsc;
@@ -16,30 +17,49 @@ use crate::batch::TrainBatch;
 /// asked again (waiting is normal: the learner is ahead of the actors).
 const SAMPLE_TIMEOUT_MS: u32 = 5_000;
 
-/// Starts the prefetch task; batches arrive on the returned channel, `depth` at most queued.
-pub fn spawn(addr: String, env_id: String, batch_size: u32, depth: usize, shutdown: CancellationToken) -> mpsc::Receiver<TrainBatch> {
+/// Starts the prefetch task on `client` (`addr` names it in logs); batches arrive on the
+/// returned channel, `depth` at most queued.
+pub fn spawn(
+    client: ReplayServiceClient<Authed>,
+    addr: String,
+    env_id: String,
+    batch_size: u32,
+    depth: usize,
+    shutdown: CancellationToken,
+) -> mpsc::Receiver<TrainBatch> {
     let (tx, rx) = mpsc::channel(depth.max(1));
-    tokio::spawn(run(addr, env_id, batch_size, tx, shutdown));
+    tokio::spawn(run(client.max_decoding_message_size(256 << 20), addr, env_id, batch_size, tx, shutdown));
     rx
 }
 
-async fn run(addr: String, env_id: String, batch_size: u32, tx: mpsc::Sender<TrainBatch>, shutdown: CancellationToken) {
+async fn run(
+    client: ReplayServiceClient<Authed>,
+    addr: String,
+    env_id: String,
+    batch_size: u32,
+    tx: mpsc::Sender<TrainBatch>,
+    shutdown: CancellationToken,
+) {
     let request = pb::SampleRequest { env_id, batch_size, seed: 0, timeout_ms: SAMPLE_TIMEOUT_MS };
     let mut backoff = Duration::from_millis(200);
     let mut warned = false;
     while !shutdown.is_cancelled() {
         let stream = async {
-            let mut client = ReplayServiceClient::connect(addr.clone()).await.map_err(|e| e.to_string())?.max_decoding_message_size(256 << 20);
             let req = pb::SampleStreamRequest { request: Some(request.clone()), count: 0 };
-            client.sample_stream(req).await.map(|r| r.into_inner()).map_err(|s| s.to_string())
+            client.clone().sample_stream(req).await.map(|r| r.into_inner())
         };
         let mut stream = tokio::select! {
             _ = shutdown.cancelled() => return,
             s = stream => match s {
                 Ok(s) => s,
+                Err(e) if e.code() == Code::Unauthenticated => {
+                    tracing::error!(addr, error = %e.message(), "the replay server refuses this learner; check --token-file");
+                    tokio::time::sleep(Duration::from_secs(5)).await;
+                    continue;
+                }
                 Err(e) => {
                     if !warned {
-                        tracing::warn!(addr, error = %e, "replay server unavailable; retrying");
+                        tracing::warn!(addr, error = %e.message(), "replay server unavailable; retrying");
                         warned = true;
                     }
                     tokio::time::sleep(backoff).await;

@@ -24,7 +24,7 @@ async fn get_and_watch_follow_the_published_versions() {
     let addr = format!("http://{}", listener.local_addr().unwrap());
     let publisher = Publisher::default();
     let stop = CancellationToken::new();
-    let server = tokio::spawn(serve(publisher.clone(), listener, stop.clone()));
+    let server = tokio::spawn(serve(publisher.clone(), listener, Default::default(), stop.clone()));
     let mut client = PolicyServiceClient::connect(addr).await.unwrap();
 
     let none = client.get_policy(pb::PolicyRequest { have_version: 0 }).await.unwrap().into_inner();

@@ -11,5 +11,6 @@ pub mod v1 {
 /// Encoded `FileDescriptorSet` of every `.proto` file, for gRPC server reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("ker_descriptor");
 
+pub mod access;
 pub mod floats;
 pub mod transport;

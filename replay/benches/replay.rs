@@ -2,7 +2,9 @@
 //!
 //! `cargo bench -p replay --bench replay`. Throughput is reported in real transitions per
 //! second for inserts (each stored with 15 KER copies) and in 256-batches per second for
-//! samples (each with 4 GER goals per transition, 1,280 training rows).
+//! samples (each with 4 GER goals per transition, 1,280 training rows). `insert_wal` is the
+//! cost of the write-ahead log under each `--wal-sync` policy, 16 inserts at a time (as from
+//! 16 actors), on the disk that holds `target/`.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -16,6 +18,7 @@ use replay::kaleidoscope::KerConfig;
 use replay::rate_limiter::RateLimiterConfig;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
+use replay::wal::{SyncPolicy, Wal};
 use replay::{synthetic, task};
 use tokio::runtime::Runtime;
 use tokio::sync::mpsc;
@@ -52,7 +55,7 @@ fn start(rt: &Runtime, fill: usize) -> (Arc<Replay>, ReplayServiceClient<Channel
         }
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = format!("http://{}", listener.local_addr().unwrap());
-        tokio::spawn(serve(Arc::clone(&replay), listener, MessageLimits::default(), std::future::pending()));
+        tokio::spawn(serve(Arc::clone(&replay), listener, MessageLimits::default(), Default::default(), std::future::pending()));
         let client = ReplayServiceClient::connect(addr).await.unwrap().max_decoding_message_size(64 << 20);
         (replay, client)
     })
@@ -101,6 +104,57 @@ fn insert(c: &mut Criterion) {
             BatchSize::SmallInput,
         )
     });
+    g.finish();
+}
+
+fn insert_wal(c: &mut Criterion) {
+    const CONCURRENT: usize = 16;
+    let rt = Runtime::new().unwrap();
+    let pool = Arc::new(episodes(CONCURRENT));
+    let mut g = c.benchmark_group("insert_wal");
+    g.throughput(Throughput::Elements(50 * CONCURRENT as u64));
+    for policy in [None, Some(SyncPolicy::Never), Some(SyncPolicy::Interval), Some(SyncPolicy::Always)] {
+        let replay = Arc::new(Replay::new(config()).unwrap());
+        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("bench-wal-{policy:?}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        let wal = policy.map(|p| Arc::new(Wal::open(&dir, p).unwrap()));
+        if let Some(wal) = &wal {
+            if wal.policy() == SyncPolicy::Interval {
+                wal.spawn_syncer(Duration::from_millis(100), tokio_util::sync::CancellationToken::new());
+            }
+            replay.log_to(Arc::clone(wal));
+        }
+        let name = policy.map_or("off".to_owned(), |p| format!("{p:?}").to_lowercase());
+        let mut rounds = 0u64;
+        g.bench_function(name, |b| {
+            b.to_async(&rt).iter_batched(
+                || {
+                    // Keep the log short, as checkpoints do.
+                    rounds += 1;
+                    if let Some(wal) = wal.as_ref().filter(|_| rounds % 64 == 0) {
+                        let old = wal.rotate().unwrap();
+                        wal.remove_through(old).unwrap();
+                    }
+                },
+                |()| {
+                    let (replay, pool) = (Arc::clone(&replay), Arc::clone(&pool));
+                    async move {
+                        let tasks: Vec<_> = (0..CONCURRENT)
+                            .map(|i| {
+                                let (replay, e) = (Arc::clone(&replay), pool[i].clone());
+                                tokio::spawn(async move { replay.insert(e).await })
+                            })
+                            .collect();
+                        for t in tasks {
+                            assert_eq!(t.await.unwrap().error_code, 0);
+                        }
+                    }
+                },
+                BatchSize::SmallInput,
+            )
+        });
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     g.finish();
 }
 
@@ -154,6 +208,6 @@ fn sample(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20).measurement_time(Duration::from_secs(5)).warm_up_time(Duration::from_secs(1));
-    targets = insert, sample
+    targets = insert, insert_wal, sample
 }
 criterion_main!(benches);

@@ -52,6 +52,10 @@ pub struct ValidEpisode {
     pub eval: bool,
 }
 
+/// No Fetch quantity (metres, metres per step, radians, actions in [-1, 1]) comes near this;
+/// a larger value is a broken actor, and its KER reflection could overflow f32 to infinity.
+pub const MAX_ABS_VALUE: f32 = 1e6;
+
 /// Checks every field of a wire episode against the task table; takes the arrays without
 /// copying them.
 pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, EpisodeError> {
@@ -79,6 +83,9 @@ pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, Episo
     ] {
         if let Some(index) = values.iter().position(|v| !v.is_finite()) {
             return Err(EpisodeError::NonFinite { field, index, value: values[index] });
+        }
+        if let Some(index) = values.iter().position(|v| v.abs() > MAX_ABS_VALUE) {
+            return Err(EpisodeError::TooLarge { field, index, value: values[index], max: MAX_ABS_VALUE });
         }
     }
     let mut desired_goal = [0.0; GOAL_DIM];

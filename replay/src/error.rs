@@ -15,6 +15,8 @@ pub enum EpisodeError {
     Shape { field: &'static str, actual: usize, expected: usize, shape: &'static str },
     #[error("{field}: value {value} at index {index} is not finite")]
     NonFinite { field: &'static str, index: usize, value: f32 },
+    #[error("{field}: value {value} at index {index} is beyond ±{max} (no Fetch quantity is)")]
+    TooLarge { field: &'static str, index: usize, value: f32, max: f32 },
 }
 
 impl From<&EpisodeError> for Status {

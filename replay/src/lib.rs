@@ -13,6 +13,7 @@
 //! - [`stats`]: counters, rates and success rates;
 //! - [`server`]: the transport-independent core tying these together per task;
 //! - [`persistence`]: checkpoints of the whole store, written atomically, restored at start;
+//! - [`wal`]: the write-ahead log that keeps what was acknowledged since the last checkpoint;
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
 //! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the
 //!   header both languages declare;
@@ -33,3 +34,4 @@ pub mod stats;
 pub mod synthetic;
 pub mod table;
 pub mod task;
+pub mod wal;

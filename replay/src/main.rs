@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use ker_proto::access::{ClientArgs, ServerArgs};
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use replay::kaleidoscope::KerConfig;
@@ -17,6 +18,7 @@ use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
 use replay::shm::{ShmConfig, ShmListener};
 use replay::shm_payload::EpisodeHeader;
+use replay::wal::{SyncPolicy, Wal};
 use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
 
@@ -42,9 +44,12 @@ enum Command {
 
 #[derive(Args)]
 struct ServeArgs {
-    /// Address to listen on (gRPC, with health and reflection).
+    /// Address to listen on (gRPC, with health and reflection); an address other than
+    /// loopback needs TLS and a token, or --insecure-remote.
     #[arg(long, env = "REPLAY_LISTEN", default_value = "127.0.0.1:50051")]
     listen: SocketAddr,
+    #[command(flatten)]
+    access: ServerArgs,
     /// Transitions each task's table holds, KER copies included (DDPG+HER's buffer: 1e6).
     #[arg(long, default_value_t = 1_000_000)]
     capacity: u64,
@@ -97,9 +102,19 @@ struct ServeArgs {
     /// there every --checkpoint-interval-s and at shutdown (default: no persistence).
     #[arg(long, env = "REPLAY_DATA_DIR")]
     data_dir: Option<PathBuf>,
-    /// Seconds between checkpoints with --data-dir (0: only at shutdown).
+    /// Seconds between checkpoints with --data-dir (0: only at shutdown, and the
+    /// write-ahead log grows until then).
     #[arg(long, default_value_t = 300.0)]
     checkpoint_interval_s: f64,
+    /// With --data-dir, when the write-ahead log is forced to disk: `always` (before every
+    /// ack, shared by concurrent acks: a power loss loses nothing acknowledged), `interval`
+    /// (every --wal-sync-interval-ms: a power loss may lose that window), `never` (the
+    /// kernel's choice). A killed server loses nothing acknowledged under all three.
+    #[arg(long, value_enum, default_value_t = SyncPolicy::Always)]
+    wal_sync: SyncPolicy,
+    /// Milliseconds between syncs with --wal-sync interval.
+    #[arg(long, default_value_t = 100)]
+    wal_sync_interval_ms: u64,
     /// Also take episodes from actors on this host over iceoryx2 shared memory (`ker-actor --transport shm`).
     #[arg(long)]
     shm: bool,
@@ -128,6 +143,8 @@ struct StatsArgs {
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     format: Format,
+    #[command(flatten)]
+    access: ClientArgs,
 }
 
 #[derive(Args)]
@@ -141,6 +158,8 @@ struct HealthArgs {
     /// Give up after this many milliseconds.
     #[arg(long, default_value_t = 2_000)]
     timeout_ms: u64,
+    #[command(flatten)]
+    access: ClientArgs,
 }
 
 impl ServeArgs {
@@ -202,12 +221,30 @@ async fn run_server(args: ServeArgs) -> Result<()> {
         args.checkpoint_interval_s >= 0.0 && args.checkpoint_interval_s.is_finite(),
         "--checkpoint-interval-s must be 0 (only at shutdown) or more seconds"
     );
+    anyhow::ensure!(
+        args.wal_sync != SyncPolicy::Interval || args.wal_sync_interval_ms > 0,
+        "--wal-sync-interval-ms must be at least 1 with --wal-sync interval"
+    );
+    // Before anything is bound or restored: a remote address without protection is refused.
+    let access = args.access.resolve(args.listen)?;
     let replay = Arc::new(Replay::new(args.config())?);
+    let shutdown = CancellationToken::new();
     if let Some(dir) = &args.data_dir {
         match persistence::restore(&replay, dir)? {
-            Some(s) => tracing::info!(tables = s.tables, episodes = s.episodes, "store restored from {}", dir.display()),
-            None => tracing::info!("no checkpoint in {} yet; starting empty", dir.display()),
+            Some(s) => tracing::info!(
+                tables = s.tables,
+                checkpointed = s.episodes,
+                logged = s.logged,
+                "store restored from {}",
+                dir.display()
+            ),
+            None => tracing::info!("no checkpoint or log in {} yet; starting empty", dir.display()),
         }
+        let wal = Arc::new(Wal::open(dir, args.wal_sync)?);
+        if args.wal_sync == SyncPolicy::Interval {
+            wal.spawn_syncer(Duration::from_millis(args.wal_sync_interval_ms), shutdown.clone());
+        }
+        replay.log_to(wal);
     }
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
@@ -215,7 +252,6 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     let local = listener.local_addr()?;
     tracing::info!(addr = %local, config = ?replay.config(), "replay server listening");
     let limits = MessageLimits { max_decode_bytes: args.max_message_bytes, ..MessageLimits::default() };
-    let shutdown = CancellationToken::new();
     let shm = if args.shm {
         let config = args.shm_config();
         Some(ShmListener::start(replay.clone(), config, shutdown.clone()).context("cannot start the shared-memory transport (--shm)")?)
@@ -246,7 +282,7 @@ async fn run_server(args: ServeArgs) -> Result<()> {
             }
         });
     }
-    let served = serve(replay.clone(), listener, limits, shutdown.clone().cancelled_owned()).await;
+    let served = serve(replay.clone(), listener, limits, access, shutdown.clone().cancelled_owned()).await;
     shutdown.cancel();
     if let Some(shm) = shm {
         tokio::task::spawn_blocking(move || shm.join()).await?;
@@ -269,10 +305,20 @@ async fn shutdown_signal() {
 }
 
 async fn print_stats(args: StatsArgs) -> Result<()> {
-    let mut client = ReplayServiceClient::connect(args.addr.clone())
+    let (channel, token) = args.access.connect_lazy(&args.addr)?;
+    let mut client = ReplayServiceClient::with_interceptor(channel, token);
+    let stats = client
+        .stats(pb::StatsRequest {})
         .await
-        .with_context(|| format!("cannot reach the replay server at {} (start it with `replay serve`, or pass --addr)", args.addr))?;
-    let stats = client.stats(pb::StatsRequest {}).await?.into_inner();
+        .map_err(|s| match s.code() {
+            tonic::Code::Unavailable => anyhow::anyhow!(
+                "cannot reach the replay server at {} (start it with `replay serve`, or pass --addr): {}",
+                args.addr,
+                s.message()
+            ),
+            _ => anyhow::anyhow!("{}: {}", args.addr, s.message()),
+        })?
+        .into_inner();
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&stats)?),
         Format::Table => print!("{}", stats_table(&stats)),
@@ -283,14 +329,13 @@ async fn print_stats(args: StatsArgs) -> Result<()> {
 async fn check_health(args: HealthArgs) -> Result<()> {
     use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
     let ask = async {
-        let endpoint = tonic::transport::Endpoint::from_shared(args.addr.clone())
-            .with_context(|| format!("--addr {:?} is not a URI like http://127.0.0.1:50051", args.addr))?;
-        let channel = endpoint
-            .connect()
-            .await
-            .with_context(|| format!("cannot reach {} (is the server up? pass --addr)", args.addr))?;
+        let (channel, _) = args.access.connect_lazy(&args.addr)?;
         let mut client = HealthClient::new(channel);
-        let reply = client.check(HealthCheckRequest { service: args.service.clone() }).await?.into_inner();
+        let reply = client
+            .check(HealthCheckRequest { service: args.service.clone() })
+            .await
+            .with_context(|| format!("cannot ask {} (is the server up? pass --addr)", args.addr))?
+            .into_inner();
         anyhow::Ok(reply.status())
     };
     let status = tokio::time::timeout(Duration::from_millis(args.timeout_ms), ask)

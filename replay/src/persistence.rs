@@ -8,7 +8,8 @@
 //! `end` record with the totals, without which the file is refused as truncated. A
 //! checkpoint is written to `replay.ckpt.tmp`, fsynced, renamed over the old one and the
 //! directory fsynced, so a crash leaves either the old checkpoint or the new one. Episodes
-//! acknowledged after the last checkpoint are not in it.
+//! acknowledged after the last checkpoint are in the write-ahead log ([`crate::wal`]),
+//! which a checkpoint truncates and a restore replays after the checkpoint.
 
 use std::fs::{self, File};
 use std::io::{BufReader, BufWriter, Read, Write};
@@ -21,22 +22,29 @@ use prost::Message;
 
 use crate::episode::validate;
 use crate::error::PersistError;
-use crate::reflection::Transform;
-use crate::server::{Replay, stored_episode};
+use crate::reflection::{Isometry, Transform};
+use crate::server::{Replay, stored_episode, transform_from_proto};
+use crate::wal;
 
 /// Bumped whenever the file's layout or a record's meaning changes.
 pub const FORMAT: u32 = 1;
 const MAGIC: &[u8; 8] = b"KERRPLY\0";
 const FILE: &str = "replay.ckpt";
+/// A record larger than this is damage, not data (an episode is at most a few MB); shared
+/// with the write-ahead log.
+pub(crate) const MAX_RECORD_BYTES: u64 = 256 << 20;
 /// Episodes copied out of a table under one read lock.
 const PAGE: usize = 256;
 
-/// What a checkpoint holds.
+/// What a checkpoint holds (and, after a restore, what the log added to it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Summary {
     pub tables: u32,
+    /// Trajectories in the checkpoint.
     pub episodes: u64,
     pub bytes: u64,
+    /// Real episodes replayed from the write-ahead log (restore only).
+    pub logged: u64,
 }
 
 pub fn path(dir: &Path) -> PathBuf {
@@ -54,6 +62,9 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
     out.write_all(MAGIC).map_err(io)?;
     out.write_all(&FORMAT.to_le_bytes()).map_err(io)?;
     let mut summary = Summary::default();
+    // The log's records from here on go to a new segment, so the old ones hold only
+    // episodes stored before `last_id` is read, all of which this checkpoint holds.
+    let rotated = replay.wal().map(|w| w.rotate()).transpose()?;
     // Everything stored up to now; episodes inserted while this runs wait for the next one.
     let last_id = replay.episode_ids().peek_next() - 1;
     let record = |r: Record, out: &mut BufWriter<File>| -> Result<u64, PersistError> {
@@ -95,12 +106,75 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
     let target = path(dir);
     fs::rename(&tmp, &target).map_err(|e| PersistError::io("rename into place", &target, e))?;
     File::open(dir).and_then(|d| d.sync_all()).map_err(|e| PersistError::io("fsync", dir, e))?;
+    if let (Some(wal), Some(through)) = (replay.wal(), rotated) {
+        wal.remove_through(through)?;
+    }
     tracing::info!(?summary, secs = started.elapsed().as_secs_f64(), path = %target.display(), "replay checkpoint written");
     Ok(summary)
 }
 
-/// Loads the checkpoint in `dir` into an empty `replay`; None when there is none yet.
+/// Loads the checkpoint in `dir` into an empty `replay`, then the episodes the log holds
+/// after it; None when there is neither yet.
 pub fn restore(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistError> {
+    let checkpoint = restore_checkpoint(replay, dir)?;
+    let log = wal::recover(dir)?;
+    if checkpoint.is_none() && log.segments == 0 {
+        return Ok(None);
+    }
+    let mut summary = checkpoint.unwrap_or_default();
+    summary.logged = replay_log(replay, log, &wal::log_dir(dir))?;
+    Ok(Some(summary))
+}
+
+/// Puts back the log's episodes that the checkpoint does not hold, in id order, each with
+/// its KER copies rebuilt from the logged transforms, and moves each table's rate-limiter
+/// counts on by them.
+fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, PersistError> {
+    let started = Instant::now();
+    let first_new = replay.episode_ids().peek_next();
+    let mut records: Vec<_> = log.records.into_iter().filter(|r| r.episode_id >= first_new).collect();
+    records.sort_by_key(|r| r.episode_id);
+    let mut counts: std::collections::BTreeMap<String, (u64, u64)> = Default::default();
+    let mut next_id = first_new;
+    for record in &records {
+        let id = record.episode_id;
+        let episode = record.episode.clone().ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: no data")))?;
+        let valid = validate(episode, replay.config().max_episode_steps)
+            .map_err(|e| PersistError::corrupt(dir, &format!("episode {id}: {e}")))?;
+        let env = replay.resolve(valid.task.env_id).map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
+        let count = counts.entry(valid.task.env_id.to_owned()).or_default();
+        count.0 += valid.data.steps() as u64;
+        count.1 = count.1.max(record.sampled_transitions);
+        let copies = record
+            .copies
+            .iter()
+            .map(|c| {
+                let transform = transform_from_proto(c.transform, c.angle)
+                    .ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: unknown transform")))?;
+                Ok((transform, Isometry::new(transform, valid.task.pivot).episode(valid.task, &valid.data)))
+            })
+            .collect::<Result<Vec<_>, PersistError>>()?;
+        env.table.restore(id, id, Transform::Identity, valid.data);
+        for (i, (transform, data)) in copies.into_iter().enumerate() {
+            env.table.restore(id + 1 + i as u64, id, transform, data);
+        }
+        next_id = id + 1 + record.copies.len() as u64;
+    }
+    replay.episode_ids().restore_next(next_id);
+    for (env_id, (inserted, sampled)) in counts {
+        let env = replay.resolve(&env_id).map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
+        let state = env.limiter.state();
+        env.limiter.restore(state.inserted + inserted, state.sampled.max(sampled));
+    }
+    if log.torn_tail {
+        tracing::warn!(dir = %dir.display(), "the write-ahead log ends in a record cut short (the server died writing it, before its ack); ignored");
+    }
+    tracing::info!(episodes = records.len(), segments = log.segments, secs = started.elapsed().as_secs_f64(), "write-ahead log replayed");
+    Ok(records.len() as u64)
+}
+
+/// Loads `DIR/replay.ckpt`; None when there is none.
+fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistError> {
     let file_path = path(dir);
     let file = match File::open(&file_path) {
         Ok(f) => f,
@@ -125,8 +199,15 @@ pub fn restore(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistEr
         let Some(len) = read_varint(&mut input).map_err(|e| PersistError::io("read", &file_path, e))? else {
             return Err(PersistError::corrupt(&file_path, "truncated: no end record"));
         };
-        buf.resize(len as usize, 0);
-        input.read_exact(&mut buf).map_err(|_| PersistError::corrupt(&file_path, "truncated inside a record"))?;
+        if len > MAX_RECORD_BYTES {
+            return Err(PersistError::corrupt(&file_path, &format!("a record claims {len} bytes")));
+        }
+        // Read as far as the file goes, so a damaged length cannot make a huge allocation.
+        buf.clear();
+        let got = input.by_ref().take(len).read_to_end(&mut buf).map_err(|e| PersistError::io("read", &file_path, e))?;
+        if got as u64 != len {
+            return Err(PersistError::corrupt(&file_path, "truncated inside a record"));
+        }
         summary.bytes += len + prost::encoding::encoded_len_varint(len) as u64;
         let record = pb::CheckpointRecord::decode(buf.as_slice())
             .map_err(|e| PersistError::corrupt(&file_path, &format!("undecodable record: {e}")))?;
@@ -139,12 +220,8 @@ pub fn restore(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistEr
             }
             Some(Record::Episode(stored)) => {
                 let env = table.as_ref().ok_or_else(|| PersistError::corrupt(&file_path, "an episode before any table"))?;
-                let transform = match pb::TransformKind::try_from(stored.transform) {
-                    Ok(pb::TransformKind::Identity) => Transform::Identity,
-                    Ok(pb::TransformKind::Reflection) => Transform::Reflection(stored.angle),
-                    Ok(pb::TransformKind::Rotation) => Transform::Rotation(stored.angle),
-                    Err(_) => return Err(PersistError::corrupt(&file_path, &format!("episode {}: unknown transform", stored.id))),
-                };
+                let transform = transform_from_proto(stored.transform, stored.angle)
+                    .ok_or_else(|| PersistError::corrupt(&file_path, &format!("episode {}: unknown transform", stored.id)))?;
                 let episode = stored.episode.ok_or_else(|| PersistError::corrupt(&file_path, &format!("episode {}: no data", stored.id)))?;
                 let valid = validate(episode, replay.config().max_episode_steps)
                     .map_err(|e| PersistError::corrupt(&file_path, &format!("episode {}: {e}", stored.id)))?;

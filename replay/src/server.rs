@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, OnceLock, RwLock};
 use std::time::{Duration, Instant};
 
 use ker_proto::v1 as pb;
@@ -21,6 +21,7 @@ use crate::sampler::{SamplerConfig, build_batch};
 use crate::stats::{ShmCounters, TableStats};
 use crate::table::{EpisodeIds, EpisodeMeta, Table};
 use crate::task::{self, Task};
+use crate::wal::{SyncPolicy, Wal};
 
 /// Everything the server is configured with; the binary's flags map onto it one to one.
 #[derive(Debug, Clone, PartialEq)]
@@ -145,6 +146,9 @@ pub struct Replay {
     invalid_episodes: AtomicU64,
     /// Counted by the shared-memory transport, reported with the rest.
     pub shm: ShmCounters,
+    /// With `--data-dir`: every stored real episode is logged here before its ack. Set once,
+    /// after the restore, so that restoring does not log again.
+    wal: OnceLock<Arc<Wal>>,
     started: Instant,
 }
 
@@ -158,12 +162,22 @@ impl Replay {
             rng_streams: AtomicU64::new(0),
             invalid_episodes: AtomicU64::new(0),
             shm: ShmCounters::default(),
+            wal: OnceLock::new(),
             started: Instant::now(),
         })
     }
 
     pub fn config(&self) -> &ReplayConfig {
         &self.config
+    }
+
+    /// Logs every insert from now on to `wal` (once; a second log is ignored).
+    pub fn log_to(&self, wal: Arc<Wal>) {
+        let _ = self.wal.set(wal);
+    }
+
+    pub(crate) fn wal(&self) -> Option<&Arc<Wal>> {
+        self.wal.get()
     }
 
     /// Validates, rate-limits, augments and stores one episode; never fails as a call: a
@@ -190,18 +204,39 @@ impl Replay {
         env.limiter.insert(steps as u64).await;
         let augmented = augment(valid.task, &self.config.ker, &valid.data, &mut self.rng(None));
         let stored = 1 + augmented.copies.len();
+        let logged = self.wal.get().map(|wal| {
+            let copies = augmented.copies.iter().map(|c| {
+                let (transform, angle) = transform_to_proto(c.transform);
+                pb::WalCopy { transform: transform as i32, angle }
+            });
+            (Arc::clone(wal), valid.data.clone(), copies.collect::<Vec<_>>())
+        });
         let inserted = env.table.insert(valid.data, augmented.copies);
         let c = &env.stats.counters;
         c.inserted_episodes.fetch_add(1, Ordering::Relaxed);
         c.copies_rejected.fetch_add(augmented.rejected as u64, Ordering::Relaxed);
         c.evicted_episodes.fetch_add(inserted.evicted, Ordering::Relaxed);
-        pb::InsertAck {
+        let mut ack = pb::InsertAck {
             sequence,
             episode_id: inserted.id,
             copies_stored: stored as u32,
             copies_rejected: augmented.rejected as u32,
             ..Default::default()
+        };
+        if let Some((wal, data, copies)) = logged {
+            let record = pb::WalRecord {
+                episode_id: inserted.id,
+                episode: Some(data.into_proto(env.task.env_id)),
+                copies,
+                sampled_transitions: env.limiter.state().sampled,
+            };
+            if let Err(e) = log(wal, record).await {
+                tracing::error!(error = %e, episode_id = inserted.id, "episode stored but not logged; a crash would lose it");
+                ack.error_code = Code::Unavailable as i32;
+                ack.error = format!("stored as episode {} but not made durable: {e}", inserted.id);
+            }
         }
+        ack
     }
 
     /// Checks a sample request without waiting: the table it names and its batch size.
@@ -322,18 +357,45 @@ impl Replay {
     }
 }
 
-/// A stored trajectory as the wire (ReadEpisodes) and checkpoints carry it.
-pub(crate) fn stored_episode(meta: &EpisodeMeta, data: EpisodeData, env_id: &str) -> pb::StoredEpisode {
-    let transform = match meta.transform {
+/// Appends `record` to the log and, under the `always` policy, waits until it is on disk.
+async fn log(wal: Arc<Wal>, record: pb::WalRecord) -> Result<(), crate::error::PersistError> {
+    let ticket = wal.append(&record)?;
+    if wal.policy() != SyncPolicy::Always {
+        return Ok(());
+    }
+    match tokio::task::spawn_blocking(move || wal.sync(ticket)).await {
+        Ok(synced) => synced,
+        Err(e) => Err(crate::error::PersistError::io("fsync", std::path::Path::new("the write-ahead log"), std::io::Error::other(e))),
+    }
+}
+
+/// A transform as the wire, checkpoints and the log carry it: kind and angle.
+pub(crate) fn transform_to_proto(transform: Transform) -> (pb::TransformKind, f64) {
+    let kind = match transform {
         Transform::Identity => pb::TransformKind::Identity,
         Transform::Reflection(_) => pb::TransformKind::Reflection,
         Transform::Rotation(_) => pb::TransformKind::Rotation,
     };
+    (kind, transform.angle())
+}
+
+/// The inverse of [`transform_to_proto`]; None for a kind this server does not know.
+pub(crate) fn transform_from_proto(kind: i32, angle: f64) -> Option<Transform> {
+    match pb::TransformKind::try_from(kind).ok()? {
+        pb::TransformKind::Identity => Some(Transform::Identity),
+        pb::TransformKind::Reflection => Some(Transform::Reflection(angle)),
+        pb::TransformKind::Rotation => Some(Transform::Rotation(angle)),
+    }
+}
+
+/// A stored trajectory as the wire (ReadEpisodes) and checkpoints carry it.
+pub(crate) fn stored_episode(meta: &EpisodeMeta, data: EpisodeData, env_id: &str) -> pb::StoredEpisode {
+    let (transform, angle) = transform_to_proto(meta.transform);
     pb::StoredEpisode {
         id: meta.id,
         source_id: meta.source_id,
         transform: transform as i32,
-        angle: meta.transform.angle(),
+        angle,
         episode: Some(data.into_proto(env_id)),
     }
 }

@@ -11,7 +11,9 @@ use tokio::net::TcpListener;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::{Stream, StreamExt};
+use ker_proto::access::{ServeError, ServerAccess};
 use tokio_util::sync::CancellationToken;
+use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::server::Replay;
@@ -183,13 +185,15 @@ impl Default for MessageLimits {
 }
 
 /// Serves `replay` on `listener` with health and reflection until `shutdown` resolves; then
-/// ends open streams (acks already computed are flushed) and returns.
+/// ends open streams (acks already computed are flushed) and returns. `access` says who may
+/// call (see [`ker_proto::access`]).
 pub async fn serve(
     replay: Arc<Replay>,
     listener: TcpListener,
     limits: MessageLimits,
+    access: ServerAccess,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> Result<(), tonic::transport::Error> {
+) -> Result<(), ServeError> {
     let token = CancellationToken::new();
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<ReplayServiceServer<Service>>().await;
@@ -208,10 +212,12 @@ pub async fn serve(
         health_reporter.set_not_serving::<ReplayServiceServer<Service>>().await;
         stop.cancel();
     };
-    tonic::transport::Server::builder()
+    access
+        .builder()?
         .add_service(health)
-        .add_service(reflection)
-        .add_service(service)
+        .add_service(InterceptedService::new(reflection, access.token.clone()))
+        .add_service(InterceptedService::new(service, access.token.clone()))
         .serve_with_incoming_shutdown(ker_proto::transport::incoming(listener), signal)
-        .await
+        .await?;
+    Ok(())
 }

@@ -266,7 +266,7 @@ fn respond(request: &Request, ack: &pb::InsertAck, replay: &Replay) {
 }
 
 /// The episode a request carries, or why it is malformed (naming the field).
-fn decode(header: &EpisodeHeader, payload: &[u8], max_bytes: usize) -> Result<pb::Episode, String> {
+pub fn decode(header: &EpisodeHeader, payload: &[u8], max_bytes: usize) -> Result<pb::Episode, String> {
     if header.format != FORMAT {
         return Err(format!("header.format: {} is not this server's format {FORMAT}; update the actor or the server", header.format));
     }

@@ -22,7 +22,7 @@ use tonic::transport::Channel;
 struct TestServer {
     addr: String,
     stop: Option<oneshot::Sender<()>>,
-    handle: JoinHandle<Result<(), tonic::transport::Error>>,
+    handle: JoinHandle<Result<(), ker_proto::access::ServeError>>,
 }
 
 impl TestServer {
@@ -31,7 +31,7 @@ impl TestServer {
         let addr = format!("http://{}", listener.local_addr().unwrap());
         let (stop, stopped) = oneshot::channel::<()>();
         let replay = Arc::new(Replay::new(config).unwrap());
-        let handle = tokio::spawn(serve(replay, listener, MessageLimits::default(), async move {
+        let handle = tokio::spawn(serve(replay, listener, MessageLimits::default(), Default::default(), async move {
             let _ = stopped.await;
         }));
         Self { addr, stop: Some(stop), handle }
@@ -213,6 +213,9 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     let mut e = push_episode(7);
     e.desired_goal[1] = f32::INFINITY;
     cases.push((e, "desired_goal: value inf at index 1"));
+    let mut e = push_episode(12);
+    e.observations[30] = 3e38;
+    cases.push((e, "observations: value 300000000000000000000000000000000000000 at index 30 is beyond ±1000000"));
     let mut e = push_episode(8);
     e.desired_goal.push(0.0);
     cases.push((e, "desired_goal: 4 values, expected 3"));

@@ -1,15 +1,18 @@
-//! Checkpoints: a restored server holds exactly the trajectories (ids, origin, data) and the
-//! rate limiter's counts it had, samples at once and identically, goes on with fresh ids;
-//! a damaged file is refused with a message that says what is wrong.
+//! Checkpoints and the write-ahead log: a restored server holds exactly the trajectories
+//! (ids, origin, data) and the rate limiter's counts it had, samples at once and
+//! identically, goes on with fresh ids; what was acknowledged after the last checkpoint
+//! comes back from the log; a damaged file is refused with a message that says what is wrong.
 
 use std::fs;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use ker_proto::v1 as pb;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::persistence;
 use replay::server::{Replay, ReplayConfig};
+use replay::wal::{self, SyncPolicy, Wal};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("ker-persistence-{}-{name}", std::process::id()));
@@ -24,13 +27,36 @@ fn small() -> ReplayConfig {
 
 async fn filled(episodes: usize) -> Replay {
     let replay = Replay::new(small()).unwrap();
+    insert(&replay, episodes, 3).await;
+    replay
+}
+
+async fn insert(replay: &Replay, episodes: usize, seed: u64) {
     let task = replay::task::find("FetchPush-v4").unwrap();
-    let mut rng = SmallRng::seed_from_u64(3);
+    let mut rng = SmallRng::seed_from_u64(seed);
     for _ in 0..episodes {
         let ack = replay.insert(replay::synthetic::episode(task, 50, &mut rng)).await;
         assert_eq!(ack.error_code, 0, "{}", ack.error);
     }
+}
+
+/// A server that logs to `dir`, restored from it first, as `replay serve --data-dir` starts.
+fn logging(dir: &Path, policy: SyncPolicy) -> Replay {
+    let replay = Replay::new(small()).unwrap();
+    persistence::restore(&replay, dir).unwrap();
+    replay.log_to(Arc::new(Wal::open(dir, policy).unwrap()));
     replay
+}
+
+fn segments(dir: &Path) -> Vec<PathBuf> {
+    let mut found: Vec<PathBuf> = fs::read_dir(wal::log_dir(dir)).unwrap().map(|e| e.unwrap().path()).collect();
+    found.sort();
+    found
+}
+
+fn limiter_counts(replay: &Replay) -> (u64, u64) {
+    let t = &replay.stats().tables[0];
+    (t.inserted_real_transitions, t.sampled_transitions)
 }
 
 fn request(seed: u64) -> pb::SampleRequest {
@@ -97,10 +123,88 @@ async fn damaged_checkpoints_are_refused_with_the_reason() {
     let err = persistence::restore(&fresh(), &dir).unwrap_err().to_string();
     assert!(err.contains("bad magic") && err.contains("move it away"), "{err}");
 
+    // A damaged length prefix must not become a huge allocation (found by fuzz/restore).
+    let mut huge = good[..12].to_vec();
+    huge.extend_from_slice(&[0xff, 0xff, 0xff, 0xff, 0x0f]);
+    fs::write(&file, &huge).unwrap();
+    let err = persistence::restore(&fresh(), &dir).unwrap_err().to_string();
+    assert!(err.contains("claims 4294967295 bytes"), "{err}");
+
     let mut newer = good;
     newer[8] = 99;
     fs::write(&file, &newer).unwrap();
     let err = persistence::restore(&fresh(), &dir).unwrap_err().to_string();
     assert!(err.contains("format 99"), "{err}");
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[tokio::test]
+async fn every_acknowledged_episode_survives_a_crash_without_a_checkpoint() {
+    for policy in [SyncPolicy::Always, SyncPolicy::Interval, SyncPolicy::Never] {
+        let dir = scratch(&format!("wal-only-{policy:?}"));
+        let before = logging(&dir, policy);
+        insert(&before, 7, 5).await;
+        before.sample(&request(1)).await.unwrap();
+        insert(&before, 1, 6).await;
+        // Dropped without a checkpoint, as by kill -9: only the log has these episodes.
+        let after = logging(&dir, policy);
+        assert_eq!(stored(&after), stored(&before), "{policy:?}: every trajectory with its id, origin and data");
+        assert_eq!(limiter_counts(&after), limiter_counts(&before), "{policy:?}: the rate limiter's counts");
+        assert_eq!(after.sample(&request(7)).await.unwrap(), before.sample(&request(7)).await.unwrap());
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[tokio::test]
+async fn a_checkpoint_truncates_the_log_and_a_restore_joins_both() {
+    let dir = scratch("wal-and-checkpoint");
+    let before = logging(&dir, SyncPolicy::Always);
+    insert(&before, 5, 8).await;
+    assert_eq!(segments(&dir).len(), 1);
+    persistence::write(&before, &dir).unwrap();
+    assert_eq!(segments(&dir).len(), 1, "the checkpointed segment is gone, a fresh one takes new records");
+    insert(&before, 3, 9).await;
+
+    let after = Replay::new(small()).unwrap();
+    let summary = persistence::restore(&after, &dir).unwrap().expect("something to restore");
+    assert_eq!(summary.logged, 3, "only the episodes after the checkpoint come from the log");
+    assert_eq!(stored(&after), stored(&before));
+    assert_eq!(limiter_counts(&after), limiter_counts(&before));
+    let next = after.insert(replay::synthetic::episode(replay::task::find("FetchPush-v4").unwrap(), 50, &mut SmallRng::seed_from_u64(1))).await;
+    assert!(next.episode_id > stored(&before).last().unwrap().id);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[tokio::test]
+async fn a_torn_last_record_is_ignored_and_older_damage_refused() {
+    let dir = scratch("wal-damage");
+    let before = logging(&dir, SyncPolicy::Always);
+    insert(&before, 3, 10).await;
+    let full = stored(&before);
+    let segment = segments(&dir).pop().unwrap();
+    let good = fs::read(&segment).unwrap();
+
+    // Killed in the middle of writing a fourth record: the three acknowledged ones come back.
+    let mut torn = good.clone();
+    torn.extend_from_slice(&good[12..12 + 8 + 100]);
+    fs::write(&segment, &torn).unwrap();
+    let after = Replay::new(small()).unwrap();
+    assert_eq!(persistence::restore(&after, &dir).unwrap().unwrap().logged, 3);
+    assert_eq!(stored(&after), full);
+
+    // The same damage in a segment that is not the newest is not a torn write.
+    fs::write(&segment, &torn).unwrap();
+    let newer = wal::log_dir(&dir).join("wal-9999999999.log");
+    fs::write(&newer, b"KERWAL\0\0\x01\0\0\0").unwrap();
+    let err = persistence::restore(&Replay::new(small()).unwrap(), &dir).unwrap_err().to_string();
+    assert!(err.contains(&segment.display().to_string()) && err.contains("older segment"), "{err}");
+
+    // A flipped bit inside a record fails its checksum.
+    let mut flipped = good;
+    flipped[12 + 8 + 10] ^= 0x40;
+    fs::write(&segment, &flipped).unwrap();
+    fs::remove_file(&newer).unwrap();
+    let err = persistence::restore(&Replay::new(small()).unwrap(), &dir).unwrap_err().to_string();
+    assert!(err.contains("checksum"), "{err}");
     fs::remove_dir_all(&dir).unwrap();
 }

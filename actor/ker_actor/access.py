@@ -1,0 +1,52 @@
+"""How an actor proves itself to servers started with ``--token-file`` (and verifies them
+over TLS with ``--tls-ca``), the Python side of ``proto/src/access.rs``: the token goes in
+every call's ``authorization: Bearer <token>`` header; an address is dialled over TLS when a
+CA is given."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import grpc
+
+
+class AccessError(ValueError):
+    """A token or CA file that cannot be used; the message names the flag."""
+
+
+class AccessRefused(PermissionError):
+    """A server answered UNAUTHENTICATED: the token is missing or wrong."""
+
+
+@dataclass(frozen=True)
+class Access:
+    token: str | None = None
+    # PEM bytes of the CA that signed the servers' certificates; None: plain text.
+    ca: bytes | None = None
+
+    @classmethod
+    def from_files(cls, token_file: str | None, tls_ca: str | None) -> Access:
+        token = ca = None
+        if token_file:
+            try:
+                token = Path(token_file).read_text().strip()
+            except OSError as e:
+                raise AccessError(f"cannot read --token-file {token_file}: {e.strerror}") from None
+            if not token:
+                raise AccessError(f"--token-file {token_file} is empty; put the shared token in it")
+        if tls_ca:
+            try:
+                ca = Path(tls_ca).read_bytes()
+            except OSError as e:
+                raise AccessError(f"cannot read --tls-ca {tls_ca}: {e.strerror}") from None
+        return cls(token, ca)
+
+    def channel(self, address: str) -> grpc.Channel:
+        if self.ca is not None:
+            return grpc.secure_channel(address, grpc.ssl_channel_credentials(root_certificates=self.ca))
+        return grpc.insecure_channel(address)
+
+    @property
+    def metadata(self) -> tuple[tuple[str, str], ...]:
+        return (("authorization", f"Bearer {self.token}"),) if self.token else ()
