@@ -93,7 +93,10 @@ def main() -> None:
         write("requests", f"{i}", bytes([i]) + r.SerializeToString())
     push = [e for e in eps if e.env_id == "FetchPush-v4" and len(e.successes) == 5]
     copies = [replay_pb2.WalCopy(transform=1, angle=0.2), replay_pb2.WalCopy(transform=2, angle=-0.4)]
-    write("restore", "wal", b"\1" + wal_segment([replay_pb2.WalRecord(episode_id=1, episode=push[0], copies=copies, sampled_transitions=4)]))
+    record = replay_pb2.WalRecord(episode_id=1, episode=push[0], copies=copies, sampled_transitions=4, inserted_transitions=5)
+    write("restore", "wal", b"\1" + wal_segment([record]))
+    write("restore", "wal-record", b"\2" + record.SerializeToString())
+    write("restore", "wal-older", b"\3" + wal_segment([record]))
     write("restore", "checkpoint", b"\0" + checkpoint(push * 3))
     print(f"seeds written under {CORPUS}")
 

@@ -133,15 +133,22 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(t
         wait_for("the learner back from its checkpoint", lambda: "resumed from checkpoint" in s.log("learner") and s.policy_version() > 0,
                  60, s.logs())
 
-        # The replay server dies between checkpoints and comes back on the same data.
+        # The replay server dies between checkpoints and comes back on the same data. The
+        # learner is paused around it, so its sample count is still and the actors' later
+        # inserts carry it into the log.
+        s.procs["learner"].send_signal(signal.SIGSTOP)
+        time.sleep(1)
         sampled = s.stats().sampled_transitions
+        at = s.stats().real_episodes
+        wait_for("inserts after the learner's last sample", lambda: s.stats().real_episodes >= at + 8, 30, s.logs())
         s.kill("replay")
         s.start_replay()
         assert "write-ahead log replayed" in s.log("replay")
+        assert sampled > 0 and s.stats().sampled_transitions == sampled, "the rate limiter's count came back"
+        s.procs["learner"].send_signal(signal.SIGCONT)
         restored = s.stats().real_episodes
         wait_for("the actors reconnected", lambda: s.stats().real_episodes >= restored + 16, 60, s.logs())
-        wait_for("the learner sampling again", lambda: s.stats().sampled_transitions > 0, 60, s.logs())
-        assert s.stats().sampled_transitions >= sampled, "the rate limiter's count came back"
+        wait_for("the learner sampling again", lambda: s.stats().sampled_transitions > sampled, 60, s.logs())
 
         # Every acknowledged episode is in the store: each surviving actor's own count (its
         # final line), plus what the dead actor had delivered before the kill.

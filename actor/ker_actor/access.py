@@ -35,6 +35,8 @@ class Access:
                 raise AccessError(f"cannot read --token-file {token_file}: {e.strerror}") from None
             if not token:
                 raise AccessError(f"--token-file {token_file} is empty; put the shared token in it")
+            if not all(33 <= ord(c) <= 126 for c in token):
+                raise AccessError(f"--token-file {token_file}: the token must be printable ASCII without spaces (it travels in a header)")
         if tls_ca:
             try:
                 ca = Path(tls_ca).read_bytes()

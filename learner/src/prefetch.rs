@@ -57,6 +57,11 @@ async fn run(
                     tokio::time::sleep(Duration::from_secs(5)).await;
                     continue;
                 }
+                Err(e) if e.code() != Code::Unavailable => {
+                    tracing::error!(addr, status = %e, "the replay server refused the sample stream; retrying");
+                    tokio::time::sleep(Duration::from_secs(5)).await;
+                    continue;
+                }
                 Err(e) => {
                     if !warned {
                         tracing::warn!(addr, error = %e.message(), "replay server unavailable; retrying");

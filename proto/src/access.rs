@@ -25,6 +25,8 @@ pub enum AccessError {
     Read { flag: &'static str, path: PathBuf, source: std::io::Error },
     #[error("{flag} {path} is empty; put the shared token in it")]
     EmptyToken { flag: &'static str, path: PathBuf },
+    #[error("{flag} {path}: the token must be printable ASCII without spaces (it travels in a header)")]
+    BadToken { flag: &'static str, path: PathBuf },
     #[error("--tls-cert and --tls-key go together; give both or neither")]
     HalfTls,
     #[error(
@@ -49,6 +51,9 @@ pub fn read_token(path: &Path) -> Result<Arc<str>, AccessError> {
     let text = String::from_utf8_lossy(&read("--token-file", path)?).trim().to_owned();
     if text.is_empty() {
         return Err(AccessError::EmptyToken { flag: "--token-file", path: path.to_owned() });
+    }
+    if !text.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(AccessError::BadToken { flag: "--token-file", path: path.to_owned() });
     }
     Ok(text.into())
 }
@@ -176,8 +181,8 @@ pub struct SendToken(Option<Arc<str>>);
 impl Interceptor for SendToken {
     fn call(&mut self, mut request: Request<()>) -> Result<Request<()>, Status> {
         if let Some(token) = &self.0 {
-            let value = MetadataValue::try_from(format!("Bearer {token}"))
-                .map_err(|_| Status::invalid_argument("--token-file: the token must be printable ASCII"))?;
+            // read_token admits only visible ASCII, which is always a valid header value.
+            let value = MetadataValue::try_from(format!("Bearer {token}")).map_err(|_| Status::internal("token is not a header value"))?;
             request.metadata_mut().insert("authorization", value);
         }
         Ok(request)

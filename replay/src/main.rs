@@ -18,7 +18,7 @@ use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
 use replay::shm::{ShmConfig, ShmListener};
 use replay::shm_payload::EpisodeHeader;
-use replay::wal::{SyncPolicy, Wal};
+use replay::wal::SyncPolicy;
 use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
 
@@ -230,7 +230,11 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     let replay = Arc::new(Replay::new(args.config())?);
     let shutdown = CancellationToken::new();
     if let Some(dir) = &args.data_dir {
-        match persistence::restore(&replay, dir)? {
+        let (restored, wal) = persistence::open(&replay, dir, args.wal_sync)?;
+        if args.wal_sync == SyncPolicy::Interval {
+            wal.spawn_syncer(Duration::from_millis(args.wal_sync_interval_ms), shutdown.clone());
+        }
+        match restored {
             Some(s) => tracing::info!(
                 tables = s.tables,
                 checkpointed = s.episodes,
@@ -240,11 +244,6 @@ async fn run_server(args: ServeArgs) -> Result<()> {
             ),
             None => tracing::info!("no checkpoint or log in {} yet; starting empty", dir.display()),
         }
-        let wal = Arc::new(Wal::open(dir, args.wal_sync)?);
-        if args.wal_sync == SyncPolicy::Interval {
-            wal.spawn_syncer(Duration::from_millis(args.wal_sync_interval_ms), shutdown.clone());
-        }
-        replay.log_to(wal);
     }
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await

@@ -45,14 +45,30 @@ pub struct Summary {
     pub bytes: u64,
     /// Real episodes replayed from the write-ahead log (restore only).
     pub logged: u64,
+    /// Log segments found (restore only).
+    pub log_segments: usize,
 }
 
 pub fn path(dir: &Path) -> PathBuf {
     dir.join(FILE)
 }
 
+/// Restores `replay` from `dir`, then logs every insert there from now on; when the log had
+/// segments, writes a checkpoint at once, so the log starts afresh (a record torn by the
+/// crash is never left behind a newer segment, where it would read as damage).
+pub fn open(replay: &Replay, dir: &Path, policy: wal::SyncPolicy) -> Result<(Option<Summary>, std::sync::Arc<wal::Wal>), PersistError> {
+    let restored = restore(replay, dir)?;
+    let log = std::sync::Arc::new(wal::Wal::open(dir, policy)?);
+    replay.log_to(log.clone());
+    if restored.is_some_and(|s| s.log_segments > 0) {
+        write(replay, dir)?;
+    }
+    Ok((restored, log))
+}
+
 /// Writes a checkpoint of `replay` into `dir` (made if missing), atomically.
 pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
+    let _one_at_a_time = replay.checkpointing();
     let started = Instant::now();
     fs::create_dir_all(dir).map_err(|e| PersistError::io("create", dir, e))?;
     let tmp = dir.join(format!("{FILE}.tmp"));
@@ -122,13 +138,14 @@ pub fn restore(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistEr
         return Ok(None);
     }
     let mut summary = checkpoint.unwrap_or_default();
+    summary.log_segments = log.segments;
     summary.logged = replay_log(replay, log, &wal::log_dir(dir))?;
     Ok(Some(summary))
 }
 
 /// Puts back the log's episodes that the checkpoint does not hold, in id order, each with
 /// its KER copies rebuilt from the logged transforms, and moves each table's rate-limiter
-/// counts on by them.
+/// counts on to the largest logged (samples after the last logged insert are not counted).
 fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, PersistError> {
     let started = Instant::now();
     let first_new = replay.episode_ids().peek_next();
@@ -143,7 +160,7 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
             .map_err(|e| PersistError::corrupt(dir, &format!("episode {id}: {e}")))?;
         let env = replay.resolve(valid.task.env_id).map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
         let count = counts.entry(valid.task.env_id.to_owned()).or_default();
-        count.0 += valid.data.steps() as u64;
+        count.0 = count.0.max(record.inserted_transitions);
         count.1 = count.1.max(record.sampled_transitions);
         let copies = record
             .copies
@@ -158,13 +175,15 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
         for (i, (transform, data)) in copies.into_iter().enumerate() {
             env.table.restore(id + 1 + i as u64, id, transform, data);
         }
-        next_id = id + 1 + record.copies.len() as u64;
+        next_id = id
+            .checked_add(1 + record.copies.len() as u64)
+            .ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: an id past the last one")))?;
     }
     replay.episode_ids().restore_next(next_id);
     for (env_id, (inserted, sampled)) in counts {
         let env = replay.resolve(&env_id).map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
         let state = env.limiter.state();
-        env.limiter.restore(state.inserted + inserted, state.sampled.max(sampled));
+        env.limiter.restore(state.inserted.max(inserted), state.sampled.max(sampled));
     }
     if log.torn_tail {
         tracing::warn!(dir = %dir.display(), "the write-ahead log ends in a record cut short (the server died writing it, before its ack); ignored");

@@ -149,6 +149,9 @@ pub struct Replay {
     /// With `--data-dir`: every stored real episode is logged here before its ack. Set once,
     /// after the restore, so that restoring does not log again.
     wal: OnceLock<Arc<Wal>>,
+    /// Held while a checkpoint is written, so that two (the interval's and shutdown's) never
+    /// interleave their log rotations and files.
+    checkpointing: std::sync::Mutex<()>,
     started: Instant,
 }
 
@@ -163,6 +166,7 @@ impl Replay {
             invalid_episodes: AtomicU64::new(0),
             shm: ShmCounters::default(),
             wal: OnceLock::new(),
+            checkpointing: std::sync::Mutex::new(()),
             started: Instant::now(),
         })
     }
@@ -178,6 +182,10 @@ impl Replay {
 
     pub(crate) fn wal(&self) -> Option<&Arc<Wal>> {
         self.wal.get()
+    }
+
+    pub(crate) fn checkpointing(&self) -> std::sync::MutexGuard<'_, ()> {
+        self.checkpointing.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Validates, rate-limits, augments and stores one episode; never fails as a call: a
@@ -229,6 +237,7 @@ impl Replay {
                 episode: Some(data.into_proto(env.task.env_id)),
                 copies,
                 sampled_transitions: env.limiter.state().sampled,
+                inserted_transitions: env.limiter.state().inserted,
             };
             if let Err(e) = log(wal, record).await {
                 tracing::error!(error = %e, episode_id = inserted.id, "episode stored but not logged; a crash would lose it");
@@ -379,8 +388,12 @@ pub(crate) fn transform_to_proto(transform: Transform) -> (pb::TransformKind, f6
     (kind, transform.angle())
 }
 
-/// The inverse of [`transform_to_proto`]; None for a kind this server does not know.
+/// The inverse of [`transform_to_proto`]; None for a kind this server does not know or an
+/// angle that is not finite.
 pub(crate) fn transform_from_proto(kind: i32, angle: f64) -> Option<Transform> {
+    if !angle.is_finite() {
+        return None;
+    }
     match pb::TransformKind::try_from(kind).ok()? {
         pb::TransformKind::Identity => Some(Transform::Identity),
         pb::TransformKind::Reflection => Some(Transform::Reflection(angle)),

@@ -62,6 +62,8 @@ struct Segment {
     file: Arc<File>,
     /// Records written so far (across segments): the number of the last one.
     written: u64,
+    /// The segment's length after its last whole record, to cut a failed write back to.
+    bytes: u64,
 }
 
 /// A written record, to be waited on with [`Wal::sync`].
@@ -179,7 +181,7 @@ impl Wal {
         Ok(Self {
             dir: dir.to_owned(),
             policy,
-            segment: Mutex::new(Segment { number, file: Arc::new(file), written: 0 }),
+            segment: Mutex::new(Segment { number, file: Arc::new(file), written: 0, bytes: HEADER as u64 }),
             synced: Mutex::new(0),
         })
     }
@@ -196,8 +198,12 @@ impl Wal {
         frame.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
         frame.extend_from_slice(&body);
         let mut segment = lock(&self.segment);
-        let path = segment_path(&self.dir, segment.number);
-        (&*segment.file).write_all(&frame).map_err(|e| PersistError::io("append to", &path, e))?;
+        if let Err(e) = (&*segment.file).write_all(&frame) {
+            // A partial frame would read as damage in the middle of the log: cut it off.
+            let _ = segment.file.set_len(segment.bytes);
+            return Err(PersistError::io("append to", &segment_path(&self.dir, segment.number), e));
+        }
+        segment.bytes += frame.len() as u64;
         segment.written += 1;
         Ok(Ticket(segment.written))
     }
@@ -230,17 +236,22 @@ impl Wal {
         Ok(())
     }
 
-    /// Starts a new segment (the old one synced first) and returns the old one's number:
-    /// the records in it and before it are all in a checkpoint that starts after this.
+    /// Starts a new segment and returns the old one's number, once it is synced: the records
+    /// in it and before it are all in a checkpoint that starts after this. Appends wait only
+    /// for the swap, not for the file's creation or the sync; callers rotate one at a time.
     pub fn rotate(&self) -> Result<u64, PersistError> {
         let mut synced = lock(&self.synced);
-        let mut segment = lock(&self.segment);
-        let old = segment.number;
-        segment.file.sync_data().map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, old), e))?;
-        *synced = segment.written;
-        segment.file = Arc::new(create_segment(&self.dir, old + 1)?);
-        segment.number = old + 1;
-        Ok(old)
+        let next = lock(&self.segment).number + 1;
+        let file = Arc::new(create_segment(&self.dir, next)?);
+        let (old_file, written) = {
+            let mut segment = lock(&self.segment);
+            segment.number = next;
+            segment.bytes = HEADER as u64;
+            (std::mem::replace(&mut segment.file, file), segment.written)
+        };
+        old_file.sync_data().map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, next - 1), e))?;
+        *synced = (*synced).max(written);
+        Ok(next - 1)
     }
 
     /// Deletes the segments numbered `through` and below, once a checkpoint holds them.

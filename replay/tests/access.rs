@@ -116,3 +116,26 @@ fn remote_addresses_need_tls_and_a_token() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("is not a loopback address"), "{stderr}");
 }
+
+#[tokio::test]
+async fn one_connection_gets_at_most_its_stream_limit() {
+    let server = ServerArgs { max_streams_per_connection: 2, ..ServerArgs::default() };
+    let addr = format!("http://{}", start(server.resolve("127.0.0.1:0".parse().unwrap()).unwrap()).await);
+    let (channel, token) = ClientArgs::default().connect_lazy(&addr).unwrap();
+    let client = ReplayServiceClient::with_interceptor(channel, token);
+    // Two sample streams on an empty table stay open, waiting for data.
+    let waiting = pb::SampleRequest { env_id: "FetchPush-v4".into(), batch_size: 8, seed: 0, timeout_ms: 60_000 };
+    let mut open = Vec::new();
+    for _ in 0..2 {
+        let mut c = client.clone();
+        let request = pb::SampleStreamRequest { request: Some(waiting.clone()), count: 0 };
+        open.push(c.sample_stream(request).await.unwrap().into_inner());
+    }
+    // A third call on the same connection waits for a free stream...
+    let mut c = client.clone();
+    let mut third = Box::pin(async move { c.stats(pb::StatsRequest {}).await });
+    assert!(tokio::time::timeout(Duration::from_millis(500), &mut third).await.is_err(), "the third call is held back");
+    // ...and goes through once one closes.
+    drop(open.pop());
+    assert!(tokio::time::timeout(Duration::from_secs(10), third).await.expect("answered").is_ok());
+}

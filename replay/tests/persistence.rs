@@ -5,14 +5,13 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use ker_proto::v1 as pb;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::persistence;
 use replay::server::{Replay, ReplayConfig};
-use replay::wal::{self, SyncPolicy, Wal};
+use replay::wal::{self, SyncPolicy};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("ker-persistence-{}-{name}", std::process::id()));
@@ -43,8 +42,7 @@ async fn insert(replay: &Replay, episodes: usize, seed: u64) {
 /// A server that logs to `dir`, restored from it first, as `replay serve --data-dir` starts.
 fn logging(dir: &Path, policy: SyncPolicy) -> Replay {
     let replay = Replay::new(small()).unwrap();
-    persistence::restore(&replay, dir).unwrap();
-    replay.log_to(Arc::new(Wal::open(dir, policy).unwrap()));
+    persistence::open(&replay, dir, policy).unwrap();
     replay
 }
 
@@ -172,6 +170,28 @@ async fn a_checkpoint_truncates_the_log_and_a_restore_joins_both() {
     assert_eq!(limiter_counts(&after), limiter_counts(&before));
     let next = after.insert(replay::synthetic::episode(replay::task::find("FetchPush-v4").unwrap(), 50, &mut SmallRng::seed_from_u64(1))).await;
     assert!(next.episode_id > stored(&before).last().unwrap().id);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[tokio::test]
+async fn a_crash_after_a_crash_loses_nothing_acknowledged() {
+    let dir = scratch("wal-twice");
+    let first = logging(&dir, SyncPolicy::Always);
+    insert(&first, 3, 11).await;
+    // Killed while writing a fourth record: its frame is cut short.
+    let segment = segments(&dir).pop().unwrap();
+    let mut bytes = fs::read(&segment).unwrap();
+    let torn = bytes[12..12 + 8 + 100].to_vec();
+    bytes.extend_from_slice(&torn);
+    fs::write(&segment, &bytes).unwrap();
+    let second = logging(&dir, SyncPolicy::Always);
+    assert_eq!(stored(&second), stored(&first));
+    assert_eq!(segments(&dir).len(), 1, "the restart checkpointed, leaving only a fresh segment");
+    insert(&second, 2, 12).await;
+    // Killed again before any checkpoint of its own.
+    let third = logging(&dir, SyncPolicy::Always);
+    assert_eq!(stored(&third), stored(&second));
+    assert_eq!(limiter_counts(&third), limiter_counts(&second));
     fs::remove_dir_all(&dir).unwrap();
 }
 

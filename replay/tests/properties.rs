@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use ker_proto::v1 as pb;
 use proptest::prelude::*;
+use proptest::strategy::ValueTree;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::episode::validate;
@@ -17,45 +18,85 @@ use replay::task::{ACTION_DIM, GOAL_DIM, TASKS};
 
 const MAX_STEPS: usize = 12;
 
-/// A float a hostile or broken actor might send: plausible positions, extremes, specials.
-fn value() -> impl Strategy<Value = f32> {
+/// What a broken or hostile actor might do to an otherwise well-formed episode.
+#[derive(Debug, Clone)]
+enum Damage {
+    None,
+    /// Puts this value at this (wrapped) index of one of the four float arrays.
+    Value { array: usize, index: usize, value: f32 },
+    /// Adds or drops values at the end of one array.
+    Resize { array: usize, by: i8 },
+    /// Names a task the server does not know.
+    UnknownEnv,
+}
+
+fn damage() -> impl Strategy<Value = Damage> {
+    let special = prop_oneof![
+        Just(f32::NAN),
+        Just(f32::INFINITY),
+        Just(f32::MAX),
+        Just(f32::MIN),
+        Just(1e6f32),
+        Just(-1.000_001e6f32),
+        Just(f32::MIN_POSITIVE),
+        Just(-0.0f32),
+        prop::num::f32::ANY,
+    ];
     prop_oneof![
-        6 => -2.0f32..2.0,
-        1 => Just(f32::MAX),
-        1 => Just(f32::MIN),
-        1 => Just(f32::MIN_POSITIVE),
-        1 => Just(-0.0f32),
-        1 => prop::num::f32::ANY,
+        6 => Just(Damage::None),
+        3 => (0..4usize, any::<usize>(), special).prop_map(|(array, index, value)| Damage::Value { array, index, value }),
+        1 => (0..4usize, -3i8..=3).prop_map(|(array, by)| Damage::Resize { array, by }),
+        1 => Just(Damage::UnknownEnv),
     ]
 }
 
-/// Arrays of the right length for `steps` (most of the time) or off by a few.
-fn sized(len: usize) -> impl Strategy<Value = Vec<f32>> {
-    prop_oneof![
-        8 => prop::collection::vec(value(), len..=len),
-        1 => prop::collection::vec(value(), len.saturating_sub(3)..=len + 3),
-    ]
+fn array(e: &mut pb::Episode, i: usize) -> &mut Vec<f32> {
+    match i {
+        0 => &mut e.observations,
+        1 => &mut e.achieved_goals,
+        2 => &mut e.desired_goal,
+        _ => &mut e.actions,
+    }
 }
 
+/// A well-formed episode of a random task with positions near the table, then damaged.
 fn episode() -> impl Strategy<Value = pb::Episode> {
-    (0..TASKS.len() + 1, 0..=MAX_STEPS + 2, any::<bool>()).prop_flat_map(|(task, steps, eval)| {
-        let (env_id, obs_dim) = TASKS.get(task).map_or(("FetchNope-v9".to_owned(), 25), |t| (t.env_id.to_owned(), t.obs_dim));
+    (0..TASKS.len(), 1..=MAX_STEPS + 2, any::<bool>(), damage()).prop_flat_map(|(task, steps, eval, damage)| {
+        let task = &TASKS[task];
+        let near = |n: usize| prop::collection::vec(-2.0f32..2.0, n..=n);
         (
-            sized((steps + 1) * obs_dim),
-            sized((steps + 1) * GOAL_DIM),
-            sized(GOAL_DIM),
-            sized(steps * ACTION_DIM),
+            near((steps + 1) * task.obs_dim),
+            near((steps + 1) * GOAL_DIM),
+            near(GOAL_DIM),
+            prop::collection::vec(-1.0f32..1.0, steps * ACTION_DIM..=steps * ACTION_DIM),
             prop::collection::vec(any::<bool>(), steps..=steps),
         )
-            .prop_map(move |(observations, achieved_goals, desired_goal, actions, successes)| pb::Episode {
-                env_id: env_id.clone(),
-                observations,
-                achieved_goals,
-                desired_goal,
-                actions,
-                successes,
-                eval,
-                ..Default::default()
+            .prop_map(move |(observations, achieved_goals, desired_goal, actions, successes)| {
+                let mut e = pb::Episode {
+                    env_id: task.env_id.to_owned(),
+                    observations,
+                    achieved_goals,
+                    desired_goal,
+                    actions,
+                    successes,
+                    eval,
+                    ..Default::default()
+                };
+                match damage.clone() {
+                    Damage::None => {}
+                    Damage::Value { array: a, index, value } => {
+                        let v = array(&mut e, a);
+                        let i = index % v.len();
+                        v[i] = value;
+                    }
+                    Damage::Resize { array: a, by } => {
+                        let v = array(&mut e, a);
+                        let len = (v.len() as i64 + by as i64).max(0) as usize;
+                        v.resize(len, 0.5);
+                    }
+                    Damage::UnknownEnv => e.env_id = "FetchNope-v9".into(),
+                }
+                e
             })
     })
 }
@@ -66,6 +107,16 @@ fn all_finite(values: &[f32]) -> bool {
 
 fn floats(bytes: &[u8]) -> Vec<f32> {
     bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
+}
+
+#[test]
+fn most_generated_episodes_are_accepted_so_the_pipeline_is_exercised() {
+    let mut runner = proptest::test_runner::TestRunner::deterministic();
+    let strategy = episode();
+    let accepted = (0..400)
+        .filter(|_| validate(strategy.new_tree(&mut runner).unwrap().current(), MAX_STEPS).is_ok())
+        .count();
+    assert!((150..=390).contains(&accepted), "{accepted} of 400 accepted: both paths must be common");
 }
 
 proptest! {
