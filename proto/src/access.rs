@@ -71,6 +71,9 @@ pub struct ClientArgs {
     pub tls_ca: Option<PathBuf>,
 }
 
+/// Concurrent calls one client connection may have open unless `--max-streams-per-connection` says.
+pub const DEFAULT_MAX_STREAMS: u32 = 64;
+
 /// What a server needs to decide who may call it.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ServerArgs {
@@ -87,13 +90,13 @@ pub struct ServerArgs {
     #[arg(long, env = "KER_INSECURE_REMOTE")]
     pub insecure_remote: bool,
     /// Concurrent calls one client connection may have open (HTTP/2 streams); more wait.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = DEFAULT_MAX_STREAMS)]
     pub max_streams_per_connection: u32,
 }
 
 impl Default for ServerArgs {
     fn default() -> Self {
-        Self { client: ClientArgs::default(), tls_cert: None, tls_key: None, insecure_remote: false, max_streams_per_connection: 64 }
+        Self { client: ClientArgs::default(), tls_cert: None, tls_key: None, insecure_remote: false, max_streams_per_connection: DEFAULT_MAX_STREAMS }
     }
 }
 
@@ -109,7 +112,7 @@ pub struct ServerAccess {
 impl Default for ServerAccess {
     /// Loopback, plain text, no token: what tests and benchmarks use.
     fn default() -> Self {
-        Self { tls: None, token: RequireToken::default(), max_streams: 64 }
+        Self { tls: None, token: RequireToken::default(), max_streams: DEFAULT_MAX_STREAMS }
     }
 }
 

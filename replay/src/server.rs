@@ -232,12 +232,13 @@ impl Replay {
             ..Default::default()
         };
         if let Some((wal, data, copies)) = logged {
+            let counts = env.limiter.state();
             let record = pb::WalRecord {
                 episode_id: inserted.id,
                 episode: Some(data.into_proto(env.task.env_id)),
                 copies,
-                sampled_transitions: env.limiter.state().sampled,
-                inserted_transitions: env.limiter.state().inserted,
+                sampled_transitions: counts.sampled,
+                inserted_transitions: counts.inserted,
             };
             if let Err(e) = log(wal, record).await {
                 tracing::error!(error = %e, episode_id = inserted.id, "episode stored but not logged; a crash would lose it");
