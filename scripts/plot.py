@@ -1,7 +1,8 @@
-"""Draws a learning curve: eval success against real env steps, from one or more
-progress.csv files (one line each, labelled by --label or the run folder's name).
+"""Draws a learning curve: eval success against real env steps, from one or more run
+folders' eval.csv (the eval actor's rounds) or progress.csv (the learner's eval windows),
+one line each, labelled by --label or the run folder's name.
 
-    .venv/bin/python scripts/plot.py runs/x/progress.csv [more.csv ...] -o curve.png
+    .venv/bin/python scripts/plot.py runs/x/eval.csv [more.csv ...] -o curve.png
 """
 
 from __future__ import annotations
@@ -17,13 +18,33 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read(path: Path) -> tuple[list[int], list[float]]:
+    """(env steps, eval success) from an eval.csv or a progress.csv."""
     steps, success = [], []
     with open(path) as f:
         for row in csv.DictReader(f):
-            if row["eval_success"]:
+            if "success_rate" in row:
+                steps.append(int(row["scheduled_steps"]))
+                success.append(float(row["success_rate"]))
+            elif row["eval_success"]:
                 steps.append(int(row["env_steps"]))
                 success.append(float(row["eval_success"]))
     return steps, success
+
+
+def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: str) -> None:
+    """One line per (steps, success, label), into a PNG at `output`."""
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for steps, success, label in series:
+        ax.plot(steps, success, marker="o", markersize=3, label=label)
+    ax.set_xlabel("real env steps")
+    ax.set_ylabel("eval success (mean of 10 episodes)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(output)
+    plt.close(fig)
 
 
 def main() -> None:
@@ -34,18 +55,7 @@ def main() -> None:
     p.add_argument("--title", default=None)
     a = p.parse_args()
     labels = a.label or [c.parent.name for c in a.csv]
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
-    for path, label in zip(a.csv, labels):
-        steps, success = read(path)
-        ax.plot(steps, success, marker="o", markersize=3, label=label)
-    ax.set_xlabel("real env steps")
-    ax.set_ylabel("eval success (mean of >= 10 episodes)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
-    ax.set_title(a.title or ", ".join(labels))
-    fig.tight_layout()
-    fig.savefig(a.output)
+    draw([(*read(path), label) for path, label in zip(a.csv, labels)], a.output, a.title or ", ".join(labels))
     print(f"wrote {a.output}")
 
 

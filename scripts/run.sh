@@ -16,6 +16,8 @@ usage: scripts/run.sh [options] [-- learner options]
   --envs M                 envs per actor process (default 2)
   --max-env-steps N        stop after N real env steps (default 100000; 0 = until Ctrl-C)
   --stop-at-eval-success X stop once eval success reaches X (default: never)
+  --eval-every N           10 eval episodes each time the real env steps reach a multiple of N
+                           (the paper's epoch: 5000); default 0: eval rounds back to back, 5 s apart
   --plain-her              turn KER and GER off (the baseline)
   --run-dir DIR            run folder (default runs/ENV-DATE)
   --resume                 continue the learner from the run folder's checkpoint
@@ -33,6 +35,7 @@ actors=$(( $(nproc) > 1 ? $(nproc) - 1 : 1 ))
 envs=2
 max_env_steps=100000
 stop_at=""
+eval_every=0
 plain=0
 run_dir=""
 resume=()
@@ -48,6 +51,7 @@ while [ $# -gt 0 ]; do
     --envs) envs=$2; shift 2 ;;
     --max-env-steps) max_env_steps=$2; shift 2 ;;
     --stop-at-eval-success) stop_at=$2; shift 2 ;;
+    --eval-every) eval_every=$2; shift 2 ;;
     --plain-her) plain=1; shift ;;
     --run-dir) run_dir=$2; shift 2 ;;
     --resume) resume=(--resume); shift ;;
@@ -74,7 +78,9 @@ fi
 echo "== python venv"
 scripts/setup-venv.sh
 
-replay_args=()
+# The store lives in the run folder (checkpoint + write-ahead log), so --resume finds the
+# episodes and the rate limiter's counts where the run left them.
+replay_args=(--data-dir "$run_dir/replay")
 actor_transport=(--transport "$transport")
 if [ "$transport" = shm ]; then
   replay_args+=(--shm --shm-service "ker/run-$replay_port")
@@ -90,7 +96,7 @@ stop_in_order() {
   for _ in $(seq 1 150); do
     alive=0
     for p in "$@"; do kill -0 "$p" 2>/dev/null && alive=1; done
-    [ "$alive" = 0 ] && return
+    [ "$alive" = 0 ] && return 0  # explicit: a bare return in a trap handler returns the interrupted wait's status
     sleep 0.1
   done
   for p in "$@"; do kill -KILL "$p" 2>/dev/null || true; done
@@ -103,12 +109,15 @@ stop_all() {
   stop_in_order "${actor_pids[@]}"
   [ -n "$learner_pid" ] && stop_in_order "$learner_pid"
   [ -n "$replay_pid" ] && stop_in_order "$replay_pid"
-  if [ -s "$run_dir/progress.csv" ]; then
-    .venv/bin/python scripts/plot.py "$run_dir/progress.csv" -o "$run_dir/curve.png" --label "$env_id" || true
+  if [ -s "$run_dir/eval.csv" ]; then
+    .venv/bin/python scripts/plot.py "$run_dir/eval.csv" -o "$run_dir/curve.png" --label "$env_id" || true
   fi
-  echo "== run folder: $run_dir (progress.csv, curve.png, checkpoints/, *.log)"
+  echo "== run folder: $run_dir (progress.csv, eval.csv, curve.png, checkpoints/, replay/, *.log)"
 }
-trap stop_all INT TERM EXIT
+# A signal stops everything and ends the script at once (not at the eval wait below).
+trap 'stop_all; exit 130' INT
+trap 'stop_all; exit 143' TERM
+trap stop_all EXIT
 
 replay_addr=127.0.0.1:$replay_port
 learner_addr=127.0.0.1:$learner_port
@@ -126,10 +135,21 @@ echo "== $actors actor process(es) x $envs envs, and one eval actor"
 .venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
   --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30 >>"$run_dir/actors.log" 2>&1 &
 actor_pids+=($!)
-.venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 --pause 5 \
-  --seed $((seed + 100000)) "${actor_transport[@]}" --actor-id eval --progress-interval 60 >>"$run_dir/eval.log" 2>&1 &
+eval_pacing=(--pause 5)
+[ "$eval_every" != 0 ] && eval_pacing=(--eval-every "$eval_every")
+.venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 "${eval_pacing[@]}" \
+  --eval-log "$run_dir/eval.csv" --seed $((seed + 100000)) "${actor_transport[@]}" --actor-id eval --progress-interval 60 \
+  >>"$run_dir/eval.log" 2>&1 &
 actor_pids+=($!)
 
 status=0
 wait "$learner_pid" || status=$?
+# The learner stops at --max-env-steps; the eval actor still holds its last policy, so the
+# eval due at the budget is waited for (up to 2 min) before everything stops.
+if [ "$status" = 0 ] && [ "$eval_every" != 0 ] && [ "$max_env_steps" != 0 ]; then
+  for _ in $(seq 1 120); do
+    awk -F, -v m="$max_env_steps" 'NR > 1 && $2 >= m { f = 1 } END { exit !f }' "$run_dir/eval.csv" 2>/dev/null && break
+    sleep 1
+  done
+fi
 exit "$status"

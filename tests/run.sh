@@ -13,5 +13,11 @@ scripts/setup-venv.sh
 echo "== rust tests"
 cargo test --locked --release --workspace --all-targets
 
+# The CUDA learner (`--features cuda`) is type-checked: building it downloads LLVM from
+# GitHub in tracel-llvm-bundler's build script, which DOCS_RS=1 skips (and this machine
+# cannot reach); there is no GPU here to run it on.
+echo "== the learner with --features cuda type-checks"
+DOCS_RS=1 cargo check --locked -p learner --features cuda
+
 echo "== python tests"
 KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider

@@ -7,5 +7,6 @@ Modules, in the order data flows (Acme's actor / adder / variable-source split):
 - ``variable_source``: keeps the newest policy the learner publishes;
 - ``rollout``: steps M envs together with batched inference and cuts episodes;
 - ``adder``: streams episodes to the replay server, resending what was not acknowledged;
+- ``evaluation``: when an eval actor runs its rounds (every N real env steps), and their log;
 - ``cli``: ``ker-actor``, which runs P processes of the above.
 """

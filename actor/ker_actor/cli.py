@@ -56,6 +56,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument("--max-in-flight", type=int, default=DEFAULTS.max_in_flight, help="unacknowledged episodes before collection waits")
     p.add_argument("--connect-timeout", type=float, default=DEFAULTS.connect_timeout_s, help="seconds to wait for the replay server at start")
     p.add_argument("--pause", type=float, default=DEFAULTS.pause_s, help="seconds to pause after each round of --envs episodes (paces an eval actor)")
+    p.add_argument("--eval-every", type=int, default=DEFAULTS.eval_every, help="with --eval: one round of --envs episodes each time the replay server's real env steps reach the next multiple of this (the paper: 5000, with --envs 10); 0 = round after round, paced by --pause")
+    p.add_argument("--eval-log", default=DEFAULTS.eval_log, help="with --eval: append one CSV row per round (env steps, policy version, successes); a restarted eval actor goes on from its last row")
     p.add_argument("--learner-grace", type=float, default=DEFAULTS.learner_grace_s, help="stop (exit code 5) once the learner has been unreachable this many seconds, counted from the start until first contact; 0 = keep collecting forever")
     p.add_argument("--progress-interval", type=float, default=DEFAULTS.progress_interval_s, help="seconds between progress lines, 0 = none")
     p.add_argument("--token-file", default=os.environ.get("KER_TOKEN_FILE"),
@@ -70,6 +72,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         p.error("--learner-grace must be 0 (never stop) or more seconds")
     if a.episodes < 0:
         p.error("--episodes must be 0 (until stopped) or more")
+    if a.eval_every < 0:
+        p.error("--eval-every must be 0 (round after round) or a positive number of env steps")
+    if (a.eval_every or a.eval_log) and not a.eval:
+        p.error("--eval-every and --eval-log need --eval")
     if not (0 <= a.random_eps <= 1) or a.noise_eps < 0:
         p.error("--random-eps must be within [0, 1] and --noise-eps non-negative")
     config = ActorConfig(
@@ -88,6 +94,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         max_in_flight=a.max_in_flight,
         connect_timeout_s=a.connect_timeout,
         pause_s=a.pause,
+        eval_every=a.eval_every,
+        eval_log=a.eval_log,
         progress_interval_s=a.progress_interval,
         learner_grace_s=a.learner_grace,
         token_file=a.token_file,
@@ -112,6 +120,7 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     """One process: M envs, one replay stream, one policy watcher. Returns an exit code."""
     from .access import Access, AccessError, AccessRefused
     from .adder import EpisodeAdder, ReplayUnreachable, to_proto, wait_for_server
+    from .evaluation import EvalRow, EvalSchedule
     from .shm import ShmEpisodeAdder
     from .policy import explore
     from .rollout import EnvError, Rollout
@@ -145,8 +154,12 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     low, high = rollout.action_space.low, rollout.action_space.high
     max_u = float(high.max())
 
+    # An eval round runs one policy version from start to end; training actors take the
+    # newest at every step.
+    round_policy = None
+
     def act(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        policy = source.current()
+        policy = round_policy if config.eval else source.current()
         if policy is None:
             return rng.uniform(low, high, size=(obs.shape[0],) + low.shape).astype(np.float32)
         u = policy(obs, goal)
@@ -164,15 +177,27 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
                   f"{config.learner_grace_s:g} s (--learner-grace); stopping", file=sys.stderr, flush=True)
         return learner_gone
 
+    # With an eval log or an eval period, rounds are timed by and logged against the replay
+    # server's env steps (always over gRPC: Stats is not on the shm path).
+    schedule = None
+    if config.eval and (config.eval_every or config.eval_log):
+        schedule = EvalSchedule(config.replay, config.env_id, config.eval_every, config.eval_log, access)
     recent = deque(maxlen=100)
     started = last_print = time.monotonic()
     refused = None
     try:
         while not stop() and not learner_lost() and (config.episodes == 0 or episodes < config.episodes):
-            version = source.version
+            due = schedule.wait(lambda: stop() or learner_lost()) if schedule else None
+            if schedule and due is None:
+                break
+            round_policy = source.current()
+            version = round_policy.version if round_policy else 0
             batch = rollout.run(act, stop)
             if config.episodes:
                 batch = batch[: config.episodes - episodes]
+            if due and len(batch) == config.envs:
+                successes = sum(bool(ep.successes[-1]) for ep in batch)
+                schedule.record(EvalRow(due[0], due[1], version, len(batch), successes))
             for ep in batch:
                 # A rate limiter waiting for a learner that is gone would hold this add forever.
                 adder.add(to_proto(config.env_id, ep, config.actor_id, version, config.eval), lambda: stop() or learner_lost())
@@ -194,6 +219,8 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         refused = e
     finally:
         flushed = adder.close(timeout_s=10.0)
+        if schedule:
+            schedule.close()
         source.close()
         rollout.close()
     if refused:

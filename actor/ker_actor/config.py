@@ -35,6 +35,11 @@ class ActorConfig:
     connect_timeout_s: float = 30.0
     # Seconds to pause after each round of M episodes (an eval actor's pacing); 0 = none.
     pause_s: float = 0.0
+    # Eval actors: one round of M episodes each time the real env steps stored reach the next
+    # multiple of this (the paper's epoch: 5,000 steps, 10 test rollouts); 0 = round after round.
+    eval_every: int = 0
+    # Eval actors: CSV that gets one row per round (ker_actor.evaluation.COLUMNS); None: none.
+    eval_log: str | None = None
     # Stop (exit code 5) once the learner has been unreachable this long, seconds; 0 = never.
     # Long enough for a learner restart from its checkpoint.
     learner_grace_s: float = 600.0

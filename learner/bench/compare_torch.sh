@@ -12,16 +12,20 @@ if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch" 2>/dev/
   "$venv/bin/pip" install --quiet --disable-pip-version-check torch==2.15.0 numpy
 fi
 out=$(mktemp)
-cargo bench --locked -p learner --bench ddpg_update 2>/dev/null | grep '^{' >>"$out"
 threads=$(nproc)
-"$venv/bin/python" learner/bench/torch_ddpg.py --threads 1 >>"$out"
-[ "$threads" -gt 1 ] && "$venv/bin/python" learner/bench/torch_ddpg.py --threads "$threads" >>"$out"
+cargo bench --locked -p learner --bench ddpg_update --no-run
+# The same update on one thread each, then on every core each (burn: rayon's pool).
+for n in $(printf '%s\n' 1 "$threads" | sort -un); do
+  RAYON_NUM_THREADS=$n cargo bench --locked -p learner --bench ddpg_update 2>/dev/null | grep '^{' >>"$out"
+  "$venv/bin/python" learner/bench/torch_ddpg.py --threads "$n" >>"$out"
+done
 "$venv/bin/python" - "$out" <<'PY'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]
-burn = {r["batch"]: r["updates_per_s"] for r in rows if r["impl"] == "burn-flex"}
-print(f"{'implementation':<32} {'batch':>6} {'updates/s':>10} {'burn / this':>12}")
-for r in rows:
-    print(f"{r['impl']:<32} {r['batch']:>6} {r['updates_per_s']:>10.1f} {burn[r['batch']] / r['updates_per_s']:>11.2f}x")
+burn = {(r["threads"], r["batch"]): r["updates_per_s"] for r in rows if r["impl"] == "burn-flex"}
+torch = {(r["threads"], r["batch"]): (r["impl"], r["updates_per_s"]) for r in rows if r["impl"] != "burn-flex"}
+print(f"{'threads':>7} {'batch':>6} {'burn flex':>10} {'PyTorch':>10} {'burn / PyTorch':>15}   ({next(iter(torch.values()))[0]})")
+for key in sorted(burn):
+    print(f"{key[0]:>7} {key[1]:>6} {burn[key]:>10.1f} {torch[key][1]:>10.1f} {burn[key] / torch[key][1]:>14.2f}x")
 PY
 rm -f "$out"

@@ -47,11 +47,14 @@ class Ddpg:
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()
+        # As the learner: the critic's weights are constants in the actor's step.
+        self.critic.requires_grad_(False)
         pi = torch.tanh(self.actor(x))
         actor_loss = -self.critic(torch.cat([x, pi], 1)).mean() + ACTION_L2 * pi.pow(2).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
+        self.critic.requires_grad_(True)
         self.updates += 1
         if self.updates % 40 == 0:
             with torch.no_grad():
@@ -77,7 +80,7 @@ def main() -> None:
         for i in range(measured):
             ddpg.update(*batches[i % 4])
         per_s = measured / (time.perf_counter() - start)
-        print(json.dumps({"impl": f"torch-{torch.__version__}-{a.threads}thr", "batch": rows, "updates_per_s": round(per_s, 1)}))
+        print(json.dumps({"impl": f"torch-{torch.__version__}", "threads": a.threads, "batch": rows, "updates_per_s": round(per_s, 1)}))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 //! DDPG updates per second of the learner's training step at batch 256 (HER) and 1,280
 //! (256 with 4 GER goals each), FetchPush dimensions, burn's flex CPU backend.
 //!
-//! `cargo bench -p learner --bench ddpg_update` prints one JSON line per batch size;
+//! `cargo bench -p learner --bench ddpg_update` prints one JSON line per batch size, on
+//! rayon's pool (`RAYON_NUM_THREADS`, one thread per core by default);
 //! `learner/bench/compare_torch.sh` puts them beside the same update in PyTorch. Under
 //! `cargo test` it runs a few updates only, as a smoke test.
 
@@ -43,6 +44,7 @@ fn main() {
             ddpg.update(b);
         }
         let per_s = measured as f64 / start.elapsed().as_secs_f64();
-        println!("{{\"impl\": \"burn-flex\", \"batch\": {rows}, \"updates_per_s\": {per_s:.1}}}");
+        let threads = rayon::current_num_threads();
+        println!("{{\"impl\": \"burn-flex\", \"threads\": {threads}, \"batch\": {rows}, \"updates_per_s\": {per_s:.1}}}");
     }
 }

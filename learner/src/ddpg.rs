@@ -131,8 +131,10 @@ impl Ddpg {
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
         self.critic = self.critic_optim.step(c.critic_lr, self.critic.clone(), grads);
 
+        // The critic's weights are constants here: only the path to the actor's weights is
+        // differentiated (their gradients would be thrown away: a tenth of the update's work).
         let pi = self.actor.act(x.clone(), c.max_u).div_scalar(c.max_u);
-        let q_pi = self.critic.forward(Tensor::cat(vec![x, pi.clone()], 1));
+        let q_pi = self.critic.clone().no_grad().forward(Tensor::cat(vec![x, pi.clone()], 1));
         let actor_loss = q_pi.mean().neg() + pi.square().mean().mul_scalar(c.action_l2);
         let actor_value = scalar(actor_loss.clone());
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);

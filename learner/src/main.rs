@@ -56,6 +56,10 @@ struct Cli {
     /// Compute device.
     #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
     device: DeviceKind,
+    /// Threads for the flex backend's matrix products (rayon's pool); 0 = one per core.
+    /// Fewer leave cores to actors on the same machine.
+    #[arg(long, env = "LEARNER_THREADS", default_value_t = 0)]
+    threads: usize,
     /// Batches decoded ahead of the training step.
     #[arg(long, default_value_t = 4)]
     prefetch: usize,
@@ -117,6 +121,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let config = ddpg_config(&cli)?;
     let device = device(cli.device)?;
+    rayon::ThreadPoolBuilder::new().num_threads(cli.threads).build_global().context("--threads")?;
     std::fs::create_dir_all(&cli.run_dir).with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
     let ckpt_dir = cli.run_dir.join("checkpoints");
     let resumed = if cli.resume { checkpoint::load_latest(&ckpt_dir)? } else { None };

@@ -5,7 +5,11 @@
 //! Format (version [`FORMAT`]), in `DIR/replay.ckpt`: the magic `KERRPLY\0`, a little-endian
 //! u32 version, then length-delimited `ker.v1.CheckpointRecord`s (see `proto/ker/v1/
 //! replay.proto`): per table a `table` record followed by its episodes oldest first, then an
-//! `end` record with the totals, without which the file is refused as truncated. A
+//! `end` record with the totals, without which the file is refused as truncated. A KER
+//! copy written after its real episode carries only its transform (format 2; format 1
+//! wrote every copy in full and is still read): a restore rebuilds it with the same maths
+//! KER used, so a checkpoint of KER's 16 trajectories per episode is about the size of the
+//! real episodes alone (a full FetchPush table: 9 MB instead of 132 MB). A
 //! checkpoint is written to `replay.ckpt.tmp`, fsynced, renamed over the old one and the
 //! directory fsynced, so a crash leaves either the old checkpoint or the new one. Episodes
 //! acknowledged after the last checkpoint are in the write-ahead log ([`crate::wal`]),
@@ -20,14 +24,16 @@ use ker_proto::v1 as pb;
 use pb::checkpoint_record::Record;
 use prost::Message;
 
-use crate::episode::validate;
+use crate::episode::{EpisodeData, validate};
 use crate::error::PersistError;
 use crate::reflection::{Isometry, Transform};
 use crate::server::{Replay, stored_episode, transform_from_proto};
 use crate::wal;
 
 /// Bumped whenever the file's layout or a record's meaning changes.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
+/// The oldest format this server still reads (1: every copy in full).
+const OLDEST_FORMAT: u32 = 1;
 const MAGIC: &[u8; 8] = b"KERRPLY\0";
 const FILE: &str = "replay.ckpt";
 /// A record larger than this is damage, not data (an episode is at most a few MB); shared
@@ -100,12 +106,22 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
         )?;
         summary.tables += 1;
         let mut after = 0;
+        // The last real episode written: its copies right after it go without their data.
+        let mut source = None;
         loop {
             let page = env.table.read(after, PAGE, false);
             let Some(last) = page.last() else { break };
             after = last.0.id;
             for (meta, data) in page.into_iter().filter(|(m, _)| m.id <= last_id) {
-                summary.bytes += record(Record::Episode(stored_episode(&meta, data, env.task.env_id)), &mut out)?;
+                let rebuilt_on_restore = meta.source_id != meta.id && source == Some(meta.source_id);
+                if meta.source_id == meta.id {
+                    source = Some(meta.id);
+                }
+                let mut stored = stored_episode(&meta, data, env.task.env_id);
+                if rebuilt_on_restore {
+                    stored.episode = None;
+                }
+                summary.bytes += record(Record::Episode(stored), &mut out)?;
                 summary.episodes += 1;
             }
             if after >= last_id {
@@ -208,11 +224,13 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
         return Err(PersistError::corrupt(&file_path, "not a replay checkpoint (bad magic)"));
     }
     let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
-    if version != FORMAT {
-        return Err(PersistError::corrupt(&file_path, &format!("format {version}, this server reads format {FORMAT}")));
+    if !(OLDEST_FORMAT..=FORMAT).contains(&version) {
+        return Err(PersistError::corrupt(&file_path, &format!("format {version}, this server reads formats {OLDEST_FORMAT} to {FORMAT}")));
     }
     let mut summary = Summary { bytes: 12, ..Summary::default() };
     let mut table = None;
+    // The last real episode read, which the copies after it are rebuilt from.
+    let mut source: Option<(u64, EpisodeData)> = None;
     let mut buf = Vec::new();
     loop {
         let Some(len) = read_varint(&mut input).map_err(|e| PersistError::io("read", &file_path, e))? else {
@@ -236,15 +254,34 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
                 env.limiter.restore(t.inserted_transitions, t.sampled_transitions);
                 summary.tables += 1;
                 table = Some(env);
+                source = None;
             }
             Some(Record::Episode(stored)) => {
                 let env = table.as_ref().ok_or_else(|| PersistError::corrupt(&file_path, "an episode before any table"))?;
                 let transform = transform_from_proto(stored.transform, stored.angle)
                     .ok_or_else(|| PersistError::corrupt(&file_path, &format!("episode {}: unknown transform", stored.id)))?;
-                let episode = stored.episode.ok_or_else(|| PersistError::corrupt(&file_path, &format!("episode {}: no data", stored.id)))?;
-                let valid = validate(episode, replay.config().max_episode_steps)
-                    .map_err(|e| PersistError::corrupt(&file_path, &format!("episode {}: {e}", stored.id)))?;
-                env.table.restore(stored.id, stored.source_id, transform, valid.data);
+                let data = match stored.episode {
+                    Some(episode) => {
+                        let valid = validate(episode, replay.config().max_episode_steps)
+                            .map_err(|e| PersistError::corrupt(&file_path, &format!("episode {}: {e}", stored.id)))?;
+                        if stored.source_id == stored.id {
+                            source = Some((stored.id, valid.data.clone()));
+                        }
+                        valid.data
+                    }
+                    None => match &source {
+                        Some((id, real)) if *id == stored.source_id && transform != Transform::Identity => {
+                            Isometry::new(transform, env.task.pivot).episode(env.task, real)
+                        }
+                        _ => {
+                            return Err(PersistError::corrupt(&file_path, &format!(
+                                "episode {}: no data, and its source {} is not the real episode before it",
+                                stored.id, stored.source_id
+                            )));
+                        }
+                    },
+                };
+                env.table.restore(stored.id, stored.source_id, transform, data);
                 summary.episodes += 1;
             }
             Some(Record::End(end)) => {

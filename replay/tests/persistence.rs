@@ -96,6 +96,52 @@ async fn a_restored_store_is_the_one_checkpointed() {
     fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A checkpoint file of `records` (format `version`), as `persistence::write` lays it out.
+fn checkpoint_file(dir: &Path, version: u32, records: Vec<pb::checkpoint_record::Record>) {
+    use prost::Message;
+    let mut bytes = b"KERRPLY\0".to_vec();
+    bytes.extend_from_slice(&version.to_le_bytes());
+    for r in records {
+        bytes.extend(pb::CheckpointRecord { record: Some(r) }.encode_length_delimited_to_vec());
+    }
+    fs::create_dir_all(dir).unwrap();
+    fs::write(persistence::path(dir), bytes).unwrap();
+}
+
+#[tokio::test]
+async fn copies_are_stored_as_transforms_and_format_1_still_reads() {
+    use pb::checkpoint_record::Record;
+    use prost::Message;
+    let replay = filled(8).await;
+    let dir = scratch("compact");
+    let written = persistence::write(&replay, &dir).unwrap();
+    let episodes = stored(&replay);
+    let full: usize = episodes.iter().map(|e| e.encoded_len()).sum();
+    assert!(written.bytes * 8 < full as u64, "{} bytes, {full} with every copy in full", written.bytes);
+
+    // The previous format, every copy in full, restores to the same store.
+    let (inserted, sampled) = limiter_counts(&replay);
+    let table = pb::CheckpointTable { env_id: "FetchPush-v4".into(), inserted_transitions: inserted, sampled_transitions: sampled };
+    let end = pb::CheckpointEnd { tables: 1, episodes: episodes.len() as u64, next_episode_id: episodes.last().unwrap().id + 1 };
+    let mut records = vec![Record::Table(table.clone())];
+    records.extend(episodes.iter().cloned().map(Record::Episode));
+    records.push(Record::End(end));
+    checkpoint_file(&dir, 1, records);
+    let old = Replay::new(small()).unwrap();
+    persistence::restore(&old, &dir).unwrap();
+    assert_eq!(stored(&old), episodes);
+    assert_eq!(old.sample(&request(5)).await.unwrap(), replay.sample(&request(5)).await.unwrap());
+
+    // A copy without data must follow its real episode.
+    let copy = episodes.iter().find(|e| e.source_id != e.id).unwrap();
+    let orphan = pb::StoredEpisode { episode: None, ..copy.clone() };
+    let end = pb::CheckpointEnd { tables: 1, episodes: 1, next_episode_id: copy.id + 1 };
+    checkpoint_file(&dir, 2, vec![Record::Table(table), Record::Episode(orphan), Record::End(end)]);
+    let err = persistence::restore(&Replay::new(small()).unwrap(), &dir).unwrap_err().to_string();
+    assert!(err.contains("no data, and its source"), "{err}");
+    fs::remove_dir_all(&dir).unwrap();
+}
+
 #[tokio::test]
 async fn no_checkpoint_means_an_empty_start() {
     let replay = Replay::new(ReplayConfig::default()).unwrap();

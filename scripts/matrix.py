@@ -1,0 +1,260 @@
+"""The learning matrix: KER + GER against plain HER on the Fetch tasks (issue #8).
+
+Runs every entry of MATRIX in order through scripts/run.sh (the paper's protocol: 10
+deterministic eval episodes every 5,000 real env steps, the rate limiter holding the paper's
+samples-per-insert ratio), skips entries already done, resumes an interrupted one from its
+checkpoints (learner and replay store, both in its run folder), and after each entry writes
+the results page: one curve per task with both methods, a table of steps to 0.5 / 0.8 / 0.9
+eval success, wall time, the ratio held and the exact command, and the raw CSVs.
+
+    .venv/bin/python scripts/matrix.py            # run what is not done, then report
+    .venv/bin/python scripts/matrix.py --list     # what is done, what is left
+    .venv/bin/python scripts/matrix.py --report   # only rewrite the results page
+    .venv/bin/python scripts/matrix.py --only fetchpush-her
+
+Ctrl-C stops the running entry cleanly (its checkpoints are written); the next call goes on.
+Run folders live in --state-dir (runs/matrix, not in git); results in --results-dir
+(results/matrix, in git). An entry stopped before its budget is also packed into
+results/matrix/NAME/state/ (the learner's latest checkpoint and the replay store's, ~20 MB),
+so that a fresh clone, another machine or a later session resumes it from there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import shutil
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import plot  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+EPOCH = 5_000  # DESIGN.md §6: 1 epoch = 5,000 env steps; 10 test rollouts per epoch (§5)
+THRESHOLDS = (0.5, 0.8, 0.9)
+
+
+@dataclass(frozen=True)
+class Entry:
+    name: str
+    env: str
+    # "ker-ger": the paper's defaults (KER 16 trajectories, GER 4 × 0.05); "her": both off.
+    method: str
+    budget: int
+    # Issue #8's target for this task with KER + GER: eval success >= target within `within` steps.
+    target: float | None = None
+    within: int | None = None
+    # Real env steps between eval rounds.
+    epoch: int = EPOCH
+
+    @property
+    def label(self) -> str:
+        return "KER + GER" if self.method == "ker-ger" else "plain HER"
+
+    def command(self, state: Path, resume: bool, ports: tuple[int, int] = (50051, 50052)) -> list[str]:
+        cmd = ["scripts/run.sh", "--env", self.env, "--max-env-steps", str(self.budget),
+               "--eval-every", str(self.epoch), "--run-dir", str(state / self.name)]
+        if ports != (50051, 50052):
+            cmd += ["--replay-port", str(ports[0]), "--learner-port", str(ports[1])]
+        if self.method == "her":
+            cmd.append("--plain-her")
+        if resume:
+            cmd.append("--resume")
+        return cmd
+
+
+# The order issue #8 asks for: the headline first, then the other tasks, baselines where time allows.
+MATRIX = [
+    Entry("fetchpush-ker-ger", "FetchPush-v4", "ker-ger", 100_000, 0.9, 100_000),
+    Entry("fetchpush-her", "FetchPush-v4", "her", 100_000),
+    Entry("fetchslide-ker-ger", "FetchSlide-v4", "ker-ger", 100_000, 0.8, 90_000),
+    Entry("fetchpickandplace-ker-ger", "FetchPickAndPlace-v4", "ker-ger", 300_000, 0.8, 275_000),
+    Entry("fetchslide-her", "FetchSlide-v4", "her", 100_000),
+    Entry("fetchpickandplace-her", "FetchPickAndPlace-v4", "her", 300_000),
+]
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def evals(folder: Path) -> list[tuple[int, float]]:
+    """(scheduled env steps, success) of every eval round logged."""
+    return [(int(r["scheduled_steps"]), float(r["success_rate"])) for r in rows(folder / "eval.csv")]
+
+
+def done(entry: Entry, folder: Path) -> bool:
+    return any(steps >= entry.budget for steps, _ in evals(folder))
+
+
+def has_checkpoint(folder: Path) -> bool:
+    return any((folder / "checkpoints").glob("checkpoint-*"))
+
+
+def first_at(points: list[tuple[int, float]], threshold: float) -> int | None:
+    return next((steps for steps, s in points if s >= threshold), None)
+
+
+def pack(entry: Entry, state: Path, results: Path) -> None:
+    """Keeps what resuming `entry` needs in `results` (in git): its latest learner checkpoint,
+    the replay store's checkpoint and the two CSVs; drops it once the entry is done."""
+    folder, packed = state / entry.name, results / entry.name / "state"
+    shutil.rmtree(packed, ignore_errors=True)
+    latest = folder / "checkpoints" / "LATEST"
+    if done(entry, folder) or not latest.exists() or not (folder / "replay" / "replay.ckpt").exists():
+        return
+    name = latest.read_text().strip()
+    shutil.copytree(folder / "checkpoints" / name, packed / "checkpoints" / name)
+    shutil.copyfile(latest, packed / "checkpoints" / "LATEST")
+    (packed / "replay").mkdir()
+    shutil.copyfile(folder / "replay" / "replay.ckpt", packed / "replay" / "replay.ckpt")
+    print(f"== {entry.name}: packed into {packed} for resuming elsewhere", flush=True)
+
+
+def unpack(entry: Entry, state: Path, results: Path) -> None:
+    """Puts a packed entry back into an empty run folder (a fresh clone, another machine)."""
+    folder, packed = state / entry.name, results / entry.name
+    if has_checkpoint(folder) or not (packed / "state").exists():
+        return
+    shutil.copytree(packed / "state", folder, dirs_exist_ok=True)
+    for name in ("eval.csv", "progress.csv"):
+        shutil.copyfile(packed / name, folder / name)
+    print(f"== {entry.name}: resuming from {packed / 'state'}", flush=True)
+
+
+def run_entry(entry: Entry, state: Path, ports: tuple[int, int]) -> int:
+    folder = state / entry.name
+    cmd = entry.command(state, resume=has_checkpoint(folder), ports=ports)
+    print(f"== {entry.name}: {' '.join(cmd)}", flush=True)
+    child = subprocess.Popen(cmd, cwd=ROOT)
+    try:
+        return child.wait()
+    except KeyboardInterrupt:
+        # run.sh stops its processes in order (SIGTERM: a shell started in the background
+        # ignores SIGINT).
+        child.send_signal(signal.SIGTERM)
+        child.wait()
+        raise
+
+
+def fmt_steps(steps: int | None) -> str:
+    return f"{steps:,}" if steps is not None else "not reached"
+
+
+def report(state: Path, results: Path) -> Path:
+    """Copies each entry's CSVs into `results` and writes its README.md and one PNG per task."""
+    results.mkdir(parents=True, exist_ok=True)
+    lines = [
+        "# Learning results: KER + GER against plain HER",
+        "",
+        "Written by `scripts/matrix.py` (do not edit by hand). Each run: `scripts/run.sh` on this",
+        "2-core machine, one training actor process (2 envs) and one eval actor; eval success is",
+        f"the mean of 10 deterministic episodes every {EPOCH:,} real env steps (the paper's epoch);",
+        "the replay server's rate limiter holds 204.8 sampled transitions per real one (the",
+        "paper's 40 batches of 256 per 50-step episode, DESIGN.md §5). \"steps to X\" is the first",
+        "eval at or above X (single 10-episode evals are noisy: see the curves).",
+        "",
+        "| run | method | real env steps | last eval | mean of last 3 | steps to 0.5 | to 0.8 | to 0.9 | target | wall time | sampled per real transition |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    commands = []
+    for entry in MATRIX:
+        folder = state / entry.name
+        if not (folder / "eval.csv").exists():
+            lines.append(f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) | | | | | | | | |")
+            continue
+        out = results / entry.name
+        out.mkdir(exist_ok=True)
+        for name in ("eval.csv", "progress.csv"):
+            if (folder / name).exists():
+                shutil.copyfile(folder / name, out / name)
+        points = evals(folder)
+        progress = rows(folder / "progress.csv")
+        last = progress[-1] if progress else {}
+        steps = max(int(last.get("env_steps", 0) or 0), points[-1][0] if points else 0)
+        status = f"{steps:,} of {entry.budget:,}" + ("" if done(entry, folder) else " (in progress)")
+        last3 = [s for _, s in points[-3:]]
+        target = ""
+        if entry.target is not None:
+            reached = first_at([p for p in points if p[0] <= entry.within], entry.target)
+            verdict = "met" if reached is not None else ("missed" if done(entry, folder) else "open")
+            target = f"≥ {entry.target} by {entry.within:,}: {verdict}"
+        wall = float(last.get("wall_s", 0) or 0)
+        lines.append(
+            f"| {entry.name} | {entry.label} | {status} | {points[-1][1]:.2f} | {sum(last3) / len(last3):.2f} | "
+            + " | ".join(fmt_steps(first_at(points, t)) for t in THRESHOLDS)
+            + f" | {target} | {wall / 60:.0f} min | {float(last.get('samples_per_insert', 0) or 0):.1f} |"
+        )
+        shown = state.relative_to(ROOT) if state.is_relative_to(ROOT) else state
+        commands.append(f"{entry.name}: {' '.join(entry.command(shown, resume=False))}")
+    lines += ["", "Commands (an interrupted run is continued by the same command with `--resume`):", "", "```"]
+    lines += commands + ["```", ""]
+    for env in dict.fromkeys(e.env for e in MATRIX):
+        runs = [e for e in MATRIX if e.env == env and (state / e.name / "eval.csv").exists()]
+        if not runs:
+            continue
+        png = results / f"{env.lower()}.png"
+        plot.draw([(*plot.read(state / e.name / "eval.csv"), e.label) for e in runs], png, env)
+        lines += [f"## {env}", "", f"![{env}]({png.name})", ""]
+        for e in runs:
+            pts = evals(state / e.name)
+            per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
+            lines += [f"- {e.label} ([eval.csv]({e.name}/eval.csv), [progress.csv]({e.name}/progress.csv)): {per_epoch}", ""]
+    page = results / "README.md"
+    page.write_text("\n".join(lines))
+    return page
+
+
+def interrupted(*_) -> None:
+    raise KeyboardInterrupt
+
+
+def main() -> None:
+    # SIGTERM (a batch system, `kill`) stops an entry as cleanly as Ctrl-C does.
+    signal.signal(signal.SIGTERM, interrupted)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--only", action="append", choices=[e.name for e in MATRIX], help="run only these entries (repeat)")
+    p.add_argument("--list", action="store_true", help="say what is done and what is left, run nothing")
+    p.add_argument("--report", action="store_true", help="only rewrite the results page from the state folder")
+    p.add_argument("--state-dir", type=Path, default=ROOT / "runs" / "matrix", help="run folders (checkpoints, replay store, logs)")
+    p.add_argument("--results-dir", type=Path, default=ROOT / "results" / "matrix", help="where the page, PNGs and CSVs go")
+    p.add_argument("--replay-port", type=int, default=50051, help="replay server port of the runs")
+    p.add_argument("--learner-port", type=int, default=50052, help="learner's policy port of the runs")
+    a = p.parse_args()
+    entries = [e for e in MATRIX if not a.only or e.name in a.only]
+    if a.list:
+        for e in entries:
+            folder = a.state_dir / e.name
+            pts = evals(folder)
+            state = "done" if done(e, folder) else (f"at {pts[-1][0]:,} steps, resumable" if pts else "not started")
+            print(f"{e.name:28} {e.env:22} {e.label:10} {e.budget:>8,} steps  {state}")
+        return
+    if not a.report:
+        for i, e in enumerate(entries, 1):
+            if done(e, a.state_dir / e.name):
+                print(f"== [{i}/{len(entries)}] {e.name}: done, skipped", flush=True)
+                continue
+            print(f"== [{i}/{len(entries)}] {e.name}", flush=True)
+            unpack(e, a.state_dir, a.results_dir)
+            try:
+                code = run_entry(e, a.state_dir, (a.replay_port, a.learner_port))
+            except KeyboardInterrupt:
+                pack(e, a.state_dir, a.results_dir)
+                print(f"== stopped; wrote {report(a.state_dir, a.results_dir)}; run again to resume", flush=True)
+                sys.exit(130)
+            pack(e, a.state_dir, a.results_dir)
+            report(a.state_dir, a.results_dir)
+            if code != 0:
+                sys.exit(f"matrix: {e.name} failed (exit {code}); see {a.state_dir / e.name}/*.log")
+    print(f"== wrote {report(a.state_dir, a.results_dir)}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

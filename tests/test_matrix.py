@@ -1,0 +1,78 @@
+"""The learning matrix's bookkeeping through the real system on FetchReach: an entry
+stopped midway is packed into the results folder, resumed from there in an empty state
+folder (a fresh clone), finished without repeating an eval, and reported."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PYTHON = ROOT / ".venv" / "bin" / "python"
+# matrix.py's own main over one small FetchReach entry (an eval round every 1,000 steps).
+MAIN = (
+    "import sys; sys.path.insert(0, 'scripts'); import matrix; "
+    "matrix.MATRIX[:] = [matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 6000, 0.9, 6000, epoch=1000)]; "
+    "matrix.main()"
+)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def matrix(state: Path, results: Path, *extra: str) -> subprocess.Popen:
+    args = ["--state-dir", str(state), "--results-dir", str(results),
+            "--replay-port", str(free_port()), "--learner-port", str(free_port()), *extra]
+    return subprocess.Popen([str(PYTHON), "-c", MAIN, *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env={**os.environ, "KER_SKIP_BUILD": "1"})
+
+
+def scheduled(path: Path) -> list[int]:
+    return [int(r["scheduled_steps"]) for r in csv.DictReader(open(path))] if path.exists() else []
+
+
+def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path):
+    state, results = tmp_path / "state", tmp_path / "results"
+    first = matrix(state, results)
+    deadline = time.monotonic() + 240
+    while not any(s >= 2000 for s in scheduled(state / "reach" / "eval.csv")):
+        assert first.poll() is None, first.communicate()[0][-3000:]
+        assert time.monotonic() < deadline, "no eval at 2,000 steps"
+        time.sleep(0.5)
+    first.send_signal(signal.SIGTERM)
+    out = first.communicate(timeout=120)[0]
+    assert first.returncode == 130, out[-3000:]
+    packed = results / "reach" / "state"
+    assert "packed into" in out and (packed / "replay" / "replay.ckpt").exists(), out[-3000:]
+    assert (packed / "checkpoints" / "LATEST").exists()
+    before = scheduled(results / "reach" / "eval.csv")
+    assert before[-1] < 6000
+
+    fresh = tmp_path / "fresh-clone-state"
+    again = matrix(fresh, results)
+    out = again.communicate(timeout=400)[0]
+    assert again.returncode == 0, out[-3000:]
+    assert "resuming from" in out, out[-3000:]
+    learner_log = (fresh / "reach" / "learner.log").read_text()
+    assert "resumed from checkpoint" in learner_log
+    assert "replay checkpoint restored" in (fresh / "reach" / "replay.log").read_text()
+    after = scheduled(results / "reach" / "eval.csv")
+    assert after[: len(before)] == before and after[-1] >= 6000
+    assert len(set(after)) == len(after), f"an eval was repeated: {after}"
+    assert not packed.exists(), "a finished entry keeps no pack"
+
+    page = (results / "README.md").read_text()
+    assert "| reach | KER + GER |" in page and "≥ 0.9 by 6,000" in page, page
+    assert (results / "fetchreach-v4.png").stat().st_size > 1000
+    listed = subprocess.run([str(PYTHON), "-c", MAIN, "--state-dir", str(fresh), "--list"],
+                            cwd=ROOT, capture_output=True, text=True)
+    assert "done" in listed.stdout, listed.stdout + listed.stderr
