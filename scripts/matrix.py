@@ -78,6 +78,14 @@ MATRIX = [
 ]
 
 
+# What the paper's authors report (DESIGN.md §6, ITER with 1 worker, read off their curves).
+ANCHORS = {
+    "FetchPush-v4": "ITER 0.8 at ~85,000 steps and ~1.0 by ~140,000; plain HER 0.8 only at ~1,000,000",
+    "FetchSlide-v4": "ITER 0.8 at ~90,000 steps; plain HER 0.8 at ~250,000",
+    "FetchPickAndPlace-v4": "ITER 0.8 at ~275,000 steps and ~0.92 from ~350,000; plain HER ~0.6 at 1,000,000",
+}
+
+
 def rows(path: Path) -> list[dict[str, str]]:
     if not path.exists():
         return []
@@ -119,14 +127,18 @@ def pack(entry: Entry, state: Path, results: Path) -> None:
 
 
 def unpack(entry: Entry, state: Path, results: Path) -> None:
-    """Puts a packed entry back into an empty run folder (a fresh clone, another machine)."""
-    folder, packed = state / entry.name, results / entry.name
-    if has_checkpoint(folder) or not (packed / "state").exists():
+    """Fills an empty run folder (a fresh clone, another machine) from `results`: the CSVs,
+    so a finished entry counts as done, and the pack of an unfinished one."""
+    folder, kept = state / entry.name, results / entry.name
+    if (folder / "eval.csv").exists() or not (kept / "eval.csv").exists():
         return
-    shutil.copytree(packed / "state", folder, dirs_exist_ok=True)
+    folder.mkdir(parents=True, exist_ok=True)
     for name in ("eval.csv", "progress.csv"):
-        shutil.copyfile(packed / name, folder / name)
-    print(f"== {entry.name}: resuming from {packed / 'state'}", flush=True)
+        if (kept / name).exists():
+            shutil.copyfile(kept / name, folder / name)
+    if (kept / "state").exists():
+        shutil.copytree(kept / "state", folder, dirs_exist_ok=True)
+        print(f"== {entry.name}: resuming from {kept / 'state'}", flush=True)
 
 
 def run_entry(entry: Entry, state: Path, ports: tuple[int, int]) -> int:
@@ -194,7 +206,8 @@ def report(state: Path, results: Path) -> Path:
         )
         shown = state.relative_to(ROOT) if state.is_relative_to(ROOT) else state
         commands.append(f"{entry.name}: {' '.join(entry.command(shown, resume=False))}")
-    lines += ["", "Commands (an interrupted run is continued by the same command with `--resume`):", "", "```"]
+    lines += ["", "`.venv/bin/python scripts/matrix.py` runs what is left; each entry is this command (with",
+              "`--resume` when it goes on from a checkpoint):", "", "```"]
     lines += commands + ["```", ""]
     for env in dict.fromkeys(e.env for e in MATRIX):
         runs = [e for e in MATRIX if e.env == env and (state / e.name / "eval.csv").exists()]
@@ -203,10 +216,13 @@ def report(state: Path, results: Path) -> Path:
         png = results / f"{env.lower()}.png"
         plot.draw([(*plot.read(state / e.name / "eval.csv"), e.label) for e in runs], png, env)
         lines += [f"## {env}", "", f"![{env}]({png.name})", ""]
+        if env in ANCHORS:
+            lines += [f"The paper: {ANCHORS[env]}.", ""]
         for e in runs:
             pts = evals(state / e.name)
             per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
-            lines += [f"- {e.label} ([eval.csv]({e.name}/eval.csv), [progress.csv]({e.name}/progress.csv)): {per_epoch}", ""]
+            lines += [f"- {e.label} ([eval.csv]({e.name}/eval.csv), [progress.csv]({e.name}/progress.csv)), "
+                      f"every {e.epoch:,} steps from 0: {per_epoch}", ""]
     page = results / "README.md"
     page.write_text("\n".join(lines))
     return page
@@ -229,6 +245,8 @@ def main() -> None:
     p.add_argument("--learner-port", type=int, default=50052, help="learner's policy port of the runs")
     a = p.parse_args()
     entries = [e for e in MATRIX if not a.only or e.name in a.only]
+    for e in MATRIX:
+        unpack(e, a.state_dir, a.results_dir)
     if a.list:
         for e in entries:
             folder = a.state_dir / e.name
@@ -242,7 +260,6 @@ def main() -> None:
                 print(f"== [{i}/{len(entries)}] {e.name}: done, skipped", flush=True)
                 continue
             print(f"== [{i}/{len(entries)}] {e.name}", flush=True)
-            unpack(e, a.state_dir, a.results_dir)
             try:
                 code = run_entry(e, a.state_dir, (a.replay_port, a.learner_port))
             except KeyboardInterrupt:

@@ -1,6 +1,7 @@
 """The learning matrix's bookkeeping through the real system on FetchReach: an entry
 stopped midway is packed into the results folder, resumed from there in an empty state
-folder (a fresh clone), finished without repeating an eval, and reported."""
+folder (a fresh clone), finished without repeating an eval, reported, and skipped by the
+next clone."""
 
 from __future__ import annotations
 
@@ -73,6 +74,7 @@ def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path)
     page = (results / "README.md").read_text()
     assert "| reach | KER + GER |" in page and "≥ 0.9 by 6,000" in page, page
     assert (results / "fetchreach-v4.png").stat().st_size > 1000
-    listed = subprocess.run([str(PYTHON), "-c", MAIN, "--state-dir", str(fresh), "--list"],
-                            cwd=ROOT, capture_output=True, text=True)
-    assert "done" in listed.stdout, listed.stdout + listed.stderr
+    # Another fresh clone finds the entry done from the results alone, and runs nothing.
+    third = matrix(tmp_path / "third-clone-state", results)
+    out = third.communicate(timeout=60)[0]
+    assert third.returncode == 0 and "reach: done, skipped" in out, out[-3000:]

@@ -15,6 +15,10 @@ use learner::ddpg::{Ddpg, Dims};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
+/// mimalloc keeps freed activation buffers for the next update (see learner/Cargo.toml).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const DIMS: Dims = Dims { obs: 25, goal: 3, action: 4 };
 
 fn batch(rows: usize, rng: &mut SmallRng) -> TrainBatch {

@@ -19,6 +19,10 @@ use pb::replay_service_client::ReplayServiceClient;
 use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
 
+/// mimalloc keeps freed activation buffers for the next update (see learner/Cargo.toml).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum DeviceKind {
     /// burn's pure-Rust CPU backend.
