@@ -127,7 +127,8 @@ replay_pid=$!
 echo "== learner on $learner_addr"
 learner_args=(--replay "http://$replay_addr" --listen "$learner_addr" --env "$env_id" --run-dir "$run_dir" --max-env-steps "$max_env_steps" "${resume[@]}")
 [ -n "$stop_at" ] && learner_args+=(--stop-at-eval-success "$stop_at")
-shown=$(stat -c %s "$run_dir/learner.out" 2>/dev/null || echo 0)
+touch "$run_dir/learner.out"  # before tail -f follows it, which the learner's redirection may not have made yet
+shown=$(stat -c %s "$run_dir/learner.out")
 target/release/learner "${learner_args[@]}" "${learner_extra[@]}" >>"$run_dir/learner.out" 2>>"$run_dir/learner.log" &
 learner_pid=$!
 tail -c +$((shown + 1)) -f --pid="$learner_pid" "$run_dir/learner.out" &
