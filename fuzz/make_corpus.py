@@ -68,12 +68,14 @@ def varint(n: int) -> bytes:
             return out
 
 
-def checkpoint(eps: list[replay_pb2.Episode]) -> bytes:
+def checkpoint(eps: list[replay_pb2.Episode], version: int) -> bytes:
+    """A real episode and two copies: in full (format 1), or as transforms only (format 2)."""
     records = [replay_pb2.CheckpointRecord(table=replay_pb2.CheckpointTable(env_id="FetchPush-v4", inserted_transitions=6, sampled_transitions=2))]
-    records += [replay_pb2.CheckpointRecord(episode=replay_pb2.StoredEpisode(id=i + 1, source_id=1, transform=t, angle=0.3, episode=e))
+    records += [replay_pb2.CheckpointRecord(episode=replay_pb2.StoredEpisode(
+                    id=i + 1, source_id=1, transform=t, angle=0.3, episode=e if version == 1 or t == 0 else None))
                 for i, (e, t) in enumerate(zip(eps, [0, 1, 2]))]
     records.append(replay_pb2.CheckpointRecord(end=replay_pb2.CheckpointEnd(tables=1, episodes=len(records) - 1, next_episode_id=len(eps) + 1)))
-    return b"KERRPLY\0" + struct.pack("<I", 1) + b"".join(varint(len(b)) + b for b in (r.SerializeToString() for r in records))
+    return b"KERRPLY\0" + struct.pack("<I", version) + b"".join(varint(len(b)) + b for b in (r.SerializeToString() for r in records))
 
 
 def main() -> None:
@@ -97,7 +99,8 @@ def main() -> None:
     write("restore", "wal", b"\1" + wal_segment([record]))
     write("restore", "wal-record", b"\2" + record.SerializeToString())
     write("restore", "wal-older", b"\3" + wal_segment([record]))
-    write("restore", "checkpoint", b"\0" + checkpoint(push * 3))
+    write("restore", "checkpoint", b"\0" + checkpoint(push * 3, 1))
+    write("restore", "checkpoint-compact", b"\0" + checkpoint(push * 3, 2))
     print(f"seeds written under {CORPUS}")
 
 
