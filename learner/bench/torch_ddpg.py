@@ -46,15 +46,16 @@ class Ddpg:
         critic_loss = (q - y).pow(2).mean()
         self.critic_opt.zero_grad()
         critic_loss.backward()
-        self.critic_opt.step()
-        # As the learner: the critic's weights are constants in the actor's step.
+        # As the learner: both gradients from the parameters before the update, and the
+        # critic's weights constants in the actor's loss.
         self.critic.requires_grad_(False)
         pi = torch.tanh(self.actor(x))
         actor_loss = -self.critic(torch.cat([x, pi], 1)).mean() + ACTION_L2 * pi.pow(2).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
-        self.actor_opt.step()
         self.critic.requires_grad_(True)
+        self.critic_opt.step()
+        self.actor_opt.step()
         self.updates += 1
         if self.updates % 40 == 0:
             with torch.no_grad():

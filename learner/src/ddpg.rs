@@ -104,6 +104,12 @@ impl Ddpg {
 
     /// One update of the critic and the actor on a batch; moves the targets every
     /// `target_every` updates.
+    ///
+    /// Both gradients come from the parameters before the update, as in baselines (one
+    /// `sess.run` for both, then both Adam steps), so the two passes are independent and run
+    /// side by side on rayon's pool, and so do the two Adam steps: flex splits only matrix
+    /// products across cores, and these 256-wide layers leave most of a core idle that way
+    /// (~1.8x the updates/s at batch 1,280 on 2 cores, learner/bench/compare_torch.sh).
     pub fn update(&mut self, batch: &TrainBatch) -> UpdateStats {
         self.obs_norm.update(&batch.observations);
         self.goal_norm.update(&batch.goals);
@@ -111,41 +117,50 @@ impl Ddpg {
         let n = batch.rows;
         let width = self.dims.obs + self.dims.goal;
         let [x, x2] = self.inputs([&batch.observations, &batch.next_observations], &batch.goals);
-        let plain = self.device.clone().inner();
-
-        // y = clip(r + γ·Q'(o', g, μ'(o', g)), −clip_return, 0), without gradients.
-        let x2 = Tensor::<2>::from_data(TensorData::new(x2, [n, width]), &plain);
-        let a2 = self.target_actor.act(x2.clone(), c.max_u).div_scalar(c.max_u);
-        let q2 = self.target_critic.forward(Tensor::cat(vec![x2, a2], 1));
-        let r = Tensor::<2>::from_data(TensorData::new(batch.rewards.clone(), [n, 1]), &plain);
-        let y = (r + q2.mul_scalar(c.gamma)).clamp(-c.clip_return, 0.0);
-        let y = Tensor::<2>::from_data(y.into_data(), &self.device);
-
         let x = Tensor::<2>::from_data(TensorData::new(x, [n, width]), &self.device);
-        let u: Vec<f32> = batch.actions.iter().map(|a| a / c.max_u).collect();
-        let u = Tensor::<2>::from_data(TensorData::new(u, [n, self.dims.action]), &self.device);
-        let q = self.critic.forward(Tensor::cat(vec![x.clone(), u], 1));
-        let q_mean = scalar(q.clone().mean());
-        let critic_loss = (q - y).square().mean();
-        let critic_value = scalar(critic_loss.clone());
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
-        self.critic = self.critic_optim.step(c.critic_lr, self.critic.clone(), grads);
 
-        // The critic's weights are constants here: only the path to the actor's weights is
-        // differentiated (their gradients would be thrown away: a tenth of the update's work).
-        let pi = self.actor.act(x.clone(), c.max_u).div_scalar(c.max_u);
-        let q_pi = self.critic.clone().no_grad().forward(Tensor::cat(vec![x, pi.clone()], 1));
-        let actor_loss = q_pi.mean().neg() + pi.square().mean().mul_scalar(c.action_l2);
-        let actor_value = scalar(actor_loss.clone());
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-        self.actor = self.actor_optim.step(c.actor_lr, self.actor.clone(), grads);
+        let critic_step = || {
+            // y = clip(r + γ·Q'(o', g, μ'(o', g)), −clip_return, 0), without gradients.
+            let plain = self.device.clone().inner();
+            let x2 = Tensor::<2>::from_data(TensorData::new(x2, [n, width]), &plain);
+            let a2 = self.target_actor.act(x2.clone(), c.max_u).div_scalar(c.max_u);
+            let q2 = self.target_critic.forward(Tensor::cat(vec![x2, a2], 1));
+            let r = Tensor::<2>::from_data(TensorData::new(batch.rewards.clone(), [n, 1]), &plain);
+            let y = (r + q2.mul_scalar(c.gamma)).clamp(-c.clip_return, 0.0);
+            let y = Tensor::<2>::from_data(y.into_data(), &self.device);
+
+            let u: Vec<f32> = batch.actions.iter().map(|a| a / c.max_u).collect();
+            let u = Tensor::<2>::from_data(TensorData::new(u, [n, self.dims.action]), &self.device);
+            let q = self.critic.forward(Tensor::cat(vec![x.clone(), u], 1));
+            let q_mean = scalar(q.clone().mean());
+            let loss = (q - y).square().mean();
+            let value = scalar(loss.clone());
+            (GradientsParams::from_grads(loss.backward(), &self.critic), value, q_mean)
+        };
+        let actor_step = || {
+            // The critic's weights are constants here: only the path to the actor's weights
+            // is differentiated (their gradients would be thrown away).
+            let pi = self.actor.act(x.clone(), c.max_u).div_scalar(c.max_u);
+            let q_pi = self.critic.clone().no_grad().forward(Tensor::cat(vec![x.clone(), pi.clone()], 1));
+            let loss = q_pi.mean().neg() + pi.square().mean().mul_scalar(c.action_l2);
+            let value = scalar(loss.clone());
+            (GradientsParams::from_grads(loss.backward(), &self.actor), value)
+        };
+        let ((critic_grads, critic_loss, q_mean), (actor_grads, actor_loss)) = rayon::join(critic_step, actor_step);
+        let (critic_lr, actor_lr) = (c.critic_lr, c.actor_lr);
+        let Self { critic, actor, critic_optim, actor_optim, .. } = self;
+        let (new_critic, new_actor) = rayon::join(
+            || critic_optim.step(critic_lr, critic.clone(), critic_grads),
+            || actor_optim.step(actor_lr, actor.clone(), actor_grads),
+        );
+        (*critic, *actor) = (new_critic, new_actor);
 
         self.updates += 1;
         if self.updates % c.target_every == 0 {
             self.target_actor = std::mem::replace(&mut self.target_actor, self.actor.valid()).polyak_from(&self.actor, c.polyak);
             self.target_critic = std::mem::replace(&mut self.target_critic, self.critic.valid()).polyak_from(&self.critic, c.polyak);
         }
-        UpdateStats { critic_loss: critic_value, actor_loss: actor_value, q_mean }
+        UpdateStats { critic_loss, actor_loss, q_mean }
     }
 
     /// The deterministic policy μ(o, g) the actors run, in the wire layout.

@@ -36,6 +36,16 @@ fn small() -> DdpgConfig {
     DdpgConfig { hidden: 32, layers: 2, target_every: 5, ..DdpgConfig::default() }
 }
 
+/// A small learner after `updates` updates on random batches, and the batches' generator.
+fn trained(seed: u64, updates: usize) -> (Ddpg, SmallRng) {
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let mut d = Ddpg::new(small(), DIMS, &Device::flex());
+    for _ in 0..updates {
+        d.update(&batch(&mut rng, 64));
+    }
+    (d, rng)
+}
+
 #[test]
 fn the_critic_fits_a_fixed_batch() {
     let mut rng = SmallRng::seed_from_u64(1);
@@ -52,11 +62,7 @@ fn the_critic_fits_a_fixed_batch() {
 
 #[test]
 fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
-    let mut rng = SmallRng::seed_from_u64(2);
-    let mut d = Ddpg::new(small(), DIMS, &Device::flex());
-    for _ in 0..7 {
-        d.update(&batch(&mut rng, 64));
-    }
+    let (mut d, mut rng) = trained(2, 7);
     let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
     let ck = Checkpoint {
         format: checkpoint::FORMAT,
@@ -90,6 +96,27 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     assert_eq!(d.update(&next), restored.update(&next));
     assert_eq!(d.act(&probe.observations, &probe.goals), restored.act(&probe.observations, &probe.goals));
     assert!(checkpoint::load_latest(&dir.join("none")).unwrap().is_none());
+}
+
+/// As in baselines, both gradients come from the parameters before the update: however far
+/// the critic's own step moves it, the actor's step is the same.
+#[test]
+fn the_actor_steps_on_the_critic_before_its_update() {
+    let (mut d, mut rng) = trained(3, 3);
+    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
+    let mut state = d.state();
+    state.config.critic_lr = 1e3;
+    let mut wild = Ddpg::restore(state, actor_optim, critic_optim, &Device::flex()).unwrap();
+    let next = batch(&mut rng, 64);
+    d.update(&next);
+    wild.update(&next);
+    let (tame, wild) = (d.state(), wild.state());
+    assert_ne!(tame.critic, wild.critic, "the critics' steps should differ");
+    for (a, b) in tame.actor.iter().zip(&wild.actor) {
+        for (x, y) in a.weight.iter().chain(&a.bias).zip(b.weight.iter().chain(&b.bias)) {
+            assert!((x - y).abs() <= 1e-6, "the actor's step depended on the critic's: {x} vs {y}");
+        }
+    }
 }
 
 #[test]
