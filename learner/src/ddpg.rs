@@ -147,11 +147,10 @@ impl Ddpg {
             (GradientsParams::from_grads(loss.backward(), &self.actor), value)
         };
         let ((critic_grads, critic_loss, q_mean), (actor_grads, actor_loss)) = rayon::join(critic_step, actor_step);
-        let (critic_lr, actor_lr) = (c.critic_lr, c.actor_lr);
         let Self { critic, actor, critic_optim, actor_optim, .. } = self;
         let (new_critic, new_actor) = rayon::join(
-            || critic_optim.step(critic_lr, critic.clone(), critic_grads),
-            || actor_optim.step(actor_lr, actor.clone(), actor_grads),
+            || critic_optim.step(c.critic_lr, critic.clone(), critic_grads),
+            || actor_optim.step(c.actor_lr, actor.clone(), actor_grads),
         );
         (*critic, *actor) = (new_critic, new_actor);
 
