@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "actor"))
-from ker_actor.wire import replay_pb2, policy_pb2  # noqa: E402
+from ker_actor.wire import f32, from_f32, replay_pb2, policy_pb2  # noqa: E402
 
 CORPUS = Path(__file__).resolve().parent / "corpus"
 # (env id, observation width); goals are 3 wide and actions 4 for every Fetch task.
@@ -24,10 +24,10 @@ def episode(env_id: str, obs_dim: int, steps: int, rng: np.random.Generator, **f
     centre = np.array([1.3, 0.75, 0.45] * (obs_dim // 3) + [0.0] * (obs_dim % 3))
     return replay_pb2.Episode(
         env_id=env_id,
-        observations=(rng.uniform(-0.05, 0.05, (steps + 1) * obs_dim) + np.tile(centre, steps + 1)).astype(np.float32),
-        achieved_goals=np.tile([1.3, 0.75, 0.42], steps + 1).astype(np.float32),
-        desired_goal=[1.35, 0.8, 0.42],
-        actions=rng.uniform(-1, 1, steps * 4).astype(np.float32),
+        observations=f32(rng.uniform(-0.05, 0.05, (steps + 1) * obs_dim) + np.tile(centre, steps + 1)),
+        achieved_goals=f32(np.tile([1.3, 0.75, 0.42], steps + 1)),
+        desired_goal=f32([1.35, 0.8, 0.42]),
+        actions=f32(rng.uniform(-1, 1, steps * 4)),
         successes=[bool(i % 3 == 0) for i in range(steps)],
         actor_id="seed",
         sequence=1,
@@ -39,9 +39,11 @@ def episodes() -> list[replay_pb2.Episode]:
     rng = np.random.default_rng(0)
     good = [episode(env, dim, steps, rng) for env, dim in TASKS for steps in (1, 5)]
     nan = episode("FetchPush-v4", 25, 3, rng)
-    nan.observations[4] = float("nan")
+    obs = from_f32(nan.observations).copy()
+    obs[4] = np.nan
+    nan.observations = f32(obs)
     short = episode("FetchPush-v4", 25, 3, rng)
-    del short.actions[-1]
+    short.actions = short.actions[:-4]
     return good + [episode("FetchReach-v4", 10, 4, rng, eval=True), nan, short]
 
 

@@ -18,7 +18,7 @@ import grpc
 
 from .access import Access, AccessRefused
 from .rollout import EpisodeArrays
-from .wire import replay_pb2, replay_pb2_grpc
+from .wire import f32, replay_pb2, replay_pb2_grpc
 
 log = logging.getLogger(__name__)
 
@@ -30,10 +30,10 @@ class ReplayUnreachable(ConnectionError):
 def to_proto(env_id: str, ep: EpisodeArrays, actor_id: str, policy_version: int, eval: bool) -> replay_pb2.Episode:
     return replay_pb2.Episode(
         env_id=env_id,
-        observations=ep.observations.ravel(),
-        achieved_goals=ep.achieved_goals.ravel(),
-        desired_goal=ep.desired_goal.ravel(),
-        actions=ep.actions.ravel(),
+        observations=f32(ep.observations),
+        achieved_goals=f32(ep.achieved_goals),
+        desired_goal=f32(ep.desired_goal),
+        actions=f32(ep.actions),
         successes=ep.successes.tolist(),
         actor_id=actor_id,
         policy_version=policy_version,

@@ -1,4 +1,4 @@
-"""The gRPC stubs, generated from ``proto/`` by grpcio-tools.
+"""The gRPC stubs, generated from ``proto/`` by grpcio-tools, and the float arrays' encoding.
 
 The ``.proto`` files are the one source of truth: the stubs are generated at set-up
 (``scripts/setup-venv.sh``) into ``_gen/`` and regenerated on import whenever a ``.proto``
@@ -12,6 +12,8 @@ import hashlib
 import os
 import sys
 from pathlib import Path
+
+import numpy as np
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 GEN_DIR = PACKAGE_DIR / "_gen"
@@ -61,7 +63,19 @@ sys.path.insert(0, str(GEN_DIR))
 
 from ker.v1 import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc  # noqa: E402
 
-__all__ = ["generate", "policy_pb2", "policy_pb2_grpc", "replay_pb2", "replay_pb2_grpc"]
+
+
+def f32(values) -> bytes:
+    """A float array field of the wire format: little-endian float32, row-major."""
+    return np.ascontiguousarray(values, dtype="<f4").tobytes()
+
+
+def from_f32(data: bytes) -> np.ndarray:
+    """The values of a float array field (read-only; copy to change them)."""
+    return np.frombuffer(data, dtype="<f4")
+
+
+__all__ = ["f32", "from_f32", "generate", "policy_pb2", "policy_pb2_grpc", "replay_pb2", "replay_pb2_grpc"]
 
 if __name__ == "__main__":
     generate()

@@ -6,6 +6,7 @@ import numpy as np
 
 from ker_actor.adder import EpisodeAdder, to_proto
 from ker_actor.rollout import EpisodeArrays
+from ker_actor.wire import f32, from_f32
 from conftest import run_actor_cli
 
 
@@ -72,7 +73,9 @@ def test_refused_episodes_are_reported_not_resent(replay_server):
     server = replay_server()
     adder = EpisodeAdder(server.address)
     bad = to_proto("FetchReach-v4", synthetic(0), "r", 0, False)
-    bad.observations[3] = float("nan")
+    obs = from_f32(bad.observations).copy()
+    obs[3] = np.nan
+    bad.observations = f32(obs)
     adder.add(bad)
     adder.add(to_proto("FetchReach-v4", synthetic(1), "r", 0, False))
     assert adder.close(timeout_s=20)

@@ -19,7 +19,7 @@ import numpy as np
 from conftest import REPLAY_BIN, ROOT, run_actor_cli
 from ker_actor.shm import ShmEpisodeAdder
 from ker_actor.shm_payload import FORMAT, EpisodeHeader
-from ker_actor.wire import replay_pb2
+from ker_actor.wire import f32, replay_pb2
 
 # A process that streams synthetic FetchPush episodes over shared memory: N of them (0 =
 # until killed), then prints how many were acknowledged.
@@ -48,8 +48,8 @@ def start_sender(service: str, count: int, actor_id: str) -> subprocess.Popen:
 
 
 def episode(rng: np.random.Generator, **fields) -> replay_pb2.Episode:
-    base = dict(env_id="FetchReach-v4", observations=rng.uniform(-1, 1, 51 * 10), achieved_goals=rng.uniform(-1, 1, 51 * 3),
-                desired_goal=[1.3, 0.7, 0.5], actions=rng.uniform(-1, 1, 50 * 4), successes=[False] * 50, actor_id="unit")
+    base = dict(env_id="FetchReach-v4", observations=f32(rng.uniform(-1, 1, 51 * 10)), achieved_goals=f32(rng.uniform(-1, 1, 51 * 3)),
+                desired_goal=f32([1.3, 0.7, 0.5]), actions=f32(rng.uniform(-1, 1, 50 * 4)), successes=[False] * 50, actor_id="unit")
     base.update(fields)
     return replay_pb2.Episode(**base)
 
@@ -109,7 +109,7 @@ def test_malformed_and_non_finite_payloads_are_refused_and_counted(replay_server
 
         obs = rng.uniform(-1, 1, 51 * 10)
         obs[17] = np.nan
-        adder.add(episode(rng, observations=obs))
+        adder.add(episode(rng, observations=f32(obs)))
         adder.add(episode(rng))
         assert adder.flush(10)
         assert len(adder.rejected) == 1 and "observations" in adder.rejected[0].error and "finite" in adder.rejected[0].error

@@ -10,9 +10,7 @@ struct FloatBuffer(Vec<f32>);
 
 impl AsRef<[u8]> for FloatBuffer {
     fn as_ref(&self) -> &[u8] {
-        // SAFETY: f32 has no padding and every byte pattern is a valid u8; the slice
-        // borrows the vector it views for its lifetime, and the target is little-endian.
-        unsafe { std::slice::from_raw_parts(self.0.as_ptr().cast::<u8>(), self.0.len() * 4) }
+        bytemuck::cast_slice(&self.0)
     }
 }
 
@@ -34,12 +32,60 @@ pub fn from_bytes(field: &'static str, bytes: &[u8]) -> Result<Vec<f32>, FloatsE
     if !bytes.len().is_multiple_of(4) {
         return Err(FloatsError { field, len: bytes.len() });
     }
-    Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    // One copy (the bytes need not be 4-aligned); the target is little-endian.
+    let mut values = vec![0f32; bytes.len() / 4];
+    bytemuck::cast_slice_mut::<f32, u8>(&mut values).copy_from_slice(bytes);
+    Ok(values)
+}
+
+/// Changes a float array field in place, e.g. to trim or damage an episode: `field` names
+/// it in the error when its bytes are not whole floats.
+pub fn edit(field: &'static str, bytes: &mut Bytes, change: impl FnOnce(&mut Vec<f32>)) -> Result<(), FloatsError> {
+    let mut values = from_bytes(field, bytes)?;
+    change(&mut values);
+    *bytes = to_bytes(values);
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
+    use prost::Message;
+
     use super::*;
+    use crate::v1 as pb;
+
+    /// `ker.v1.Episode` as it was when its float arrays were packed `repeated float`.
+    #[derive(Clone, PartialEq, prost::Message)]
+    struct RepeatedFloatEpisode {
+        #[prost(string, tag = "1")]
+        env_id: String,
+        #[prost(float, repeated, tag = "2")]
+        observations: Vec<f32>,
+        #[prost(float, repeated, tag = "3")]
+        achieved_goals: Vec<f32>,
+        #[prost(float, repeated, tag = "4")]
+        desired_goal: Vec<f32>,
+        #[prost(float, repeated, tag = "5")]
+        actions: Vec<f32>,
+    }
+
+    #[test]
+    fn episodes_written_with_repeated_float_read_the_same_and_back() {
+        let old = RepeatedFloatEpisode {
+            env_id: "FetchPush-v4".into(),
+            observations: vec![1.25, -0.5, 3e-8],
+            achieved_goals: vec![1.3, 0.75, 0.42],
+            desired_goal: vec![],
+            actions: vec![-1.0, 0.0, 1.0, 0.5],
+        };
+        let bytes = old.encode_to_vec();
+        let new = pb::Episode::decode(bytes.as_slice()).unwrap();
+        assert_eq!(from_bytes("observations", &new.observations).unwrap(), old.observations);
+        assert_eq!(from_bytes("achieved_goals", &new.achieved_goals).unwrap(), old.achieved_goals);
+        assert!(new.desired_goal.is_empty());
+        assert_eq!(from_bytes("actions", &new.actions).unwrap(), old.actions);
+        assert_eq!(new.encode_to_vec(), bytes, "and the new encoding is the old one, byte for byte");
+    }
 
     #[test]
     fn round_trip_and_ragged_input() {
@@ -48,5 +94,10 @@ mod tests {
         assert_eq!(&b[..4], &1.5f32.to_le_bytes());
         assert_eq!(from_bytes("x", &b).unwrap(), v);
         assert_eq!(from_bytes("x", &b[..5]), Err(FloatsError { field: "x", len: 5 }));
+        let mut e = b.clone();
+        edit("x", &mut e, |v| v[1] = 2.0).unwrap();
+        assert_eq!(from_bytes("x", &e).unwrap(), [1.5, 2.0, f32::MAX]);
+        let mut ragged = b.slice(..5);
+        assert_eq!(edit("x", &mut ragged, |_| ()), Err(FloatsError { field: "x", len: 5 }));
     }
 }

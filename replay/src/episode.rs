@@ -1,6 +1,7 @@
 //! Episodes as the server keeps them, and the validation that turns a wire `Episode` into
 //! one or says which field is wrong.
 
+use ker_proto::floats::{from_bytes, to_bytes};
 use ker_proto::v1 as pb;
 
 use crate::error::EpisodeError;
@@ -32,10 +33,10 @@ impl EpisodeData {
     pub fn into_proto(self, env_id: &str) -> pb::Episode {
         pb::Episode {
             env_id: env_id.to_owned(),
-            observations: self.observations,
-            achieved_goals: self.achieved_goals,
-            desired_goal: self.desired_goal.to_vec(),
-            actions: self.actions,
+            observations: to_bytes(self.observations),
+            achieved_goals: to_bytes(self.achieved_goals),
+            desired_goal: to_bytes(self.desired_goal.to_vec()),
+            actions: to_bytes(self.actions),
             successes: self.successes,
             ..Default::default()
         }
@@ -56,52 +57,61 @@ pub struct ValidEpisode {
 /// a larger value is a broken actor, and its KER reflection could overflow f32 to infinity.
 pub const MAX_ABS_VALUE: f32 = 1e6;
 
-/// Checks every field of a wire episode against the task table; takes the arrays without
-/// copying them.
+/// Checks every field of a wire episode against the task table; the float arrays are
+/// copied once, out of the message's bytes.
 pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, EpisodeError> {
     let task = task::find(&ep.env_id).ok_or_else(|| EpisodeError::UnknownEnv {
         env_id: ep.env_id.clone(),
         known: task::known_ids(),
     })?;
-    if ep.actions.is_empty() {
+    let actions = from_bytes("actions", &ep.actions)?;
+    if actions.is_empty() {
         return Err(EpisodeError::Empty);
     }
-    let steps = ep.actions.len() / ACTION_DIM;
-    check_len("actions", ep.actions.len(), steps * ACTION_DIM, "T x 4")?;
+    let steps = actions.len() / ACTION_DIM;
+    check_len("actions", actions.len(), steps * ACTION_DIM, "T x 4")?;
     if steps > max_steps {
         return Err(EpisodeError::TooLong { steps, max: max_steps });
     }
     check_len("successes", ep.successes.len(), steps, "T")?;
-    check_len("observations", ep.observations.len(), (steps + 1) * task.obs_dim, "(T+1) x obs_dim")?;
-    check_len("achieved_goals", ep.achieved_goals.len(), (steps + 1) * GOAL_DIM, "(T+1) x 3")?;
-    check_len("desired_goal", ep.desired_goal.len(), GOAL_DIM, "3")?;
+    let observations = from_bytes("observations", &ep.observations)?;
+    check_len("observations", observations.len(), (steps + 1) * task.obs_dim, "(T+1) x obs_dim")?;
+    let achieved_goals = from_bytes("achieved_goals", &ep.achieved_goals)?;
+    check_len("achieved_goals", achieved_goals.len(), (steps + 1) * GOAL_DIM, "(T+1) x 3")?;
+    let desired = from_bytes("desired_goal", &ep.desired_goal)?;
+    check_len("desired_goal", desired.len(), GOAL_DIM, "3")?;
     for (field, values) in [
-        ("observations", &ep.observations),
-        ("achieved_goals", &ep.achieved_goals),
-        ("desired_goal", &ep.desired_goal),
-        ("actions", &ep.actions),
+        ("observations", &observations),
+        ("achieved_goals", &achieved_goals),
+        ("desired_goal", &desired),
+        ("actions", &actions),
     ] {
-        if let Some(index) = values.iter().position(|v| !v.is_finite()) {
-            return Err(EpisodeError::NonFinite { field, index, value: values[index] });
-        }
-        if let Some(index) = values.iter().position(|v| v.abs() > MAX_ABS_VALUE) {
-            return Err(EpisodeError::TooLarge { field, index, value: values[index], max: MAX_ABS_VALUE });
-        }
+        check_values(field, values)?;
     }
     let mut desired_goal = [0.0; GOAL_DIM];
-    desired_goal.copy_from_slice(&ep.desired_goal);
+    desired_goal.copy_from_slice(&desired);
     Ok(ValidEpisode {
         task,
-        data: EpisodeData {
-            observations: ep.observations,
-            achieved_goals: ep.achieved_goals,
-            desired_goal,
-            actions: ep.actions,
-            successes: ep.successes,
-        },
+        data: EpisodeData { observations, achieved_goals, desired_goal, actions, successes: ep.successes },
         actor_id: ep.actor_id,
         policy_version: ep.policy_version,
         eval: ep.eval,
+    })
+}
+
+/// Refuses a NaN, an infinity or a value beyond [`MAX_ABS_VALUE`], naming the first one.
+fn check_values(field: &'static str, values: &[f32]) -> Result<(), EpisodeError> {
+    // One branch-free pass (NaN fails `<=`), which the compiler vectorises; the slow search
+    // for the culprit runs only on the episodes it refuses.
+    if values.iter().fold(true, |ok, v| ok & (v.abs() <= MAX_ABS_VALUE)) {
+        return Ok(());
+    }
+    let index = values.iter().position(|v| !(v.abs() <= MAX_ABS_VALUE)).expect("the fold found one");
+    let value = values[index];
+    Err(if value.is_finite() {
+        EpisodeError::TooLarge { field, index, value, max: MAX_ABS_VALUE }
+    } else {
+        EpisodeError::NonFinite { field, index, value }
     })
 }
 

@@ -13,6 +13,8 @@ pub enum EpisodeError {
     TooLong { steps: usize, max: usize },
     #[error("{field}: {actual} values, expected {expected} ({shape})")]
     Shape { field: &'static str, actual: usize, expected: usize, shape: &'static str },
+    #[error(transparent)]
+    Floats(#[from] ker_proto::floats::FloatsError),
     #[error("{field}: value {value} at index {index} is not finite")]
     NonFinite { field: &'static str, index: usize, value: f32 },
     #[error("{field}: value {value} at index {index} is beyond ±{max} (no Fetch quantity is)")]

@@ -1,6 +1,7 @@
 //! Fetch-shaped synthetic episodes: consistent layouts and goals without MuJoCo, for tests,
 //! benchmarks and load scripts of the replay server.
 
+use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;
 use rand::Rng;
 
@@ -17,12 +18,8 @@ pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
     let mut object = [mid(ws.x, &mut u), mid(ws.y, &mut u), 0.425];
     let goal = [mid(ws.x, &mut u) as f32, mid(ws.y, &mut u) as f32, 0.425];
     let has_object = task.layout.iter().any(|s| s.kind == SlotKind::Orientation);
-    let mut ep = pb::Episode {
-        env_id: task.env_id.to_owned(),
-        desired_goal: goal.to_vec(),
-        actor_id: "synthetic".into(),
-        ..Default::default()
-    };
+    let (mut observations, mut achieved_goals, mut actions) = (vec![], vec![], vec![]);
+    let mut successes = vec![];
     for t in 0..=steps {
         let action: [f64; 4] = [0; 4].map(|_| u() * 2.0 - 1.0);
         let velp = [action[0] * 0.01, action[1] * 0.01, action[2] * 0.005];
@@ -42,15 +39,15 @@ pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
                 *o = v as f32;
             }
         }
-        ep.observations.extend(obs);
+        observations.extend(obs);
         let achieved = if has_object { object } else { grip };
-        ep.achieved_goals.extend(achieved.map(|v| v as f32));
+        achieved_goals.extend(achieved.map(|v| v as f32));
         if t > 0 {
             let d: f32 = (0..GOAL_DIM).map(|k| (achieved[k] as f32 - goal[k]).powi(2)).sum::<f32>().sqrt();
-            ep.successes.push(d <= task.distance_threshold);
+            successes.push(d <= task.distance_threshold);
         }
         if t < steps {
-            ep.actions.extend(action.map(|v| v as f32));
+            actions.extend(action.map(|v| v as f32));
             for k in 0..3 {
                 grip[k] += velp[k];
             }
@@ -60,5 +57,14 @@ pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
             }
         }
     }
-    ep
+    pb::Episode {
+        env_id: task.env_id.to_owned(),
+        observations: to_bytes(observations),
+        achieved_goals: to_bytes(achieved_goals),
+        desired_goal: to_bytes(goal.to_vec()),
+        actions: to_bytes(actions),
+        successes,
+        actor_id: "synthetic".into(),
+        ..Default::default()
+    }
 }

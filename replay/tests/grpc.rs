@@ -4,6 +4,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use ker_proto::floats::{edit, to_bytes};
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use rand::SeedableRng;
@@ -199,25 +200,25 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     e.env_id = "FetchPush-v9".into();
     cases.push((e, "env_id: unknown env \"FetchPush-v9\""));
     let mut e = push_episode(3);
-    e.observations.truncate(51 * 10);
+    edit("observations", &mut e.observations, |v| v.truncate(51 * 10)).unwrap();
     cases.push((e, "observations: 510 values, expected 1275"));
     let mut e = push_episode(4);
-    e.actions.pop();
+    edit("actions", &mut e.actions, |v| v.truncate(v.len() - 1)).unwrap();
     cases.push((e, "actions: 199 values, expected 196"));
     let mut e = push_episode(5);
     e.successes.pop();
     cases.push((e, "successes: 49 values, expected 50"));
     let mut e = push_episode(6);
-    e.achieved_goals[7] = f32::NAN;
+    edit("achieved_goals", &mut e.achieved_goals, |v| v[7] = f32::NAN).unwrap();
     cases.push((e, "achieved_goals: value NaN at index 7"));
     let mut e = push_episode(7);
-    e.desired_goal[1] = f32::INFINITY;
+    edit("desired_goal", &mut e.desired_goal, |v| v[1] = f32::INFINITY).unwrap();
     cases.push((e, "desired_goal: value inf at index 1"));
     let mut e = push_episode(12);
-    e.observations[30] = 3e38;
+    edit("observations", &mut e.observations, |v| v[30] = 3e38).unwrap();
     cases.push((e, "observations: value 300000000000000000000000000000000000000 at index 30 is beyond ±1000000"));
     let mut e = push_episode(8);
-    e.desired_goal.push(0.0);
+    edit("desired_goal", &mut e.desired_goal, |v| v.push(0.0)).unwrap();
     cases.push((e, "desired_goal: 4 values, expected 3"));
     cases.push((
         synthetic::episode(task::find("FetchPush-v4").unwrap(), 1001, &mut SmallRng::seed_from_u64(9)),
@@ -226,6 +227,9 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     let mut e = push_episode(10);
     e.actions.clear();
     cases.push((e, "actions: the episode has no steps"));
+    let mut e = push_episode(13);
+    e.achieved_goals.truncate(e.achieved_goals.len() - 2);
+    cases.push((e, "achieved_goals: 610 bytes is not a whole number of 4-byte floats"));
 
     let n = cases.len();
     let expected: Vec<&str> = cases.iter().map(|c| c.1).collect();
@@ -252,7 +256,7 @@ async fn an_oversize_message_is_refused_and_the_server_keeps_serving() {
     let server = TestServer::start(free_config()).await;
     let mut client = server.client().await.max_encoding_message_size(64 << 20);
     let mut huge = push_episode(1);
-    huge.observations = vec![0.5; 2_000_000];
+    huge.observations = to_bytes(vec![0.5; 2_000_000]);
     let (tx, rx) = mpsc::channel(1);
     tx.send(huge).await.unwrap();
     drop(tx);

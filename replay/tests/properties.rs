@@ -5,6 +5,7 @@
 
 use std::sync::Arc;
 
+use ker_proto::floats::{from_bytes, to_bytes};
 use ker_proto::v1 as pb;
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
@@ -26,6 +27,8 @@ enum Damage {
     Value { array: usize, index: usize, value: f32 },
     /// Adds or drops values at the end of one array.
     Resize { array: usize, by: i8 },
+    /// Cuts 1 to 3 bytes off one array, so it is no whole number of floats.
+    Ragged { array: usize, cut: usize },
     /// Names a task the server does not know.
     UnknownEnv,
 }
@@ -46,17 +49,9 @@ fn damage() -> impl Strategy<Value = Damage> {
         6 => Just(Damage::None),
         3 => (0..4usize, any::<usize>(), special).prop_map(|(array, index, value)| Damage::Value { array, index, value }),
         1 => (0..4usize, -3i8..=3).prop_map(|(array, by)| Damage::Resize { array, by }),
+        1 => (0..4usize, 1..=3usize).prop_map(|(array, cut)| Damage::Ragged { array, cut }),
         1 => Just(Damage::UnknownEnv),
     ]
-}
-
-fn array(e: &mut pb::Episode, i: usize) -> &mut Vec<f32> {
-    match i {
-        0 => &mut e.observations,
-        1 => &mut e.achieved_goals,
-        2 => &mut e.desired_goal,
-        _ => &mut e.actions,
-    }
 }
 
 /// A well-formed episode of a random task with positions near the table, then damaged.
@@ -72,6 +67,21 @@ fn episode() -> impl Strategy<Value = pb::Episode> {
             prop::collection::vec(any::<bool>(), steps..=steps),
         )
             .prop_map(move |(observations, achieved_goals, desired_goal, actions, successes)| {
+                let mut arrays = [observations, achieved_goals, desired_goal, actions];
+                match damage.clone() {
+                    Damage::Value { array, index, value } => {
+                        let v = &mut arrays[array];
+                        let i = index % v.len();
+                        v[i] = value;
+                    }
+                    Damage::Resize { array, by } => {
+                        let v = &mut arrays[array];
+                        let len = (v.len() as i64 + by as i64).max(0) as usize;
+                        v.resize(len, 0.5);
+                    }
+                    Damage::None | Damage::Ragged { .. } | Damage::UnknownEnv => {}
+                }
+                let [observations, achieved_goals, desired_goal, actions] = arrays.map(to_bytes);
                 let mut e = pb::Episode {
                     env_id: task.env_id.to_owned(),
                     observations,
@@ -82,19 +92,18 @@ fn episode() -> impl Strategy<Value = pb::Episode> {
                     eval,
                     ..Default::default()
                 };
-                match damage.clone() {
-                    Damage::None => {}
-                    Damage::Value { array: a, index, value } => {
-                        let v = array(&mut e, a);
-                        let i = index % v.len();
-                        v[i] = value;
-                    }
-                    Damage::Resize { array: a, by } => {
-                        let v = array(&mut e, a);
-                        let len = (v.len() as i64 + by as i64).max(0) as usize;
-                        v.resize(len, 0.5);
+                match damage {
+                    Damage::Ragged { array, cut } => {
+                        let bytes = match array {
+                            0 => &mut e.observations,
+                            1 => &mut e.achieved_goals,
+                            2 => &mut e.desired_goal,
+                            _ => &mut e.actions,
+                        };
+                        bytes.truncate(bytes.len().saturating_sub(cut));
                     }
                     Damage::UnknownEnv => e.env_id = "FetchNope-v9".into(),
+                    Damage::None | Damage::Value { .. } | Damage::Resize { .. } => {}
                 }
                 e
             })
@@ -106,7 +115,7 @@ fn all_finite(values: &[f32]) -> bool {
 }
 
 fn floats(bytes: &[u8]) -> Vec<f32> {
-    bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
+    from_bytes("batch", bytes).unwrap()
 }
 
 #[test]
