@@ -22,9 +22,6 @@ use replay::wal::SyncPolicy;
 use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
 
-/// mimalloc recycles the episodes' arrays cheaply (see replay/Cargo.toml).
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
 #[command(version, about = "KER/GER replay server: stores Fetch episodes with their KER reflections and serves HER + GER minibatches over gRPC")]
