@@ -64,7 +64,6 @@ sys.path.insert(0, str(GEN_DIR))
 from ker.v1 import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc  # noqa: E402
 
 
-
 def f32(values) -> bytes:
     """A float array field of the wire format: little-endian float32, row-major."""
     return np.ascontiguousarray(values, dtype="<f4").tobytes()

@@ -22,7 +22,6 @@ use replay::wal::SyncPolicy;
 use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
 
-
 #[derive(Parser)]
 #[command(version, about = "KER/GER replay server: stores Fetch episodes with their KER reflections and serves HER + GER minibatches over gRPC")]
 struct Cli {

@@ -5,10 +5,11 @@
 
 use std::sync::Arc;
 
-use ker_proto::floats::{from_bytes, to_bytes};
+use ker_proto::floats::{edit, from_bytes, to_bytes};
 use ker_proto::v1 as pb;
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
+use prost::bytes::Bytes;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::episode::validate;
@@ -54,6 +55,15 @@ fn damage() -> impl Strategy<Value = Damage> {
     ]
 }
 
+fn array(e: &mut pb::Episode, i: usize) -> &mut Bytes {
+    match i {
+        0 => &mut e.observations,
+        1 => &mut e.achieved_goals,
+        2 => &mut e.desired_goal,
+        _ => &mut e.actions,
+    }
+}
+
 /// A well-formed episode of a random task with positions near the table, then damaged.
 fn episode() -> impl Strategy<Value = pb::Episode> {
     (0..TASKS.len(), 1..=MAX_STEPS + 2, any::<bool>(), damage()).prop_flat_map(|(task, steps, eval, damage)| {
@@ -67,43 +77,33 @@ fn episode() -> impl Strategy<Value = pb::Episode> {
             prop::collection::vec(any::<bool>(), steps..=steps),
         )
             .prop_map(move |(observations, achieved_goals, desired_goal, actions, successes)| {
-                let mut arrays = [observations, achieved_goals, desired_goal, actions];
-                match damage.clone() {
-                    Damage::Value { array, index, value } => {
-                        let v = &mut arrays[array];
-                        let i = index % v.len();
-                        v[i] = value;
-                    }
-                    Damage::Resize { array, by } => {
-                        let v = &mut arrays[array];
-                        let len = (v.len() as i64 + by as i64).max(0) as usize;
-                        v.resize(len, 0.5);
-                    }
-                    Damage::None | Damage::Ragged { .. } | Damage::UnknownEnv => {}
-                }
-                let [observations, achieved_goals, desired_goal, actions] = arrays.map(to_bytes);
                 let mut e = pb::Episode {
                     env_id: task.env_id.to_owned(),
-                    observations,
-                    achieved_goals,
-                    desired_goal,
-                    actions,
+                    observations: to_bytes(observations),
+                    achieved_goals: to_bytes(achieved_goals),
+                    desired_goal: to_bytes(desired_goal),
+                    actions: to_bytes(actions),
                     successes,
                     eval,
                     ..Default::default()
                 };
-                match damage {
-                    Damage::Ragged { array, cut } => {
-                        let bytes = match array {
-                            0 => &mut e.observations,
-                            1 => &mut e.achieved_goals,
-                            2 => &mut e.desired_goal,
-                            _ => &mut e.actions,
-                        };
+                match damage.clone() {
+                    Damage::None => {}
+                    Damage::Value { array: a, index, value } => edit("damaged", array(&mut e, a), |v| {
+                        let i = index % v.len();
+                        v[i] = value;
+                    })
+                    .expect("whole floats"),
+                    Damage::Resize { array: a, by } => edit("damaged", array(&mut e, a), |v| {
+                        let len = (v.len() as i64 + by as i64).max(0) as usize;
+                        v.resize(len, 0.5);
+                    })
+                    .expect("whole floats"),
+                    Damage::Ragged { array: a, cut } => {
+                        let bytes = array(&mut e, a);
                         bytes.truncate(bytes.len().saturating_sub(cut));
                     }
                     Damage::UnknownEnv => e.env_id = "FetchNope-v9".into(),
-                    Damage::None | Damage::Value { .. } | Damage::Resize { .. } => {}
                 }
                 e
             })
