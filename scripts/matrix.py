@@ -50,10 +50,13 @@ class Entry:
     within: int | None = None
     # Real env steps between eval rounds.
     epoch: int = EPOCH
+    # Tells this run from another of the same task and method in the curves and the table.
+    note: str = ""
 
     @property
     def label(self) -> str:
-        return "KER + GER" if self.method == "ker-ger" else "plain HER"
+        label = "KER + GER" if self.method == "ker-ger" else "plain HER"
+        return f"{label} ({self.note})" if self.note else label
 
     def command(self, state: Path, resume: bool, ports: tuple[int, int] = (50051, 50052)) -> list[str]:
         cmd = ["scripts/run.sh", "--env", self.env, "--max-env-steps", str(self.budget),
@@ -75,6 +78,9 @@ MATRIX = [
     Entry("fetchpickandplace-ker-ger", "FetchPickAndPlace-v4", "ker-ger", 300_000, 0.8, 275_000),
     Entry("fetchslide-her", "FetchSlide-v4", "her", 100_000),
     Entry("fetchpickandplace-her", "FetchPickAndPlace-v4", "her", 300_000),
+    # Slide again to 300,000 with the learner's current update order (both gradients from the
+    # parameters before the update), which the 100,000 runs above predate.
+    Entry("fetchslide-ker-ger-300k", "FetchSlide-v4", "ker-ger", 300_000, 0.8, 90_000, note="current learner"),
 ]
 
 
@@ -196,7 +202,8 @@ def report(state: Path, results: Path) -> Path:
         target = ""
         if entry.target is not None:
             reached = first_at([p for p in points if p[0] <= entry.within], entry.target)
-            verdict = "met" if reached is not None else ("missed" if done(entry, folder) else "open")
+            past = done(entry, folder) or points[-1][0] >= entry.within
+            verdict = "met" if reached is not None else ("missed" if past else "open")
             target = f"≥ {entry.target} by {entry.within:,}: {verdict}"
         wall = float(last.get("wall_s", 0) or 0)
         lines.append(
