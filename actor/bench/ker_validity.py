@@ -143,9 +143,9 @@ def set_start(env, first_obs: np.ndarray) -> None:
     parked = utils.get_joint_qpos(model, data, "object0:joint").copy()
     parked[:3] = [0.0, 0.0, -1.0]
     utils.set_joint_qpos(model, data, "object0:joint", parked)
-    # The mocap holds the gripper body, not the grip site: aim, see where the site lands, correct.
-    # Orientation as at reset (the env keeps the gripper pointing down); position aimed below.
+    # The gripper's orientation as at reset (the env keeps it pointing down).
     utils.reset_mocap2body_xpos(model, data)
+    # The mocap holds the gripper body, not the grip site: aim, see where the site lands, correct.
     target = first_obs[GRIP_POS].astype(np.float64)
     for _ in range(AIM_ROUNDS):
         utils.set_mocap_pos(model, data, "robot0:mocap", target)
@@ -170,7 +170,6 @@ def replay(env, stored: replay_pb2.StoredEpisode) -> dict:
     env.reset(seed=0)
     set_start(env, obs[0])
     env.unwrapped.goal = goal.astype(np.float64)
-    start_error = np.linalg.norm(env.unwrapped._get_obs()["achieved_goal"] - ag[0])
     path, grip = [], []
     for a in actions:
         o, *_ = env.step(a)
@@ -181,7 +180,6 @@ def replay(env, stored: replay_pb2.StoredEpisode) -> dict:
     return {
         "kind": TRANSFORMS[stored.transform],
         "moved": np.linalg.norm(ag[-1] - ag[0]) > MOVED_M,
-        "start_error": start_error,
         "final_error": np.linalg.norm(path[-1] - ag[-1]),
         "max_error": np.max(np.linalg.norm(path - ag[1:], axis=1)),
         # The copy's outcome for its own goal (success or not at the last step) holds in the sim.
@@ -192,9 +190,9 @@ def replay(env, stored: replay_pb2.StoredEpisode) -> dict:
 
 def table(env_id: str, results: list[dict]) -> list[str]:
     lines = [f"### {env_id}", "",
-             "| trajectories | count | object moved | start error mm (median) | gripper max error mm (median) | "
+             "| trajectories | count | object moved | gripper max error mm (median) | "
              "final object error mm, moved: median / p90 | max object error mm, moved (median) | same outcome, moved |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for kind in TRANSFORMS.values():
         rows = [r for r in results if r["kind"] == kind]
         if not rows:
@@ -202,7 +200,7 @@ def table(env_id: str, results: list[dict]) -> list[str]:
         moved = [r for r in rows if r["moved"]]
         final = np.array([r["final_error"] for r in moved]) * 1e3
         lines.append(
-            f"| {kind} | {len(rows)} | {len(moved)} | {1e3 * np.median([r['start_error'] for r in rows]):.1f} | "
+            f"| {kind} | {len(rows)} | {len(moved)} | "
             f"{1e3 * np.median([r['grip_error'] for r in rows]):.0f} | "
             + (f"{np.median(final):.0f} / {np.percentile(final, 90):.0f} | "
                f"{1e3 * np.median([r['max_error'] for r in moved]):.0f} | "
