@@ -44,9 +44,6 @@ AIM_ROUNDS = 3
 # An object that moves less than this over a trajectory was not touched: such a copy is
 # trivially physical, so the table reports the moved ones apart.
 MOVED_M = 0.02
-# Trajectories the server's KER defaults store per real episode (DESIGN.md §3), for sizing
-# the window --from reads.
-COPIES_PER_EPISODE = 16
 TRANSFORMS = {
     replay_pb2.TRANSFORM_KIND_IDENTITY: "real",
     replay_pb2.TRANSFORM_KIND_REFLECTION: "reflection",
@@ -92,18 +89,28 @@ def read_stored(address: str, env_id: str, episodes: int, newest: bool) -> list[
         def read(after_id: int, limit: int) -> list[replay_pb2.StoredEpisode]:
             return list(stub.ReadEpisodes(replay_pb2.ReadEpisodesRequest(env_id=env_id, after_id=after_id, limit=limit)))
 
-        after = 0
-        if newest:
-            # The largest id, by bisection (ids only grow), then a window that holds the newest
-            # episodes with room for their copies.
+        def real_ids(stored: list[replay_pb2.StoredEpisode]) -> list[int]:
+            return sorted({s.source_id for s in stored if s.transform == replay_pb2.TRANSFORM_KIND_IDENTITY})
+
+        if not newest:
+            stored = read(0, 0)
+            keep = set(real_ids(stored)[:episodes])
+        else:
+            # The largest id, by bisection (ids only grow), then a window back from it, doubled
+            # until it holds `episodes` real episodes (or everything).
             low, high = 0, 1 << 48
             while high - low > 1:
                 mid = (low + high) // 2
                 low, high = (mid, high) if read(mid, 1) else (low, mid)
-            after = max(0, low - 2 * COPIES_PER_EPISODE * episodes)
-        stored = read(after, 0)
-    sources = sorted({s.source_id for s in stored if s.transform == replay_pb2.TRANSFORM_KIND_IDENTITY})
-    keep = set(sources[-episodes:] if newest else sources[:episodes])
+            window = episodes
+            while True:
+                window *= 2
+                after = max(0, low - window)
+                stored = read(after, 0)
+                if len(real_ids(stored)) > episodes or after == 0:
+                    break
+            # The oldest real episode in the window may have lost copies to its lower edge.
+            keep = set(real_ids(stored)[-episodes:])
     return [s for s in stored if s.source_id in keep]
 
 
