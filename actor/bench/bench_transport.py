@@ -2,12 +2,14 @@
 server on this machine, in the same run: episodes/s, latency from send to ack (stored), and
 CPU per episode on the server and on the actors.
 
-    .venv/bin/python actor/bench/bench_transport.py [--actors 1 4 16] [--episodes 400] [--ker]
+    .venv/bin/python actor/bench/bench_transport.py [--actors 1 4 16] [--episodes 32000] [--ker]
 
 Each actor process sends pre-encoded synthetic FetchPush episodes (50 steps) as fast as the
 acks allow; the server runs with the rate limiter off and, unless --ker, KER off, so that
 the server's CPU is the transport's and the store's, not the augmentation's (which costs
-the same on both transports). Throughput runs keep 4 episodes in flight per actor; latency
+the same on both transports). Throughput runs keep 4 episodes in flight per actor (over shm
+4 requests, behind which up to 16 more episodes queue and go together in the next
+request; a gRPC window of 20 changed its server's CPU per episode by under 12 %); latency
 runs keep 1, so the figure is one round trip under the load of N actors. CPU is counted
 from the common start until every actor has its acks, with all actors connected: the steady
 state (with iceoryx2 0.10, an actor joining or leaving costs the server a one-off scan; see
@@ -17,6 +19,7 @@ replay/src/shm.rs). Prints a Markdown table.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import socket
@@ -77,6 +80,14 @@ def proc_cpu_s(pid: int) -> float:
     return sum(int(open(f"/proc/{pid}/task/{t}/schedstat").read().split()[0]) for t in os.listdir(f"/proc/{pid}/task")) / 1e9
 
 
+def episodes_per_request(port: int) -> float:
+    """How many episodes the shm actors batched in each request, from the server's stats."""
+    out = subprocess.run([str(REPLAY_BIN), "stats", "--addr", f"http://127.0.0.1:{port}", "--format", "json"],
+                         capture_output=True, text=True, check=True).stdout
+    shm = json.loads(out)["shm"]
+    return int(shm["episodes"]) / int(shm["requests"])
+
+
 def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bool) -> dict:
     port, service = free_port(), f"ker/bench/{uuid.uuid4().hex[:8]}"
     augment = [] if ker else ["--ker-reflections", "0", "--ker-mirror", "false"]
@@ -103,6 +114,7 @@ def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bo
             results.append(line.strip().split(" ", 5)[1:])
         wall = time.perf_counter() - t0
         server_cpu = proc_cpu_s(server.pid) - server_cpu0
+        batching = episodes_per_request(port) if transport == "shm" else None
         for s in senders:
             s.communicate(timeout=60)
     finally:
@@ -117,13 +129,17 @@ def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bo
         "actor_us_per_episode": 1e6 * sum(float(r[3]) for r in results) / acked,
         "p50_ms": 1e3 * statistics.median(latencies) if latencies else None,
         "p99_ms": 1e3 * latencies[int(0.99 * (len(latencies) - 1))] if latencies else None,
+        "episodes_per_request": batching,
     }
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--actors", type=int, nargs="+", default=[1, 4, 16], help="actor process counts to compare")
-    p.add_argument("--episodes", type=int, default=2000, help="episodes per actor process in the throughput runs (latency runs: a quarter)")
+    p.add_argument("--episodes", type=int, default=32000,
+                   help="episodes in all per throughput run, split evenly across the actor processes (latency runs: a quarter); "
+                        "the same for every actor count, so each run wraps the 2,000-episode table as often")
+    p.add_argument("--repeats", type=int, default=3, help="runs of every case; the table shows medians (this VM's speed drifts)")
     p.add_argument("--ker", action="store_true", help="keep KER on in the server (16 trajectories per episode)")
     p.add_argument("--sender", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--transport", help=argparse.SUPPRESS)
@@ -136,20 +152,26 @@ def main() -> None:
         return
     if not REPLAY_BIN.exists():
         sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
-    print(f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per actor (throughput), {max(1, args.episodes // 4)} (latency); "
+    print(f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per throughput run, {max(1, args.episodes // 4)} per latency run; "
           f"{os.cpu_count()} cores\n")
-    print("| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode | latency p50 ms | p99 ms |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print(f"Each figure is the median of {args.repeats} runs, the transports taking turns; the last column lists each run's ratio.\n")
+    print("| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode | latency p50 ms | p99 ms | episodes per shm request |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for n in args.actors:
-        rows = {}
-        for transport in ("grpc", "shm"):
-            tp = run_case(transport, n, 4, args.episodes, args.ker)
-            lat = run_case(transport, n, 1, max(1, args.episodes // 4), args.ker)
-            rows[transport] = tp
-            print(f"| {n} | {transport} | {tp['episodes_per_s']:.0f} | {tp['server_us_per_episode']:.0f} | "
-                  f"{tp['actor_us_per_episode']:.0f} | {lat['p50_ms']:.2f} | {lat['p99_ms']:.2f} |", flush=True)
-        ratio = rows["grpc"]["server_us_per_episode"] / rows["shm"]["server_us_per_episode"]
-        print(f"| {n} | grpc / shm | | {ratio:.1f}x | | | |", flush=True)
+        runs = {"grpc": [], "shm": []}
+        for _ in range(args.repeats):
+            for transport in runs:
+                tp = run_case(transport, n, 4, max(1, args.episodes // n), args.ker)
+                lat = run_case(transport, n, 1, max(1, args.episodes // 4 // n), args.ker)
+                runs[transport].append({**tp, "p50_ms": lat["p50_ms"], "p99_ms": lat["p99_ms"]})
+        median = {t: {k: statistics.median(r[k] for r in rs) if rs[0][k] is not None else None for k in rs[0]} for t, rs in runs.items()}
+        for transport, m in median.items():
+            batching = f"{m['episodes_per_request']:.1f}" if m["episodes_per_request"] else ""
+            print(f"| {n} | {transport} | {m['episodes_per_s']:.0f} | {m['server_us_per_episode']:.0f} | "
+                  f"{m['actor_us_per_episode']:.0f} | {m['p50_ms']:.2f} | {m['p99_ms']:.2f} | {batching} |", flush=True)
+        ratio = median["grpc"]["server_us_per_episode"] / median["shm"]["server_us_per_episode"]
+        each = ", ".join(f"{g['server_us_per_episode'] / s['server_us_per_episode']:.1f}" for g, s in zip(runs["grpc"], runs["shm"]))
+        print(f"| {n} | grpc / shm | | {ratio:.1f}x | | | | runs: {each} |", flush=True)
 
 
 if __name__ == "__main__":

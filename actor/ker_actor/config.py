@@ -27,7 +27,8 @@ class ActorConfig:
     # Gaussian noise on the policy's action, times max_u (baselines' noise_eps = 0.2).
     noise_eps: float = 0.2
     actor_id: str = "actor"
-    # Unacknowledged episodes allowed in flight before collection waits. Small, so that
+    # Unacknowledged episodes (over shm: unanswered requests, behind which at most 16 more
+    # episodes queue for the next request) allowed before collection waits. Small, so that
     # when the replay server's rate limiter holds inserts back, collection waits too
     # instead of running ahead with a stale policy.
     max_in_flight: int = 4

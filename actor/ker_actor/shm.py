@@ -1,11 +1,14 @@
 """Hands episodes to a replay server on this host over iceoryx2 shared memory.
 
 The same contract as :class:`ker_actor.adder.EpisodeAdder` over gRPC: every episode is kept
-until the server acknowledges it (the ack is an encoded ``ker.v1.InsertAck``, routed back
-to this client by iceoryx2's request-response service), at most ``max_in_flight`` are
-unacknowledged, and a request the server dropped (it died or restarted) is sent again, so
-delivery is at-least-once. After each request the actor notifies the server's event
-service, which is what wakes the server; nothing on either side busy-polls while idle.
+until the server acknowledges it (the acks come back as an encoded ``ker.v1.InsertAckBatch``,
+routed to this client by iceoryx2's request-response service), and a request the server
+dropped (it died or restarted) is sent again, so delivery is at-least-once. At most
+``max_in_flight`` requests are unanswered; an episode added while they are goes into the
+next request with whatever else queued meanwhile (up to ``MAX_EPISODES_PER_REQUEST``, then
+``add`` waits), so under load the per-request costs are shared and a lone episode still
+leaves at once. After each request the actor notifies the server's event service, which
+is what wakes the server; nothing on either side busy-polls while idle.
 
 All iceoryx2 calls happen on the thread that made the adder (its objects are not
 thread-safe), so the adder has no thread of its own: ``add`` collects acks as it goes, and
@@ -17,13 +20,13 @@ from __future__ import annotations
 import ctypes
 import logging
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from typing import Callable
 
 import iceoryx2 as iox2
 
 from .adder import ReplayUnreachable
-from .shm_payload import FORMAT, EpisodeHeader
+from .shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from .wire import replay_pb2
 
 log = logging.getLogger(__name__)
@@ -41,11 +44,14 @@ iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
 
 
 class _Pending:
-    """One unacknowledged episode: its bytes, and the request in flight (None: to resend)."""
+    """One request's episodes (``count`` of them from sequence ``first``): their encoded
+    batch, and the request in flight (None: to resend)."""
 
-    __slots__ = ("data", "response", "sent_at")
+    __slots__ = ("first", "count", "data", "response", "sent_at")
 
-    def __init__(self, data: bytes):
+    def __init__(self, first: int, count: int, data: bytes):
+        self.first = first
+        self.count = count
         self.data = data
         self.response = None
         self.sent_at = 0.0
@@ -85,7 +91,9 @@ class ShmEpisodeAdder:
             rr.client_builder().initial_max_slice_len(INITIAL_SLICE_BYTES).allocation_strategy(iox2.AllocationStrategy.PowerOfTwo).create()
         )
         self._notifier = event.notifier_builder().create()
-        # Sequence -> pending episode, oldest first.
+        # Episodes not sent yet, oldest first: (sequence, encoded one-episode batch).
+        self._queue: deque[tuple[int, bytes]] = deque()
+        # First sequence -> request sent and not yet answered, oldest first.
         self._pending: OrderedDict[int, _Pending] = OrderedDict()
         self._next_sequence = 1
         self.acked = 0
@@ -94,25 +102,25 @@ class ShmEpisodeAdder:
         self.reconnects = 0
 
     def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = lambda: False) -> int:
-        """Sends an episode, first waiting while too many are unacknowledged (unless
+        """Sends an episode, or queues it for the next request while ``max_in_flight`` are
+        unanswered, first waiting while a full request is already queued (unless
         ``should_stop()`` turns true); returns its sequence."""
-        self._collect_until(lambda: len(self._pending) < self.max_in_flight or should_stop())
+        self._collect_until(lambda: len(self._queue) < MAX_EPISODES_PER_REQUEST or should_stop())
         seq = self._next_sequence
         self._next_sequence += 1
         episode.sequence = seq
-        pending = _Pending(episode.SerializeToString())
-        self._pending[seq] = pending
-        self._send(seq, pending)
+        self._queue.append((seq, replay_pb2.EpisodeBatch(episodes=[episode]).SerializeToString()))
+        self._send_queued()
         return seq
 
     @property
     def unacked(self) -> int:
-        return len(self._pending)
+        return len(self._queue) + sum(p.count for p in self._pending.values())
 
     def flush(self, timeout_s: float) -> bool:
         """Waits until every episode is acknowledged; False on timeout."""
         deadline = time.monotonic() + timeout_s
-        return self._collect_until(lambda: not self._pending, deadline)
+        return self._collect_until(lambda: not self._pending and not self._queue, deadline)
 
     def close(self, timeout_s: float = 10.0) -> bool:
         """Flushes, then releases the shared-memory ports; returns whether everything was
@@ -138,20 +146,33 @@ class ShmEpisodeAdder:
             time.sleep(nap)
             nap = min(nap * 2, MAX_NAP_S)
 
-    def _send(self, seq: int, pending: _Pending) -> None:
+    def _send_queued(self) -> None:
+        """Sends what is queued, in requests of up to MAX_EPISODES_PER_REQUEST, while fewer
+        than ``max_in_flight`` are unanswered."""
+        while self._queue and len(self._pending) < self.max_in_flight:
+            count = min(len(self._queue), MAX_EPISODES_PER_REQUEST)
+            batch = [self._queue.popleft() for _ in range(count)]
+            # Concatenated one-episode encodings are the encoding of the whole batch.
+            pending = _Pending(batch[0][0], count, b"".join(data for _, data in batch))
+            self._pending[pending.first] = pending
+            self._send(pending)
+
+    def _send(self, pending: _Pending) -> None:
         data = pending.data
         request = self._client.loan_slice_uninit(len(data))
         ctypes.memmove(request.payload().as_ptr(), data, len(data))
         header = request.user_header().contents
         header.format = FORMAT
         header.payload_len = len(data)
-        header.sequence = seq
+        header.sequence = pending.first
+        header.episodes = pending.count
         pending.response = request.assume_init().send()
         pending.sent_at = time.monotonic()
         self._notifier.notify()
 
     def _collect(self) -> None:
-        """Takes every ack that arrived; sends again what a vanished server dropped."""
+        """Takes every ack that arrived; sends again what a vanished server dropped, then
+        what queued."""
         now = time.monotonic()
         for seq, p in list(self._pending.items()):
             if p.response is not None:
@@ -167,19 +188,26 @@ class ShmEpisodeAdder:
                 log.warning("shared-memory request %d lost its server; sending it again", seq)
             if now - p.sent_at >= RESEND_AFTER_S:
                 try:
-                    self._send(seq, p)
+                    self._send(p)
                 except Exception as e:  # no server yet: try again later
                     p.sent_at = now
                     log.warning("cannot send shared-memory request %d yet (%s: %s)", seq, type(e).__name__, e)
+        self._send_queued()
 
     def _on_ack(self, seq: int, p: _Pending, response) -> None:
-        ack = replay_pb2.InsertAck.FromString(bytes(response.payload().as_memory_view()))
+        acks = list(replay_pb2.InsertAckBatch.FromString(bytes(response.payload().as_memory_view())).acks)
         response.delete()
         p.response.delete()
         del self._pending[seq]
-        self.acked += 1
-        if ack.error_code:
-            self.rejected.append(ack)
-            log.error("replay server refused episode %d: %s", seq, ack.error)
-        else:
-            self.stored_copies += ack.copies_stored
+        expected = range(p.first, p.first + p.count)
+        if [a.sequence for a in acks] != list(expected):
+            # Only a server that breaks the protocol answers this way; never count such episodes as stored.
+            acks = [replay_pb2.InsertAck(sequence=s, error_code=13, error=f"the server's response did not acknowledge episode {s}")
+                    for s in expected]
+        self.acked += len(acks)
+        for ack in acks:
+            if ack.error_code:
+                self.rejected.append(ack)
+                log.error("replay server refused episode %d: %s", ack.sequence, ack.error)
+            else:
+                self.stored_copies += ack.copies_stored

@@ -1,7 +1,8 @@
 """The shared-memory request header, the Python twin of ``replay/src/shm_payload.rs``.
 
-A request is this header plus a byte slice holding one encoded ``ker.v1.Episode`` (the
-message of ``proto/``); the response a byte slice holding one ``ker.v1.InsertAck``. iceoryx2
+A request is this header plus a byte slice holding one encoded ``ker.v1.EpisodeBatch`` (1 to
+``MAX_EPISODES_PER_REQUEST`` of ``proto/``'s episodes, with consecutive sequences); the
+response a byte slice holding one ``ker.v1.InsertAckBatch``, an ack per episode. iceoryx2
 refuses to connect the two sides when the type name, size or alignment differ, and
 ``actor/tests/test_shm.py`` checks every field's offset against ``replay shm-layout``.
 """
@@ -11,17 +12,21 @@ from __future__ import annotations
 import ctypes
 
 # Bumped whenever the header or the payload's meaning changes (Rust: FORMAT).
-FORMAT = 1
+FORMAT = 2
+# Most episodes in one request (Rust: MAX_EPISODES_PER_REQUEST).
+MAX_EPISODES_PER_REQUEST = 16
 
 
 class EpisodeHeader(ctypes.Structure):
     _fields_ = [
         # FORMAT of the sender.
         ("format", ctypes.c_uint32),
-        # Bytes of the encoded episode; the slice is exactly this long.
+        # Bytes of the encoded batch; the slice is exactly this long.
         ("payload_len", ctypes.c_uint32),
-        # The episode's sequence, so that a payload that does not decode can still be acked.
+        # The first episode's sequence, so that a payload that does not decode can still be acked.
         ("sequence", ctypes.c_uint64),
+        # Episodes in the batch; their sequences run on from ``sequence``.
+        ("episodes", ctypes.c_uint32),
     ]
 
     @staticmethod

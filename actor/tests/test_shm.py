@@ -1,7 +1,8 @@
 """The iceoryx2 shared-memory transport against the real replay binary: the header layout
-matches across languages, episodes round-trip with acks, bad payloads are refused and
-counted, a killed actor is reclaimed while the server keeps serving, 16 actors at once
-lose nothing, and an idle server sleeps."""
+matches across languages, episodes round-trip with acks, episodes queued while requests
+are in flight go together in one request, bad payloads are refused and counted, a killed
+actor is reclaimed while the server keeps serving, 16 actors at once lose nothing, and an
+idle server sleeps."""
 
 from __future__ import annotations
 
@@ -15,10 +16,11 @@ import time
 import uuid
 
 import numpy as np
+import pytest
 
 from conftest import REPLAY_BIN, ROOT, run_actor_cli
 from ker_actor.shm import ShmEpisodeAdder
-from ker_actor.shm_payload import FORMAT, EpisodeHeader
+from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from ker_actor.wire import f32, replay_pb2
 
 # A process that streams synthetic FetchPush episodes over shared memory: N of them (0 =
@@ -68,6 +70,7 @@ def test_header_layout_matches_the_server():
     layout = json.loads(subprocess.run([str(REPLAY_BIN), "shm-layout"], capture_output=True, text=True, check=True).stdout)
     assert layout["type_name"] == EpisodeHeader.type_name()
     assert layout["format"] == FORMAT
+    assert layout["max_episodes_per_request"] == MAX_EPISODES_PER_REQUEST
     assert (layout["size"], layout["align"]) == (ctypes.sizeof(EpisodeHeader), ctypes.alignment(EpisodeHeader))
     python_fields = [[name, getattr(EpisodeHeader, name).offset, getattr(EpisodeHeader, name).size] for name, _ in EpisodeHeader._fields_]
     assert layout["fields"] == python_fields
@@ -82,9 +85,26 @@ def test_cli_round_trip_over_shm(replay_server):
     assert "done: 4 episodes, 4 acknowledged, 64 trajectories stored, 0 refused" in r.stdout
     stats = server.stats()
     assert (stats.shm.service, stats.shm.episodes, stats.shm.malformed) == (service, 4, 0)
+    assert 1 <= stats.shm.requests <= 4
     t = server.table("FetchPush-v4")
     assert (t.real_episodes, t.augmented_episodes) == (4, 4 * 15)
     assert [(a.actor_id, a.episodes) for a in t.actors] == [("shm", 4)]
+
+
+def send_by_hand(adder: ShmEpisodeAdder, data: bytes, sequence: int, episodes: int, payload_len: int | None = None) -> list:
+    """Sends one request around the adder's bookkeeping; returns its acks."""
+    request = adder._client.loan_slice_uninit(len(data))
+    ctypes.memmove(request.payload().as_ptr(), data, len(data))
+    header = request.user_header().contents
+    header.format, header.sequence, header.episodes = FORMAT, sequence, episodes
+    header.payload_len = len(data) if payload_len is None else payload_len
+    pending = request.assume_init().send()
+    adder._notifier.notify()
+    response = wait_until("the response", pending.receive)
+    acks = list(replay_pb2.InsertAckBatch.FromString(bytes(response.payload().as_memory_view())).acks)
+    response.delete()
+    pending.delete()
+    return acks
 
 
 def test_malformed_and_non_finite_payloads_are_refused_and_counted(replay_server):
@@ -93,19 +113,15 @@ def test_malformed_and_non_finite_payloads_are_refused_and_counted(replay_server
     adder = ShmEpisodeAdder(service, connect_timeout_s=10)
     rng = np.random.default_rng(0)
     try:
-        # A header whose length disagrees with the payload, sent by hand.
-        data = episode(rng, sequence=99).SerializeToString()
-        request = adder._client.loan_slice_uninit(len(data))
-        ctypes.memmove(request.payload().as_ptr(), data, len(data))
-        header = request.user_header().contents
-        header.format, header.payload_len, header.sequence = FORMAT, len(data) + 5, 99
-        pending = request.assume_init().send()
-        adder._notifier.notify()
-        response = wait_until("the ack of the malformed request", pending.receive)
-        ack = replay_pb2.InsertAck.FromString(bytes(response.payload().as_memory_view()))
-        assert (ack.sequence, ack.error_code) == (99, 3) and ack.error.startswith("header.payload_len"), ack
-        response.delete()
-        pending.delete()
+        # A header whose length disagrees with the payload: each announced episode is refused.
+        data = replay_pb2.EpisodeBatch(episodes=[episode(rng, sequence=99), episode(rng, sequence=100)]).SerializeToString()
+        acks = send_by_hand(adder, data, 99, 2, payload_len=len(data) + 5)
+        assert [(a.sequence, a.error_code) for a in acks] == [(99, 3), (100, 3)], acks
+        assert all(a.error.startswith("header.payload_len") for a in acks)
+        # A batch whose sequences do not follow the header's.
+        data = replay_pb2.EpisodeBatch(episodes=[episode(rng, sequence=7), episode(rng, sequence=9)]).SerializeToString()
+        acks = send_by_hand(adder, data, 7, 2)
+        assert [a.sequence for a in acks] == [7, 8] and acks[0].error.startswith("episodes[1].sequence: 9"), acks
 
         obs = rng.uniform(-1, 1, 51 * 10)
         obs[17] = np.nan
@@ -116,8 +132,53 @@ def test_malformed_and_non_finite_payloads_are_refused_and_counted(replay_server
     finally:
         adder.close(5)
     stats = server.stats()
-    assert (stats.shm.malformed, stats.invalid_episodes, stats.shm.episodes) == (1, 1, 2)
+    assert (stats.shm.malformed, stats.invalid_episodes, stats.shm.episodes) == (2, 1, 2)
     assert server.table("FetchReach-v4").real_episodes == 1
+
+
+def test_one_request_stores_each_episode_or_refuses_it_alone(replay_server):
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service, "--ker-reflections", "0", "--ker-mirror", "false")
+    adder = ShmEpisodeAdder(service, connect_timeout_s=10)
+    rng = np.random.default_rng(1)
+    try:
+        bad = episode(rng, sequence=2, desired_goal=f32([1.0, 2.0]))
+        episodes = [episode(rng, sequence=1), bad, episode(rng, sequence=3)]
+        data = b"".join(replay_pb2.EpisodeBatch(episodes=[e]).SerializeToString() for e in episodes)
+        acks = send_by_hand(adder, data, 1, 3)
+    finally:
+        adder.close(5)
+    assert [a.sequence for a in acks] == [1, 2, 3]
+    assert [a.error_code for a in acks] == [0, 3, 0] and "desired_goal" in acks[1].error
+    assert acks[0].episode_id and acks[2].episode_id > acks[0].episode_id
+    stats = server.stats()
+    assert (stats.shm.requests, stats.shm.episodes, stats.shm.malformed, stats.invalid_episodes) == (1, 3, 0, 1)
+    assert server.table("FetchReach-v4").real_episodes == 2
+
+
+def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_server):
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service)
+    adder = ShmEpisodeAdder(service, max_in_flight=1, connect_timeout_s=10)
+    rng = np.random.default_rng(2)
+    try:
+        # Stopped, the server cannot answer the first request, so the next ones queue. (The
+        # stop also interrupts the listener's wait, which must not end it.)
+        server.proc.send_signal(signal.SIGSTOP)
+        wait_until("the server stopped", lambda: open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "T")
+        try:
+            for _ in range(MAX_EPISODES_PER_REQUEST + 1):
+                adder.add(episode(rng))
+            assert adder.unacked == MAX_EPISODES_PER_REQUEST + 1
+        finally:
+            server.proc.send_signal(signal.SIGCONT)
+        assert adder.flush(10) and adder.acked == MAX_EPISODES_PER_REQUEST + 1 and not adder.rejected
+    finally:
+        adder.close(5)
+    stats = server.stats()
+    # The first episode alone, then everything that queued behind it.
+    assert (stats.shm.requests, stats.shm.episodes) == (2, MAX_EPISODES_PER_REQUEST + 1)
+    assert server.table("FetchReach-v4").real_episodes == MAX_EPISODES_PER_REQUEST + 1
 
 
 def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):
@@ -151,19 +212,28 @@ def test_sixteen_actors_at_once_deliver_every_episode(replay_server):
     assert all(a.episodes == 25 for a in t.actors)
 
 
-def test_idle_server_sleeps(replay_server):
-    """No busy polling: an idle server with the shm listener uses well under 5 % of a core."""
-    server = replay_server("--shm", "--shm-service", service_name())
-    time.sleep(1.0)
-    ticks = os.sysconf("SC_CLK_TCK")
+@pytest.mark.parametrize("actors", [0, 64])
+def test_idle_server_sleeps(replay_server, actors):
+    """No busy polling: an idle server with the shm listener uses under 2.5 % of a core, also
+    with 64 idle actors connected (looking for dead ones must stay rare: scanning every
+    250 ms cost 5 %)."""
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service)
+    adders = [ShmEpisodeAdder(service, connect_timeout_s=10) for _ in range(actors)]
+    try:
+        time.sleep(1.0)
+        ticks = os.sysconf("SC_CLK_TCK")
 
-    def cpu_s() -> float:
-        fields = open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / ticks
+        def cpu_s() -> float:
+            fields = open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / ticks
 
-    before = cpu_s()
-    time.sleep(4.0)
-    assert cpu_s() - before < 0.2, "the idle server burns CPU"
+        before = cpu_s()
+        time.sleep(4.0)
+        assert cpu_s() - before < 0.1, "the idle server burns CPU"
+    finally:
+        for adder in adders:
+            adder.close(1)
 
 
 def test_actor_without_server_says_how_to_start_one():

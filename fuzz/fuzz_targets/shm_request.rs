@@ -1,4 +1,4 @@
-//! The shared-memory transport's request: a 16-byte header (as the actor's ctypes twin lays
+//! The shared-memory transport's request: a 24-byte header (as the actor's ctypes twin lays
 //! it out) and the payload it describes, checked, decoded and inserted.
 #![no_main]
 
@@ -8,7 +8,7 @@ use libfuzzer_sys::fuzz_target;
 use replay::shm_payload::EpisodeHeader;
 
 fuzz_target!(|data: &[u8]| {
-    if data.len() < 16 {
+    if data.len() < 24 {
         return;
     }
     let word = |at: usize| u32::from_le_bytes(data[at..at + 4].try_into().unwrap());
@@ -16,8 +16,9 @@ fuzz_target!(|data: &[u8]| {
         format: word(0),
         payload_len: word(4),
         sequence: u64::from_le_bytes(data[8..16].try_into().unwrap()),
+        episodes: word(16),
     };
-    if let Ok(episode) = replay::shm::decode(&header, &data[16..], 1 << 20) {
-        common::insert_and_use(episode);
+    if let Ok(episodes) = replay::shm::decode(&header, &data[24..], 1 << 20) {
+        episodes.into_iter().for_each(common::insert_and_use);
     }
 });

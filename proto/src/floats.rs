@@ -32,9 +32,16 @@ pub fn from_bytes(field: &'static str, bytes: &[u8]) -> Result<Vec<f32>, FloatsE
     if !bytes.len().is_multiple_of(4) {
         return Err(FloatsError { field, len: bytes.len() });
     }
-    // One copy (the bytes need not be 4-aligned); the target is little-endian.
-    let mut values = vec![0f32; bytes.len() / 4];
-    bytemuck::cast_slice_mut::<f32, u8>(&mut values).copy_from_slice(bytes);
+    // One memcpy (the bytes need not be 4-aligned; the target is little-endian) into memory
+    // not zeroed first: zeroing cost as much as the copy, and a per-float loop more.
+    let len = bytes.len() / 4;
+    let mut values = Vec::<f32>::with_capacity(len);
+    // SAFETY: the vector has room for `len` floats, exactly `bytes.len()` bytes, which do not
+    // overlap `bytes`; every bit pattern is a valid f32, so all `len` are initialised.
+    unsafe {
+        std::ptr::copy_nonoverlapping(bytes.as_ptr(), values.as_mut_ptr().cast::<u8>(), bytes.len());
+        values.set_len(len);
+    }
     Ok(values)
 }
 

@@ -124,7 +124,7 @@ struct ServeArgs {
     /// Shared memory: actor processes admitted at once (each joining or leaving costs the server a scan proportional to this times --shm-max-in-flight).
     #[arg(long, default_value_t = 80)]
     shm_max_actors: usize,
-    /// Shared memory: unanswered episodes per actor (an actor asking for more gets this many).
+    /// Shared memory: unanswered requests per actor, each of up to 16 episodes (an actor asking for more gets this many).
     #[arg(long, default_value_t = 4)]
     shm_max_in_flight: usize,
 }
@@ -355,8 +355,8 @@ fn stats_table(s: &pb::StatsResponse) -> String {
     );
     if let Some(shm) = s.shm.as_ref().filter(|m| !m.service.is_empty()) {
         out.push_str(&format!(
-            "shared memory {:?}: {} episodes, {} malformed, {} acks undelivered, {} dead actors reclaimed\n",
-            shm.service, shm.episodes, shm.malformed, shm.undelivered_acks, shm.dead_actors
+            "shared memory {:?}: {} episodes in {} requests, {} malformed, {} acks undelivered, {} dead actors reclaimed\n",
+            shm.service, shm.episodes, shm.requests, shm.malformed, shm.undelivered_acks, shm.dead_actors
         ));
     }
     if s.tables.is_empty() {

@@ -2,19 +2,22 @@
 //! gRPC, with the same validation, augmentation, stats and acknowledgements.
 //!
 //! Two iceoryx2 services per server, named from `--shm-service` (default `ker/v1/episodes`):
-//! - a request-response service: the request is an [`EpisodeHeader`] plus the encoded
-//!   `ker.v1.Episode`, the response the encoded `ker.v1.InsertAck`, routed back to the
-//!   client that asked (so an actor learns exactly what was stored, as with gRPC);
+//! - a request-response service: the request is an [`EpisodeHeader`] plus an encoded
+//!   `ker.v1.EpisodeBatch` (the episodes an actor had waiting), the response an encoded
+//!   `ker.v1.InsertAckBatch` with one ack per episode, routed back to the client that asked
+//!   (so an actor learns exactly what was stored, as with gRPC);
 //! - an event service (`…/ready`) that actors notify after each request, so this listener
 //!   sleeps in the kernel until there is work instead of polling.
 //!
 //! Neither service overflows safely: a full buffer makes the sender wait or fail, never
-//! overwrites. Every request that cannot be decoded is answered with an error and counted,
-//! every response that cannot be delivered is counted, and dead actors' resources
-//! (kill -9) are reclaimed on the next tick and counted. Everything iceoryx2 runs on one
-//! thread. An insert is polled there once, which finishes it unless the rate limiter holds
-//! it back; then it finishes on the tokio runtime and its request waits for the ack, so one
-//! actor held back (or its eval episodes) never stalls the others, as with gRPC streams.
+//! overwrites. Every request that cannot be decoded is answered with an error for each of
+//! its episodes and counted, every response that cannot be delivered is counted, and dead
+//! actors' resources (kill -9) are reclaimed within [`DEAD_ACTOR_SCAN`] and counted.
+//! Everything iceoryx2 runs on one thread. A request's inserts are polled there once,
+//! which finishes them unless the rate limiter holds one back; then they finish on the
+//! tokio runtime, which wakes this thread through an eventfd, and the request waits for its
+//! acks, so one actor held back (or its eval episodes) never stalls the others, as with
+//! gRPC streams.
 
 use std::collections::HashMap;
 use std::future::Future;
@@ -26,6 +29,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::prelude::*;
+use rustix::event::{EventfdFlags, PollFd, PollFlags, Timespec, eventfd, poll};
+use rustix::fd::{BorrowedFd, OwnedFd};
+use rustix::io::Errno;
 use ker_proto::v1 as pb;
 use prost::Message;
 use tokio::runtime::Handle;
@@ -33,7 +39,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::error::ShmError;
 use crate::server::{Replay, refusal};
-use crate::shm_payload::{EpisodeHeader, FORMAT};
+use crate::shm_payload::{EpisodeHeader, FORMAT, MAX_EPISODES_PER_REQUEST};
 
 /// How the shared-memory listener is set up.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -44,7 +50,8 @@ pub struct ShmConfig {
     pub max_actors: usize,
     /// Requests one actor may have unanswered; the actor's `--max-in-flight` must not exceed it.
     pub max_in_flight: usize,
-    /// Largest encoded episode accepted, in bytes (as gRPC's --max-message-bytes).
+    /// Largest encoded episode accepted, in bytes (as gRPC's --max-message-bytes); a request
+    /// may hold up to [`MAX_EPISODES_PER_REQUEST`] of them.
     pub max_episode_bytes: usize,
 }
 
@@ -58,11 +65,13 @@ impl Default for ShmConfig {
     }
 }
 
-/// How long the listener sleeps without events before it looks for dead actors and for
-/// shutdown.
+/// How long the listener sleeps without events before it looks for shutdown.
 const TICK: Duration = Duration::from_millis(250);
-/// How often it looks for inserts the rate limiter released while some are held back.
-const WAITING_TICK: Duration = Duration::from_millis(1);
+/// How often it looks for actors that died without closing. Not every tick: iceoryx2 0.10
+/// reads every node's files to find the dead ones (measured: 100 ms of CPU per second at a
+/// 250 ms interval with 64 idle actors connected), and a dead actor only holds one of the
+/// `max_actors` slots until then.
+const DEAD_ACTOR_SCAN: Duration = Duration::from_secs(5);
 
 type Request = ActiveRequest<ipc::Service, [u8], EpisodeHeader, [u8], ()>;
 
@@ -107,6 +116,9 @@ struct Endpoint {
     node: Node<ipc::Service>,
     server: iceoryx2::port::server::Server<ipc::Service, [u8], EpisodeHeader, [u8], ()>,
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    /// An eventfd the runtime writes when an insert the rate limiter held back is done, so
+    /// the listener sleeps until then instead of polling for it.
+    finished: Arc<OwnedFd>,
 }
 
 fn setup<E: std::fmt::Debug>(what: &str, service: &str) -> impl FnOnce(E) -> ShmError {
@@ -154,39 +166,69 @@ impl Endpoint {
         let event = node
             .service_builder(&ServiceName::new(&ready).map_err(setup("bad event service name", &ready))?)
             .event()
+            // Actors only ever notify event 0, and each wake scans every possible id (255 by default).
+            .event_id_max_value(0)
             .max_notifiers(config.max_actors)
             .max_listeners(2)
             .max_nodes(nodes)
             .open_or_create()
             .map_err(setup("cannot create or open the event service", &ready))?;
         let listener = event.listener_builder().create().map_err(setup("cannot create the listener", &ready))?;
+        let finished = eventfd(0, EventfdFlags::NONBLOCK | EventfdFlags::CLOEXEC).map_err(setup("cannot create an eventfd", name))?;
         tracing::info!(service = %name, max_actors = config.max_actors, "shared-memory listener ready");
-        Ok(Self { node, server, listener })
+        Ok(Self { node, server, listener, finished: Arc::new(finished) })
     }
 
-    fn serve(self, replay: &Arc<Replay>, config: &ShmConfig, runtime: &Handle, shutdown: &CancellationToken) {
+    /// Sleeps until an actor notifies, a held-back insert finishes, or [`TICK`] passes.
+    /// poll(2) on the listener's socket rather than iceoryx2's own waits, which switch the
+    /// socket between blocking and not and set its timeout on every wake, or (its WaitSet)
+    /// check each ready descriptor with fcntl: measured with one actor, those syscalls were
+    /// a third of the server's CPU per episode.
+    fn sleep(&self) -> rustix::io::Result<()> {
+        // SAFETY: the descriptor is the listener's, which outlives this borrow.
+        let socket = unsafe { BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle()) };
+        let mut fds = [PollFd::new(&socket, PollFlags::IN), PollFd::new(&*self.finished, PollFlags::IN)];
+        let tick = Timespec::try_from(TICK).expect("TICK fits a timespec");
+        match poll(&mut fds, Some(&tick)) {
+            // A signal (SIGCONT after a stop, one of tokio's) cut the sleep short: look for work.
+            Ok(_) | Err(Errno::INTR) => {}
+            Err(e) => return Err(e),
+        }
+        if !fds[1].revents().is_empty() {
+            // Resets the counter; the finished inserts' acks are in the channel.
+            let _ = rustix::io::read(&*self.finished, &mut [0u8; 8]);
+        }
+        Ok(())
+    }
+
+    fn serve(&self, replay: &Arc<Replay>, config: &ShmConfig, runtime: &Handle, shutdown: &CancellationToken) {
         // Inserts the rate limiter holds back finish on the runtime; their requests wait here.
-        let (done_tx, done_rx) = std::sync::mpsc::channel::<(u64, pb::InsertAck)>();
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<(u64, pb::InsertAckBatch)>();
         let mut waiting: HashMap<u64, Request> = HashMap::new();
         let mut next_key = 0u64;
         let mut last_cleanup = Instant::now();
         while !shutdown.is_cancelled() {
-            let nap = if waiting.is_empty() { TICK } else { WAITING_TICK };
-            if let Err(e) = self.listener.timed_wait(|_| {}, nap) {
-                tracing::error!(error = ?e, "shared-memory listener cannot wait for events; stopping it");
+            if let Err(e) = self.sleep() {
+                tracing::error!(error = %e, "shared-memory listener cannot wait for events; stopping it");
+                return;
+            }
+            // Take the notifications before the requests: one sent after this wakes the next sleep.
+            if let Err(e) = self.listener.try_wait(|_| {}) {
+                tracing::error!(error = ?e, "shared-memory listener cannot take its events; stopping it");
                 return;
             }
             loop {
                 match self.server.receive() {
                     Ok(Some(request)) => {
+                        replay.shm.requests.fetch_add(1, Ordering::Relaxed);
                         let header = *request.user_header();
                         match decode(&header, request.payload(), config.max_episode_bytes) {
-                            Ok(episode) => {
-                                replay.shm.episodes.fetch_add(1, Ordering::Relaxed);
+                            Ok(episodes) => {
+                                replay.shm.episodes.fetch_add(episodes.len() as u64, Ordering::Relaxed);
                                 let key = next_key;
                                 next_key += 1;
-                                match start_insert(replay, episode, runtime, shutdown, key, &done_tx) {
-                                    Some(ack) => respond(&request, &ack, replay),
+                                match start_inserts(replay, episodes, runtime, shutdown, (key, &done_tx, &self.finished)) {
+                                    Some(acks) => respond(&request, &acks, replay),
                                     None => {
                                         waiting.insert(key, request);
                                     }
@@ -194,8 +236,8 @@ impl Endpoint {
                             }
                             Err(error) => {
                                 replay.shm.malformed.fetch_add(1, Ordering::Relaxed);
-                                tracing::debug!(%error, sequence = header.sequence, "malformed shared-memory episode");
-                                respond(&request, &refusal(header.sequence, error), replay);
+                                tracing::debug!(%error, sequence = header.sequence, "malformed shared-memory request");
+                                respond(&request, &refusals(&header, &error), replay);
                             }
                         }
                     }
@@ -206,12 +248,12 @@ impl Endpoint {
                     }
                 }
             }
-            while let Ok((key, ack)) = done_rx.try_recv() {
+            while let Ok((key, acks)) = done_rx.try_recv() {
                 if let Some(request) = waiting.remove(&key) {
-                    respond(&request, &ack, replay);
+                    respond(&request, &acks, replay);
                 }
             }
-            if last_cleanup.elapsed() >= TICK {
+            if last_cleanup.elapsed() >= DEAD_ACTOR_SCAN {
                 last_cleanup = Instant::now();
                 let cleaned = self.node.try_cleanup_dead_nodes();
                 if cleaned.cleanups > 0 {
@@ -225,83 +267,153 @@ impl Endpoint {
     }
 }
 
-/// Runs an insert as far as it goes without waiting: its ack when it is done at once (the
-/// usual case), else None after handing the rest to the runtime, which sends the ack with
-/// `key` when the rate limiter lets it through (or drops it at shutdown).
-fn start_insert(
+/// Where an insert the rate limiter held back reports: the request's key, the channel to
+/// the listener, and the eventfd that wakes it.
+type Report<'a> = (u64, &'a std::sync::mpsc::Sender<(u64, pb::InsertAckBatch)>, &'a Arc<OwnedFd>);
+
+/// Runs a request's inserts, in order, as far as they go without waiting: their acks when
+/// they are done at once (the usual case), else None after handing the rest to the runtime,
+/// which reports the acks when the rate limiter lets them through (or drops them at
+/// shutdown).
+fn start_inserts(
     replay: &Arc<Replay>,
-    episode: pb::Episode,
+    episodes: Vec<pb::Episode>,
     runtime: &Handle,
     shutdown: &CancellationToken,
-    key: u64,
-    done: &std::sync::mpsc::Sender<(u64, pb::InsertAck)>,
-) -> Option<pb::InsertAck> {
+    (key, done, finished): Report,
+) -> Option<pb::InsertAckBatch> {
     let replay = replay.clone();
-    let mut insert = Box::pin(async move { replay.insert(episode).await });
+    let mut inserts = Box::pin(async move {
+        let mut acks = Vec::with_capacity(episodes.len());
+        for episode in episodes {
+            acks.push(replay.insert(episode).await);
+        }
+        pb::InsertAckBatch { acks }
+    });
     let _context = runtime.enter();
-    if let Poll::Ready(ack) = insert.as_mut().poll(&mut Context::from_waker(Waker::noop())) {
-        return Some(ack);
+    if let Poll::Ready(acks) = inserts.as_mut().poll(&mut Context::from_waker(Waker::noop())) {
+        return Some(acks);
     }
-    let (done, shutdown) = (done.clone(), shutdown.clone());
+    let (done, finished, shutdown) = (done.clone(), finished.clone(), shutdown.clone());
     runtime.spawn(async move {
         tokio::select! {
-            ack = insert => { let _ = done.send((key, ack)); }
+            acks = inserts => {
+                if done.send((key, acks)).is_ok() {
+                    let _ = rustix::io::write(&*finished, &1u64.to_ne_bytes());
+                }
+            }
             _ = shutdown.cancelled() => {}
         }
     });
     None
 }
 
-/// Sends `ack` as the response to `request`, counting it when the actor is gone.
-fn respond(request: &Request, ack: &pb::InsertAck, replay: &Replay) {
-    let bytes = ack.encode_to_vec();
+/// The answer to a request that does not decode: `error` for each episode its header
+/// announces (one when the count itself is out of range).
+fn refusals(header: &EpisodeHeader, error: &str) -> pb::InsertAckBatch {
+    let count = if (1..=MAX_EPISODES_PER_REQUEST).contains(&header.episodes) { header.episodes } else { 1 };
+    let acks = (0..count as u64).map(|i| refusal(header.sequence.wrapping_add(i), error.to_owned())).collect();
+    pb::InsertAckBatch { acks }
+}
+
+/// Sends `acks` as the response to `request`, counting it when the actor is gone.
+fn respond(request: &Request, acks: &pb::InsertAckBatch, replay: &Replay) {
+    let bytes = acks.encode_to_vec();
     let sent = request
         .loan_slice_uninit(bytes.len())
         .map_err(|e| format!("{e:?}"))
         .and_then(|r| r.write_from_slice(&bytes).send().map_err(|e| format!("{e:?}")));
     if let Err(e) = sent {
         replay.shm.undelivered_acks.fetch_add(1, Ordering::Relaxed);
-        tracing::warn!(error = %e, sequence = ack.sequence, "cannot deliver a shared-memory ack (actor gone?)");
+        let sequence = acks.acks.first().map_or(0, |a| a.sequence);
+        tracing::warn!(error = %e, sequence, "cannot deliver a shared-memory ack (actor gone?)");
     }
 }
 
-/// The episode a request carries, or why it is malformed (naming the field).
-pub fn decode(header: &EpisodeHeader, payload: &[u8], max_bytes: usize) -> Result<pb::Episode, String> {
+/// The episodes a request carries, or why it is malformed (naming the field).
+pub fn decode(header: &EpisodeHeader, payload: &[u8], max_episode_bytes: usize) -> Result<Vec<pb::Episode>, String> {
     if header.format != FORMAT {
         return Err(format!("header.format: {} is not this server's format {FORMAT}; update the actor or the server", header.format));
+    }
+    if !(1..=MAX_EPISODES_PER_REQUEST).contains(&header.episodes) {
+        return Err(format!("header.episodes: {} is not in 1..={MAX_EPISODES_PER_REQUEST}", header.episodes));
     }
     if header.payload_len as usize != payload.len() {
         return Err(format!("header.payload_len: {} but the payload has {} bytes", header.payload_len, payload.len()));
     }
-    if payload.len() > max_bytes {
-        return Err(format!("payload: {} bytes exceed --shm-max-episode-bytes {max_bytes}", payload.len()));
+    let count = header.episodes as usize;
+    if payload.len() > max_episode_bytes.saturating_mul(count) {
+        return Err(format!("payload: {} bytes for {count} episodes exceed --shm-max-episode-bytes {max_episode_bytes} each", payload.len()));
     }
-    let episode = pb::Episode::decode(payload).map_err(|e| format!("payload: not an encoded ker.v1.Episode ({e})"))?;
-    if episode.sequence != header.sequence {
-        return Err(format!("sequence: {} in the episode but {} in the header", episode.sequence, header.sequence));
+    // One copy of the whole request, which the episodes' byte fields then share, instead of
+    // an allocation and a copy for each field of each episode.
+    let batch = pb::EpisodeBatch::decode(prost::bytes::Bytes::copy_from_slice(payload))
+        .map_err(|e| format!("payload: not an encoded ker.v1.EpisodeBatch ({e})"))?;
+    if batch.episodes.len() != count {
+        return Err(format!("header.episodes: {count} but the payload holds {}", batch.episodes.len()));
     }
-    Ok(episode)
+    for (i, episode) in batch.episodes.iter().enumerate() {
+        let expected = header.sequence.wrapping_add(i as u64);
+        if episode.sequence != expected {
+            return Err(format!("episodes[{i}].sequence: {} but the header's sequence makes it {expected}", episode.sequence));
+        }
+        let bytes = episode.encoded_len();
+        if bytes > max_episode_bytes {
+            return Err(format!("episodes[{i}]: {bytes} bytes exceed --shm-max-episode-bytes {max_episode_bytes}"));
+        }
+    }
+    Ok(batch.episodes)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn header(payload: &[u8], sequence: u64) -> EpisodeHeader {
-        EpisodeHeader { format: FORMAT, payload_len: payload.len() as u32, sequence }
+    fn batch(sequences: &[u64]) -> (Vec<pb::Episode>, Vec<u8>) {
+        let episodes: Vec<_> =
+            sequences.iter().map(|&sequence| pb::Episode { env_id: "FetchPush-v4".into(), sequence, ..Default::default() }).collect();
+        let bytes = pb::EpisodeBatch { episodes: episodes.clone() }.encode_to_vec();
+        (episodes, bytes)
+    }
+
+    fn header(payload: &[u8], sequence: u64, episodes: u32) -> EpisodeHeader {
+        EpisodeHeader { format: FORMAT, payload_len: payload.len() as u32, sequence, episodes }
     }
 
     #[test]
     fn decode_names_what_is_wrong() {
-        let episode = pb::Episode { env_id: "FetchPush-v4".into(), sequence: 7, ..Default::default() };
-        let bytes = episode.encode_to_vec();
-        assert_eq!(decode(&header(&bytes, 7), &bytes, 1 << 20).unwrap(), episode);
-        let wrong_format = EpisodeHeader { format: FORMAT + 1, ..header(&bytes, 7) };
+        let (episodes, bytes) = batch(&[7]);
+        assert_eq!(decode(&header(&bytes, 7, 1), &bytes, 1 << 20).unwrap(), episodes);
+        let wrong_format = EpisodeHeader { format: FORMAT + 1, ..header(&bytes, 7, 1) };
         assert!(decode(&wrong_format, &bytes, 1 << 20).unwrap_err().starts_with("header.format"));
         let short = &bytes[..bytes.len() - 1];
-        assert!(decode(&header(&bytes, 7), short, 1 << 20).unwrap_err().starts_with("header.payload_len"));
-        assert!(decode(&header(short, 7), short, 1 << 20).unwrap_err().starts_with("payload: not an encoded"));
-        assert!(decode(&header(&bytes, 7), &bytes, 4).unwrap_err().contains("--shm-max-episode-bytes"));
-        assert!(decode(&header(&bytes, 8), &bytes, 1 << 20).unwrap_err().starts_with("sequence"));
+        assert!(decode(&header(&bytes, 7, 1), short, 1 << 20).unwrap_err().starts_with("header.payload_len"));
+        assert!(decode(&header(short, 7, 1), short, 1 << 20).unwrap_err().starts_with("payload: not an encoded"));
+        assert!(decode(&header(&bytes, 7, 1), &bytes, 4).unwrap_err().contains("--shm-max-episode-bytes"));
+        assert!(decode(&header(&bytes, 8, 1), &bytes, 1 << 20).unwrap_err().starts_with("episodes[0].sequence"));
+        for count in [0, MAX_EPISODES_PER_REQUEST + 1] {
+            assert!(decode(&header(&bytes, 7, count), &bytes, 1 << 20).unwrap_err().starts_with("header.episodes: "));
+        }
+    }
+
+    #[test]
+    fn a_batch_decodes_in_order_with_consecutive_sequences() {
+        let (episodes, bytes) = batch(&[3, 4, 5]);
+        assert_eq!(decode(&header(&bytes, 3, 3), &bytes, 1 << 20).unwrap(), episodes);
+        assert!(decode(&header(&bytes, 3, 2), &bytes, 1 << 20).unwrap_err().contains("the payload holds 3"));
+        let (_, gap) = batch(&[3, 5]);
+        assert!(decode(&header(&gap, 3, 2), &gap, 1 << 20).unwrap_err().starts_with("episodes[1].sequence: 5"));
+        // Each episode is held to the per-episode limit, not the request.
+        let one = pb::EpisodeBatch { episodes: episodes[..1].to_vec() }.encoded_len();
+        assert!(decode(&header(&bytes, 3, 3), &bytes, one - 1).unwrap_err().contains("exceed"));
+    }
+
+    #[test]
+    fn refusals_answer_every_announced_episode() {
+        let sequences = |h: &EpisodeHeader| refusals(h, "x").acks.iter().map(|a| a.sequence).collect::<Vec<_>>();
+        assert_eq!(sequences(&header(&[], 9, 3)), [9, 10, 11]);
+        assert_eq!(sequences(&header(&[], 9, 0)), [9]);
+        assert_eq!(sequences(&header(&[], 9, MAX_EPISODES_PER_REQUEST + 1)), [9]);
+        assert!(refusals(&header(&[], 9, 2), "why").acks.iter().all(|a| a.error == "why" && a.error_code != 0));
     }
 }

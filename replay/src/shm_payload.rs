@@ -1,8 +1,9 @@
 //! What crosses iceoryx2 shared memory between a Python actor and the replay server.
 //!
-//! A request is this fixed header plus a byte slice holding one protobuf `ker.v1.Episode`
-//! (the same message the gRPC Insert stream carries, so `proto/` stays the one definition
-//! of an episode); the response is a byte slice holding one `ker.v1.InsertAck`. The header's
+//! A request is this fixed header plus a byte slice holding one protobuf `ker.v1.EpisodeBatch`:
+//! the 1 to [`MAX_EPISODES_PER_REQUEST`] episodes an actor had waiting, each the same
+//! `ker.v1.Episode` the gRPC Insert stream carries, so `proto/` stays the one definition of
+//! an episode. The response is a byte slice holding one `ker.v1.InsertAckBatch`. The header's
 //! Python twin is `actor/ker_actor/shm_payload.py`: iceoryx2 refuses to connect the two if
 //! the type name, size or alignment differ, and `actor/tests/test_shm.py` compares every
 //! field's offset against [`EpisodeHeader::layout`].
@@ -10,7 +11,13 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever the header or the payload's meaning changes.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
+
+/// Most episodes in one request. Batching is what makes the transport cheap under load:
+/// iceoryx2 charges each request and response a fixed cost (a response's loan scans every
+/// client connection), and an actor batches only what queued up while its requests were in
+/// flight, so a lone episode still goes out at once.
+pub const MAX_EPISODES_PER_REQUEST: u32 = 16;
 
 /// The request's user header.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
@@ -19,11 +26,14 @@ pub const FORMAT: u32 = 1;
 pub struct EpisodeHeader {
     /// [`FORMAT`] of the sender; anything else is refused as malformed.
     pub format: u32,
-    /// Bytes of the encoded episode; the slice must be exactly this long.
+    /// Bytes of the encoded batch; the slice must be exactly this long.
     pub payload_len: u32,
-    /// The episode's sequence, outside the protobuf so that a payload that does not decode
-    /// can still be acknowledged (with an error) to the right pending request.
+    /// The first episode's sequence (the others follow it one by one), outside the protobuf
+    /// so that a payload that does not decode can still be acknowledged (with errors) to
+    /// the right pending episodes.
     pub sequence: u64,
+    /// Episodes in the payload, 1 to [`MAX_EPISODES_PER_REQUEST`].
+    pub episodes: u32,
 }
 
 impl EpisodeHeader {
@@ -34,12 +44,14 @@ impl EpisodeHeader {
             // the same layout; the cross-language test checks exactly that.
             "type_name": unsafe { <Self as ZeroCopySend>::type_name() },
             "format": FORMAT,
+            "max_episodes_per_request": MAX_EPISODES_PER_REQUEST,
             "size": size_of::<Self>(),
             "align": align_of::<Self>(),
             "fields": [
                 ["format", std::mem::offset_of!(Self, format), size_of::<u32>()],
                 ["payload_len", std::mem::offset_of!(Self, payload_len), size_of::<u32>()],
                 ["sequence", std::mem::offset_of!(Self, sequence), size_of::<u64>()],
+                ["episodes", std::mem::offset_of!(Self, episodes), size_of::<u32>()],
             ],
         })
     }

@@ -27,6 +27,7 @@ pub struct Counters {
 #[derive(Debug, Default)]
 pub struct ShmCounters {
     service: std::sync::OnceLock<String>,
+    pub requests: AtomicU64,
     pub episodes: AtomicU64,
     pub malformed: AtomicU64,
     pub undelivered_acks: AtomicU64,
@@ -42,6 +43,7 @@ impl ShmCounters {
     pub fn message(&self) -> pb::ShmStats {
         pb::ShmStats {
             service: self.service.get().cloned().unwrap_or_default(),
+            requests: self.requests.load(Ordering::Relaxed),
             episodes: self.episodes.load(Ordering::Relaxed),
             malformed: self.malformed.load(Ordering::Relaxed),
             undelivered_acks: self.undelivered_acks.load(Ordering::Relaxed),
