@@ -53,7 +53,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument("--random-eps", type=float, default=DEFAULTS.random_eps, help="probability of a uniform random action")
     p.add_argument("--noise-eps", type=float, default=DEFAULTS.noise_eps, help="std of the Gaussian noise added to the policy's action")
     p.add_argument("--actor-id", default=None, help="name in the replay server's per-actor stats (default: HOST-PID); process i adds -i")
-    p.add_argument("--max-in-flight", type=int, default=DEFAULTS.max_in_flight, help="unacknowledged episodes before collection waits (--transport shm: unanswered requests, plus up to 16 episodes queued for the next)")
+    p.add_argument("--max-in-flight", type=int, default=DEFAULTS.max_in_flight, help="unacknowledged episodes before collection waits (--transport shm: unanswered requests, and this + 16 episodes unacknowledged, queued together for the next request)")
     p.add_argument("--connect-timeout", type=float, default=DEFAULTS.connect_timeout_s, help="seconds to wait for the replay server at start")
     p.add_argument("--pause", type=float, default=DEFAULTS.pause_s, help="seconds to pause after each round of --envs episodes (paces an eval actor)")
     p.add_argument("--eval-every", type=int, default=DEFAULTS.eval_every, help="with --eval: one round of --envs episodes each time the replay server's real env steps reach the next multiple of this (the paper: 5000, with --envs 10); 0 = round after round, paced by --pause")

@@ -27,10 +27,10 @@ class ActorConfig:
     # Gaussian noise on the policy's action, times max_u (baselines' noise_eps = 0.2).
     noise_eps: float = 0.2
     actor_id: str = "actor"
-    # Unacknowledged episodes (over shm: unanswered requests, behind which at most 16 more
-    # episodes queue for the next request) allowed before collection waits. Small, so that
-    # when the replay server's rate limiter holds inserts back, collection waits too
-    # instead of running ahead with a stale policy.
+    # Unacknowledged episodes allowed before collection waits (over shm: unanswered
+    # requests, and this + 16 unacknowledged episodes, the rest queued together for the
+    # next request). Small, so that when the replay server's rate limiter holds inserts
+    # back, collection waits too instead of running ahead with a stale policy.
     max_in_flight: int = 4
     # How long to wait for the replay server at start before giving up.
     connect_timeout_s: float = 30.0

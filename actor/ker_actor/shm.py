@@ -5,9 +5,11 @@ until the server acknowledges it (the acks come back as an encoded ``ker.v1.Inse
 routed to this client by iceoryx2's request-response service), and a request the server
 dropped (it died or restarted) is sent again, so delivery is at-least-once. At most
 ``max_in_flight`` requests are unanswered; an episode added while they are goes into the
-next request with whatever else queued meanwhile (up to ``MAX_EPISODES_PER_REQUEST``, then
-``add`` waits), so under load the per-request costs are shared and a lone episode still
-leaves at once. After each request the actor notifies the server's event service, which
+next request with whatever else queued meanwhile, so under load the per-request costs are
+shared and a lone episode still leaves at once. ``add`` waits while ``max_unacked``
+(``max_in_flight`` + ``MAX_EPISODES_PER_REQUEST``, 20 by default) episodes are
+unacknowledged, so that a rate limiter holding inserts back holds collection back too. (A
+bound of 8 halved the batching, and left 16 actors only 2.2× cheaper than gRPC.) After each request the actor notifies the server's event service, which
 is what wakes the server; nothing on either side busy-polls while idle.
 
 All iceoryx2 calls happen on the thread that made the adder (its objects are not
@@ -87,6 +89,7 @@ class ShmEpisodeAdder:
         if max_in_flight > limit:
             log.warning("--max-in-flight %d is more than the server's --shm-max-in-flight %d; using %d", max_in_flight, limit, limit)
             self.max_in_flight = limit
+        self.max_unacked = self.max_in_flight + MAX_EPISODES_PER_REQUEST
         self._client = (
             rr.client_builder().initial_max_slice_len(INITIAL_SLICE_BYTES).allocation_strategy(iox2.AllocationStrategy.PowerOfTwo).create()
         )
@@ -103,9 +106,9 @@ class ShmEpisodeAdder:
 
     def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = lambda: False) -> int:
         """Sends an episode, or queues it for the next request while ``max_in_flight`` are
-        unanswered, first waiting while a full request is already queued (unless
+        unanswered, first waiting while ``max_unacked`` are unacknowledged (unless
         ``should_stop()`` turns true); returns its sequence."""
-        self._collect_until(lambda: len(self._queue) < MAX_EPISODES_PER_REQUEST or should_stop())
+        self._collect_until(lambda: self.unacked < self.max_unacked or should_stop())
         seq = self._next_sequence
         self._next_sequence += 1
         episode.sequence = seq
@@ -155,7 +158,12 @@ class ShmEpisodeAdder:
             # Concatenated one-episode encodings are the encoding of the whole batch.
             pending = _Pending(batch[0][0], count, b"".join(data for _, data in batch))
             self._pending[pending.first] = pending
-            self._send(pending)
+            try:
+                self._send(pending)
+            except Exception as e:  # the server is going away: _collect sends it again later
+                pending.sent_at = time.monotonic()
+                log.warning("cannot send shared-memory request %d yet (%s: %s)", pending.first, type(e).__name__, e)
+                return
 
     def _send(self, pending: _Pending) -> None:
         data = pending.data

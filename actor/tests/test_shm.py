@@ -15,13 +15,14 @@ import sys
 import time
 import uuid
 
+import grpc
 import numpy as np
 import pytest
 
 from conftest import REPLAY_BIN, ROOT, run_actor_cli
 from ker_actor.shm import ShmEpisodeAdder
 from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
-from ker_actor.wire import f32, replay_pb2
+from ker_actor.wire import f32, replay_pb2, replay_pb2_grpc
 
 # A process that streams synthetic FetchPush episodes over shared memory: N of them (0 =
 # until killed), then prints how many were acknowledged.
@@ -161,24 +162,54 @@ def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_s
     server = replay_server("--shm", "--shm-service", service)
     adder = ShmEpisodeAdder(service, max_in_flight=1, connect_timeout_s=10)
     rng = np.random.default_rng(2)
+    total = adder.max_unacked
     try:
-        # Stopped, the server cannot answer the first request, so the next ones queue. (The
-        # stop also interrupts the listener's wait, which must not end it.)
+        # Stopped, the server cannot answer the first request, so the next ones queue, up to
+        # max_unacked in all. (The stop also interrupts the listener's sleep, which must
+        # not end it.)
         server.proc.send_signal(signal.SIGSTOP)
         wait_until("the server stopped", lambda: open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "T")
         try:
-            for _ in range(MAX_EPISODES_PER_REQUEST + 1):
+            for _ in range(total):
                 adder.add(episode(rng))
-            assert adder.unacked == MAX_EPISODES_PER_REQUEST + 1
+            assert adder.unacked == total
+            blocked = time.monotonic()
+            adder.add(episode(rng), should_stop=lambda: time.monotonic() - blocked > 0.5)
+            assert time.monotonic() - blocked > 0.5, "add did not wait with max_unacked episodes unacknowledged"
         finally:
             server.proc.send_signal(signal.SIGCONT)
-        assert adder.flush(10) and adder.acked == MAX_EPISODES_PER_REQUEST + 1 and not adder.rejected
+        assert adder.flush(10) and adder.acked == total + 1 and not adder.rejected
     finally:
         adder.close(5)
     stats = server.stats()
-    # The first episode alone, then everything that queued behind it.
-    assert (stats.shm.requests, stats.shm.episodes) == (2, MAX_EPISODES_PER_REQUEST + 1)
-    assert server.table("FetchReach-v4").real_episodes == MAX_EPISODES_PER_REQUEST + 1
+    # The first episode alone, then everything that queued behind it (the one that waited too).
+    assert (stats.shm.requests, stats.shm.episodes) == (1 + -(-total // MAX_EPISODES_PER_REQUEST), total + 1)
+    assert server.table("FetchReach-v4").real_episodes == total + 1
+
+
+def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_through(replay_server):
+    """The runtime wakes the listener when a held insert finishes (eventfd), rather than
+    the ack waiting for the listener's 250 ms tick."""
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service, "--ker-reflections", "0", "--ker-mirror", "false",
+                           "--min-size", "50", "--samples-per-insert", "1", "--spi-tolerance", "1", rate_limited=True)
+    adder = ShmEpisodeAdder(service, max_in_flight=1, connect_timeout_s=10)
+    rng = np.random.default_rng(3)
+    try:
+        adder.add(episode(rng))
+        assert adder.flush(10)
+        with grpc.insecure_channel(server.address) as channel:
+            stub = replay_pb2_grpc.ReplayServiceStub(channel)
+            for _ in range(3):
+                adder.add(episode(rng))
+                assert not adder.flush(0.3), "the rate limiter let an insert through early"
+                stub.Sample(replay_pb2.SampleRequest(env_id="FetchReach-v4", batch_size=50), timeout=10)
+                released = time.monotonic()
+                assert adder.flush(5)
+                assert time.monotonic() - released < 0.1, "the ack waited for the listener's tick"
+    finally:
+        adder.close(5)
+    assert server.table("FetchReach-v4").real_episodes == 4
 
 
 def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):

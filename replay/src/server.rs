@@ -188,6 +188,14 @@ impl Replay {
         self.checkpointing.lock().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// Refuses and counts an episode found bad before [`Replay::insert`] could look at it
+    /// (over shared memory: one larger than the limit, in a request with good ones).
+    pub(crate) fn refuse(&self, sequence: u64, error: String) -> pb::InsertAck {
+        self.invalid_episodes.fetch_add(1, Ordering::Relaxed);
+        tracing::debug!(%error, sequence, "episode refused");
+        refusal(sequence, error)
+    }
+
     /// Validates, rate-limits, augments and stores one episode; never fails as a call: a
     /// bad episode is answered by an ack that carries the error.
     pub async fn insert(&self, episode: pb::Episode) -> pb::InsertAck {
@@ -195,9 +203,7 @@ impl Replay {
         let valid = match validate(episode, self.config.max_episode_steps) {
             Ok(v) => v,
             Err(e) => {
-                self.invalid_episodes.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(error = %e, sequence, "episode refused");
-                return refusal(sequence, e.to_string());
+                return self.refuse(sequence, e.to_string());
             }
         };
         let env = self.table(valid.task);

@@ -277,7 +277,7 @@ type Report<'a> = (u64, &'a std::sync::mpsc::Sender<(u64, pb::InsertAckBatch)>, 
 /// shutdown).
 fn start_inserts(
     replay: &Arc<Replay>,
-    episodes: Vec<pb::Episode>,
+    episodes: Vec<Decoded>,
     runtime: &Handle,
     shutdown: &CancellationToken,
     (key, done, finished): Report,
@@ -286,7 +286,10 @@ fn start_inserts(
     let mut inserts = Box::pin(async move {
         let mut acks = Vec::with_capacity(episodes.len());
         for episode in episodes {
-            acks.push(replay.insert(episode).await);
+            acks.push(match episode {
+                Ok(episode) => replay.insert(episode).await,
+                Err((sequence, error)) => replay.refuse(sequence, error),
+            });
         }
         pb::InsertAckBatch { acks }
     });
@@ -330,8 +333,12 @@ fn respond(request: &Request, acks: &pb::InsertAckBatch, replay: &Replay) {
     }
 }
 
-/// The episodes a request carries, or why it is malformed (naming the field).
-pub fn decode(header: &EpisodeHeader, payload: &[u8], max_episode_bytes: usize) -> Result<Vec<pb::Episode>, String> {
+/// One episode of a request: itself, or its sequence and why it is refused on its own.
+pub type Decoded = Result<pb::Episode, (u64, String)>;
+
+/// The episodes a request carries, an episode larger than the limit refused alone, or why
+/// the request as a whole is malformed (naming the field).
+pub fn decode(header: &EpisodeHeader, payload: &[u8], max_episode_bytes: usize) -> Result<Vec<Decoded>, String> {
     if header.format != FORMAT {
         return Err(format!("header.format: {} is not this server's format {FORMAT}; update the actor or the server", header.format));
     }
@@ -357,12 +364,14 @@ pub fn decode(header: &EpisodeHeader, payload: &[u8], max_episode_bytes: usize) 
         if episode.sequence != expected {
             return Err(format!("episodes[{i}].sequence: {} but the header's sequence makes it {expected}", episode.sequence));
         }
-        let bytes = episode.encoded_len();
-        if bytes > max_episode_bytes {
-            return Err(format!("episodes[{i}]: {bytes} bytes exceed --shm-max-episode-bytes {max_episode_bytes}"));
-        }
     }
-    Ok(batch.episodes)
+    let sized = |episode: pb::Episode| match episode.encoded_len() {
+        bytes if bytes > max_episode_bytes => {
+            Err((episode.sequence, format!("episode: {bytes} bytes exceed --shm-max-episode-bytes {max_episode_bytes}")))
+        }
+        _ => Ok(episode),
+    };
+    Ok(batch.episodes.into_iter().map(sized).collect())
 }
 
 #[cfg(test)]
@@ -380,16 +389,20 @@ mod tests {
         EpisodeHeader { format: FORMAT, payload_len: payload.len() as u32, sequence, episodes }
     }
 
+    fn decoded(episodes: Vec<pb::Episode>) -> Vec<Decoded> {
+        episodes.into_iter().map(Ok).collect()
+    }
+
     #[test]
     fn decode_names_what_is_wrong() {
         let (episodes, bytes) = batch(&[7]);
-        assert_eq!(decode(&header(&bytes, 7, 1), &bytes, 1 << 20).unwrap(), episodes);
+        assert_eq!(decode(&header(&bytes, 7, 1), &bytes, 1 << 20).unwrap(), decoded(episodes));
         let wrong_format = EpisodeHeader { format: FORMAT + 1, ..header(&bytes, 7, 1) };
         assert!(decode(&wrong_format, &bytes, 1 << 20).unwrap_err().starts_with("header.format"));
         let short = &bytes[..bytes.len() - 1];
         assert!(decode(&header(&bytes, 7, 1), short, 1 << 20).unwrap_err().starts_with("header.payload_len"));
         assert!(decode(&header(short, 7, 1), short, 1 << 20).unwrap_err().starts_with("payload: not an encoded"));
-        assert!(decode(&header(&bytes, 7, 1), &bytes, 4).unwrap_err().contains("--shm-max-episode-bytes"));
+        assert!(decode(&header(&bytes, 7, 1), &bytes, 4).unwrap_err().contains("bytes for 1 episodes exceed --shm-max-episode-bytes"));
         assert!(decode(&header(&bytes, 8, 1), &bytes, 1 << 20).unwrap_err().starts_with("episodes[0].sequence"));
         for count in [0, MAX_EPISODES_PER_REQUEST + 1] {
             assert!(decode(&header(&bytes, 7, count), &bytes, 1 << 20).unwrap_err().starts_with("header.episodes: "));
@@ -399,13 +412,25 @@ mod tests {
     #[test]
     fn a_batch_decodes_in_order_with_consecutive_sequences() {
         let (episodes, bytes) = batch(&[3, 4, 5]);
-        assert_eq!(decode(&header(&bytes, 3, 3), &bytes, 1 << 20).unwrap(), episodes);
+        assert_eq!(decode(&header(&bytes, 3, 3), &bytes, 1 << 20).unwrap(), decoded(episodes.clone()));
         assert!(decode(&header(&bytes, 3, 2), &bytes, 1 << 20).unwrap_err().contains("the payload holds 3"));
         let (_, gap) = batch(&[3, 5]);
         assert!(decode(&header(&gap, 3, 2), &gap, 1 << 20).unwrap_err().starts_with("episodes[1].sequence: 5"));
-        // Each episode is held to the per-episode limit, not the request.
-        let one = pb::EpisodeBatch { episodes: episodes[..1].to_vec() }.encoded_len();
-        assert!(decode(&header(&bytes, 3, 3), &bytes, one - 1).unwrap_err().contains("exceed"));
+    }
+
+    #[test]
+    fn an_episode_over_the_size_limit_is_refused_alone() {
+        let (mut episodes, _) = batch(&[3, 4, 5]);
+        episodes[1].actor_id = "x".repeat(200);
+        let bytes = pb::EpisodeBatch { episodes: episodes.clone() }.encode_to_vec();
+        let limit = episodes[1].encoded_len() - 1;
+        // Within the request's total (3 × limit), but the middle episode alone is over the limit.
+        assert!(bytes.len() <= 3 * limit && episodes[1].encoded_len() > limit);
+        let got = decode(&header(&bytes, 3, 3), &bytes, limit).unwrap();
+        assert_eq!(got[0], Ok(episodes[0].clone()));
+        assert_eq!(got[2], Ok(episodes[2].clone()));
+        let (sequence, error) = got[1].clone().unwrap_err();
+        assert!(sequence == 4 && error.starts_with("episode: ") && error.contains("--shm-max-episode-bytes"), "{error}");
     }
 
     #[test]
