@@ -39,7 +39,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::error::ShmError;
 use crate::server::{Replay, refusal};
-use crate::shm_payload::{EpisodeHeader, FORMAT, MAX_EPISODES_PER_REQUEST};
+use crate::shm_payload::{EpisodeHeader, FORMAT};
 
 /// How the shared-memory listener is set up.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -51,7 +51,7 @@ pub struct ShmConfig {
     /// Requests one actor may have unanswered; the actor's `--max-in-flight` must not exceed it.
     pub max_in_flight: usize,
     /// Largest encoded episode accepted, in bytes (as gRPC's --max-message-bytes); a request
-    /// may hold up to [`MAX_EPISODES_PER_REQUEST`] of them.
+    /// may hold up to [`crate::shm_payload::MAX_EPISODES_PER_REQUEST`] of them.
     pub max_episode_bytes: usize,
 }
 
@@ -203,7 +203,8 @@ impl Endpoint {
 
     fn serve(&self, replay: &Arc<Replay>, config: &ShmConfig, runtime: &Handle, shutdown: &CancellationToken) {
         // Inserts the rate limiter holds back finish on the runtime; their requests wait here.
-        let (done_tx, done_rx) = std::sync::mpsc::channel::<(u64, pb::InsertAckBatch)>();
+        let (done_tx, done_rx) = std::sync::mpsc::channel();
+        let report = Report { acks: done_tx, wake: self.finished.clone() };
         let mut waiting: HashMap<u64, Request> = HashMap::new();
         let mut next_key = 0u64;
         let mut last_cleanup = Instant::now();
@@ -227,7 +228,7 @@ impl Endpoint {
                                 replay.shm.episodes.fetch_add(episodes.len() as u64, Ordering::Relaxed);
                                 let key = next_key;
                                 next_key += 1;
-                                match start_inserts(replay, episodes, runtime, shutdown, (key, &done_tx, &self.finished)) {
+                                match start_inserts(replay, episodes, runtime, shutdown, key, &report) {
                                     Some(acks) => respond(&request, &acks, replay),
                                     None => {
                                         waiting.insert(key, request);
@@ -267,9 +268,22 @@ impl Endpoint {
     }
 }
 
-/// Where an insert the rate limiter held back reports: the request's key, the channel to
-/// the listener, and the eventfd that wakes it.
-type Report<'a> = (u64, &'a std::sync::mpsc::Sender<(u64, pb::InsertAckBatch)>, &'a Arc<OwnedFd>);
+/// How inserts the rate limiter held back hand their acks to the listener.
+#[derive(Clone)]
+struct Report {
+    /// The acks, with the key of the request they answer.
+    acks: std::sync::mpsc::Sender<(u64, pb::InsertAckBatch)>,
+    /// The listener's eventfd, written after each send so that it wakes.
+    wake: Arc<OwnedFd>,
+}
+
+impl Report {
+    fn send(&self, key: u64, acks: pb::InsertAckBatch) {
+        if self.acks.send((key, acks)).is_ok() {
+            let _ = rustix::io::write(&*self.wake, &1u64.to_ne_bytes());
+        }
+    }
+}
 
 /// Runs a request's inserts, in order, as far as they go without waiting: their acks when
 /// they are done at once (the usual case), else None after handing the rest to the runtime,
@@ -280,7 +294,8 @@ fn start_inserts(
     episodes: Vec<Decoded>,
     runtime: &Handle,
     shutdown: &CancellationToken,
-    (key, done, finished): Report,
+    key: u64,
+    report: &Report,
 ) -> Option<pb::InsertAckBatch> {
     let replay = replay.clone();
     let mut inserts = Box::pin(async move {
@@ -297,14 +312,10 @@ fn start_inserts(
     if let Poll::Ready(acks) = inserts.as_mut().poll(&mut Context::from_waker(Waker::noop())) {
         return Some(acks);
     }
-    let (done, finished, shutdown) = (done.clone(), finished.clone(), shutdown.clone());
+    let (report, shutdown) = (report.clone(), shutdown.clone());
     runtime.spawn(async move {
         tokio::select! {
-            acks = inserts => {
-                if done.send((key, acks)).is_ok() {
-                    let _ = rustix::io::write(&*finished, &1u64.to_ne_bytes());
-                }
-            }
+            acks = inserts => report.send(key, acks),
             _ = shutdown.cancelled() => {}
         }
     });
@@ -314,7 +325,7 @@ fn start_inserts(
 /// The answer to a request that does not decode: `error` for each episode its header
 /// announces (one when the count itself is out of range).
 fn refusals(header: &EpisodeHeader, error: &str) -> pb::InsertAckBatch {
-    let count = if (1..=MAX_EPISODES_PER_REQUEST).contains(&header.episodes) { header.episodes } else { 1 };
+    let count = header.episode_count().unwrap_or(1);
     let acks = (0..count as u64).map(|i| refusal(header.sequence.wrapping_add(i), error.to_owned())).collect();
     pb::InsertAckBatch { acks }
 }
@@ -342,13 +353,10 @@ pub fn decode(header: &EpisodeHeader, payload: &[u8], max_episode_bytes: usize) 
     if header.format != FORMAT {
         return Err(format!("header.format: {} is not this server's format {FORMAT}; update the actor or the server", header.format));
     }
-    if !(1..=MAX_EPISODES_PER_REQUEST).contains(&header.episodes) {
-        return Err(format!("header.episodes: {} is not in 1..={MAX_EPISODES_PER_REQUEST}", header.episodes));
-    }
+    let count = header.episode_count()?;
     if header.payload_len as usize != payload.len() {
         return Err(format!("header.payload_len: {} but the payload has {} bytes", header.payload_len, payload.len()));
     }
-    let count = header.episodes as usize;
     if payload.len() > max_episode_bytes.saturating_mul(count) {
         return Err(format!("payload: {} bytes for {count} episodes exceed --shm-max-episode-bytes {max_episode_bytes} each", payload.len()));
     }
@@ -377,6 +385,7 @@ pub fn decode(header: &EpisodeHeader, payload: &[u8], max_episode_bytes: usize) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::shm_payload::MAX_EPISODES_PER_REQUEST;
 
     fn batch(sequences: &[u64]) -> (Vec<pb::Episode>, Vec<u8>) {
         let episodes: Vec<_> =

@@ -37,6 +37,15 @@ pub struct EpisodeHeader {
 }
 
 impl EpisodeHeader {
+    /// How many episodes the request announces, or why that count is out of range.
+    pub fn episode_count(&self) -> Result<usize, String> {
+        if (1..=MAX_EPISODES_PER_REQUEST).contains(&self.episodes) {
+            Ok(self.episodes as usize)
+        } else {
+            Err(format!("header.episodes: {} is not in 1..={MAX_EPISODES_PER_REQUEST}", self.episodes))
+        }
+    }
+
     /// The layout as JSON (`replay shm-layout`), for the cross-language test.
     pub fn layout() -> serde_json::Value {
         serde_json::json!({
