@@ -46,6 +46,25 @@ INITIAL_SLICE_BYTES = 16 << 10
 iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
 
 
+# What :func:`answer` returns while the server still holds the request.
+WAITING = object()
+
+
+def answer(pending_response):
+    """The server's response to a request; ``WAITING`` while the server still holds the
+    request; None when it let go of it without answering (it died or restarted).
+
+    The server sends its response before it lets go of the request, so a request seen let
+    go is looked at once more: a response that landed between the first look and the
+    connection check would otherwise be taken for lost, and its episodes stored twice."""
+    response = pending_response.receive()
+    if response is not None:
+        return response
+    if pending_response.is_connected:
+        return WAITING
+    return pending_response.receive()
+
+
 class _Pending:
     """One request's episodes (``count`` of them from sequence ``first``): their encoded
     batch, and the request in flight (None: to resend)."""
@@ -185,11 +204,13 @@ class ShmEpisodeAdder:
         now = time.monotonic()
         for seq, p in list(self._pending.items()):
             if p.response is not None:
-                response = p.response.receive()
+                response = answer(p.response)
+                if response is WAITING:
+                    continue
                 if response is not None:
                     self._on_ack(seq, p, response)
                     continue
-                if p.response.is_connected or now - p.sent_at < RESEND_AFTER_S:
+                if now - p.sent_at < RESEND_AFTER_S:
                     continue
                 p.response.delete()
                 p.response = None

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import REPLAY_BIN, ROOT, run_actor_cli
-from ker_actor.shm import ShmEpisodeAdder
+from ker_actor.shm import WAITING, ShmEpisodeAdder, answer
 from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from ker_actor.wire import f32, replay_pb2, replay_pb2_grpc
 
@@ -226,6 +226,41 @@ def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):
     actors = {a.actor_id: a.episodes for a in server.table("FetchPush-v4").actors}
     assert actors["survivor"] == 10 and actors["victim"] >= 20
     assert "reclaimed its shared memory" in server.log_path.read_text()
+
+
+class ScriptedResponse:
+    """A pending response whose server answers and lets go of the request between the
+    client's first look and its connection check (the race that once stored an episode
+    twice in the sixteen-actor test)."""
+
+    def __init__(self):
+        self.looks = 0
+        self.answered = False
+
+    def receive(self):
+        self.looks += 1
+        if self.looks == 1:
+            self.answered = True  # the server answers and lets go right after this look
+            return None
+        return "the ack"
+
+    @property
+    def is_connected(self):
+        return not self.answered
+
+
+class SilentResponse:
+    def __init__(self, connected: bool):
+        self.is_connected = connected
+
+    def receive(self):
+        return None
+
+
+def test_an_answer_that_lands_with_the_disconnect_is_taken_not_resent():
+    assert answer(ScriptedResponse()) == "the ack"
+    assert answer(SilentResponse(connected=True)) is WAITING
+    assert answer(SilentResponse(connected=False)) is None
 
 
 def test_sixteen_actors_at_once_deliver_every_episode(replay_server):
