@@ -38,11 +38,16 @@ EPOCH = 5_000  # DESIGN.md §6: 1 epoch = 5,000 env steps; 10 test rollouts per 
 THRESHOLDS = (0.5, 0.8, 0.9)
 
 
+# Each method's label in curves and tables, and the run.sh flags that select it.
+METHODS = {"ker-ger": ("KER + GER", []), "her": ("plain HER", ["--plain-her"]), "ker": ("KER alone", ["--no-ger"])}
+
+
 @dataclass(frozen=True)
 class Entry:
     name: str
     env: str
-    # "ker-ger": the paper's defaults (KER 16 trajectories, GER 4 × 0.05); "her": both off.
+    # "ker-ger": the paper's defaults (KER 16 trajectories, GER 4 × 0.05); "her": both off;
+    # "ker": KER alone (GER off), to tell the two apart.
     method: str
     budget: int
     # Issue #8's target for this task with KER + GER: eval success >= target within `within` steps.
@@ -55,7 +60,7 @@ class Entry:
 
     @property
     def label(self) -> str:
-        label = "KER + GER" if self.method == "ker-ger" else "plain HER"
+        label = METHODS[self.method][0]
         return f"{label} ({self.note})" if self.note else label
 
     def command(self, state: Path, resume: bool, ports: tuple[int, int] = (50051, 50052)) -> list[str]:
@@ -63,8 +68,7 @@ class Entry:
                "--eval-every", str(self.epoch), "--run-dir", str(state / self.name)]
         if ports != (50051, 50052):
             cmd += ["--replay-port", str(ports[0]), "--learner-port", str(ports[1])]
-        if self.method == "her":
-            cmd.append("--plain-her")
+        cmd += METHODS[self.method][1]
         if resume:
             cmd.append("--resume")
         return cmd
@@ -81,6 +85,10 @@ MATRIX = [
     # Slide again to 300,000 with the learner's current update order (both gradients from the
     # parameters before the update), which the 100,000 runs above predate.
     Entry("fetchslide-ker-ger-300k", "FetchSlide-v4", "ker-ger", 300_000, 0.8, 90_000, note="current learner"),
+    # Its baseline: the same learner and budget with KER and GER off.
+    Entry("fetchslide-her-300k", "FetchSlide-v4", "her", 300_000, note="current learner"),
+    # Which augmentation Slide's runs owe their lead to: KER with GER off.
+    Entry("fetchslide-ker-300k", "FetchSlide-v4", "ker", 300_000, note="current learner"),
 ]
 
 

@@ -19,6 +19,8 @@ usage: scripts/run.sh [options] [-- learner options]
   --eval-every N           10 eval episodes each time the real env steps reach a multiple of N
                            (the paper's epoch: 5000); default 0: eval rounds back to back, 5 s apart
   --plain-her              turn KER and GER off (the baseline)
+  --no-ker                 turn KER off only (GER alone)
+  --no-ger                 turn GER off only (KER alone)
   --run-dir DIR            run folder (default runs/ENV-DATE)
   --resume                 continue the learner from the run folder's checkpoint
   --replay-port N          replay server port (default 50051)
@@ -36,7 +38,8 @@ envs=2
 max_env_steps=100000
 stop_at=""
 eval_every=0
-plain=0
+ker=1
+ger=1
 run_dir=""
 resume=()
 replay_port=50051
@@ -52,7 +55,9 @@ while [ $# -gt 0 ]; do
     --max-env-steps) max_env_steps=$2; shift 2 ;;
     --stop-at-eval-success) stop_at=$2; shift 2 ;;
     --eval-every) eval_every=$2; shift 2 ;;
-    --plain-her) plain=1; shift ;;
+    --plain-her) ker=0; ger=0; shift ;;
+    --no-ker) ker=0; shift ;;
+    --no-ger) ger=0; shift ;;
     --run-dir) run_dir=$2; shift 2 ;;
     --resume) resume=(--resume); shift ;;
     --replay-port) replay_port=$2; shift 2 ;;
@@ -86,8 +91,11 @@ if [ "$transport" = shm ]; then
   replay_args+=(--shm --shm-service "ker/run-$replay_port")
   actor_transport+=(--shm-service "ker/run-$replay_port")
 fi
-if [ "$plain" = 1 ]; then
-  replay_args+=(--ker-reflections 0 --ker-mirror false --ger-copies 0)
+if [ "$ker" = 0 ]; then
+  replay_args+=(--ker-reflections 0 --ker-mirror false)
+fi
+if [ "$ger" = 0 ]; then
+  replay_args+=(--ger-copies 0)
 fi
 # Stops processes in order (actors, so they flush to a live server; then the learner,
 # which writes its checkpoint; then the replay server), each with SIGTERM and up to 15 s.
