@@ -40,7 +40,7 @@ def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: 
     ax.set_ylabel("eval success (mean of 10 episodes)")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    ax.legend(loc="best")
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(output)
