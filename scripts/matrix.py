@@ -57,6 +57,8 @@ class Entry:
     epoch: int = EPOCH
     # Tells this run from another of the same task and method in the curves and the table.
     note: str = ""
+    # The MuJoCo release the actors simulate with, where not the pinned one (run.sh --mujoco).
+    mujoco: str | None = None
 
     @property
     def label(self) -> str:
@@ -69,6 +71,8 @@ class Entry:
         if ports != (50051, 50052):
             cmd += ["--replay-port", str(ports[0]), "--learner-port", str(ports[1])]
         cmd += METHODS[self.method][1]
+        if self.mujoco:
+            cmd += ["--mujoco", self.mujoco]
         if resume:
             cmd.append("--resume")
         return cmd
@@ -89,6 +93,9 @@ MATRIX = [
     Entry("fetchslide-her-300k", "FetchSlide-v4", "her", 300_000, note="current learner"),
     # Which augmentation Slide's runs owe their lead to: KER with GER off.
     Entry("fetchslide-ker-300k", "FetchSlide-v4", "ker", 300_000, note="current learner"),
+    # Whether MuJoCo 3's contacts are what holds Slide back: plain HER again on MuJoCo 2.3.7
+    # (the paper ran gym's FetchSlide-v1, the same model and table, on mujoco-py's MuJoCo 1.5).
+    Entry("fetchslide-her-300k-mujoco2", "FetchSlide-v4", "her", 300_000, note="MuJoCo 2.3.7", mujoco="2.3.7"),
 ]
 
 

@@ -28,6 +28,9 @@ usage: scripts/run.sh [options] [-- learner options]
   --seed N                 actors' base seed (default 0)
   --transport grpc|shm     how actors hand episodes to the replay server (default grpc;
                            shm: iceoryx2 shared memory, service ker/run-REPLAYPORT)
+  --mujoco VERSION         actors simulate with this MuJoCo release instead of the pinned
+                           one, from their own venv .venv-mujoco-VERSION (default: the pin;
+                           for comparing physics versions)
 Everything after -- goes to the learner (see target/release/learner --help).
 EOF
 }
@@ -46,6 +49,7 @@ replay_port=50051
 learner_port=50052
 seed=0
 transport=grpc
+mujoco=""
 learner_extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -64,6 +68,7 @@ while [ $# -gt 0 ]; do
     --learner-port) learner_port=$2; shift 2 ;;
     --seed) seed=$2; shift 2 ;;
     --transport) transport=$2; shift 2 ;;
+    --mujoco) mujoco=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     --) shift; learner_extra=("$@"); break ;;
     *) echo "run.sh: unknown option $1" >&2; usage >&2; exit 2 ;;
@@ -81,6 +86,10 @@ if [ "${KER_SKIP_BUILD:-0}" != 1 ]; then
   cargo build --release --locked -p replay -p learner
 fi
 echo "== python venv"
+if [ -n "$mujoco" ]; then
+  export KER_VENV=$root/.venv-mujoco-$mujoco KER_MUJOCO=$mujoco
+fi
+venv=${KER_VENV:-$root/.venv}
 scripts/setup-venv.sh
 
 # The store lives in the run folder (checkpoint + write-ahead log), so --resume finds the
@@ -118,7 +127,7 @@ stop_all() {
   [ -n "$learner_pid" ] && stop_in_order "$learner_pid"
   [ -n "$replay_pid" ] && stop_in_order "$replay_pid"
   if [ -s "$run_dir/eval.csv" ]; then
-    .venv/bin/python scripts/plot.py "$run_dir/eval.csv" -o "$run_dir/curve.png" --label "$env_id" || true
+    "$venv"/bin/python scripts/plot.py "$run_dir/eval.csv" -o "$run_dir/curve.png" --label "$env_id" || true
   fi
   echo "== run folder: $run_dir (progress.csv, eval.csv, curve.png, checkpoints/, replay/, *.log)"
 }
@@ -141,12 +150,12 @@ target/release/learner "${learner_args[@]}" "${learner_extra[@]}" >>"$run_dir/le
 learner_pid=$!
 tail -c +$((shown + 1)) -f --pid="$learner_pid" "$run_dir/learner.out" &
 echo "== $actors actor process(es) x $envs envs, and one eval actor"
-.venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
+"$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
   --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30 >>"$run_dir/actors.log" 2>&1 &
 actor_pids+=($!)
 eval_pacing=(--pause 5)
 [ "$eval_every" != 0 ] && eval_pacing=(--eval-every "$eval_every")
-.venv/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 "${eval_pacing[@]}" \
+"$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 "${eval_pacing[@]}" \
   --eval-log "$run_dir/eval.csv" --seed $((seed + 100000)) "${actor_transport[@]}" --actor-id eval --progress-interval 60 \
   >>"$run_dir/eval.log" 2>&1 &
 actor_pids+=($!)

@@ -2,6 +2,8 @@
 # Makes the repo's venv (.venv, or $KER_VENV) with the pinned dependencies of
 # actor/requirements-dev.txt (the actor's, plus test and plotting tools), installs the actor package into it, and generates the gRPC stubs
 # from proto/. Re-running it is cheap: it reinstalls only when the pins change.
+# KER_MUJOCO=VERSION replaces the pinned mujoco with that release (give it its own KER_VENV):
+# for comparing physics versions, e.g. scripts/run.sh --mujoco 2.3.7.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 venv=${KER_VENV:-$root/.venv}
@@ -11,12 +13,17 @@ if [ ! -x "$venv/bin/python" ]; then
   echo "setup-venv: creating $venv with $($python --version)"
   "$python" -m venv "$venv"
 fi
-want=$(cat "$root/actor/requirements.txt" "$root/actor/requirements-dev.txt" "$root/actor/pyproject.toml" | sha256sum | cut -d' ' -f1)
+mujoco=${KER_MUJOCO:-}
+want=$( (cat "$root/actor/requirements.txt" "$root/actor/requirements-dev.txt" "$root/actor/pyproject.toml"; echo "mujoco override: $mujoco") | sha256sum | cut -d' ' -f1)
 stamp="$venv/.ker-requirements"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "setup-venv: installing actor/requirements-dev.txt into $venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements-dev.txt"
   "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps -e "$root/actor"
+  if [ -n "$mujoco" ]; then
+    echo "setup-venv: replacing the pinned mujoco with mujoco==$mujoco (pip warns that ker-actor asks for the pin: expected)"
+    "$venv/bin/pip" install --quiet --disable-pip-version-check "mujoco==$mujoco"
+  fi
   echo "$want" > "$stamp"
 fi
 "$venv/bin/python" -m ker_actor.wire

@@ -78,3 +78,14 @@ def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path)
     third = matrix(tmp_path / "third-clone-state", results)
     out = third.communicate(timeout=60)[0]
     assert third.returncode == 0 and "reach: done, skipped" in out, out[-3000:]
+
+
+def test_an_entry_on_another_mujoco_runs_its_actors_on_that_release_and_the_rest_on_the_pin():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import matrix
+
+    state = Path("runs/matrix")
+    other = next(e for e in matrix.MATRIX if e.mujoco)
+    cmd = other.command(state, resume=False)
+    assert cmd[cmd.index("--mujoco") + 1] == other.mujoco
+    assert all("--mujoco" not in e.command(state, resume=True) for e in matrix.MATRIX if not e.mujoco)

@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 from collections import deque
+from importlib.metadata import version
 
 import numpy as np
 
@@ -244,7 +245,9 @@ def _child(config: ActorConfig) -> None:
 def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     config, processes = parse_args(argv)
-    log.info("actor %s on %s: seed %d, %d process(es) x %d envs", config.actor_id, config.env_id, config.seed, processes, config.envs)
+    # The MuJoCo release is named because physics differ between releases (run.sh --mujoco).
+    log.info("actor %s on %s (MuJoCo %s): seed %d, %d process(es) x %d envs", config.actor_id, config.env_id,
+             version("mujoco"), config.seed, processes, config.envs)
     if processes == 1:
         sys.exit(run_actor(config))
     # SIGINT from a terminal reaches the whole process group; SIGTERM to the parent is
