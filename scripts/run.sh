@@ -78,6 +78,9 @@ case "$transport" in
   grpc|shm) ;;
   *) echo "run.sh: --transport must be grpc or shm, not $transport" >&2; exit 2 ;;
 esac
+if [ -n "$mujoco" ] && ! [[ "$mujoco" =~ ^[0-9]+(\.[0-9]+)*$ ]]; then
+  echo "run.sh: --mujoco takes a release number such as 2.3.7, not $mujoco" >&2; exit 2
+fi
 run_dir=${run_dir:-runs/$env_id-$(date +%Y%m%d-%H%M%S)}
 mkdir -p "$run_dir"
 

@@ -56,3 +56,12 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     assert len(more) > len(rows)
     assert float(more[-1]["wall_s"]) > float(rows[-1]["wall_s"])
     assert int(more[-1]["policy_version"]) > int(rows[-1]["policy_version"])
+
+
+def test_a_mujoco_release_that_is_no_version_number_is_refused_before_anything_starts(tmp_path):
+    run_dir = tmp_path / "never"
+    r = subprocess.run([str(ROOT / "scripts" / "run.sh"), "--mujoco", "../3.11", "--run-dir", str(run_dir)],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2
+    assert "--mujoco takes a release number such as 2.3.7, not ../3.11" in r.stderr
+    assert not run_dir.exists()

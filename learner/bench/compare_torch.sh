@@ -1,16 +1,11 @@
 #!/usr/bin/env bash
 # DDPG updates/s of the learner (burn, flex CPU backend) against the same update in PyTorch
-# on this machine, in one run. Installs torch into .bench-venv (large: ~5 GB with its CUDA
-# libraries, the only Linux wheels on PyPI) the first time.
+# on this machine, in one run. Makes .bench-venv (torch) the first time.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"
 venv=.bench-venv
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch" 2>/dev/null; then
-  echo "compare_torch: installing torch into $venv" >&2
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check torch==2.15.0 numpy
-fi
+learner/bench/setup-bench-venv.sh
 out=$(mktemp)
 threads=$(nproc)
 cargo bench --locked -p learner --bench ddpg_update --no-run
