@@ -87,7 +87,7 @@ class Episodes:
     """Whole episodes (o and ag have T+1 rows), sampled with HER's future strategy."""
 
     def __init__(self, capacity: int, t: int, dims: dict[str, int]):
-        self.capacity, self.t, self.size, self.next = capacity, t, 0, 0
+        self.capacity, self.size, self.next = capacity, 0, 0
         rows = {"o": t + 1, "ag": t + 1, "g": t, "u": t}
         self.data = {k: np.zeros((capacity, rows[k], d), np.float32) for k, d in dims.items()}
 
@@ -124,9 +124,17 @@ class Agent:
         self.o_norm = Normalizer(o, cfg.norm_eps, cfg.norm_clip)
         self.g_norm = Normalizer(g, cfg.norm_eps, cfg.norm_clip)
 
+    def clip(self, x: np.ndarray) -> np.ndarray:
+        return np.clip(x, -self.cfg.clip_obs, self.cfg.clip_obs)
+
+    def observe(self, o: np.ndarray, g: np.ndarray) -> None:
+        """Updates the normalisers with raw observations and goals."""
+        self.o_norm.update(self.clip(o))
+        self.g_norm.update(self.clip(g))
+
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
-        o, g = np.clip(o, -self.cfg.clip_obs, self.cfg.clip_obs), np.clip(g, -self.cfg.clip_obs, self.cfg.clip_obs)
-        return torch.as_tensor(np.concatenate([self.o_norm(o), self.g_norm(g)], -1), dtype=torch.float32)
+        return torch.as_tensor(np.concatenate([self.o_norm(self.clip(o)), self.g_norm(self.clip(g))], -1),
+                               dtype=torch.float32)
 
     def pi(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
         with torch.no_grad():
@@ -213,8 +221,7 @@ def main() -> int:
                 buffer.store(ep)
                 # baselines normalises with the episode's own HER-relabelled transitions.
                 seen = her_transitions({k: v[None] for k, v in ep.items()}, 1, t, rng, cfg.future_p, reward)
-                agent.o_norm.update(np.clip(seen["o"], -cfg.clip_obs, cfg.clip_obs))
-                agent.g_norm.update(np.clip(seen["g"], -cfg.clip_obs, cfg.clip_obs))
+                agent.observe(seen["o"], seen["g"])
                 for _ in range(cfg.batches_per_cycle):
                     losses.append(agent.train(buffer.sample(cfg.batch, rng, cfg.future_p, reward)))
                 agent.update_targets()
