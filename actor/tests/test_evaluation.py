@@ -54,7 +54,8 @@ def test_rounds_follow_the_env_steps_and_a_restart_goes_on_from_the_log(replay_s
     train(server.address, 3, seed=1)  # 150 steps: the round due at 100 runs once, not twice
     rows = wait_rows(log, 2, proc)
     assert proc.wait(60) == 0, proc.communicate()
-    assert (rows[1]["scheduled_steps"], rows[1]["env_steps"]) == ("100", "150")
+    # The round may start once the second episode is stored, before the third arrives.
+    assert rows[1]["scheduled_steps"] == "100" and rows[1]["env_steps"] in ("100", "150"), rows[1]
     assert server.table("FetchPush-v4").eval_episodes == 4
 
     again = eval_actor(server.address, log, episodes=2)
