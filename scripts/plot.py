@@ -1,6 +1,7 @@
 """Draws a learning curve: eval success against real env steps, from one or more run
 folders' eval.csv (the eval actor's rounds) or progress.csv (the learner's eval windows),
-one line each, labelled by --label or the run folder's name.
+or learner/bench/reference_her.py's CSV (its test episodes per epoch), one line each,
+labelled by --label or the run folder's name.
 
     .venv/bin/python scripts/plot.py runs/x/eval.csv [more.csv ...] -o curve.png
 """
@@ -18,13 +19,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read(path: Path) -> tuple[list[int], list[float]]:
-    """(env steps, eval success) from an eval.csv or a progress.csv."""
+    """(env steps, eval success) from an eval.csv, a progress.csv or a reference CSV."""
     steps, success = [], []
     with open(path) as f:
         for row in csv.DictReader(f):
             if "success_rate" in row:
                 steps.append(int(row["scheduled_steps"]))
                 success.append(float(row["success_rate"]))
+            elif "test_success" in row:
+                steps.append(int(row["env_steps"]))
+                success.append(float(row["test_success"]))
             elif row["eval_success"]:
                 steps.append(int(row["env_steps"]))
                 success.append(float(row["eval_success"]))

@@ -4,9 +4,18 @@ batches of 256 and one target update), written in PyTorch from the algorithm's d
 in one process with one env and no part of this project. Where it and `scripts/run.sh
 --plain-her` learn a task alike, the task (or the simulator) sets the pace, not our learner.
 
+--ker and --ger add the paper's augmentation the way the authors' code places it: KER's 16
+trajectories per real episode stored in the buffer (and seen by the normalisers), GER's 4
+jittered goals per sampled transition (a batch of 256 becomes 1,280), the maths written
+again from DESIGN.md §3–§4 in reference_augment.py. Where it and `scripts/run.sh` (KER +
+GER) learn a task alike, our augmentation is not what sets the pace either.
+`check_reference_ker.py` shows that its copies are the replay server's.
+
     learner/bench/setup-bench-venv.sh
     .bench-venv/bin/python learner/bench/reference_her.py --env FetchSlide-v4 --epochs 60 \\
         --csv results/reference/fetchslide-v4-her.csv
+    .bench-venv/bin/python learner/bench/reference_her.py --env FetchSlide-v4 --epochs 20 \\
+        --ker --ger --csv results/reference/fetchslide-v4-ker-ger.csv
 
 One CSV row per epoch: the real env steps, the mean success of 10 deterministic test
 episodes, the training episodes' success, the critic's loss and the wall time.
@@ -27,6 +36,8 @@ import gymnasium_robotics
 import numpy as np
 import torch
 from torch import nn
+
+from reference_augment import SYMMETRIES, ger, kaleidoscope
 
 gym.register_envs(gymnasium_robotics)
 
@@ -50,7 +61,10 @@ class Config:
     batches_per_cycle: int = 40
     cycles_per_epoch: int = 100  # 1 episode each: 5,000 env steps on Fetch
     test_episodes: int = 10
-    buffer_transitions: int = 1_000_000
+    buffer_transitions: int = 1_000_000  # KER's copies count
+    ker_reflections: int = 7  # n_KER = 8 with the real episode; 16 trajectories with the mirrors
+    ger_copies: int = 4  # n_GER
+    ger_radius: float = 0.05  # the success threshold
 
 
 class Normalizer:
@@ -193,8 +207,12 @@ def main() -> int:
     p.add_argument("--epochs", type=int, default=60, help="epochs of 5,000 env steps (default 60: 300,000 steps)")
     p.add_argument("--seed", type=int, default=0, help="seed of torch, numpy and the envs (default 0)")
     p.add_argument("--threads", type=int, default=torch.get_num_threads(), help="torch threads (default: all cores)")
+    p.add_argument("--ker", action="store_true", help="store KER's 16 trajectories per real episode (default off)")
+    p.add_argument("--ger", action="store_true", help="add GER's 4 jittered goals per sampled transition (default off)")
     p.add_argument("--csv", type=Path, required=True, help="where to write one row per epoch")
     a = p.parse_args()
+    if (a.ker or a.ger) and a.env not in SYMMETRIES:
+        p.error(f"--ker and --ger need one of {', '.join(SYMMETRIES)}")
     cfg = Config()
     torch.manual_seed(a.seed)
     torch.set_num_threads(a.threads)
@@ -206,6 +224,7 @@ def main() -> int:
     t = env.spec.max_episode_steps
     reward = lambda ag, g: env.unwrapped.compute_reward(ag, g, None)  # noqa: E731
     agent = Agent(dims, float(env.action_space.high[0]), cfg)
+    sym = SYMMETRIES.get(a.env)
     buffer = Episodes(cfg.buffer_transitions // t, t, dims)
     a.csv.parent.mkdir(parents=True, exist_ok=True)
     start, episodes = time.time(), 0
@@ -218,12 +237,16 @@ def main() -> int:
                 ep, success = episode(env, agent, True, rng, a.seed + episodes)
                 episodes += 1
                 train_success.append(success)
-                buffer.store(ep)
-                # baselines normalises with the episode's own HER-relabelled transitions.
-                seen = her_transitions({k: v[None] for k, v in ep.items()}, 1, t, rng, cfg.future_p, reward)
-                agent.observe(seen["o"], seen["g"])
+                for stored in kaleidoscope(ep, sym, rng, cfg.ker_reflections) if a.ker else [ep]:
+                    buffer.store(stored)
+                    # baselines normalises with the episode's own HER-relabelled transitions.
+                    seen = her_transitions({k: v[None] for k, v in stored.items()}, 1, t, rng, cfg.future_p, reward)
+                    agent.observe(seen["o"], seen["g"])
                 for _ in range(cfg.batches_per_cycle):
-                    losses.append(agent.train(buffer.sample(cfg.batch, rng, cfg.future_p, reward)))
+                    batch = buffer.sample(cfg.batch, rng, cfg.future_p, reward)
+                    if a.ger:
+                        batch = ger(batch, cfg.ger_copies, cfg.ger_radius, sym, rng, reward)
+                    losses.append(agent.train(batch))
                 agent.update_targets()
             test = [episode(test_env, agent, False, rng, 10**6 + epoch * 100 + i)[1] for i in range(cfg.test_episodes)]
             row = [epoch, episodes * t, np.mean(test), np.mean(train_success), np.mean(losses), round(time.time() - start)]
