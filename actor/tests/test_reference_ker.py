@@ -13,6 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "learner" / "bench"))
 import check_reference_ker as check  # noqa: E402
 import ker_validity as kv  # noqa: E402
+from reference_augment import FINGERS  # noqa: E402
 
 
 @pytest.mark.parametrize("env_id", sorted(check.SYMMETRIES))
@@ -34,8 +35,9 @@ def test_a_mirror_that_keeps_the_fingers_unswapped_is_caught(replay_server):
     stored = kv.read_stored(server.address, "FetchPush-v4", 1, newest=False)
     real = next(s for s in stored if s.transform == kv.replay_pb2.TRANSFORM_KIND_IDENTITY)
     copy = next(s for s in stored if s.transform == kv.replay_pb2.TRANSFORM_KIND_REFLECTION)
+    velocities = FINGERS[1]
     o = check.arrays(copy)["o"].copy()
-    o[:, 23:25] = check.arrays(real)["o"][:, 23:25]
+    o[:, velocities] = check.arrays(real)["o"][:, velocities]
     slipped = type(copy)()
     slipped.CopyFrom(copy)
     slipped.episode.observations = o.astype("<f4").tobytes()
