@@ -65,6 +65,17 @@ def answer(pending_response):
     return pending_response.receive()
 
 
+def _unreachable(service: str, waited_s: float, e: Exception) -> str:
+    """Why the service could not be opened, and the fix."""
+    cause = f"{type(e).__name__}: {e}"
+    if "ExceedsMaxNumberOf" in str(e):
+        return (f"the replay server on shared-memory service {service!r} has as many actors as it takes, and none left "
+                f"within {waited_s:g} s ({cause}): restart it with a larger `replay serve --shm-max-actors` (80 by default), "
+                f"or use --transport grpc")
+    return (f"no replay server serves shared-memory service {service!r} within {waited_s:g} s ({cause}): "
+            f"start it with `replay serve --shm --shm-service {service}` on this host, or use --transport grpc")
+
+
 class _Pending:
     """One request's episodes (``count`` of them from sequence ``first``): their encoded
     batch, and the request in flight (None: to resend)."""
@@ -99,11 +110,7 @@ class ShmEpisodeAdder:
                 break
             except Exception as e:  # iceoryx2 raises one exception type per failure cause
                 if time.monotonic() >= deadline:
-                    raise ReplayUnreachable(
-                        f"no replay server serves shared-memory service {service!r} within {connect_timeout_s:g} s "
-                        f"({type(e).__name__}: {e}): start it with `replay serve --shm --shm-service {service}` "
-                        f"on this host, or use --transport grpc"
-                    ) from None
+                    raise ReplayUnreachable(_unreachable(service, connect_timeout_s, e)) from None
                 time.sleep(0.2)
         limit = rr.static_config.max_active_requests_per_client
         if max_in_flight > limit:

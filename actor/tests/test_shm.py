@@ -1,7 +1,7 @@
 """The iceoryx2 shared-memory transport against the real replay binary: the header layout
 matches across languages, episodes round-trip with acks, episodes queued while requests
 are in flight go together in one request, bad payloads are refused and counted, a killed
-actor is reclaimed while the server keeps serving, 16 actors at once lose nothing, and an
+actor is reclaimed while the server keeps serving, 16 and 64 actors at once lose nothing, and an
 idle server sleeps."""
 
 from __future__ import annotations
@@ -20,12 +20,14 @@ import numpy as np
 import pytest
 
 from conftest import REPLAY_BIN, ROOT, run_actor_cli
+from ker_actor.adder import ReplayUnreachable
 from ker_actor.shm import WAITING, ShmEpisodeAdder, answer
 from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from ker_actor.wire import f32, replay_pb2, replay_pb2_grpc
 
 # A process that streams synthetic FetchPush episodes over shared memory: N of them (0 =
-# until killed), then prints how many were acknowledged.
+# until killed), then prints how many were acknowledged, and stays connected until its
+# stdin closes.
 SENDER = """
 import sys, numpy as np
 from ker_actor.shm import ShmEpisodeAdder
@@ -37,8 +39,10 @@ sent = 0
 while count == 0 or sent < count:
     adder.add(push_episode(rng, actor_id))
     sent += 1
-flushed = adder.close(20)
+flushed = adder.flush(20)
 print("acked", adder.acked, "flushed", flushed, flush=True)
+sys.stdin.read()
+adder.close(5)
 """
 
 def service_name() -> str:
@@ -47,7 +51,7 @@ def service_name() -> str:
 
 def start_sender(service: str, count: int, actor_id: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", SENDER, service, str(count), actor_id], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def episode(rng: np.random.Generator, **fields) -> replay_pb2.Episode:
@@ -263,19 +267,29 @@ def test_an_answer_that_lands_with_the_disconnect_is_taken_not_resent():
     assert answer(SilentResponse(connected=False)) is None
 
 
-def test_sixteen_actors_at_once_deliver_every_episode(replay_server):
+@pytest.mark.parametrize("actors, each", [(16, 25), (64, 5)])
+def test_many_actors_at_once_deliver_every_episode(replay_server, actors, each):
+    """16 actor processes, and the 64 the default limits are sized for (--shm-max-actors 80),
+    all connected at once (none leaves before every one has its acks), each get every
+    episode stored exactly once."""
     service = service_name()
     server = replay_server("--shm", "--shm-service", service, "--capacity", "2000000")
-    senders = [start_sender(service, 25, f"a{i}") for i in range(16)]
-    for s in senders:
-        out, err = s.communicate(timeout=180)
-        assert s.returncode == 0 and "acked 25 flushed True" in out, err
+    senders = [start_sender(service, each, f"a{i}") for i in range(actors)]
+    try:
+        for i, s in enumerate(senders):
+            line = s.stdout.readline()
+            assert line.strip() == f"acked {each} flushed True", f"actor a{i}: {line!r} {s.communicate(timeout=60)[1][-1500:]}"
+    finally:
+        for s in senders:
+            if s.returncode is None:
+                s.communicate(timeout=60)
+    assert all(s.returncode == 0 for s in senders)
     stats = server.stats()
-    assert (stats.shm.episodes, stats.shm.malformed, stats.shm.undelivered_acks) == (400, 0, 0)
+    assert (stats.shm.episodes, stats.shm.malformed, stats.shm.undelivered_acks) == (actors * each, 0, 0)
     t = server.table("FetchPush-v4")
-    assert t.real_episodes == 400 and t.evicted_episodes == 0
-    assert sorted(a.actor_id for a in t.actors) == sorted(f"a{i}" for i in range(16))
-    assert all(a.episodes == 25 for a in t.actors)
+    assert t.real_episodes == actors * each and t.evicted_episodes == 0
+    assert sorted(a.actor_id for a in t.actors) == sorted(f"a{i}" for i in range(actors))
+    assert all(a.episodes == each for a in t.actors)
 
 
 @pytest.mark.parametrize("actors", [0, 64])
@@ -307,3 +321,14 @@ def test_actor_without_server_says_how_to_start_one():
                       "--episodes", "1", "--connect-timeout", "1")
     assert r.returncode == 3
     assert "replay serve --shm" in r.stderr
+
+
+def test_an_actor_past_the_limit_is_told_which_flag_raises_it(replay_server):
+    service = service_name()
+    replay_server("--shm", "--shm-service", service, "--shm-max-actors", "1")
+    first = ShmEpisodeAdder(service, connect_timeout_s=10)
+    try:
+        with pytest.raises(ReplayUnreachable, match="--shm-max-actors"):
+            ShmEpisodeAdder(service, connect_timeout_s=1)
+    finally:
+        first.close(1)
