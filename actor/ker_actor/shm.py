@@ -70,8 +70,8 @@ def _unreachable(service: str, waited_s: float, e: Exception) -> str:
     cause = f"{type(e).__name__}: {e}"
     if "ExceedsMaxNumberOf" in str(e):
         return (f"the replay server on shared-memory service {service!r} has as many actors as it takes, and none left "
-                f"within {waited_s:g} s ({cause}): restart it with a larger `replay serve --shm-max-actors` (80 by default), "
-                f"or use --transport grpc")
+                f"within {waited_s:g} s ({cause}): stop its actors and the server, then start the server with a larger "
+                f"`replay serve --shm-max-actors` (the actors still connected keep the old limit), or use --transport grpc")
     return (f"no replay server serves shared-memory service {service!r} within {waited_s:g} s ({cause}): "
             f"start it with `replay serve --shm --shm-service {service}` on this host, or use --transport grpc")
 

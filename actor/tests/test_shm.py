@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -19,7 +20,7 @@ import grpc
 import numpy as np
 import pytest
 
-from conftest import REPLAY_BIN, ROOT, run_actor_cli
+from conftest import REPLAY_BIN, ROOT, free_port, run_actor_cli
 from ker_actor.adder import ReplayUnreachable
 from ker_actor.shm import WAITING, ShmEpisodeAdder, answer
 from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
@@ -39,7 +40,7 @@ sent = 0
 while count == 0 or sent < count:
     adder.add(push_episode(rng, actor_id))
     sent += 1
-flushed = adder.flush(20)
+flushed = adder.flush(60)
 print("acked", adder.acked, "flushed", flushed, flush=True)
 sys.stdin.read()
 adder.close(5)
@@ -52,6 +53,17 @@ def service_name() -> str:
 def start_sender(service: str, count: int, actor_id: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", SENDER, service, str(count), actor_id], cwd=ROOT,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(sender: subprocess.Popen) -> str:
+    """Lets a sender leave (closes its stdin), killing it if it does not within 60 s; its stderr."""
+    if sender.returncode is not None:
+        return ""
+    try:
+        return sender.communicate(timeout=60)[1]
+    except subprocess.TimeoutExpired:
+        sender.kill()
+        return sender.communicate()[1]
 
 
 def episode(rng: np.random.Generator, **fields) -> replay_pb2.Episode:
@@ -275,14 +287,15 @@ def test_many_actors_at_once_deliver_every_episode(replay_server, actors, each):
     service = service_name()
     server = replay_server("--shm", "--shm-service", service, "--capacity", "2000000")
     senders = [start_sender(service, each, f"a{i}") for i in range(actors)]
+    deadline = time.monotonic() + 240
     try:
         for i, s in enumerate(senders):
-            line = s.stdout.readline()
-            assert line.strip() == f"acked {each} flushed True", f"actor a{i}: {line!r} {s.communicate(timeout=60)[1][-1500:]}"
+            ready, _, _ = select.select([s.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            line = s.stdout.readline() if ready else "(nothing within 240 s)"
+            assert line.strip() == f"acked {each} flushed True", f"actor a{i}: {line!r} {finish(s)[-1500:]}"
     finally:
         for s in senders:
-            if s.returncode is None:
-                s.communicate(timeout=60)
+            finish(s)
     assert all(s.returncode == 0 for s in senders)
     stats = server.stats()
     assert (stats.shm.episodes, stats.shm.malformed, stats.shm.undelivered_acks) == (actors * each, 0, 0)
@@ -332,3 +345,16 @@ def test_an_actor_past_the_limit_is_told_which_flag_raises_it(replay_server):
             ShmEpisodeAdder(service, connect_timeout_s=1)
     finally:
         first.close(1)
+
+
+def test_a_server_asking_more_of_a_service_its_actors_still_hold_says_how_to_go_on(replay_server):
+    service = service_name()
+    first = replay_server("--shm", "--shm-service", service, "--shm-max-actors", "1")
+    adder = ShmEpisodeAdder(service, connect_timeout_s=10)
+    try:
+        assert first.stop() == 0
+        larger = subprocess.run([str(REPLAY_BIN), "serve", "--listen", f"127.0.0.1:{free_port()}", "--shm", "--shm-service", service,
+                                 "--shm-max-actors", "2"], capture_output=True, text=True, timeout=30)
+        assert larger.returncode != 0 and "stop them first, or serve a new --shm-service" in larger.stderr, larger.stderr
+    finally:
+        adder.close(1)

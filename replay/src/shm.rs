@@ -29,6 +29,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::request_response::{RequestResponseOpenError, RequestResponseOpenOrCreateError};
 use rustix::event::{EventfdFlags, PollFd, PollFlags, Timespec, eventfd, poll};
 use rustix::fd::{BorrowedFd, OwnedFd};
 use rustix::io::Errno;
@@ -127,6 +128,25 @@ fn setup<E: std::fmt::Debug>(what: &str, service: &str) -> impl FnOnce(E) -> Shm
     move |e| ShmError::Setup(format!("{what} for service {service:?}: {e:?}"))
 }
 
+/// Actors connected to a stopped server keep its service, and with it that server's limits,
+/// which a server asking for more cannot reopen.
+const STALE_LIMITS: &str = "cannot raise --shm-max-actors or --shm-max-in-flight while actors of an earlier server still hold \
+     the service (stop them first, or serve a new --shm-service)";
+
+/// Whether the service exists with lower limits than this server asks for.
+fn smaller_limits(e: &RequestResponseOpenOrCreateError) -> bool {
+    use RequestResponseOpenError::*;
+    matches!(
+        e,
+        RequestResponseOpenOrCreateError::RequestResponseOpenError(
+            DoesNotSupportRequestedAmountOfClients
+                | DoesNotSupportRequestedAmountOfNodes
+                | DoesNotSupportRequestedAmountOfActiveRequestsPerClient
+                | DoesNotSupportRequestedAmountOfClientRequestLoans
+        )
+    )
+}
+
 impl Endpoint {
     fn open(config: &ShmConfig) -> Result<Self, ShmError> {
         let name = &config.service;
@@ -155,7 +175,10 @@ impl Endpoint {
             .max_loaned_requests(config.max_in_flight)
             .max_response_buffer_size(1)
             .open_or_create()
-            .map_err(setup("cannot create or open the request-response service", name))?;
+            .map_err(|e| {
+                let what = if smaller_limits(&e) { STALE_LIMITS } else { "cannot create or open the request-response service" };
+                setup(what, name)(e)
+            })?;
         let server = service
             .server_builder()
             .initial_max_slice_len(256)
