@@ -15,10 +15,17 @@ fn sample(request: &pb::SampleRequest) {
     let replay = common::replay();
     if replay.check_sample(request).is_ok() {
         if let Ok(batch) = common::block_on(replay.sample(request)) {
-            assert_eq!(batch.actions.len(), 4 * (batch.size * batch.action_dim) as usize, "B x action_dim f32s");
+            assert_eq!(
+                batch.actions.len(),
+                4 * (batch.size * batch.action_dim) as usize,
+                "B x action_dim f32s"
+            );
         }
     } else {
-        assert!(common::block_on(replay.sample(request)).is_err(), "a refused request is refused when sampled too");
+        assert!(
+            common::block_on(replay.sample(request)).is_err(),
+            "a refused request is refused when sampled too"
+        );
     }
 }
 
@@ -29,11 +36,15 @@ fuzz_target!(|data: &[u8]| {
         for env_id in ["FetchPush-v4", "FetchReach-v4"] {
             let task = replay::task::find(env_id).unwrap();
             for _ in 0..4 {
-                common::block_on(common::replay().insert(replay::synthetic::episode(task, 50, &mut rng)));
+                common::block_on(
+                    common::replay().insert(replay::synthetic::episode(task, 50, &mut rng)),
+                );
             }
         }
     });
-    let Some((&which, body)) = data.split_first() else { return };
+    let Some((&which, body)) = data.split_first() else {
+        return;
+    };
     match which % 5 {
         0 => {
             if let Ok(r) = pb::SampleRequest::decode(body) {
@@ -54,7 +65,10 @@ fuzz_target!(|data: &[u8]| {
         3 => {
             if let Ok(r) = pb::ReadEpisodesRequest::decode(body) {
                 let limit = r.limit.min(8);
-                let _ = common::replay().read(&pb::ReadEpisodesRequest { limit: if limit == 0 { 8 } else { limit }, ..r });
+                let _ = common::replay().read(&pb::ReadEpisodesRequest {
+                    limit: if limit == 0 { 8 } else { limit },
+                    ..r
+                });
             }
         }
         _ => {

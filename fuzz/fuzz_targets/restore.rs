@@ -15,13 +15,17 @@ use replay::server::Replay;
 
 fn scratch() -> &'static PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| std::env::temp_dir().join(format!("ker-fuzz-restore-{}", std::process::id())))
+    DIR.get_or_init(|| {
+        std::env::temp_dir().join(format!("ker-fuzz-restore-{}", std::process::id()))
+    })
 }
 
 const SEGMENT_HEADER: &[u8] = b"KERWAL\0\0\x01\0\0\0";
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&which, body)) = data.split_first() else { return };
+    let Some((&which, body)) = data.split_first() else {
+        return;
+    };
     let dir = scratch();
     let _ = std::fs::remove_dir_all(dir);
     let log = replay::wal::log_dir(dir);
@@ -46,7 +50,12 @@ fuzz_target!(|data: &[u8]| {
     if replay::persistence::restore(&fresh, dir).is_ok() {
         // Whatever came back is usable: a batch can be drawn from every table.
         for table in fresh.stats().tables {
-            let request = ker_proto::v1::SampleRequest { env_id: table.env_id, batch_size: 16, seed: 1, timeout_ms: 1 };
+            let request = ker_proto::v1::SampleRequest {
+                env_id: table.env_id,
+                batch_size: 16,
+                seed: 1,
+                timeout_ms: 1,
+            };
             let _ = common::block_on(fresh.sample(&request));
         }
     }

@@ -19,6 +19,9 @@ fuzz_target!(|data: &[u8]| {
         episodes: word(16),
     };
     if let Ok(episodes) = replay::shm::decode(&header, &data[24..], 1 << 20) {
-        episodes.into_iter().flatten().for_each(common::insert_and_use);
+        episodes
+            .into_iter()
+            .flatten()
+            .for_each(common::insert_and_use);
     }
 });

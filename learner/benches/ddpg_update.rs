@@ -19,10 +19,18 @@ use rand::{Rng, SeedableRng};
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-const DIMS: Dims = Dims { obs: 25, goal: 3, action: 4 };
+const DIMS: Dims = Dims {
+    obs: 25,
+    goal: 3,
+    action: 4,
+};
 
 fn batch(rows: usize, rng: &mut SmallRng) -> TrainBatch {
-    let mut f = |n: usize| (0..n).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect::<Vec<f32>>();
+    let mut f = |n: usize| {
+        (0..n)
+            .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+            .collect::<Vec<f32>>()
+    };
     TrainBatch {
         rows,
         observations: f(rows * DIMS.obs),
@@ -39,7 +47,11 @@ fn main() {
     for rows in [256, 1280] {
         let mut ddpg = Ddpg::new(DdpgConfig::default(), DIMS, &Device::flex());
         let batches: Vec<TrainBatch> = (0..4).map(|_| batch(rows, &mut rng)).collect();
-        let (warmup, measured) = if full { (20, if rows == 256 { 400 } else { 100 }) } else { (1, 2) };
+        let (warmup, measured) = if full {
+            (20, if rows == 256 { 400 } else { 100 })
+        } else {
+            (1, 2)
+        };
         for b in batches.iter().cycle().take(warmup) {
             ddpg.update(b);
         }
@@ -49,6 +61,8 @@ fn main() {
         }
         let per_s = measured as f64 / start.elapsed().as_secs_f64();
         let threads = rayon::current_num_threads();
-        println!("{{\"impl\": \"burn-flex\", \"threads\": {threads}, \"batch\": {rows}, \"updates_per_s\": {per_s:.1}}}");
+        println!(
+            "{{\"impl\": \"burn-flex\", \"threads\": {threads}, \"batch\": {rows}, \"updates_per_s\": {per_s:.1}}}"
+        );
     }
 }

@@ -19,20 +19,33 @@ pub enum BatchError {
     #[error(transparent)]
     Floats(#[from] FloatsError),
     #[error("{field}: {actual} floats, expected {expected}")]
-    Shape { field: &'static str, actual: usize, expected: usize },
+    Shape {
+        field: &'static str,
+        actual: usize,
+        expected: usize,
+    },
 }
 
 impl TrainBatch {
     pub fn from_proto(b: &pb::Batch) -> Result<Self, BatchError> {
         let (n, copies) = (b.size as usize, b.goal_copies as usize);
-        let (d, g, a) = (b.obs_dim as usize, b.goal_dim as usize, b.action_dim as usize);
-        let read = |field: &'static str, bytes: &[u8], expected: usize| -> Result<Vec<f32>, BatchError> {
-            let v = from_bytes(field, bytes)?;
-            if v.len() != expected {
-                return Err(BatchError::Shape { field, actual: v.len(), expected });
-            }
-            Ok(v)
-        };
+        let (d, g, a) = (
+            b.obs_dim as usize,
+            b.goal_dim as usize,
+            b.action_dim as usize,
+        );
+        let read =
+            |field: &'static str, bytes: &[u8], expected: usize| -> Result<Vec<f32>, BatchError> {
+                let v = from_bytes(field, bytes)?;
+                if v.len() != expected {
+                    return Err(BatchError::Shape {
+                        field,
+                        actual: v.len(),
+                        expected,
+                    });
+                }
+                Ok(v)
+            };
         let obs = read("observations", &b.observations, n * d)?;
         let next = read("next_observations", &b.next_observations, n * d)?;
         let actions = read("actions", &b.actions, n * a)?;
@@ -74,7 +87,17 @@ mod tests {
         assert_eq!(t.rows, 4);
         assert_eq!(t.observations, vec![1.0, 2.0, 1.0, 2.0]);
         assert_eq!(t.goals, vec![7.0, 8.0, 9.0, 10.0]);
-        let bad = pb::Batch { rewards: to_bytes(vec![0.0]), ..b };
-        assert_eq!(TrainBatch::from_proto(&bad), Err(BatchError::Shape { field: "rewards", actual: 1, expected: 4 }));
+        let bad = pb::Batch {
+            rewards: to_bytes(vec![0.0]),
+            ..b
+        };
+        assert_eq!(
+            TrainBatch::from_proto(&bad),
+            Err(BatchError::Shape {
+                field: "rewards",
+                actual: 1,
+                expected: 4
+            })
+        );
     }
 }

@@ -35,18 +35,26 @@ pub enum CheckpointError {
     #[error("checkpoint {path}: {source}")]
     Io { path: PathBuf, source: io::Error },
     #[error("checkpoint {path}: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
     #[error("checkpoint {path} has format {found}; this learner reads format {FORMAT}")]
     Format { path: PathBuf, found: u32 },
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Io { path: path.to_owned(), source }
+    move |source| CheckpointError::Io {
+        path: path.to_owned(),
+        source,
+    }
 }
 
 fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     let mut f = fs::File::create(path).map_err(io_err(path))?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(io_err(path))
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .map_err(io_err(path))
 }
 
 /// Writes `ck` under `dir` and makes it the latest; returns its folder.
@@ -56,7 +64,10 @@ pub fn save(dir: &Path, ck: &Checkpoint) -> Result<PathBuf, CheckpointError> {
     let tmp = dir.join(format!(".{name}.tmp"));
     let _ = fs::remove_dir_all(&tmp);
     fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
-    let json = serde_json::to_vec(ck).map_err(|source| CheckpointError::Json { path: tmp.clone(), source })?;
+    let json = serde_json::to_vec(ck).map_err(|source| CheckpointError::Json {
+        path: tmp.clone(),
+        source,
+    })?;
     write_synced(&tmp.join("state.json"), &json)?;
     write_synced(&tmp.join("actor_optim.bin"), &ck.actor_optim)?;
     write_synced(&tmp.join("critic_optim.bin"), &ck.critic_optim)?;
@@ -72,7 +83,9 @@ pub fn save(dir: &Path, ck: &Checkpoint) -> Result<PathBuf, CheckpointError> {
 
 /// Removes all but the newest KEEP checkpoints (best effort).
 fn prune(dir: &Path, latest: &str) {
-    let Ok(entries) = fs::read_dir(dir) else { return };
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
     let mut names: Vec<String> = entries
         .filter_map(|e| e.ok()?.file_name().into_string().ok())
         .filter(|n| n.starts_with("checkpoint-") && n.as_str() <= latest)
@@ -95,9 +108,16 @@ pub fn load_latest(dir: &Path) -> Result<Option<Checkpoint>, CheckpointError> {
     let folder = dir.join(name.trim());
     let state = folder.join("state.json");
     let text = fs::read(&state).map_err(io_err(&state))?;
-    let mut ck: Checkpoint = serde_json::from_slice(&text).map_err(|source| CheckpointError::Json { path: state.clone(), source })?;
+    let mut ck: Checkpoint =
+        serde_json::from_slice(&text).map_err(|source| CheckpointError::Json {
+            path: state.clone(),
+            source,
+        })?;
     if ck.format != FORMAT {
-        return Err(CheckpointError::Format { path: state, found: ck.format });
+        return Err(CheckpointError::Format {
+            path: state,
+            found: ck.format,
+        });
     }
     let read = |f: &str| fs::read(folder.join(f)).map_err(io_err(&folder));
     ck.actor_optim = read("actor_optim.bin")?;

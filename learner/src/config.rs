@@ -74,17 +74,25 @@ impl DdpgConfig {
     pub fn with_overrides(&self, pairs: &[String]) -> Result<Self, OverrideError> {
         let mut table = toml::Table::try_from(self).expect("the config serialises to a table");
         for pair in pairs {
-            let (key, value) = pair.split_once('=').ok_or_else(|| OverrideError::Syntax(pair.clone()))?;
+            let (key, value) = pair
+                .split_once('=')
+                .ok_or_else(|| OverrideError::Syntax(pair.clone()))?;
             let key = key.trim();
             if !table.contains_key(key) {
                 let fields: Vec<&str> = table.keys().map(String::as_str).collect();
-                return Err(OverrideError::UnknownKey { key: key.to_owned(), fields: fields.join(", ") });
+                return Err(OverrideError::UnknownKey {
+                    key: key.to_owned(),
+                    fields: fields.join(", "),
+                });
             }
-            let parsed: toml::Table =
-                format!("v = {value}").parse().map_err(|_| OverrideError::Syntax(pair.clone()))?;
+            let parsed: toml::Table = format!("v = {value}")
+                .parse()
+                .map_err(|_| OverrideError::Syntax(pair.clone()))?;
             table.insert(key.to_owned(), parsed["v"].clone());
         }
-        table.try_into().map_err(|e: toml::de::Error| OverrideError::Value(e.message().to_owned()))
+        table
+            .try_into()
+            .map_err(|e: toml::de::Error| OverrideError::Value(e.message().to_owned()))
     }
 }
 
@@ -112,11 +120,25 @@ mod tests {
 
     #[test]
     fn cli_overrides_name_fields_and_check_types() {
-        let c = DdpgConfig::default().with_overrides(&["batch_size=1280".into(), "polyak = 0.9".into()]).unwrap();
+        let c = DdpgConfig::default()
+            .with_overrides(&["batch_size=1280".into(), "polyak = 0.9".into()])
+            .unwrap();
         assert_eq!((c.batch_size, c.polyak, c.gamma), (1280, 0.9, 0.98));
-        let unknown = DdpgConfig::default().with_overrides(&["batchsize=1".into()]).unwrap_err();
-        assert!(matches!(&unknown, OverrideError::UnknownKey { fields, .. } if fields.contains("batch_size")));
-        assert!(DdpgConfig::default().with_overrides(&["gamma".into()]).is_err());
-        assert!(DdpgConfig::default().with_overrides(&["batch_size=\"big\"".into()]).is_err());
+        let unknown = DdpgConfig::default()
+            .with_overrides(&["batchsize=1".into()])
+            .unwrap_err();
+        assert!(
+            matches!(&unknown, OverrideError::UnknownKey { fields, .. } if fields.contains("batch_size"))
+        );
+        assert!(
+            DdpgConfig::default()
+                .with_overrides(&["gamma".into()])
+                .is_err()
+        );
+        assert!(
+            DdpgConfig::default()
+                .with_overrides(&["batch_size=\"big\"".into()])
+                .is_err()
+        );
     }
 }

@@ -65,7 +65,13 @@ impl Ddpg {
         let device = device.clone().autodiff();
         let inputs = dims.obs + dims.goal;
         let actor = Mlp::new(inputs, config.hidden, config.layers, dims.action, &device);
-        let critic = Mlp::new(inputs + dims.action, config.hidden, config.layers, 1, &device);
+        let critic = Mlp::new(
+            inputs + dims.action,
+            config.hidden,
+            config.layers,
+            1,
+            &device,
+        );
         let adam = AdamConfig::new().with_epsilon(config.adam_epsilon);
         Self {
             target_actor: actor.valid(),
@@ -75,7 +81,12 @@ impl Ddpg {
             actor_optim: adam.init(),
             critic_optim: adam.init(),
             obs_norm: Normalizer::new(dims.obs, config.norm_eps, config.norm_clip, config.clip_obs),
-            goal_norm: Normalizer::new(dims.goal, config.norm_eps, config.norm_clip, config.clip_obs),
+            goal_norm: Normalizer::new(
+                dims.goal,
+                config.norm_eps,
+                config.norm_clip,
+                config.clip_obs,
+            ),
             updates: 0,
             config,
             dims,
@@ -94,7 +105,10 @@ impl Ddpg {
             let mut o = obs.to_vec();
             self.obs_norm.apply(&mut o, &om, &os);
             let mut x = Vec::with_capacity(o.len() + goals.len());
-            for (orow, grow) in o.chunks_exact(self.dims.obs).zip(goals.chunks_exact(self.dims.goal)) {
+            for (orow, grow) in o
+                .chunks_exact(self.dims.obs)
+                .zip(goals.chunks_exact(self.dims.goal))
+            {
                 x.extend_from_slice(orow);
                 x.extend_from_slice(grow);
             }
@@ -116,14 +130,20 @@ impl Ddpg {
         let c = &self.config;
         let n = batch.rows;
         let width = self.dims.obs + self.dims.goal;
-        let [x, x2] = self.inputs([&batch.observations, &batch.next_observations], &batch.goals);
+        let [x, x2] = self.inputs(
+            [&batch.observations, &batch.next_observations],
+            &batch.goals,
+        );
         let x = Tensor::<2>::from_data(TensorData::new(x, [n, width]), &self.device);
 
         let critic_step = || {
             // y = clip(r + γ·Q'(o', g, μ'(o', g)), −clip_return, 0), without gradients.
             let plain = self.device.clone().inner();
             let x2 = Tensor::<2>::from_data(TensorData::new(x2, [n, width]), &plain);
-            let a2 = self.target_actor.act(x2.clone(), c.max_u).div_scalar(c.max_u);
+            let a2 = self
+                .target_actor
+                .act(x2.clone(), c.max_u)
+                .div_scalar(c.max_u);
             let q2 = self.target_critic.forward(Tensor::cat(vec![x2, a2], 1));
             let r = Tensor::<2>::from_data(TensorData::new(batch.rewards.clone(), [n, 1]), &plain);
             let y = (r + q2.mul_scalar(c.gamma)).clamp(-c.clip_return, 0.0);
@@ -135,19 +155,37 @@ impl Ddpg {
             let q_mean = scalar(q.clone().mean());
             let loss = (q - y).square().mean();
             let value = scalar(loss.clone());
-            (GradientsParams::from_grads(loss.backward(), &self.critic), value, q_mean)
+            (
+                GradientsParams::from_grads(loss.backward(), &self.critic),
+                value,
+                q_mean,
+            )
         };
         let actor_step = || {
             // The critic's weights are constants here: only the path to the actor's weights
             // is differentiated (their gradients would be thrown away).
             let pi = self.actor.act(x.clone(), c.max_u).div_scalar(c.max_u);
-            let q_pi = self.critic.clone().no_grad().forward(Tensor::cat(vec![x.clone(), pi.clone()], 1));
+            let q_pi = self
+                .critic
+                .clone()
+                .no_grad()
+                .forward(Tensor::cat(vec![x.clone(), pi.clone()], 1));
             let loss = q_pi.mean().neg() + pi.square().mean().mul_scalar(c.action_l2);
             let value = scalar(loss.clone());
-            (GradientsParams::from_grads(loss.backward(), &self.actor), value)
+            (
+                GradientsParams::from_grads(loss.backward(), &self.actor),
+                value,
+            )
         };
-        let ((critic_grads, critic_loss, q_mean), (actor_grads, actor_loss)) = rayon::join(critic_step, actor_step);
-        let Self { critic, actor, critic_optim, actor_optim, .. } = self;
+        let ((critic_grads, critic_loss, q_mean), (actor_grads, actor_loss)) =
+            rayon::join(critic_step, actor_step);
+        let Self {
+            critic,
+            actor,
+            critic_optim,
+            actor_optim,
+            ..
+        } = self;
         let (new_critic, new_actor) = rayon::join(
             || critic_optim.step(c.critic_lr, critic.clone(), critic_grads),
             || actor_optim.step(c.actor_lr, actor.clone(), actor_grads),
@@ -156,10 +194,16 @@ impl Ddpg {
 
         self.updates += 1;
         if self.updates % c.target_every == 0 {
-            self.target_actor = std::mem::replace(&mut self.target_actor, self.actor.valid()).polyak_from(&self.actor, c.polyak);
-            self.target_critic = std::mem::replace(&mut self.target_critic, self.critic.valid()).polyak_from(&self.critic, c.polyak);
+            self.target_actor = std::mem::replace(&mut self.target_actor, self.actor.valid())
+                .polyak_from(&self.actor, c.polyak);
+            self.target_critic = std::mem::replace(&mut self.target_critic, self.critic.valid())
+                .polyak_from(&self.critic, c.polyak);
         }
-        UpdateStats { critic_loss, actor_loss, q_mean }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            q_mean,
+        }
     }
 
     /// The deterministic policy μ(o, g) the actors run, in the wire layout.
@@ -181,8 +225,16 @@ impl Ddpg {
         let rows = goals.len() / self.dims.goal;
         let [x] = self.inputs([observations], goals);
         let plain = self.device.clone().inner();
-        let x = Tensor::<2>::from_data(TensorData::new(x, [rows, self.dims.obs + self.dims.goal]), &plain);
-        self.actor.valid().act(x, self.config.max_u).into_data().try_to_vec::<f32>().expect("f32 actions")
+        let x = Tensor::<2>::from_data(
+            TensorData::new(x, [rows, self.dims.obs + self.dims.goal]),
+            &plain,
+        );
+        self.actor
+            .valid()
+            .act(x, self.config.max_u)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 actions")
     }
 
     pub fn state(&self) -> DdpgState {
@@ -200,15 +252,26 @@ impl Ddpg {
     }
 
     /// Rebuilds a learner from a checkpoint's state and optimiser bytes.
-    pub fn restore(state: DdpgState, actor_optim: Vec<u8>, critic_optim: Vec<u8>, device: &Device) -> Result<Self, String> {
+    pub fn restore(
+        state: DdpgState,
+        actor_optim: Vec<u8>,
+        critic_optim: Vec<u8>,
+        device: &Device,
+    ) -> Result<Self, String> {
         let mut d = Self::new(state.config.clone(), state.dims, device);
         let plain = d.device.clone().inner();
         d.actor = d.actor.import(&state.actor, &d.device)?;
         d.critic = d.critic.import(&state.critic, &d.device)?;
         d.target_actor = d.target_actor.import(&state.target_actor, &plain)?;
         d.target_critic = d.target_critic.import(&state.target_critic, &plain)?;
-        d.actor_optim = d.actor_optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(actor_optim)).map_err(|e| format!("actor optimiser: {e:?}"))?;
-        d.critic_optim = d.critic_optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(critic_optim)).map_err(|e| format!("critic optimiser: {e:?}"))?;
+        d.actor_optim = d
+            .actor_optim
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(actor_optim))
+            .map_err(|e| format!("actor optimiser: {e:?}"))?;
+        d.critic_optim = d
+            .critic_optim
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(critic_optim))
+            .map_err(|e| format!("critic optimiser: {e:?}"))?;
         d.obs_norm = state.obs_norm;
         d.goal_norm = state.goal_norm;
         d.updates = state.updates;
@@ -217,8 +280,14 @@ impl Ddpg {
 
     /// The two optimisers' states (Adam moments and step counts).
     pub fn optimizer_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), String> {
-        let a = self.actor_optim.into_bytes().map_err(|e| format!("actor optimiser: {e:?}"))?;
-        let c = self.critic_optim.into_bytes().map_err(|e| format!("critic optimiser: {e:?}"))?;
+        let a = self
+            .actor_optim
+            .into_bytes()
+            .map_err(|e| format!("actor optimiser: {e:?}"))?;
+        let c = self
+            .critic_optim
+            .into_bytes()
+            .map_err(|e| format!("critic optimiser: {e:?}"))?;
         Ok((a.to_vec(), c.to_vec()))
     }
 }

@@ -32,7 +32,10 @@ enum DeviceKind {
 }
 
 #[derive(Parser)]
-#[command(version, about = "DDPG + HER learner: trains on HER + GER batches from the replay server and serves policy weights to the actors")]
+#[command(
+    version,
+    about = "DDPG + HER learner: trains on HER + GER batches from the replay server and serves policy weights to the actors"
+)]
 struct Cli {
     /// Replay server to sample from.
     #[arg(long, env = "LEARNER_REPLAY", default_value = "http://127.0.0.1:50051")]
@@ -96,14 +99,17 @@ fn device(kind: DeviceKind) -> Result<Device> {
         #[cfg(feature = "cuda")]
         DeviceKind::Cuda => Ok(Device::cuda(0)),
         #[cfg(not(feature = "cuda"))]
-        DeviceKind::Cuda => bail!("this learner was built without CUDA: rebuild with `cargo build --release -p learner --features cuda`"),
+        DeviceKind::Cuda => bail!(
+            "this learner was built without CUDA: rebuild with `cargo build --release -p learner --features cuda`"
+        ),
     }
 }
 
 fn ddpg_config(cli: &Cli) -> Result<DdpgConfig> {
     let mut c = match &cli.config {
         Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read --config {}", path.display()))?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read --config {}", path.display()))?;
             DdpgConfig::from_toml(&text).with_context(|| format!("--config {}", path.display()))?
         }
         None => DdpgConfig::default(),
@@ -120,42 +126,71 @@ fn ddpg_config(cli: &Cli) -> Result<DdpgConfig> {
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
         .init();
     let cli = Cli::parse();
     let config = ddpg_config(&cli)?;
     let device = device(cli.device)?;
-    rayon::ThreadPoolBuilder::new().num_threads(cli.threads).build_global().context("--threads")?;
-    std::fs::create_dir_all(&cli.run_dir).with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(cli.threads)
+        .build_global()
+        .context("--threads")?;
+    std::fs::create_dir_all(&cli.run_dir)
+        .with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
     let ckpt_dir = cli.run_dir.join("checkpoints");
-    let resumed = if cli.resume { checkpoint::load_latest(&ckpt_dir)? } else { None };
+    let resumed = if cli.resume {
+        checkpoint::load_latest(&ckpt_dir)?
+    } else {
+        None
+    };
     if cli.resume && resumed.is_none() {
         tracing::warn!(dir = %ckpt_dir.display(), "--resume: no checkpoint yet; starting fresh");
     }
     if let Some(ck) = &resumed
         && ck.env_id != cli.env
     {
-        bail!("the checkpoint in {} is for {}, not --env {}", ckpt_dir.display(), ck.env_id, cli.env);
+        bail!(
+            "the checkpoint in {} is for {}, not --env {}",
+            ckpt_dir.display(),
+            ck.env_id,
+            cli.env
+        );
     }
 
     let access = cli.access.resolve(cli.listen)?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     let replay = {
         let _guard = rt.enter();
-        let (channel, token) = cli.access.client.connect_lazy(&cli.replay).context("--replay")?;
+        let (channel, token) = cli
+            .access
+            .client
+            .connect_lazy(&cli.replay)
+            .context("--replay")?;
         ReplayServiceClient::with_interceptor(channel, token)
     };
     let shutdown = CancellationToken::new();
     let publisher = Publisher::default();
     let listener = rt
         .block_on(tokio::net::TcpListener::bind(cli.listen))
-        .with_context(|| format!("cannot listen on {} (pick another with --listen)", cli.listen))?;
+        .with_context(|| {
+            format!(
+                "cannot listen on {} (pick another with --listen)",
+                cli.listen
+            )
+        })?;
     tracing::info!(addr = %cli.listen, "policy service listening");
     let server = rt.spawn(serve(publisher.clone(), listener, access, shutdown.clone()));
     rt.spawn({
         let shutdown = shutdown.clone();
         async move {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                    .expect("SIGTERM handler");
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => {}
                 _ = term.recv() => {}
@@ -166,7 +201,14 @@ fn main() -> Result<()> {
     });
     let mut batches = {
         let _guard = rt.enter();
-        prefetch::spawn(replay.clone(), cli.replay.clone(), cli.env.clone(), config.batch_size, cli.prefetch, shutdown.clone())
+        prefetch::spawn(
+            replay.clone(),
+            cli.replay.clone(),
+            cli.env.clone(),
+            config.batch_size,
+            cli.prefetch,
+            shutdown.clone(),
+        )
     };
     let mut stats_client = replay;
 
@@ -184,10 +226,15 @@ fn main() -> Result<()> {
     let (mut ddpg, mut version, elapsed_before) = match resumed {
         Some(ck) => {
             if ck.state.dims != dims {
-                bail!("the checkpoint's dimensions {:?} do not match the replay server's {:?}", ck.state.dims, dims);
+                bail!(
+                    "the checkpoint's dimensions {:?} do not match the replay server's {:?}",
+                    ck.state.dims,
+                    dims
+                );
             }
             let (v, e) = (ck.policy_version, ck.elapsed_s);
-            let d = Ddpg::restore(ck.state, ck.actor_optim, ck.critic_optim, &device).map_err(anyhow::Error::msg)?;
+            let d = Ddpg::restore(ck.state, ck.actor_optim, ck.critic_optim, &device)
+                .map_err(anyhow::Error::msg)?;
             tracing::info!(updates = d.updates, version = v, "resumed from checkpoint");
             (d, v, e)
         }
@@ -197,7 +244,8 @@ fn main() -> Result<()> {
         publisher.publish(ddpg.policy(version, &cli.env));
     }
 
-    let mut csv = CsvLog::open(&cli.run_dir.join("progress.csv")).context("cannot open progress.csv")?;
+    let mut csv =
+        CsvLog::open(&cli.run_dir.join("progress.csv")).context("cannot open progress.csv")?;
     let mut evals = EvalWindow::new(cli.min_eval_episodes);
     let started = Instant::now();
     let (mut last_log, mut last_ckpt) = (Instant::now(), Instant::now());
@@ -225,7 +273,9 @@ fn main() -> Result<()> {
         let t0 = Instant::now();
         let batch = match next.take() {
             Some(b) => b,
-            None => match rt.block_on(async { tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None } }) {
+            None => match rt.block_on(async {
+                tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None }
+            }) {
                 Some(b) => b,
                 None => break,
             },
@@ -249,7 +299,9 @@ fn main() -> Result<()> {
         }
         if last_log.elapsed().as_secs_f64() >= cli.log_interval_s {
             let dt = last_log.elapsed().as_secs_f64();
-            let t = rt.block_on(table_stats(&mut stats_client, &cli.env)).unwrap_or_default();
+            let t = rt
+                .block_on(table_stats(&mut stats_client, &cli.env))
+                .unwrap_or_default();
             let eval = evals.observe(&t);
             let row = Row {
                 wall_s: elapsed_before + started.elapsed().as_secs_f64(),
@@ -258,7 +310,11 @@ fn main() -> Result<()> {
                 policy_version: version,
                 eval_episodes: eval.map_or(0, |e| e.0),
                 eval_success: eval.map(|e| e.1),
-                train_success: if t.train_success_rate.is_nan() { 0.0 } else { t.train_success_rate },
+                train_success: if t.train_success_rate.is_nan() {
+                    0.0
+                } else {
+                    t.train_success_rate
+                },
                 samples_per_insert: t.samples_per_insert,
                 updates_per_s: (ddpg.updates - updates_at_log) as f64 / dt,
                 wait_fraction: wait.as_secs_f64() / (wait + compute).as_secs_f64().max(1e-9),
@@ -272,7 +328,8 @@ fn main() -> Result<()> {
                 row.updates_per_s,
                 100.0 * row.wait_fraction,
                 version,
-                row.eval_success.map_or("-".to_string(), |s| format!("{s:.2}")),
+                row.eval_success
+                    .map_or("-".to_string(), |s| format!("{s:.2}")),
                 row.train_success,
                 losses.critic_loss,
                 losses.q_mean
@@ -295,14 +352,25 @@ fn main() -> Result<()> {
     save(&ddpg, version)?;
     shutdown.cancel();
     let _ = rt.block_on(server);
-    tracing::info!(reason = stop_reason, updates = ddpg.updates, "learner stopped");
+    tracing::info!(
+        reason = stop_reason,
+        updates = ddpg.updates,
+        "learner stopped"
+    );
     Ok(())
 }
 
 /// The replay table's stats; None while the server is unreachable (the channel reconnects).
-async fn table_stats(client: &mut ReplayServiceClient<Authed>, env_id: &str) -> Option<pb::TableStats> {
+async fn table_stats(
+    client: &mut ReplayServiceClient<Authed>,
+    env_id: &str,
+) -> Option<pb::TableStats> {
     let stats = client.stats(pb::StatsRequest {}).await.ok()?;
-    stats.into_inner().tables.into_iter().find(|t| t.env_id == env_id)
+    stats
+        .into_inner()
+        .tables
+        .into_iter()
+        .find(|t| t.env_id == env_id)
 }
 
 #[cfg(test)]
@@ -311,7 +379,9 @@ mod tests {
 
     #[test]
     fn defaults_parse_and_overrides_apply() {
-        let cli = Cli::try_parse_from(["learner", "--set", "batch_size=1280", "--set", "gamma=0.9"]).unwrap();
+        let cli =
+            Cli::try_parse_from(["learner", "--set", "batch_size=1280", "--set", "gamma=0.9"])
+                .unwrap();
         let c = ddpg_config(&cli).unwrap();
         assert_eq!((c.batch_size, c.gamma, c.polyak), (1280, 0.9, 0.95));
         assert_eq!(cli.env, "FetchPush-v4");
@@ -320,11 +390,21 @@ mod tests {
     #[test]
     fn bad_settings_are_refused_with_the_fix() {
         let cli = Cli::try_parse_from(["learner", "--set", "batch_size=0"]).unwrap();
-        assert!(ddpg_config(&cli).unwrap_err().to_string().contains("must be positive"));
+        assert!(
+            ddpg_config(&cli)
+                .unwrap_err()
+                .to_string()
+                .contains("must be positive")
+        );
         let cli = Cli::try_parse_from(["learner", "--set", "lr=0.1"]).unwrap();
         let err = format!("{:#}", ddpg_config(&cli).unwrap_err());
         assert!(err.contains("actor_lr"), "{err}");
         #[cfg(not(feature = "cuda"))]
-        assert!(device(DeviceKind::Cuda).unwrap_err().to_string().contains("--features cuda"));
+        assert!(
+            device(DeviceKind::Cuda)
+                .unwrap_err()
+                .to_string()
+                .contains("--features cuda")
+        );
     }
 }

@@ -4,9 +4,9 @@
 use burn::module::{Param, ParamId};
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::prelude::*;
-use serde::{Deserialize, Serialize};
 use burn::tensor::activation::{relu, tanh};
 use ker_proto::v1 as pb;
+use serde::{Deserialize, Serialize};
 
 #[derive(Module, Debug)]
 pub struct Mlp {
@@ -15,13 +15,23 @@ pub struct Mlp {
 
 impl Mlp {
     /// Glorot-uniform weights, as TensorFlow's dense layers that baselines used.
-    pub fn new(inputs: usize, hidden: usize, layers: usize, outputs: usize, device: &Device) -> Self {
+    pub fn new(
+        inputs: usize,
+        hidden: usize,
+        layers: usize,
+        outputs: usize,
+        device: &Device,
+    ) -> Self {
         let mut sizes = vec![inputs];
         sizes.extend(std::iter::repeat_n(hidden, layers));
         sizes.push(outputs);
         let layers = sizes
             .windows(2)
-            .map(|w| LinearConfig::new(w[0], w[1]).with_initializer(Initializer::XavierUniform { gain: 1.0 }).init(device))
+            .map(|w| {
+                LinearConfig::new(w[0], w[1])
+                    .with_initializer(Initializer::XavierUniform { gain: 1.0 })
+                    .init(device)
+            })
             .collect();
         Self { layers }
     }
@@ -29,7 +39,13 @@ impl Mlp {
     /// ReLU between layers; the output is linear.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
-        self.layers.iter().enumerate().fold(x, |x, (i, l)| if i < last { relu(l.forward(x)) } else { l.forward(x) })
+        self.layers.iter().enumerate().fold(x, |x, (i, l)| {
+            if i < last {
+                relu(l.forward(x))
+            } else {
+                l.forward(x)
+            }
+        })
     }
 
     /// The actor's action: tanh of the output, times max_u.
@@ -70,8 +86,15 @@ impl Mlp {
                     inputs: inputs as u32,
                     outputs: outputs as u32,
                     weight: floats(l.weight.val()),
-                    bias: l.bias.as_ref().map_or_else(|| vec![0.0; outputs], |b| floats(b.val())),
-                    activation: if i < last { pb::Activation::Relu } else { pb::Activation::Tanh } as i32,
+                    bias: l
+                        .bias
+                        .as_ref()
+                        .map_or_else(|| vec![0.0; outputs], |b| floats(b.val())),
+                    activation: if i < last {
+                        pb::Activation::Relu
+                    } else {
+                        pb::Activation::Tanh
+                    } as i32,
                 }
             })
             .collect()
@@ -83,7 +106,12 @@ impl Mlp {
             .iter()
             .map(|l| {
                 let bias = l.bias.as_ref().expect("layers are built with a bias");
-                LayerParams { weight_id: l.weight.id.val(), weight: floats(l.weight.val()), bias_id: bias.id.val(), bias: floats(bias.val()) }
+                LayerParams {
+                    weight_id: l.weight.id.val(),
+                    weight: floats(l.weight.val()),
+                    bias_id: bias.id.val(),
+                    bias: floats(bias.val()),
+                }
             })
             .collect()
     }
@@ -91,7 +119,11 @@ impl Mlp {
     /// The inverse of [`Mlp::export`]; shapes must match this network's.
     pub fn import(self, params: &[LayerParams], device: &Device) -> Result<Mlp, String> {
         if params.len() != self.layers.len() {
-            return Err(format!("{} layers in the checkpoint, {} in the network", params.len(), self.layers.len()));
+            return Err(format!(
+                "{} layers in the checkpoint, {} in the network",
+                params.len(),
+                self.layers.len()
+            ));
         }
         let layers = self
             .layers
@@ -100,13 +132,26 @@ impl Mlp {
             .map(|(l, p)| {
                 let [i, o] = l.weight.val().dims();
                 if p.weight.len() != i * o || p.bias.len() != o {
-                    return Err(format!("a layer of {i}x{o} cannot take {} weights and {} biases", p.weight.len(), p.bias.len()));
+                    return Err(format!(
+                        "a layer of {i}x{o} cannot take {} weights and {} biases",
+                        p.weight.len(),
+                        p.bias.len()
+                    ));
                 }
-                let mut weight = Param::from_tensor(Tensor::from_data(TensorData::new(p.weight.clone(), [i, o]), device));
+                let mut weight = Param::from_tensor(Tensor::from_data(
+                    TensorData::new(p.weight.clone(), [i, o]),
+                    device,
+                ));
                 weight.id = ParamId::from(p.weight_id);
-                let mut bias = Param::from_tensor(Tensor::from_data(TensorData::new(p.bias.clone(), [o]), device));
+                let mut bias = Param::from_tensor(Tensor::from_data(
+                    TensorData::new(p.bias.clone(), [o]),
+                    device,
+                ));
                 bias.id = ParamId::from(p.bias_id);
-                Ok(Linear { weight, bias: Some(bias) })
+                Ok(Linear {
+                    weight,
+                    bias: Some(bias),
+                })
             })
             .collect::<Result<_, _>>()?;
         Ok(Mlp { layers })
@@ -124,5 +169,7 @@ pub struct LayerParams {
 }
 
 fn floats<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().expect("float tensors hold f32")
+    t.into_data()
+        .try_to_vec::<f32>()
+        .expect("float tensors hold f32")
 }

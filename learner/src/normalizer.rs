@@ -17,7 +17,14 @@ pub struct Normalizer {
 
 impl Normalizer {
     pub fn new(dim: usize, eps: f32, clip: f32, clip_raw: f32) -> Self {
-        Self { sum: vec![0.0; dim], sumsq: vec![0.0; dim], count: 0.0, eps: eps as f64, clip, clip_raw }
+        Self {
+            sum: vec![0.0; dim],
+            sumsq: vec![0.0; dim],
+            count: 0.0,
+            eps: eps as f64,
+            clip,
+            clip_raw,
+        }
     }
 
     pub fn dim(&self) -> usize {
@@ -38,7 +45,16 @@ impl Normalizer {
     }
 
     pub fn mean(&self) -> Vec<f32> {
-        self.sum.iter().map(|s| if self.count > 0.0 { (s / self.count) as f32 } else { 0.0 }).collect()
+        self.sum
+            .iter()
+            .map(|s| {
+                if self.count > 0.0 {
+                    (s / self.count) as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect()
     }
 
     pub fn std(&self) -> Vec<f32> {
@@ -59,7 +75,8 @@ impl Normalizer {
     pub fn apply(&self, rows: &mut [f32], mean: &[f32], std: &[f32]) {
         for row in rows.chunks_exact_mut(self.dim()) {
             for ((v, m), s) in row.iter_mut().zip(mean).zip(std) {
-                *v = ((v.clamp(-self.clip_raw, self.clip_raw) - m) / s).clamp(-self.clip, self.clip);
+                *v =
+                    ((v.clamp(-self.clip_raw, self.clip_raw) - m) / s).clamp(-self.clip, self.clip);
             }
         }
     }
@@ -67,7 +84,11 @@ impl Normalizer {
     /// The wire form the actors normalise with. (They skip the ±clip_raw clip of raw
     /// values, which never binds on Fetch's observations.)
     pub fn to_proto(&self) -> pb::Normalizer {
-        pb::Normalizer { mean: self.mean(), std: self.std(), clip: self.clip }
+        pb::Normalizer {
+            mean: self.mean(),
+            std: self.std(),
+            clip: self.clip,
+        }
     }
 }
 

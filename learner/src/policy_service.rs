@@ -21,7 +21,9 @@ pub struct Publisher {
 
 impl Default for Publisher {
     fn default() -> Self {
-        Self { tx: Arc::new(watch::Sender::new(Arc::new(pb::Policy::default()))) }
+        Self {
+            tx: Arc::new(watch::Sender::new(Arc::new(pb::Policy::default()))),
+        }
     }
 }
 
@@ -37,7 +39,13 @@ impl Publisher {
 
 /// The policy without its weights, for callers that already have this version.
 fn header(p: &pb::Policy) -> pb::Policy {
-    pb::Policy { version: p.version, env_id: p.env_id.clone(), updates: p.updates, max_action: p.max_action, ..Default::default() }
+    pb::Policy {
+        version: p.version,
+        env_id: p.env_id.clone(),
+        updates: p.updates,
+        max_action: p.max_action,
+        ..Default::default()
+    }
 }
 
 struct Service {
@@ -51,31 +59,43 @@ type PolicyStream = Pin<Box<dyn Stream<Item = Result<pb::Policy, Status>> + Send
 impl PolicyService for Service {
     type WatchPolicyStream = PolicyStream;
 
-    async fn get_policy(&self, request: Request<pb::PolicyRequest>) -> Result<Response<pb::Policy>, Status> {
+    async fn get_policy(
+        &self,
+        request: Request<pb::PolicyRequest>,
+    ) -> Result<Response<pb::Policy>, Status> {
         let p = self.publisher.current();
         let have = request.into_inner().have_version;
-        Ok(Response::new(if have >= p.version { header(&p) } else { (*p).clone() }))
+        Ok(Response::new(if have >= p.version {
+            header(&p)
+        } else {
+            (*p).clone()
+        }))
     }
 
-    async fn watch_policy(&self, request: Request<pb::PolicyRequest>) -> Result<Response<Self::WatchPolicyStream>, Status> {
+    async fn watch_policy(
+        &self,
+        request: Request<pb::PolicyRequest>,
+    ) -> Result<Response<Self::WatchPolicyStream>, Status> {
         let mut have = request.into_inner().have_version;
         let mut rx = self.publisher.tx.subscribe();
         let shutdown = self.shutdown.clone();
-        let stream = async_stream(move |tx: tokio::sync::mpsc::Sender<Result<pb::Policy, Status>>| async move {
-            loop {
-                let p = rx.borrow_and_update().clone();
-                if p.version > have {
-                    have = p.version;
-                    if tx.send(Ok((*p).clone())).await.is_err() {
-                        return;
+        let stream = async_stream(
+            move |tx: tokio::sync::mpsc::Sender<Result<pb::Policy, Status>>| async move {
+                loop {
+                    let p = rx.borrow_and_update().clone();
+                    if p.version > have {
+                        have = p.version;
+                        if tx.send(Ok((*p).clone())).await.is_err() {
+                            return;
+                        }
+                    }
+                    tokio::select! {
+                        _ = shutdown.cancelled() => return,
+                        changed = rx.changed() => if changed.is_err() { return },
                     }
                 }
-                tokio::select! {
-                    _ = shutdown.cancelled() => return,
-                    changed = rx.changed() => if changed.is_err() { return },
-                }
-            }
-        });
+            },
+        );
         Ok(Response::new(stream))
     }
 }
@@ -92,15 +112,29 @@ where
 }
 
 /// Serves the policy (with gRPC health) until `shutdown` is cancelled.
-pub async fn serve(publisher: Publisher, listener: TcpListener, access: ServerAccess, shutdown: CancellationToken) -> Result<(), ServeError> {
+pub async fn serve(
+    publisher: Publisher,
+    listener: TcpListener,
+    access: ServerAccess,
+    shutdown: CancellationToken,
+) -> Result<(), ServeError> {
     let (health_reporter, health) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<PolicyServiceServer<Service>>().await;
-    let service = PolicyServiceServer::new(Service { publisher, shutdown: shutdown.clone() }).max_encoding_message_size(64 << 20);
+    health_reporter
+        .set_serving::<PolicyServiceServer<Service>>()
+        .await;
+    let service = PolicyServiceServer::new(Service {
+        publisher,
+        shutdown: shutdown.clone(),
+    })
+    .max_encoding_message_size(64 << 20);
     access
         .builder()?
         .add_service(health)
         .add_service(InterceptedService::new(service, access.token.clone()))
-        .serve_with_incoming_shutdown(ker_proto::transport::incoming(listener), shutdown.cancelled_owned())
+        .serve_with_incoming_shutdown(
+            ker_proto::transport::incoming(listener),
+            shutdown.cancelled_owned(),
+        )
         .await?;
     Ok(())
 }

@@ -28,7 +28,14 @@ pub fn spawn(
     shutdown: CancellationToken,
 ) -> mpsc::Receiver<TrainBatch> {
     let (tx, rx) = mpsc::channel(depth.max(1));
-    tokio::spawn(run(client.max_decoding_message_size(256 << 20), addr, env_id, batch_size, tx, shutdown));
+    tokio::spawn(run(
+        client.max_decoding_message_size(256 << 20),
+        addr,
+        env_id,
+        batch_size,
+        tx,
+        shutdown,
+    ));
     rx
 }
 
@@ -40,13 +47,25 @@ async fn run(
     tx: mpsc::Sender<TrainBatch>,
     shutdown: CancellationToken,
 ) {
-    let request = pb::SampleRequest { env_id, batch_size, seed: 0, timeout_ms: SAMPLE_TIMEOUT_MS };
+    let request = pb::SampleRequest {
+        env_id,
+        batch_size,
+        seed: 0,
+        timeout_ms: SAMPLE_TIMEOUT_MS,
+    };
     let mut backoff = Duration::from_millis(200);
     let mut warned = false;
     while !shutdown.is_cancelled() {
         let stream = async {
-            let req = pb::SampleStreamRequest { request: Some(request.clone()), count: 0 };
-            client.clone().sample_stream(req).await.map(|r| r.into_inner())
+            let req = pb::SampleStreamRequest {
+                request: Some(request.clone()),
+                count: 0,
+            };
+            client
+                .clone()
+                .sample_stream(req)
+                .await
+                .map(|r| r.into_inner())
         };
         let mut stream = tokio::select! {
             _ = shutdown.cancelled() => return,
@@ -87,7 +106,9 @@ async fn run(
                             return;
                         }
                     }
-                    Err(e) => tracing::error!(error = %e, "malformed batch from the replay server; skipped"),
+                    Err(e) => {
+                        tracing::error!(error = %e, "malformed batch from the replay server; skipped")
+                    }
                 },
                 Ok(None) => break,
                 // The rate limiter held the batch back: the actors are behind. Ask again.

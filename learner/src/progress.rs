@@ -7,8 +7,7 @@ use std::path::Path;
 
 use ker_proto::v1 as pb;
 
-pub const CSV_HEADER: &str =
-    "wall_s,env_steps,updates,policy_version,eval_episodes,eval_success,train_success,samples_per_insert,updates_per_s,wait_fraction";
+pub const CSV_HEADER: &str = "wall_s,env_steps,updates,policy_version,eval_episodes,eval_success,train_success,samples_per_insert,updates_per_s,wait_fraction";
 
 /// One CSV row.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,7 +29,9 @@ pub struct Row {
 
 impl Row {
     pub fn csv(&self) -> String {
-        let eval = self.eval_success.map_or(String::new(), |s| format!("{s:.4}"));
+        let eval = self
+            .eval_success
+            .map_or(String::new(), |s| format!("{s:.4}"));
         format!(
             "{:.1},{},{},{},{},{},{:.4},{:.2},{:.2},{:.3}",
             self.wall_s,
@@ -59,7 +60,10 @@ impl EvalWindow {
     /// The first Stats observed sets the base, so earlier evals (of a resumed run, say) do
     /// not count.
     pub fn new(min_eval: u64) -> Self {
-        Self { min_eval, base: None }
+        Self {
+            min_eval,
+            base: None,
+        }
     }
 
     /// (episodes, success rate) of the eval episodes since the last reported window, once
@@ -71,7 +75,10 @@ impl EvalWindow {
             return None;
         }
         self.base = Some((t.eval_episodes, t.eval_successes));
-        Some((episodes, t.eval_successes.saturating_sub(s0) as f64 / episodes as f64))
+        Some((
+            episodes,
+            t.eval_successes.saturating_sub(s0) as f64 / episodes as f64,
+        ))
     }
 }
 
@@ -103,8 +110,16 @@ mod tests {
     #[test]
     fn eval_window_reports_new_episodes_only() {
         let mut w = EvalWindow::new(10);
-        let stats = |e, s| pb::TableStats { eval_episodes: e, eval_successes: s, ..Default::default() };
-        assert_eq!(w.observe(&stats(30, 3)), None, "the first poll sets the base");
+        let stats = |e, s| pb::TableStats {
+            eval_episodes: e,
+            eval_successes: s,
+            ..Default::default()
+        };
+        assert_eq!(
+            w.observe(&stats(30, 3)),
+            None,
+            "the first poll sets the base"
+        );
         assert_eq!(w.observe(&stats(35, 8)), None);
         assert_eq!(w.observe(&stats(40, 12)), Some((10, 0.9)));
         assert_eq!(w.observe(&stats(45, 12)), None);

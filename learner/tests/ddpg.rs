@@ -13,27 +13,49 @@ use learner::ddpg::{Ddpg, Dims};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
-const DIMS: Dims = Dims { obs: 10, goal: 3, action: 4 };
+const DIMS: Dims = Dims {
+    obs: 10,
+    goal: 3,
+    action: 4,
+};
 
 /// A batch where reaching is rewarded exactly when the goal is close to the first three
 /// observation values.
 fn batch(rng: &mut SmallRng, n: usize) -> TrainBatch {
-    let mut f = |k: usize, scale: f32| (0..k).map(|_| (rng.random::<f32>() * 2.0 - 1.0) * scale).collect::<Vec<f32>>();
+    let mut f = |k: usize, scale: f32| {
+        (0..k)
+            .map(|_| (rng.random::<f32>() * 2.0 - 1.0) * scale)
+            .collect::<Vec<f32>>()
+    };
     let observations = f(n * DIMS.obs, 1.0);
     let goals = f(n * DIMS.goal, 1.0);
     let actions = f(n * DIMS.action, 1.0);
     let next_observations = f(n * DIMS.obs, 1.0);
     let rewards = (0..n)
         .map(|i| {
-            let d: f32 = (0..3).map(|k| (next_observations[i * DIMS.obs + k] - goals[i * 3 + k]).powi(2)).sum();
+            let d: f32 = (0..3)
+                .map(|k| (next_observations[i * DIMS.obs + k] - goals[i * 3 + k]).powi(2))
+                .sum();
             if d.sqrt() < 0.5 { 0.0 } else { -1.0 }
         })
         .collect();
-    TrainBatch { rows: n, observations, next_observations, goals, actions, rewards }
+    TrainBatch {
+        rows: n,
+        observations,
+        next_observations,
+        goals,
+        actions,
+        rewards,
+    }
 }
 
 fn small() -> DdpgConfig {
-    DdpgConfig { hidden: 32, layers: 2, target_every: 5, ..DdpgConfig::default() }
+    DdpgConfig {
+        hidden: 32,
+        layers: 2,
+        target_every: 5,
+        ..DdpgConfig::default()
+    }
 }
 
 /// A small learner after `updates` updates on random batches, and the batches' generator.
@@ -77,25 +99,67 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     let _ = std::fs::remove_dir_all(&dir);
     checkpoint::save(&dir, &ck).unwrap();
     checkpoint::save(&dir, &ck).unwrap();
-    let back = checkpoint::load_latest(&dir).unwrap().expect("a checkpoint");
+    let back = checkpoint::load_latest(&dir)
+        .unwrap()
+        .expect("a checkpoint");
     for (name, same) in [
-        ("meta", (back.format, &back.env_id, back.policy_version, back.elapsed_s) == (ck.format, &ck.env_id, ck.policy_version, ck.elapsed_s)),
-        ("networks", back.state.actor == ck.state.actor && back.state.critic == ck.state.critic),
-        ("targets", back.state.target_actor == ck.state.target_actor && back.state.target_critic == ck.state.target_critic),
-        ("normalisers", back.state.obs_norm == ck.state.obs_norm && back.state.goal_norm == ck.state.goal_norm),
-        ("optimisers", back.actor_optim == ck.actor_optim && back.critic_optim == ck.critic_optim),
-        ("config", back.state.config == ck.state.config && back.state.updates == ck.state.updates),
+        (
+            "meta",
+            (
+                back.format,
+                &back.env_id,
+                back.policy_version,
+                back.elapsed_s,
+            ) == (ck.format, &ck.env_id, ck.policy_version, ck.elapsed_s),
+        ),
+        (
+            "networks",
+            back.state.actor == ck.state.actor && back.state.critic == ck.state.critic,
+        ),
+        (
+            "targets",
+            back.state.target_actor == ck.state.target_actor
+                && back.state.target_critic == ck.state.target_critic,
+        ),
+        (
+            "normalisers",
+            back.state.obs_norm == ck.state.obs_norm && back.state.goal_norm == ck.state.goal_norm,
+        ),
+        (
+            "optimisers",
+            back.actor_optim == ck.actor_optim && back.critic_optim == ck.critic_optim,
+        ),
+        (
+            "config",
+            back.state.config == ck.state.config && back.state.updates == ck.state.updates,
+        ),
     ] {
         assert!(same, "the checkpoint's {name} did not come back");
     }
-    let mut restored = Ddpg::restore(back.state, back.actor_optim, back.critic_optim, &Device::flex()).unwrap();
+    let mut restored = Ddpg::restore(
+        back.state,
+        back.actor_optim,
+        back.critic_optim,
+        &Device::flex(),
+    )
+    .unwrap();
     let probe = batch(&mut rng, 16);
-    assert_eq!(d.act(&probe.observations, &probe.goals), restored.act(&probe.observations, &probe.goals));
+    assert_eq!(
+        d.act(&probe.observations, &probe.goals),
+        restored.act(&probe.observations, &probe.goals)
+    );
     // The next update is the same: Adam's moments came back too.
     let next = batch(&mut rng, 64);
     assert_eq!(d.update(&next), restored.update(&next));
-    assert_eq!(d.act(&probe.observations, &probe.goals), restored.act(&probe.observations, &probe.goals));
-    assert!(checkpoint::load_latest(&dir.join("none")).unwrap().is_none());
+    assert_eq!(
+        d.act(&probe.observations, &probe.goals),
+        restored.act(&probe.observations, &probe.goals)
+    );
+    assert!(
+        checkpoint::load_latest(&dir.join("none"))
+            .unwrap()
+            .is_none()
+    );
 }
 
 /// As in baselines, both gradients come from the parameters before the update: however far
@@ -113,8 +177,16 @@ fn the_actor_steps_on_the_critic_before_its_update() {
     let (tame, wild) = (d.state(), wild.state());
     assert_ne!(tame.critic, wild.critic, "the critics' steps should differ");
     for (a, b) in tame.actor.iter().zip(&wild.actor) {
-        for (x, y) in a.weight.iter().chain(&a.bias).zip(b.weight.iter().chain(&b.bias)) {
-            assert!((x - y).abs() <= 1e-6, "the actor's step depended on the critic's: {x} vs {y}");
+        for (x, y) in a
+            .weight
+            .iter()
+            .chain(&a.bias)
+            .zip(b.weight.iter().chain(&b.bias))
+        {
+            assert!(
+                (x - y).abs() <= 1e-6,
+                "the actor's step depended on the critic's: {x} vs {y}"
+            );
         }
     }
 }
@@ -166,5 +238,8 @@ fn writes_the_policy_parity_vector() {
 
 /// `target/policy-parity.json`, where actor/tests/test_parity.py reads it.
 fn parity_path() -> PathBuf {
-    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).parent().unwrap().join("policy-parity.json")
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .parent()
+        .unwrap()
+        .join("policy-parity.json")
 }

@@ -15,17 +15,25 @@ use std::sync::Arc;
 
 use tonic::metadata::MetadataValue;
 use tonic::service::Interceptor;
-use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity, ServerTlsConfig};
+use tonic::transport::{
+    Certificate, Channel, ClientTlsConfig, Endpoint, Identity, ServerTlsConfig,
+};
 use tonic::{Request, Status};
 
 /// Why access could not be set up; each message names the flag to fix.
 #[derive(Debug, thiserror::Error)]
 pub enum AccessError {
     #[error("cannot read {flag} {path}: {source}")]
-    Read { flag: &'static str, path: PathBuf, source: std::io::Error },
+    Read {
+        flag: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{flag} {path} is empty; put the shared token in it")]
     EmptyToken { flag: &'static str, path: PathBuf },
-    #[error("{flag} {path}: the token must be printable ASCII without spaces (it travels in a header)")]
+    #[error(
+        "{flag} {path}: the token must be printable ASCII without spaces (it travels in a header)"
+    )]
     BadToken { flag: &'static str, path: PathBuf },
     #[error("--tls-cert and --tls-key go together; give both or neither")]
     HalfTls,
@@ -43,17 +51,29 @@ pub enum AccessError {
 }
 
 fn read(flag: &'static str, path: &Path) -> Result<Vec<u8>, AccessError> {
-    std::fs::read(path).map_err(|source| AccessError::Read { flag, path: path.to_owned(), source })
+    std::fs::read(path).map_err(|source| AccessError::Read {
+        flag,
+        path: path.to_owned(),
+        source,
+    })
 }
 
 /// The token in `path`, surrounding whitespace dropped.
 pub fn read_token(path: &Path) -> Result<Arc<str>, AccessError> {
-    let text = String::from_utf8_lossy(&read("--token-file", path)?).trim().to_owned();
+    let text = String::from_utf8_lossy(&read("--token-file", path)?)
+        .trim()
+        .to_owned();
     if text.is_empty() {
-        return Err(AccessError::EmptyToken { flag: "--token-file", path: path.to_owned() });
+        return Err(AccessError::EmptyToken {
+            flag: "--token-file",
+            path: path.to_owned(),
+        });
     }
     if !text.bytes().all(|b| b.is_ascii_graphic()) {
-        return Err(AccessError::BadToken { flag: "--token-file", path: path.to_owned() });
+        return Err(AccessError::BadToken {
+            flag: "--token-file",
+            path: path.to_owned(),
+        });
     }
     Ok(text.into())
 }
@@ -96,7 +116,13 @@ pub struct ServerArgs {
 
 impl Default for ServerArgs {
     fn default() -> Self {
-        Self { client: ClientArgs::default(), tls_cert: None, tls_key: None, insecure_remote: false, max_streams_per_connection: DEFAULT_MAX_STREAMS }
+        Self {
+            client: ClientArgs::default(),
+            tls_cert: None,
+            tls_key: None,
+            insecure_remote: false,
+            max_streams_per_connection: DEFAULT_MAX_STREAMS,
+        }
     }
 }
 
@@ -112,7 +138,11 @@ pub struct ServerAccess {
 impl Default for ServerAccess {
     /// Loopback, plain text, no token: what tests and benchmarks use.
     fn default() -> Self {
-        Self { tls: None, token: RequireToken::default(), max_streams: DEFAULT_MAX_STREAMS }
+        Self {
+            tls: None,
+            token: RequireToken::default(),
+            max_streams: DEFAULT_MAX_STREAMS,
+        }
     }
 }
 
@@ -131,11 +161,19 @@ impl ServerArgs {
     /// Checks the settings against the address the server will listen on.
     pub fn resolve(&self, listen: SocketAddr) -> Result<ServerAccess, AccessError> {
         let tls = match (&self.tls_cert, &self.tls_key) {
-            (Some(cert), Some(key)) => Some(ServerTlsConfig::new().identity(Identity::from_pem(read("--tls-cert", cert)?, read("--tls-key", key)?))),
+            (Some(cert), Some(key)) => Some(ServerTlsConfig::new().identity(Identity::from_pem(
+                read("--tls-cert", cert)?,
+                read("--tls-key", key)?,
+            ))),
             (None, None) => None,
             _ => return Err(AccessError::HalfTls),
         };
-        let token = self.client.token_file.as_deref().map(read_token).transpose()?;
+        let token = self
+            .client
+            .token_file
+            .as_deref()
+            .map(read_token)
+            .transpose()?;
         if !listen.ip().is_loopback() {
             if self.insecure_remote {
                 tracing::warn!(%listen, tls = tls.is_some(), token = token.is_some(), "serving a non-loopback address as --insecure-remote allows");
@@ -143,7 +181,11 @@ impl ServerArgs {
                 return Err(AccessError::RemoteWithoutProtection { addr: listen });
             }
         }
-        Ok(ServerAccess { tls, token: RequireToken(token), max_streams: self.max_streams_per_connection })
+        Ok(ServerAccess {
+            tls,
+            token: RequireToken(token),
+            max_streams: self.max_streams_per_connection,
+        })
     }
 }
 
@@ -151,10 +193,17 @@ impl ClientArgs {
     /// A lazily connecting channel to `addr` (TLS for https://) and the interceptor that
     /// adds the token to every call.
     pub fn connect_lazy(&self, addr: &str) -> Result<(Channel, SendToken), AccessError> {
-        let mut endpoint = Endpoint::from_shared(addr.to_owned()).map_err(|_| AccessError::BadAddress { addr: addr.to_owned() })?;
+        let mut endpoint =
+            Endpoint::from_shared(addr.to_owned()).map_err(|_| AccessError::BadAddress {
+                addr: addr.to_owned(),
+            })?;
         if addr.starts_with("https://") {
-            let ca = self.tls_ca.as_deref().ok_or_else(|| AccessError::NoCa { addr: addr.to_owned() })?;
-            endpoint = endpoint.tls_config(ClientTlsConfig::new().ca_certificate(Certificate::from_pem(read("--tls-ca", ca)?)))?;
+            let ca = self.tls_ca.as_deref().ok_or_else(|| AccessError::NoCa {
+                addr: addr.to_owned(),
+            })?;
+            endpoint = endpoint.tls_config(
+                ClientTlsConfig::new().ca_certificate(Certificate::from_pem(read("--tls-ca", ca)?)),
+            )?;
         }
         let token = self.token_file.as_deref().map(read_token).transpose()?;
         Ok((endpoint.tcp_nodelay(true).connect_lazy(), SendToken(token)))
@@ -167,12 +216,22 @@ pub struct RequireToken(Option<Arc<str>>);
 
 impl Interceptor for RequireToken {
     fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
-        let Some(token) = &self.0 else { return Ok(request) };
-        let sent = request.metadata().get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+        let Some(token) = &self.0 else {
+            return Ok(request);
+        };
+        let sent = request
+            .metadata()
+            .get("authorization")
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
         match sent {
             Some(sent) if constant_time_eq(sent.as_bytes(), token.as_bytes()) => Ok(request),
-            Some(_) => Err(Status::unauthenticated("authorization: wrong token (check the client's --token-file)")),
-            None => Err(Status::unauthenticated("authorization: missing; send `authorization: Bearer <token>` (the client's --token-file)")),
+            Some(_) => Err(Status::unauthenticated(
+                "authorization: wrong token (check the client's --token-file)",
+            )),
+            None => Err(Status::unauthenticated(
+                "authorization: missing; send `authorization: Bearer <token>` (the client's --token-file)",
+            )),
         }
     }
 }
@@ -185,7 +244,8 @@ impl Interceptor for SendToken {
     fn call(&mut self, mut request: Request<()>) -> Result<Request<()>, Status> {
         if let Some(token) = &self.0 {
             // read_token admits only visible ASCII, which is always a valid header value.
-            let value = MetadataValue::try_from(format!("Bearer {token}")).map_err(|_| Status::internal("token is not a header value"))?;
+            let value = MetadataValue::try_from(format!("Bearer {token}"))
+                .map_err(|_| Status::internal("token is not a header value"))?;
             request.metadata_mut().insert("authorization", value);
         }
         Ok(request)

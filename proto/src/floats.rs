@@ -30,7 +30,10 @@ pub struct FloatsError {
 /// Reads a float array field.
 pub fn from_bytes(field: &'static str, bytes: &[u8]) -> Result<Vec<f32>, FloatsError> {
     if !bytes.len().is_multiple_of(4) {
-        return Err(FloatsError { field, len: bytes.len() });
+        return Err(FloatsError {
+            field,
+            len: bytes.len(),
+        });
     }
     // One memcpy (the bytes need not be 4-aligned; the target is little-endian) into memory
     // not zeroed first: zeroing cost as much as the copy, and a per-float loop more.
@@ -39,7 +42,11 @@ pub fn from_bytes(field: &'static str, bytes: &[u8]) -> Result<Vec<f32>, FloatsE
     // SAFETY: the vector has room for `len` floats, exactly `bytes.len()` bytes, which do not
     // overlap `bytes`; every bit pattern is a valid f32, so all `len` are initialised.
     unsafe {
-        std::ptr::copy_nonoverlapping(bytes.as_ptr(), values.as_mut_ptr().cast::<u8>(), bytes.len());
+        std::ptr::copy_nonoverlapping(
+            bytes.as_ptr(),
+            values.as_mut_ptr().cast::<u8>(),
+            bytes.len(),
+        );
         values.set_len(len);
     }
     Ok(values)
@@ -47,7 +54,11 @@ pub fn from_bytes(field: &'static str, bytes: &[u8]) -> Result<Vec<f32>, FloatsE
 
 /// Changes a float array field in place, e.g. to trim or damage an episode: `field` names
 /// it in the error when its bytes are not whole floats.
-pub fn edit(field: &'static str, bytes: &mut Bytes, change: impl FnOnce(&mut Vec<f32>)) -> Result<(), FloatsError> {
+pub fn edit(
+    field: &'static str,
+    bytes: &mut Bytes,
+    change: impl FnOnce(&mut Vec<f32>),
+) -> Result<(), FloatsError> {
     let mut values = from_bytes(field, bytes)?;
     change(&mut values);
     *bytes = to_bytes(values);
@@ -87,11 +98,21 @@ mod tests {
         };
         let bytes = old.encode_to_vec();
         let new = pb::Episode::decode(bytes.as_slice()).unwrap();
-        assert_eq!(from_bytes("observations", &new.observations).unwrap(), old.observations);
-        assert_eq!(from_bytes("achieved_goals", &new.achieved_goals).unwrap(), old.achieved_goals);
+        assert_eq!(
+            from_bytes("observations", &new.observations).unwrap(),
+            old.observations
+        );
+        assert_eq!(
+            from_bytes("achieved_goals", &new.achieved_goals).unwrap(),
+            old.achieved_goals
+        );
         assert!(new.desired_goal.is_empty());
         assert_eq!(from_bytes("actions", &new.actions).unwrap(), old.actions);
-        assert_eq!(new.encode_to_vec(), bytes, "and the new encoding is the old one, byte for byte");
+        assert_eq!(
+            new.encode_to_vec(),
+            bytes,
+            "and the new encoding is the old one, byte for byte"
+        );
     }
 
     #[test]
@@ -100,11 +121,17 @@ mod tests {
         let b = to_bytes(v.clone());
         assert_eq!(&b[..4], &1.5f32.to_le_bytes());
         assert_eq!(from_bytes("x", &b).unwrap(), v);
-        assert_eq!(from_bytes("x", &b[..5]), Err(FloatsError { field: "x", len: 5 }));
+        assert_eq!(
+            from_bytes("x", &b[..5]),
+            Err(FloatsError { field: "x", len: 5 })
+        );
         let mut e = b.clone();
         edit("x", &mut e, |v| v[1] = 2.0).unwrap();
         assert_eq!(from_bytes("x", &e).unwrap(), [1.5, 2.0, f32::MAX]);
         let mut ragged = b.slice(..5);
-        assert_eq!(edit("x", &mut ragged, |_| ()), Err(FloatsError { field: "x", len: 5 }));
+        assert_eq!(
+            edit("x", &mut ragged, |_| ()),
+            Err(FloatsError { field: "x", len: 5 })
+        );
     }
 }

@@ -33,8 +33,15 @@ const STREAM_CHUNK: u64 = 64;
 
 fn config() -> ReplayConfig {
     ReplayConfig {
-        ker: KerConfig { workspace_check: false, ..KerConfig::default() },
-        rate_limit: RateLimiterConfig { min_size: 1, samples_per_insert: 0.0, ..Default::default() },
+        ker: KerConfig {
+            workspace_check: false,
+            ..KerConfig::default()
+        },
+        rate_limit: RateLimiterConfig {
+            min_size: 1,
+            samples_per_insert: 0.0,
+            ..Default::default()
+        },
         seed: Some(1),
         ..Default::default()
     }
@@ -43,7 +50,9 @@ fn config() -> ReplayConfig {
 fn episodes(n: usize) -> Vec<pb::Episode> {
     let task = task::find(ENV).unwrap();
     let mut rng = SmallRng::seed_from_u64(2);
-    (0..n).map(|_| synthetic::episode(task, 50, &mut rng)).collect()
+    (0..n)
+        .map(|_| synthetic::episode(task, 50, &mut rng))
+        .collect()
 }
 
 /// A server on a loopback port with `fill` real episodes stored, and a client.
@@ -55,8 +64,17 @@ fn start(rt: &Runtime, fill: usize) -> (Arc<Replay>, ReplayServiceClient<Channel
         }
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = format!("http://{}", listener.local_addr().unwrap());
-        tokio::spawn(serve(Arc::clone(&replay), listener, MessageLimits::default(), Default::default(), std::future::pending()));
-        let client = ReplayServiceClient::connect(addr).await.unwrap().max_decoding_message_size(64 << 20);
+        tokio::spawn(serve(
+            Arc::clone(&replay),
+            listener,
+            MessageLimits::default(),
+            Default::default(),
+            std::future::pending(),
+        ));
+        let client = ReplayServiceClient::connect(addr)
+            .await
+            .unwrap()
+            .max_decoding_message_size(64 << 20);
         (replay, client)
     })
 }
@@ -93,7 +111,11 @@ fn insert(c: &mut Criterion) {
                         tx.send(e).await.unwrap();
                     }
                     drop(tx);
-                    let mut acks = client.insert(ReceiverStream::new(rx)).await.unwrap().into_inner();
+                    let mut acks = client
+                        .insert(ReceiverStream::new(rx))
+                        .await
+                        .unwrap()
+                        .into_inner();
                     let mut n = 0;
                     while acks.message().await.unwrap().is_some() {
                         n += 1;
@@ -113,14 +135,23 @@ fn insert_wal(c: &mut Criterion) {
     let pool = Arc::new(episodes(CONCURRENT));
     let mut g = c.benchmark_group("insert_wal");
     g.throughput(Throughput::Elements(50 * CONCURRENT as u64));
-    for policy in [None, Some(SyncPolicy::Never), Some(SyncPolicy::Interval), Some(SyncPolicy::Always)] {
+    for policy in [
+        None,
+        Some(SyncPolicy::Never),
+        Some(SyncPolicy::Interval),
+        Some(SyncPolicy::Always),
+    ] {
         let replay = Arc::new(Replay::new(config()).unwrap());
-        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("bench-wal-{policy:?}"));
+        let dir =
+            std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("bench-wal-{policy:?}"));
         let _ = std::fs::remove_dir_all(&dir);
         let wal = policy.map(|p| Arc::new(Wal::open(&dir, p).unwrap()));
         if let Some(wal) = &wal {
             if wal.policy() == SyncPolicy::Interval {
-                wal.spawn_syncer(Duration::from_millis(100), tokio_util::sync::CancellationToken::new());
+                wal.spawn_syncer(
+                    Duration::from_millis(100),
+                    tokio_util::sync::CancellationToken::new(),
+                );
             }
             replay.log_to(Arc::clone(wal));
         }
@@ -162,7 +193,11 @@ fn sample(c: &mut Criterion) {
     let rt = Runtime::new().unwrap();
     // 1,000 real episodes × 16 trajectories × 50 steps = 800,000 stored transitions.
     let (replay, client) = start(&rt, 1000);
-    let request = pb::SampleRequest { env_id: ENV.into(), batch_size: 256, ..Default::default() };
+    let request = pb::SampleRequest {
+        env_id: ENV.into(),
+        batch_size: 256,
+        ..Default::default()
+    };
     let mut g = c.benchmark_group("sample_256_her_ger");
     g.throughput(Throughput::Elements(1));
     g.bench_function("in_process", |b| {
@@ -181,7 +216,9 @@ fn sample(c: &mut Criterion) {
         table.insert(data, copies);
     }
     g.bench_function("draw_and_build", |b| {
-        b.iter(|| replay::sampler::build_batch(env, &config().sampler, &table, 256, &mut rng).unwrap())
+        b.iter(|| {
+            replay::sampler::build_batch(env, &config().sampler, &table, 256, &mut rng).unwrap()
+        })
     });
     g.bench_function("grpc_unary", |b| {
         b.to_async(&rt).iter(|| {
@@ -196,7 +233,10 @@ fn sample(c: &mut Criterion) {
             let mut client = client.clone();
             let request = request.clone();
             async move {
-                let req = pb::SampleStreamRequest { request: Some(request), count: STREAM_CHUNK };
+                let req = pb::SampleStreamRequest {
+                    request: Some(request),
+                    count: STREAM_CHUNK,
+                };
                 let mut s = client.sample_stream(req).await.unwrap().into_inner();
                 while s.message().await.unwrap().is_some() {}
             }

@@ -22,7 +22,9 @@ use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
 #[derive(Parser)]
-#[command(about = "Soak the replay server: many actor streams and a sampling learner, throughput and memory over time")]
+#[command(
+    about = "Soak the replay server: many actor streams and a sampling learner, throughput and memory over time"
+)]
 struct Args {
     /// The server binary to start.
     #[arg(long, default_value = "target/release/replay")]
@@ -63,23 +65,40 @@ impl Drop for Server {
 
 fn rss_mb(pid: u32) -> f64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    let kb: f64 = status.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.split_whitespace().next()?.parse().ok()).unwrap_or(0.0);
+    let kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0.0);
     kb / 1024.0
 }
 
-async fn actor(addr: String, id: usize, in_flight: usize, acked: Arc<AtomicU64>, stop: Arc<AtomicBool>) -> Result<()> {
+async fn actor(
+    addr: String,
+    id: usize,
+    in_flight: usize,
+    acked: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+) -> Result<()> {
     let mut client = ReplayServiceClient::connect(addr).await?;
     let push = task::find("FetchPush-v4").expect("a known task");
     let mut rng = SmallRng::seed_from_u64(id as u64);
     let pool: Vec<pb::Episode> = (0..8)
-        .map(|_| pb::Episode { actor_id: format!("soak-{id}"), ..synthetic::episode(push, 50, &mut rng) })
+        .map(|_| pb::Episode {
+            actor_id: format!("soak-{id}"),
+            ..synthetic::episode(push, 50, &mut rng)
+        })
         .collect();
     let (tx, rx) = mpsc::channel(in_flight);
     let mut acks = client.insert(ReceiverStream::new(rx)).await?.into_inner();
     let mut sent = 0u64;
     for e in pool.iter().cycle().take(in_flight) {
         sent += 1;
-        tx.send(pb::Episode { sequence: sent, ..e.clone() }).await?;
+        tx.send(pb::Episode {
+            sequence: sent,
+            ..e.clone()
+        })
+        .await?;
     }
     while let Some(ack) = acks.message().await? {
         if ack.error_code != 0 {
@@ -90,16 +109,38 @@ async fn actor(addr: String, id: usize, in_flight: usize, acked: Arc<AtomicU64>,
             break;
         }
         sent += 1;
-        tx.send(pb::Episode { sequence: sent, ..pool[sent as usize % pool.len()].clone() }).await?;
+        tx.send(pb::Episode {
+            sequence: sent,
+            ..pool[sent as usize % pool.len()].clone()
+        })
+        .await?;
     }
     Ok(())
 }
 
-async fn learner(addr: String, batch: u32, batches: Arc<AtomicU64>, stop: Arc<AtomicBool>) -> Result<()> {
-    let mut client = ReplayServiceClient::connect(addr).await?.max_decoding_message_size(256 << 20);
+async fn learner(
+    addr: String,
+    batch: u32,
+    batches: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+) -> Result<()> {
+    let mut client = ReplayServiceClient::connect(addr)
+        .await?
+        .max_decoding_message_size(256 << 20);
     while !stop.load(Ordering::Relaxed) {
-        let request = pb::SampleRequest { env_id: "FetchPush-v4".into(), batch_size: batch, seed: 0, timeout_ms: 5_000 };
-        let mut stream = client.sample_stream(pb::SampleStreamRequest { request: Some(request), count: 0 }).await?.into_inner();
+        let request = pb::SampleRequest {
+            env_id: "FetchPush-v4".into(),
+            batch_size: batch,
+            seed: 0,
+            timeout_ms: 5_000,
+        };
+        let mut stream = client
+            .sample_stream(pb::SampleStreamRequest {
+                request: Some(request),
+                count: 0,
+            })
+            .await?
+            .into_inner();
         while let Ok(Some(_)) = stream.message().await {
             batches.fetch_add(1, Ordering::Relaxed);
             if stop.load(Ordering::Relaxed) {
@@ -113,32 +154,71 @@ async fn learner(addr: String, batch: u32, batches: Arc<AtomicU64>, stop: Arc<At
 #[tokio::main]
 async fn main() -> Result<()> {
     let args = Args::parse();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
     let listen = format!("127.0.0.1:{port}");
     let child = Command::new(&args.replay_bin)
-        .args(["serve", "--listen", &listen, "--capacity", &args.capacity.to_string(), "--samples-per-insert", "0"])
+        .args([
+            "serve",
+            "--listen",
+            &listen,
+            "--capacity",
+            &args.capacity.to_string(),
+            "--samples-per-insert",
+            "0",
+        ])
         .args(&args.serve_args)
         .stderr(Stdio::null())
         .spawn()
-        .with_context(|| format!("cannot start {} (build it with `cargo build --release`, or pass --replay-bin)", args.replay_bin))?;
+        .with_context(|| {
+            format!(
+                "cannot start {} (build it with `cargo build --release`, or pass --replay-bin)",
+                args.replay_bin
+            )
+        })?;
     let server = Server(child);
     let pid = server.0.id();
     let addr = format!("http://{listen}");
     let deadline = Instant::now() + Duration::from_secs(20);
     while ReplayServiceClient::connect(addr.clone()).await.is_err() {
-        anyhow::ensure!(Instant::now() < deadline, "the server did not come up on {listen}");
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "the server did not come up on {listen}"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 
-    let (acked, batches, stop) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)), Arc::new(AtomicBool::new(false)));
+    let (acked, batches, stop) = (
+        Arc::new(AtomicU64::new(0)),
+        Arc::new(AtomicU64::new(0)),
+        Arc::new(AtomicBool::new(false)),
+    );
     let mut tasks = Vec::new();
     for id in 0..args.connections {
-        tasks.push(tokio::spawn(actor(addr.clone(), id, args.in_flight, acked.clone(), stop.clone())));
+        tasks.push(tokio::spawn(actor(
+            addr.clone(),
+            id,
+            args.in_flight,
+            acked.clone(),
+            stop.clone(),
+        )));
     }
-    tasks.push(tokio::spawn(learner(addr.clone(), args.batch, batches.clone(), stop.clone())));
+    tasks.push(tokio::spawn(learner(
+        addr.clone(),
+        args.batch,
+        batches.clone(),
+        stop.clone(),
+    )));
 
-    println!("{} actor connections + 1 learner (batch {}) on {listen}, capacity {} transitions, {} min", args.connections, args.batch, args.capacity, args.minutes);
-    println!("{:>7} {:>12} {:>14} {:>14} {:>12} {:>10}", "minute", "episodes/s", "transitions/s", "batches/s", "stored tr", "RSS MB");
+    println!(
+        "{} actor connections + 1 learner (batch {}) on {listen}, capacity {} transitions, {} min",
+        args.connections, args.batch, args.capacity, args.minutes
+    );
+    println!(
+        "{:>7} {:>12} {:>14} {:>14} {:>12} {:>10}",
+        "minute", "episodes/s", "transitions/s", "batches/s", "stored tr", "RSS MB"
+    );
     let mut client = ReplayServiceClient::connect(addr.clone()).await?;
     let interval = Duration::from_secs_f64(args.interval_s);
     let end = Instant::now() + Duration::from_secs_f64(args.minutes * 60.0);
@@ -149,12 +229,30 @@ async fn main() -> Result<()> {
         tokio::time::sleep(interval.min(end - Instant::now())).await;
         let secs = at.elapsed().as_secs_f64();
         at = Instant::now();
-        let (a, b) = (acked.load(Ordering::Relaxed), batches.load(Ordering::Relaxed));
+        let (a, b) = (
+            acked.load(Ordering::Relaxed),
+            batches.load(Ordering::Relaxed),
+        );
         let stats = client.stats(pb::StatsRequest {}).await?.into_inner();
-        let stored = stats.tables.first().map_or(0, |t| t.real_transitions + t.augmented_transitions);
+        let stored = stats
+            .tables
+            .first()
+            .map_or(0, |t| t.real_transitions + t.augmented_transitions);
         let full = stored as f64 >= 0.95 * args.capacity as f64;
-        let (eps, bps, rss) = ((a - last_acked) as f64 / secs, (b - last_batches) as f64 / secs, rss_mb(pid));
-        println!("{:>7.1} {:>12.0} {:>14.0} {:>14.1} {:>12} {:>10.1}", rows.len() as f64 * args.interval_s / 60.0 + secs / 60.0, eps, eps * 50.0, bps, stored, rss);
+        let (eps, bps, rss) = (
+            (a - last_acked) as f64 / secs,
+            (b - last_batches) as f64 / secs,
+            rss_mb(pid),
+        );
+        println!(
+            "{:>7.1} {:>12.0} {:>14.0} {:>14.1} {:>12} {:>10.1}",
+            rows.len() as f64 * args.interval_s / 60.0 + secs / 60.0,
+            eps,
+            eps * 50.0,
+            bps,
+            stored,
+            rss
+        );
         rows.push((eps, bps, rss, full));
         (last_acked, last_batches) = (a, b);
     }
@@ -174,8 +272,21 @@ async fn main() -> Result<()> {
         change(first.1, last.1),
         change(first.2, last.2)
     );
-    let flat = [change(first.0, last.0), change(first.1, last.1), change(first.2, last.2)].iter().all(|c| c.abs() <= 10.0);
-    println!("{}", if flat { "flat: every figure within 10 %" } else { "NOT flat: a figure moved more than 10 %" });
+    let flat = [
+        change(first.0, last.0),
+        change(first.1, last.1),
+        change(first.2, last.2),
+    ]
+    .iter()
+    .all(|c| c.abs() <= 10.0);
+    println!(
+        "{}",
+        if flat {
+            "flat: every figure within 10 %"
+        } else {
+            "NOT flat: a figure moved more than 10 %"
+        }
+    );
     drop(server);
     if !flat {
         std::process::exit(1);

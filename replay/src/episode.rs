@@ -71,13 +71,26 @@ pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, Episo
     let steps = actions.len() / ACTION_DIM;
     check_len("actions", actions.len(), steps * ACTION_DIM, "T x 4")?;
     if steps > max_steps {
-        return Err(EpisodeError::TooLong { steps, max: max_steps });
+        return Err(EpisodeError::TooLong {
+            steps,
+            max: max_steps,
+        });
     }
     check_len("successes", ep.successes.len(), steps, "T")?;
     let observations = from_bytes("observations", &ep.observations)?;
-    check_len("observations", observations.len(), (steps + 1) * task.obs_dim, "(T+1) x obs_dim")?;
+    check_len(
+        "observations",
+        observations.len(),
+        (steps + 1) * task.obs_dim,
+        "(T+1) x obs_dim",
+    )?;
     let achieved_goals = from_bytes("achieved_goals", &ep.achieved_goals)?;
-    check_len("achieved_goals", achieved_goals.len(), (steps + 1) * GOAL_DIM, "(T+1) x 3")?;
+    check_len(
+        "achieved_goals",
+        achieved_goals.len(),
+        (steps + 1) * GOAL_DIM,
+        "(T+1) x 3",
+    )?;
     let desired = from_bytes("desired_goal", &ep.desired_goal)?;
     check_len("desired_goal", desired.len(), GOAL_DIM, "3")?;
     for (field, values) in [
@@ -92,7 +105,13 @@ pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, Episo
     desired_goal.copy_from_slice(&desired);
     Ok(ValidEpisode {
         task,
-        data: EpisodeData { observations, achieved_goals, desired_goal, actions, successes: ep.successes },
+        data: EpisodeData {
+            observations,
+            achieved_goals,
+            desired_goal,
+            actions,
+            successes: ep.successes,
+        },
         actor_id: ep.actor_id,
         policy_version: ep.policy_version,
         eval: ep.eval,
@@ -103,22 +122,47 @@ pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, Episo
 fn check_values(field: &'static str, values: &[f32]) -> Result<(), EpisodeError> {
     // One branch-free pass (NaN fails `<=`), which the compiler vectorises; the slow search
     // for the culprit runs only on the episodes it refuses.
-    if values.iter().fold(true, |ok, v| ok & (v.abs() <= MAX_ABS_VALUE)) {
+    if values
+        .iter()
+        .fold(true, |ok, v| ok & (v.abs() <= MAX_ABS_VALUE))
+    {
         return Ok(());
     }
-    let index = values.iter().position(|v| !(v.abs() <= MAX_ABS_VALUE)).expect("the fold found one");
+    let index = values
+        .iter()
+        .position(|v| !(v.abs() <= MAX_ABS_VALUE))
+        .expect("the fold found one");
     let value = values[index];
     Err(if value.is_finite() {
-        EpisodeError::TooLarge { field, index, value, max: MAX_ABS_VALUE }
+        EpisodeError::TooLarge {
+            field,
+            index,
+            value,
+            max: MAX_ABS_VALUE,
+        }
     } else {
-        EpisodeError::NonFinite { field, index, value }
+        EpisodeError::NonFinite {
+            field,
+            index,
+            value,
+        }
     })
 }
 
-fn check_len(field: &'static str, actual: usize, expected: usize, shape: &'static str) -> Result<(), EpisodeError> {
+fn check_len(
+    field: &'static str,
+    actual: usize,
+    expected: usize,
+    shape: &'static str,
+) -> Result<(), EpisodeError> {
     if actual == expected {
         Ok(())
     } else {
-        Err(EpisodeError::Shape { field, actual, expected, shape })
+        Err(EpisodeError::Shape {
+            field,
+            actual,
+            expected,
+            shape,
+        })
     }
 }

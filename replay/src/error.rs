@@ -9,16 +9,32 @@ pub enum EpisodeError {
     UnknownEnv { env_id: String, known: String },
     #[error("actions: the episode has no steps")]
     Empty,
-    #[error("actions: {steps} steps is more than the server's limit of {max} (--max-episode-steps)")]
+    #[error(
+        "actions: {steps} steps is more than the server's limit of {max} (--max-episode-steps)"
+    )]
     TooLong { steps: usize, max: usize },
     #[error("{field}: {actual} values, expected {expected} ({shape})")]
-    Shape { field: &'static str, actual: usize, expected: usize, shape: &'static str },
+    Shape {
+        field: &'static str,
+        actual: usize,
+        expected: usize,
+        shape: &'static str,
+    },
     #[error(transparent)]
     Floats(#[from] ker_proto::floats::FloatsError),
     #[error("{field}: value {value} at index {index} is not finite")]
-    NonFinite { field: &'static str, index: usize, value: f32 },
+    NonFinite {
+        field: &'static str,
+        index: usize,
+        value: f32,
+    },
     #[error("{field}: value {value} at index {index} is beyond ±{max} (no Fetch quantity is)")]
-    TooLarge { field: &'static str, index: usize, value: f32, max: f32 },
+    TooLarge {
+        field: &'static str,
+        index: usize,
+        value: f32,
+        max: f32,
+    },
 }
 
 impl From<&EpisodeError> for Status {
@@ -38,8 +54,14 @@ pub enum RequestError {
     NoTable,
     #[error("batch_size: {requested} is more than the server's limit of {max}")]
     BatchTooLarge { requested: u32, max: u32 },
-    #[error("rate limiter: no batch of {batch} transitions became available within {waited_ms} ms ({reason})")]
-    Timeout { batch: u64, waited_ms: u64, reason: String },
+    #[error(
+        "rate limiter: no batch of {batch} transitions became available within {waited_ms} ms ({reason})"
+    )]
+    Timeout {
+        batch: u64,
+        waited_ms: u64,
+        reason: String,
+    },
     #[error("server is shutting down")]
     ShuttingDown,
 }
@@ -47,9 +69,9 @@ pub enum RequestError {
 impl From<RequestError> for Status {
     fn from(e: RequestError) -> Self {
         let code = match e {
-            RequestError::UnknownEnv { .. } | RequestError::AmbiguousEnv { .. } | RequestError::NoTable => {
-                Code::InvalidArgument
-            }
+            RequestError::UnknownEnv { .. }
+            | RequestError::AmbiguousEnv { .. }
+            | RequestError::NoTable => Code::InvalidArgument,
             RequestError::BatchTooLarge { .. } => Code::ResourceExhausted,
             RequestError::Timeout { .. } => Code::DeadlineExceeded,
             RequestError::ShuttingDown => Code::Unavailable,
@@ -69,17 +91,31 @@ pub enum ShmError {
 #[derive(Debug, thiserror::Error)]
 pub enum PersistError {
     #[error("cannot {action} {path}: {source}")]
-    Io { action: &'static str, path: std::path::PathBuf, source: std::io::Error },
+    Io {
+        action: &'static str,
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {problem}; move it away to start empty, or restore a good copy")]
-    Corrupt { path: std::path::PathBuf, problem: String },
+    Corrupt {
+        path: std::path::PathBuf,
+        problem: String,
+    },
 }
 
 impl PersistError {
     pub fn io(action: &'static str, path: &std::path::Path, source: std::io::Error) -> Self {
-        Self::Io { action, path: path.to_owned(), source }
+        Self::Io {
+            action,
+            path: path.to_owned(),
+            source,
+        }
     }
 
     pub fn corrupt(path: &std::path::Path, problem: &str) -> Self {
-        Self::Corrupt { path: path.to_owned(), problem: problem.to_owned() }
+        Self::Corrupt {
+            path: path.to_owned(),
+            problem: problem.to_owned(),
+        }
     }
 }

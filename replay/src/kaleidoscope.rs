@@ -26,7 +26,11 @@ pub struct KerConfig {
 
 impl Default for KerConfig {
     fn default() -> Self {
-        Self { reflections: 7, mirror: true, workspace_check: true }
+        Self {
+            reflections: 7,
+            mirror: true,
+            workspace_check: true,
+        }
     }
 }
 
@@ -68,7 +72,12 @@ pub struct Augmented {
 }
 
 /// Makes the copies of `real`; runs without any lock held.
-pub fn augment(task: &Task, config: &KerConfig, real: &EpisodeData, rng: &mut impl Rng) -> Augmented {
+pub fn augment(
+    task: &Task,
+    config: &KerConfig,
+    real: &EpisodeData,
+    rng: &mut impl Rng,
+) -> Augmented {
     let mut result = Augmented::default();
     for transform in config.draw(task, rng) {
         let data = Isometry::new(transform, task.pivot).episode(task, real);
@@ -87,7 +96,11 @@ pub fn augment(task: &Task, config: &KerConfig, real: &EpisodeData, rng: &mut im
 pub fn leaves_workspace(task: &Task, real: &EpisodeData, copy: &EpisodeData) -> bool {
     let inside = |p: &[f32]| task.workspace.contains(p[0] as f64, p[1] as f64);
     fn points(e: &EpisodeData) -> impl Iterator<Item = &[f32]> {
-        e.achieved_goals.chunks_exact(GOAL_DIM).chain(std::iter::once(&e.desired_goal[..]))
+        e.achieved_goals
+            .chunks_exact(GOAL_DIM)
+            .chain(std::iter::once(&e.desired_goal[..]))
     }
-    points(real).zip(points(copy)).any(|(was, is)| inside(was) && !inside(is))
+    points(real)
+        .zip(points(copy))
+        .any(|(was, is)| inside(was) && !inside(is))
 }

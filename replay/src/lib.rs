@@ -22,8 +22,8 @@
 pub mod episode;
 pub mod error;
 pub mod kaleidoscope;
-pub mod rate_limiter;
 pub mod persistence;
+pub mod rate_limiter;
 pub mod reflection;
 pub mod sampler;
 pub mod server;

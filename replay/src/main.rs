@@ -11,9 +11,9 @@ use ker_proto::access::{ClientArgs, ServerArgs};
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use replay::kaleidoscope::KerConfig;
+use replay::persistence;
 use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
 use replay::sampler::SamplerConfig;
-use replay::persistence;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
 use replay::shm::{ShmConfig, ShmListener};
@@ -23,7 +23,10 @@ use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
 
 #[derive(Parser)]
-#[command(version, about = "KER/GER replay server: stores Fetch episodes with their KER reflections and serves HER + GER minibatches over gRPC")]
+#[command(
+    version,
+    about = "KER/GER replay server: stores Fetch episodes with their KER reflections and serves HER + GER minibatches over gRPC"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -203,13 +206,18 @@ impl ServeArgs {
 async fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
         .init();
     match Cli::parse().command {
         Command::Serve(args) => run_server(args).await,
         Command::Stats(args) => print_stats(args).await,
         Command::ShmLayout => {
-            println!("{}", serde_json::to_string_pretty(&EpisodeHeader::layout())?);
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&EpisodeHeader::layout())?
+            );
             Ok(())
         }
         Command::Health(args) => check_health(args).await,
@@ -232,7 +240,10 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     if let Some(dir) = &args.data_dir {
         let (restored, wal) = persistence::open(&replay, dir, args.wal_sync)?;
         if args.wal_sync == SyncPolicy::Interval {
-            wal.spawn_syncer(Duration::from_millis(args.wal_sync_interval_ms), shutdown.clone());
+            wal.spawn_syncer(
+                Duration::from_millis(args.wal_sync_interval_ms),
+                shutdown.clone(),
+            );
         }
         match restored {
             Some(s) => tracing::info!(
@@ -242,18 +253,32 @@ async fn run_server(args: ServeArgs) -> Result<()> {
                 "store restored from {}",
                 dir.display()
             ),
-            None => tracing::info!("no checkpoint or log in {} yet; starting empty", dir.display()),
+            None => tracing::info!(
+                "no checkpoint or log in {} yet; starting empty",
+                dir.display()
+            ),
         }
     }
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
-        .with_context(|| format!("cannot listen on {} (is another server there? pick one with --listen)", args.listen))?;
+        .with_context(|| {
+            format!(
+                "cannot listen on {} (is another server there? pick one with --listen)",
+                args.listen
+            )
+        })?;
     let local = listener.local_addr()?;
     tracing::info!(addr = %local, config = ?replay.config(), "replay server listening");
-    let limits = MessageLimits { max_decode_bytes: args.max_message_bytes, ..MessageLimits::default() };
+    let limits = MessageLimits {
+        max_decode_bytes: args.max_message_bytes,
+        ..MessageLimits::default()
+    };
     let shm = if args.shm {
         let config = args.shm_config();
-        Some(ShmListener::start(replay.clone(), config, shutdown.clone()).context("cannot start the shared-memory transport (--shm)")?)
+        Some(
+            ShmListener::start(replay.clone(), config, shutdown.clone())
+                .context("cannot start the shared-memory transport (--shm)")?,
+        )
     } else {
         None
     };
@@ -262,7 +287,11 @@ async fn run_server(args: ServeArgs) -> Result<()> {
         shutdown_signal().await;
         on_signal.cancel();
     });
-    if let Some(dir) = args.data_dir.clone().filter(|_| args.checkpoint_interval_s > 0.0) {
+    if let Some(dir) = args
+        .data_dir
+        .clone()
+        .filter(|_| args.checkpoint_interval_s > 0.0)
+    {
         let (replay, stop) = (replay.clone(), shutdown.clone());
         let every = Duration::from_secs_f64(args.checkpoint_interval_s);
         tokio::spawn(async move {
@@ -275,13 +304,22 @@ async fn run_server(args: ServeArgs) -> Result<()> {
                 let (replay, dir) = (replay.clone(), dir.clone());
                 match tokio::task::spawn_blocking(move || persistence::write(&replay, &dir)).await {
                     Ok(Ok(_)) => {}
-                    Ok(Err(e)) => tracing::error!(error = %e, "replay checkpoint failed; the previous one stays"),
+                    Ok(Err(e)) => {
+                        tracing::error!(error = %e, "replay checkpoint failed; the previous one stays")
+                    }
                     Err(e) => tracing::error!(error = %e, "replay checkpoint task failed"),
                 }
             }
         });
     }
-    let served = serve(replay.clone(), listener, limits, access, shutdown.clone().cancelled_owned()).await;
+    let served = serve(
+        replay.clone(),
+        listener,
+        limits,
+        access,
+        shutdown.clone().cancelled_owned(),
+    )
+    .await;
     shutdown.cancel();
     if let Some(shm) = shm {
         tokio::task::spawn_blocking(move || shm.join()).await?;
@@ -296,7 +334,8 @@ async fn run_server(args: ServeArgs) -> Result<()> {
 
 /// Resolves on the first SIGINT or SIGTERM.
 async fn shutdown_signal() {
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .expect("SIGTERM handler");
     tokio::select! {
         _ = tokio::signal::ctrl_c() => {}
         _ = term.recv() => {}
@@ -326,12 +365,16 @@ async fn print_stats(args: StatsArgs) -> Result<()> {
 }
 
 async fn check_health(args: HealthArgs) -> Result<()> {
-    use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+    use tonic_health::pb::{
+        HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
+    };
     let ask = async {
         let (channel, _) = args.access.connect_lazy(&args.addr)?;
         let mut client = HealthClient::new(channel);
         let reply = client
-            .check(HealthCheckRequest { service: args.service.clone() })
+            .check(HealthCheckRequest {
+                service: args.service.clone(),
+            })
             .await
             .with_context(|| format!("cannot ask {} (is the server up? pass --addr)", args.addr))?
             .into_inner();
@@ -339,9 +382,20 @@ async fn check_health(args: HealthArgs) -> Result<()> {
     };
     let status = tokio::time::timeout(Duration::from_millis(args.timeout_ms), ask)
         .await
-        .with_context(|| format!("{} did not answer within {} ms (--timeout-ms)", args.addr, args.timeout_ms))??;
+        .with_context(|| {
+            format!(
+                "{} did not answer within {} ms (--timeout-ms)",
+                args.addr, args.timeout_ms
+            )
+        })??;
     println!("{}", status.as_str_name());
-    anyhow::ensure!(status == ServingStatus::Serving, "{} reports {:?} for service {:?}", args.addr, status, args.service);
+    anyhow::ensure!(
+        status == ServingStatus::Serving,
+        "{} reports {:?} for service {:?}",
+        args.addr,
+        status,
+        args.service
+    );
     Ok(())
 }
 
@@ -365,7 +419,18 @@ fn stats_table(s: &pb::StatsResponse) -> String {
     }
     out.push_str(&format!(
         "{:<22} {:>9} {:>10} {:>9} {:>10} {:>8} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7}\n",
-        "env", "real ep", "real tr", "aug ep", "aug tr", "rejected", "evicted", "ins/s", "smp/s", "spi", "train", "eval"
+        "env",
+        "real ep",
+        "real tr",
+        "aug ep",
+        "aug tr",
+        "rejected",
+        "evicted",
+        "ins/s",
+        "smp/s",
+        "spi",
+        "train",
+        "eval"
     ));
     for t in &s.tables {
         out.push_str(&format!(
@@ -388,7 +453,12 @@ fn stats_table(s: &pb::StatsResponse) -> String {
         for a in &t.actors {
             out.push_str(&format!(
                 "  {} actor {:<20} {:>7} episodes {:>9} transitions {:>5} eval, policy v{}\n",
-                t.env_id, a.actor_id, a.episodes, a.transitions, a.eval_episodes, a.last_policy_version
+                t.env_id,
+                a.actor_id,
+                a.episodes,
+                a.transitions,
+                a.eval_episodes,
+                a.last_policy_version
             ));
         }
     }
@@ -402,13 +472,17 @@ mod tests {
     #[test]
     fn defaults_are_valid() {
         let cli = Cli::try_parse_from(["replay", "serve"]).unwrap();
-        let Command::Serve(args) = cli.command else { panic!("parsed the wrong subcommand") };
+        let Command::Serve(args) = cli.command else {
+            panic!("parsed the wrong subcommand")
+        };
         assert_eq!(args.config(), ReplayConfig::default());
     }
 
     #[test]
     fn bad_values_get_clap_errors() {
-        let err = Cli::try_parse_from(["replay", "serve", "--capacity", "lots"]).err().expect("refused");
+        let err = Cli::try_parse_from(["replay", "serve", "--capacity", "lots"])
+            .err()
+            .expect("refused");
         assert!(err.to_string().contains("--capacity"), "{err}");
     }
 }

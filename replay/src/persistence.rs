@@ -62,7 +62,11 @@ pub fn path(dir: &Path) -> PathBuf {
 /// Restores `replay` from `dir`, then logs every insert there from now on; when the log had
 /// segments, writes a checkpoint at once, so the log starts afresh (a record torn by the
 /// crash is never left behind a newer segment, where it would read as damage).
-pub fn open(replay: &Replay, dir: &Path, policy: wal::SyncPolicy) -> Result<(Option<Summary>, std::sync::Arc<wal::Wal>), PersistError> {
+pub fn open(
+    replay: &Replay,
+    dir: &Path,
+    policy: wal::SyncPolicy,
+) -> Result<(Option<Summary>, std::sync::Arc<wal::Wal>), PersistError> {
     let restored = restore(replay, dir)?;
     let log = std::sync::Arc::new(wal::Wal::open(dir, policy)?);
     replay.log_to(log.clone());
@@ -113,7 +117,8 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
             let Some(last) = page.last() else { break };
             after = last.0.id;
             for (meta, data) in page.into_iter().filter(|(m, _)| m.id <= last_id) {
-                let rebuilt_on_restore = meta.source_id != meta.id && source == Some(meta.source_id);
+                let rebuilt_on_restore =
+                    meta.source_id != meta.id && source == Some(meta.source_id);
                 if meta.source_id == meta.id {
                     source = Some(meta.id);
                 }
@@ -130,14 +135,23 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
         }
     }
     summary.bytes += record(
-        Record::End(pb::CheckpointEnd { tables: summary.tables, episodes: summary.episodes, next_episode_id: last_id + 1 }),
+        Record::End(pb::CheckpointEnd {
+            tables: summary.tables,
+            episodes: summary.episodes,
+            next_episode_id: last_id + 1,
+        }),
         &mut out,
     )?;
-    let file = out.into_inner().map_err(|e| PersistError::io("write", &tmp, e.into_error()))?;
-    file.sync_all().map_err(|e| PersistError::io("fsync", &tmp, e))?;
+    let file = out
+        .into_inner()
+        .map_err(|e| PersistError::io("write", &tmp, e.into_error()))?;
+    file.sync_all()
+        .map_err(|e| PersistError::io("fsync", &tmp, e))?;
     let target = path(dir);
     fs::rename(&tmp, &target).map_err(|e| PersistError::io("rename into place", &target, e))?;
-    File::open(dir).and_then(|d| d.sync_all()).map_err(|e| PersistError::io("fsync", dir, e))?;
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| PersistError::io("fsync", dir, e))?;
     if let (Some(wal), Some(through)) = (replay.wal(), rotated) {
         wal.remove_through(through)?;
     }
@@ -165,16 +179,25 @@ pub fn restore(replay: &Replay, dir: &Path) -> Result<Option<Summary>, PersistEr
 fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, PersistError> {
     let started = Instant::now();
     let first_new = replay.episode_ids().peek_next();
-    let mut records: Vec<_> = log.records.into_iter().filter(|r| r.episode_id >= first_new).collect();
+    let mut records: Vec<_> = log
+        .records
+        .into_iter()
+        .filter(|r| r.episode_id >= first_new)
+        .collect();
     records.sort_by_key(|r| r.episode_id);
     let mut counts: std::collections::BTreeMap<String, (u64, u64)> = Default::default();
     let mut next_id = first_new;
     for record in &records {
         let id = record.episode_id;
-        let episode = record.episode.clone().ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: no data")))?;
+        let episode = record
+            .episode
+            .clone()
+            .ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: no data")))?;
         let valid = validate(episode, replay.config().max_episode_steps)
             .map_err(|e| PersistError::corrupt(dir, &format!("episode {id}: {e}")))?;
-        let env = replay.resolve(valid.task.env_id).map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
+        let env = replay
+            .resolve(valid.task.env_id)
+            .map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
         let count = counts.entry(valid.task.env_id.to_owned()).or_default();
         count.0 = count.0.max(record.inserted_transitions);
         count.1 = count.1.max(record.sampled_transitions);
@@ -182,9 +205,13 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
             .copies
             .iter()
             .map(|c| {
-                let transform = transform_from_proto(c.transform, c.angle)
-                    .ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: unknown transform")))?;
-                Ok((transform, Isometry::new(transform, valid.task.pivot).episode(valid.task, &valid.data)))
+                let transform = transform_from_proto(c.transform, c.angle).ok_or_else(|| {
+                    PersistError::corrupt(dir, &format!("episode {id}: unknown transform"))
+                })?;
+                Ok((
+                    transform,
+                    Isometry::new(transform, valid.task.pivot).episode(valid.task, &valid.data),
+                ))
             })
             .collect::<Result<Vec<_>, PersistError>>()?;
         env.table.restore(id, id, Transform::Identity, valid.data);
@@ -193,18 +220,28 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
         }
         next_id = id
             .checked_add(1 + record.copies.len() as u64)
-            .ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: an id past the last one")))?;
+            .ok_or_else(|| {
+                PersistError::corrupt(dir, &format!("episode {id}: an id past the last one"))
+            })?;
     }
     replay.episode_ids().restore_next(next_id);
     for (env_id, (inserted, sampled)) in counts {
-        let env = replay.resolve(&env_id).map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
+        let env = replay
+            .resolve(&env_id)
+            .map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
         let state = env.limiter.state();
-        env.limiter.restore(state.inserted.max(inserted), state.sampled.max(sampled));
+        env.limiter
+            .restore(state.inserted.max(inserted), state.sampled.max(sampled));
     }
     if log.torn_tail {
         tracing::warn!(dir = %dir.display(), "the write-ahead log ends in a record cut short (the server died writing it, before its ack); ignored");
     }
-    tracing::info!(episodes = records.len(), segments = log.segments, secs = started.elapsed().as_secs_f64(), "write-ahead log replayed");
+    tracing::info!(
+        episodes = records.len(),
+        segments = log.segments,
+        secs = started.elapsed().as_secs_f64(),
+        "write-ahead log replayed"
+    );
     Ok(records.len() as u64)
 }
 
@@ -219,77 +256,127 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
     let started = Instant::now();
     let mut input = BufReader::with_capacity(1 << 20, file);
     let mut head = [0u8; 12];
-    input.read_exact(&mut head).map_err(|_| PersistError::corrupt(&file_path, "shorter than its 12-byte header"))?;
+    input
+        .read_exact(&mut head)
+        .map_err(|_| PersistError::corrupt(&file_path, "shorter than its 12-byte header"))?;
     if &head[..8] != MAGIC {
-        return Err(PersistError::corrupt(&file_path, "not a replay checkpoint (bad magic)"));
+        return Err(PersistError::corrupt(
+            &file_path,
+            "not a replay checkpoint (bad magic)",
+        ));
     }
     let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
     if !(OLDEST_FORMAT..=FORMAT).contains(&version) {
-        return Err(PersistError::corrupt(&file_path, &format!("format {version}, this server reads formats {OLDEST_FORMAT} to {FORMAT}")));
+        return Err(PersistError::corrupt(
+            &file_path,
+            &format!("format {version}, this server reads formats {OLDEST_FORMAT} to {FORMAT}"),
+        ));
     }
-    let mut summary = Summary { bytes: 12, ..Summary::default() };
+    let mut summary = Summary {
+        bytes: 12,
+        ..Summary::default()
+    };
     let mut table = None;
     // The last real episode read, which the copies after it are rebuilt from.
     let mut source: Option<(u64, EpisodeData)> = None;
     let mut buf = Vec::new();
     loop {
-        let Some(len) = read_varint(&mut input).map_err(|e| PersistError::io("read", &file_path, e))? else {
-            return Err(PersistError::corrupt(&file_path, "truncated: no end record"));
+        let Some(len) =
+            read_varint(&mut input).map_err(|e| PersistError::io("read", &file_path, e))?
+        else {
+            return Err(PersistError::corrupt(
+                &file_path,
+                "truncated: no end record",
+            ));
         };
         if len > MAX_RECORD_BYTES {
-            return Err(PersistError::corrupt(&file_path, &format!("a record claims {len} bytes")));
+            return Err(PersistError::corrupt(
+                &file_path,
+                &format!("a record claims {len} bytes"),
+            ));
         }
         // Read as far as the file goes, so a damaged length cannot make a huge allocation.
         buf.clear();
-        let got = input.by_ref().take(len).read_to_end(&mut buf).map_err(|e| PersistError::io("read", &file_path, e))?;
+        let got = input
+            .by_ref()
+            .take(len)
+            .read_to_end(&mut buf)
+            .map_err(|e| PersistError::io("read", &file_path, e))?;
         if got as u64 != len {
-            return Err(PersistError::corrupt(&file_path, "truncated inside a record"));
+            return Err(PersistError::corrupt(
+                &file_path,
+                "truncated inside a record",
+            ));
         }
         summary.bytes += len + prost::encoding::encoded_len_varint(len) as u64;
         let record = pb::CheckpointRecord::decode(buf.as_slice())
             .map_err(|e| PersistError::corrupt(&file_path, &format!("undecodable record: {e}")))?;
         match record.record {
             Some(Record::Table(t)) => {
-                let env = replay.resolve(&t.env_id).map_err(|e| PersistError::corrupt(&file_path, &e.to_string()))?;
-                env.limiter.restore(t.inserted_transitions, t.sampled_transitions);
+                let env = replay
+                    .resolve(&t.env_id)
+                    .map_err(|e| PersistError::corrupt(&file_path, &e.to_string()))?;
+                env.limiter
+                    .restore(t.inserted_transitions, t.sampled_transitions);
                 summary.tables += 1;
                 table = Some(env);
                 source = None;
             }
             Some(Record::Episode(stored)) => {
-                let env = table.as_ref().ok_or_else(|| PersistError::corrupt(&file_path, "an episode before any table"))?;
-                let transform = transform_from_proto(stored.transform, stored.angle)
-                    .ok_or_else(|| PersistError::corrupt(&file_path, &format!("episode {}: unknown transform", stored.id)))?;
+                let env = table.as_ref().ok_or_else(|| {
+                    PersistError::corrupt(&file_path, "an episode before any table")
+                })?;
+                let transform =
+                    transform_from_proto(stored.transform, stored.angle).ok_or_else(|| {
+                        PersistError::corrupt(
+                            &file_path,
+                            &format!("episode {}: unknown transform", stored.id),
+                        )
+                    })?;
                 let data = match stored.episode {
                     Some(episode) => {
-                        let valid = validate(episode, replay.config().max_episode_steps)
-                            .map_err(|e| PersistError::corrupt(&file_path, &format!("episode {}: {e}", stored.id)))?;
+                        let valid =
+                            validate(episode, replay.config().max_episode_steps).map_err(|e| {
+                                PersistError::corrupt(
+                                    &file_path,
+                                    &format!("episode {}: {e}", stored.id),
+                                )
+                            })?;
                         if stored.source_id == stored.id {
                             source = Some((stored.id, valid.data.clone()));
                         }
                         valid.data
                     }
                     None => match &source {
-                        Some((id, real)) if *id == stored.source_id && transform != Transform::Identity => {
+                        Some((id, real))
+                            if *id == stored.source_id && transform != Transform::Identity =>
+                        {
                             Isometry::new(transform, env.task.pivot).episode(env.task, real)
                         }
                         _ => {
-                            return Err(PersistError::corrupt(&file_path, &format!(
-                                "episode {}: no data, and its source {} is not the real episode before it",
-                                stored.id, stored.source_id
-                            )));
+                            return Err(PersistError::corrupt(
+                                &file_path,
+                                &format!(
+                                    "episode {}: no data, and its source {} is not the real episode before it",
+                                    stored.id, stored.source_id
+                                ),
+                            ));
                         }
                     },
                 };
-                env.table.restore(stored.id, stored.source_id, transform, data);
+                env.table
+                    .restore(stored.id, stored.source_id, transform, data);
                 summary.episodes += 1;
             }
             Some(Record::End(end)) => {
                 if (end.tables, end.episodes) != (summary.tables, summary.episodes) {
-                    return Err(PersistError::corrupt(&file_path, &format!(
-                        "the end record counts {} tables and {} episodes, the file holds {} and {}",
-                        end.tables, end.episodes, summary.tables, summary.episodes
-                    )));
+                    return Err(PersistError::corrupt(
+                        &file_path,
+                        &format!(
+                            "the end record counts {} tables and {} episodes, the file holds {} and {}",
+                            end.tables, end.episodes, summary.tables, summary.episodes
+                        ),
+                    ));
                 }
                 replay.episode_ids().restore_next(end.next_episode_id);
                 break;
@@ -307,12 +394,19 @@ fn read_varint(input: &mut impl Read) -> std::io::Result<Option<u64>> {
     for shift in (0..64).step_by(7) {
         let mut byte = [0u8];
         if input.read(&mut byte)? == 0 {
-            return if shift == 0 { Ok(None) } else { Err(std::io::ErrorKind::UnexpectedEof.into()) };
+            return if shift == 0 {
+                Ok(None)
+            } else {
+                Err(std::io::ErrorKind::UnexpectedEof.into())
+            };
         }
         value |= u64::from(byte[0] & 0x7f) << shift;
         if byte[0] & 0x80 == 0 {
             return Ok(Some(value));
         }
     }
-    Err(std::io::Error::new(std::io::ErrorKind::InvalidData, "varint longer than 10 bytes"))
+    Err(std::io::Error::new(
+        std::io::ErrorKind::InvalidData,
+        "varint longer than 10 bytes",
+    ))
 }

@@ -40,7 +40,12 @@ impl Default for RateLimiterConfig {
     /// The paper's ratio: 40 batches of 256 per 50-step episode (`shared/DESIGN.md` §5);
     /// a tolerance of 10 such episodes.
     fn default() -> Self {
-        Self { min_size: 100, samples_per_insert: 204.8, tolerance: 102_400.0, insert_policy: InsertPolicy::Wait }
+        Self {
+            min_size: 100,
+            samples_per_insert: 204.8,
+            tolerance: 102_400.0,
+            insert_policy: InsertPolicy::Wait,
+        }
     }
 }
 
@@ -98,7 +103,11 @@ impl Drop for Waiting<'_> {
 
 impl RateLimiter {
     pub fn new(config: RateLimiterConfig) -> Self {
-        Self { config, state: Mutex::default(), changed: Notify::new() }
+        Self {
+            config,
+            state: Mutex::default(),
+            changed: Notify::new(),
+        }
     }
 
     pub fn config(&self) -> &RateLimiterConfig {
@@ -129,7 +138,8 @@ impl RateLimiter {
     /// Waits until a batch of `transitions` may be sampled, at most until `deadline`, and
     /// counts it.
     pub async fn sample(&self, transitions: u64, deadline: Instant) -> Result<(), Blocked> {
-        self.acquire(Side::Sample, transitions, Some(deadline)).await
+        self.acquire(Side::Sample, transitions, Some(deadline))
+            .await
     }
 
     fn can_insert(&self, s: &RateLimiterState) -> bool {
@@ -143,9 +153,14 @@ impl RateLimiter {
     fn can_sample(&self, s: &RateLimiterState) -> Result<(), Blocked> {
         let c = &self.config;
         if s.inserted < c.min_size {
-            return Err(Blocked(format!("{} of the {} real transitions needed before sampling", s.inserted, c.min_size)));
+            return Err(Blocked(format!(
+                "{} of the {} real transitions needed before sampling",
+                s.inserted, c.min_size
+            )));
         }
-        if c.samples_per_insert > 0.0 && s.sampled as f64 - c.samples_per_insert * s.inserted as f64 >= c.tolerance {
+        if c.samples_per_insert > 0.0
+            && s.sampled as f64 - c.samples_per_insert * s.inserted as f64 >= c.tolerance
+        {
             return Err(Blocked(format!(
                 "{} transitions sampled for {} inserted is {:.1} per insert, the limit is {} + {} ahead",
                 s.sampled,
@@ -184,7 +199,10 @@ impl RateLimiter {
                     Err(reason) => {
                         if waiting.is_none() {
                             *side.waiters(&mut s) += 1;
-                            waiting = Some(Waiting { limiter: self, side });
+                            waiting = Some(Waiting {
+                                limiter: self,
+                                side,
+                            });
                         }
                         reason
                     }
@@ -192,7 +210,9 @@ impl RateLimiter {
             };
             match deadline {
                 None => notified.await,
-                Some(d) => tokio::time::timeout_at(d, notified).await.map_err(|_| reason)?,
+                Some(d) => tokio::time::timeout_at(d, notified)
+                    .await
+                    .map_err(|_| reason)?,
             }
         }
     }
@@ -201,4 +221,3 @@ impl RateLimiter {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 }
-

@@ -73,13 +73,25 @@ pub struct Isometry {
 
 impl Isometry {
     pub fn new(transform: Transform, pivot: [f64; 3]) -> Self {
-        Self { linear: transform.matrix(), pivot, mirror: transform.is_mirror() }
+        Self {
+            linear: transform.matrix(),
+            pivot,
+            mirror: transform.is_mirror(),
+        }
     }
 
     pub fn point(&self, p: [f64; 3]) -> [f64; 3] {
-        let rel = [p[0] - self.pivot[0], p[1] - self.pivot[1], p[2] - self.pivot[2]];
+        let rel = [
+            p[0] - self.pivot[0],
+            p[1] - self.pivot[1],
+            p[2] - self.pivot[2],
+        ];
         let out = mat_vec(&self.linear, rel);
-        [out[0] + self.pivot[0], out[1] + self.pivot[1], out[2] + self.pivot[2]]
+        [
+            out[0] + self.pivot[0],
+            out[1] + self.pivot[1],
+            out[2] + self.pivot[2],
+        ]
     }
 
     pub fn vector(&self, v: [f64; 3]) -> [f64; 3] {
@@ -94,7 +106,11 @@ impl Isometry {
     /// Euler angles in, Euler angles out, through rotation matrices.
     pub fn orientation(&self, euler: [f64; 3]) -> [f64; 3] {
         let rotated = mat_mul(&self.linear, &euler_to_mat(euler));
-        let proper = if self.mirror { mat_mul(&rotated, &MIRROR_Y) } else { rotated };
+        let proper = if self.mirror {
+            mat_mul(&rotated, &MIRROR_Y)
+        } else {
+            rotated
+        };
         mat_to_euler(&proper)
     }
 
@@ -127,7 +143,11 @@ impl Isometry {
     pub fn episode(&self, task: &Task, ep: &EpisodeData) -> EpisodeData {
         let d = task.obs_dim;
         let mut out = ep.clone();
-        for (src, dst) in ep.observations.chunks_exact(d).zip(out.observations.chunks_exact_mut(d)) {
+        for (src, dst) in ep
+            .observations
+            .chunks_exact(d)
+            .zip(out.observations.chunks_exact_mut(d))
+        {
             self.observation(task, src, dst);
         }
         for (src, dst) in ep
@@ -138,7 +158,11 @@ impl Isometry {
             write3(self.point(read3(src)), dst);
         }
         write3(self.point(read3(&ep.desired_goal)), &mut out.desired_goal);
-        for (src, dst) in ep.actions.chunks_exact(4).zip(out.actions.chunks_exact_mut(4)) {
+        for (src, dst) in ep
+            .actions
+            .chunks_exact(4)
+            .zip(out.actions.chunks_exact_mut(4))
+        {
             write3(self.vector(read3(&src[..3])), &mut dst[..3]);
         }
         out
@@ -175,7 +199,8 @@ pub fn mat_vec(a: &Mat3, v: [f64; 3]) -> [f64; 3] {
 }
 
 pub fn det(a: &Mat3) -> f64 {
-    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
         + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
 }
 
@@ -198,7 +223,11 @@ pub fn mat_to_euler(m: &Mat3) -> [f64; 3] {
     const EPS4: f64 = f64::EPSILON * 4.0;
     let cy = (m[2][2] * m[2][2] + m[1][2] * m[1][2]).sqrt();
     if cy > EPS4 {
-        [-m[1][2].atan2(m[2][2]), -(-m[0][2]).atan2(cy), -m[0][1].atan2(m[0][0])]
+        [
+            -m[1][2].atan2(m[2][2]),
+            -(-m[0][2]).atan2(cy),
+            -m[0][1].atan2(m[0][0]),
+        ]
     } else {
         [0.0, -(-m[0][2]).atan2(cy), -(-m[1][0]).atan2(m[1][1])]
     }
@@ -216,7 +245,11 @@ mod tests {
 
     #[test]
     fn mirrored_composes_with_the_table_mirror() {
-        for t in [Transform::Identity, Transform::Reflection(0.1), Transform::Rotation(-0.2)] {
+        for t in [
+            Transform::Identity,
+            Transform::Reflection(0.1),
+            Transform::Rotation(-0.2),
+        ] {
             let expect = mat_mul(&MIRROR_Y, &t.matrix());
             let got = t.mirrored().matrix();
             for i in 0..3 {

@@ -21,7 +21,11 @@ pub struct SamplerConfig {
 
 impl Default for SamplerConfig {
     fn default() -> Self {
-        Self { future_p: 0.8, ger_copies: 4, ger_radius: 0.05 }
+        Self {
+            future_p: 0.8,
+            ger_copies: 4,
+            ger_radius: 0.05,
+        }
     }
 }
 
@@ -37,8 +41,16 @@ impl SamplerConfig {
 
 /// The sparse reward of reaching `goal` when the achieved goal is `achieved`.
 pub fn reward(task: &Task, achieved: &[f32], goal: &[f32]) -> f32 {
-    let d2: f32 = achieved.iter().zip(goal).map(|(a, g)| (a - g) * (a - g)).sum();
-    if d2.sqrt() > task.distance_threshold { -1.0 } else { 0.0 }
+    let d2: f32 = achieved
+        .iter()
+        .zip(goal)
+        .map(|(a, g)| (a - g) * (a - g))
+        .sum();
+    if d2.sqrt() > task.distance_threshold {
+        -1.0
+    } else {
+        0.0
+    }
 }
 
 /// A point uniform in the ball of radius `r` (rejection from the cube: the same law as
@@ -61,7 +73,13 @@ const CHUNK: usize = 64;
 /// Under the read lock, a chunk at a time: the transition's rows and its HER goal (with
 /// probability `future_p` the achieved goal at a step t' uniform in t+1 ..= T, else the
 /// episode's goal). Without a lock: the GER goals and every reward.
-pub fn build_batch(task: &Task, config: &SamplerConfig, table: &Table, size: usize, rng: &mut impl Rng) -> Option<pb::Batch> {
+pub fn build_batch(
+    task: &Task,
+    config: &SamplerConfig,
+    table: &Table,
+    size: usize,
+    rng: &mut impl Rng,
+) -> Option<pb::Batch> {
     let d = task.obs_dim;
     let copies = config.goal_copies(task);
     let mut observations = Vec::with_capacity(size * d);
@@ -85,7 +103,11 @@ pub fn build_batch(task: &Task, config: &SamplerConfig, table: &Table, size: usi
             next_achieved.extend_from_slice(view.achieved_goal(&ep, t + 1));
             actions.extend_from_slice(view.action(&ep, t));
             let relabel = rng.random::<f64>() < config.future_p;
-            let goal = if relabel { view.achieved_goal(&ep, rng.random_range(t + 1..=ep.steps)) } else { &ep.desired_goal };
+            let goal = if relabel {
+                view.achieved_goal(&ep, rng.random_range(t + 1..=ep.steps))
+            } else {
+                &ep.desired_goal
+            };
             goals[i * GOAL_DIM..(i + 1) * GOAL_DIM].copy_from_slice(goal);
             her_relabelled.push(relabel);
             episode_ids.push(ep.id);
@@ -102,7 +124,13 @@ pub fn build_batch(task: &Task, config: &SamplerConfig, table: &Table, size: usi
     let rewards: Vec<f32> = goals
         .chunks_exact(GOAL_DIM)
         .enumerate()
-        .map(|(row, goal)| reward(task, &next_achieved[(row % size) * GOAL_DIM..(row % size + 1) * GOAL_DIM], goal))
+        .map(|(row, goal)| {
+            reward(
+                task,
+                &next_achieved[(row % size) * GOAL_DIM..(row % size + 1) * GOAL_DIM],
+                goal,
+            )
+        })
         .collect();
     Some(pb::Batch {
         env_id: task.env_id.to_owned(),

@@ -62,7 +62,12 @@ pub enum ConfigError {
     #[error(
         "--capacity {capacity} cannot hold one real episode of {steps} steps with its {trajectories} KER trajectories; raise it to at least {needed}"
     )]
-    CapacityTooSmall { capacity: u64, steps: usize, trajectories: usize, needed: u64 },
+    CapacityTooSmall {
+        capacity: u64,
+        steps: usize,
+        trajectories: usize,
+        needed: u64,
+    },
     #[error("--min-size must be at least 1 (sampling needs something stored)")]
     MinSizeZero,
     #[error("--her-future-p {0} must be within [0, 1]")]
@@ -94,7 +99,9 @@ impl ReplayConfig {
         if !(self.sampler.ger_radius.is_finite() && self.sampler.ger_radius >= 0.0) {
             return Err(ConfigError::GerRadius(self.sampler.ger_radius));
         }
-        if self.rate_limit.samples_per_insert > 0.0 && self.rate_limit.tolerance.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+        if self.rate_limit.samples_per_insert > 0.0
+            && self.rate_limit.tolerance.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+        {
             return Err(ConfigError::Tolerance(self.rate_limit.tolerance));
         }
         Ok(())
@@ -209,27 +216,56 @@ impl Replay {
         let env = self.table(valid.task);
         let steps = valid.data.steps();
         let success = valid.data.successes[steps - 1];
-        env.stats.record_episode(&valid.actor_id, steps, success, valid.eval, valid.policy_version);
+        env.stats.record_episode(
+            &valid.actor_id,
+            steps,
+            success,
+            valid.eval,
+            valid.policy_version,
+        );
         if valid.eval {
-            env.stats.counters.eval_episodes.fetch_add(1, Ordering::Relaxed);
-            env.stats.counters.eval_successes.fetch_add(success as u64, Ordering::Relaxed);
-            return pb::InsertAck { sequence, ..Default::default() };
+            env.stats
+                .counters
+                .eval_episodes
+                .fetch_add(1, Ordering::Relaxed);
+            env.stats
+                .counters
+                .eval_successes
+                .fetch_add(success as u64, Ordering::Relaxed);
+            return pb::InsertAck {
+                sequence,
+                ..Default::default()
+            };
         }
         env.limiter.insert(steps as u64).await;
-        let augmented = augment(valid.task, &self.config.ker, &valid.data, &mut self.rng(None));
+        let augmented = augment(
+            valid.task,
+            &self.config.ker,
+            &valid.data,
+            &mut self.rng(None),
+        );
         let stored = 1 + augmented.copies.len();
         let logged = self.wal.get().map(|wal| {
             let copies = augmented.copies.iter().map(|c| {
                 let (transform, angle) = transform_to_proto(c.transform);
-                pb::WalCopy { transform: transform as i32, angle }
+                pb::WalCopy {
+                    transform: transform as i32,
+                    angle,
+                }
             });
-            (Arc::clone(wal), valid.data.clone(), copies.collect::<Vec<_>>())
+            (
+                Arc::clone(wal),
+                valid.data.clone(),
+                copies.collect::<Vec<_>>(),
+            )
         });
         let inserted = env.table.insert(valid.data, augmented.copies);
         let c = &env.stats.counters;
         c.inserted_episodes.fetch_add(1, Ordering::Relaxed);
-        c.copies_rejected.fetch_add(augmented.rejected as u64, Ordering::Relaxed);
-        c.evicted_episodes.fetch_add(inserted.evicted, Ordering::Relaxed);
+        c.copies_rejected
+            .fetch_add(augmented.rejected as u64, Ordering::Relaxed);
+        c.evicted_episodes
+            .fetch_add(inserted.evicted, Ordering::Relaxed);
         let mut ack = pb::InsertAck {
             sequence,
             episode_id: inserted.id,
@@ -249,7 +285,10 @@ impl Replay {
             if let Err(e) = log(wal, record).await {
                 tracing::error!(error = %e, episode_id = inserted.id, "episode stored but not logged; a crash would lose it");
                 ack.error_code = Code::Unavailable as i32;
-                ack.error = format!("stored as episode {} but not made durable: {e}", inserted.id);
+                ack.error = format!(
+                    "stored as episode {} but not made durable: {e}",
+                    inserted.id
+                );
             }
         }
         ack
@@ -260,12 +299,18 @@ impl Replay {
         self.plan(request).map(drop)
     }
 
-    fn plan(&self, request: &pb::SampleRequest) -> Result<(Arc<EnvTable>, u32, Duration), RequestError> {
+    fn plan(
+        &self,
+        request: &pb::SampleRequest,
+    ) -> Result<(Arc<EnvTable>, u32, Duration), RequestError> {
         let env = self.resolve(&request.env_id)?;
         let batch = match request.batch_size {
             0 => 256,
             b if b > self.config.max_batch_size => {
-                return Err(RequestError::BatchTooLarge { requested: b, max: self.config.max_batch_size });
+                return Err(RequestError::BatchTooLarge {
+                    requested: b,
+                    max: self.config.max_batch_size,
+                });
             }
             b => b,
         };
@@ -280,19 +325,36 @@ impl Replay {
     pub async fn sample(&self, request: &pb::SampleRequest) -> Result<pb::Batch, RequestError> {
         let (env, batch, timeout) = self.plan(request)?;
         let deadline = tokio::time::Instant::now() + timeout;
-        env.limiter.sample(batch as u64, deadline).await.map_err(|b| RequestError::Timeout {
-            batch: batch as u64,
-            waited_ms: timeout.as_millis() as u64,
-            reason: b.0,
-        })?;
+        env.limiter
+            .sample(batch as u64, deadline)
+            .await
+            .map_err(|b| RequestError::Timeout {
+                batch: batch as u64,
+                waited_ms: timeout.as_millis() as u64,
+                reason: b.0,
+            })?;
         let mut rng = self.rng(Some(request.seed).filter(|&s| s != 0));
-        let out = build_batch(env.task, &self.config.sampler, &env.table, batch as usize, &mut rng).ok_or(RequestError::NoTable)?;
-        env.stats.counters.sampled_batches.fetch_add(1, Ordering::Relaxed);
+        let out = build_batch(
+            env.task,
+            &self.config.sampler,
+            &env.table,
+            batch as usize,
+            &mut rng,
+        )
+        .ok_or(RequestError::NoTable)?;
+        env.stats
+            .counters
+            .sampled_batches
+            .fetch_add(1, Ordering::Relaxed);
         Ok(out)
     }
 
     pub fn stats(&self) -> pb::StatsResponse {
-        let tables: Vec<pb::TableStats> = self.tables_now().iter().map(|t| t.stats_message()).collect();
+        let tables: Vec<pb::TableStats> = self
+            .tables_now()
+            .iter()
+            .map(|t| t.stats_message())
+            .collect();
         pb::StatsResponse {
             uptime_s: self.started.elapsed().as_secs_f64(),
             invalid_episodes: self.invalid_episodes.load(Ordering::Relaxed),
@@ -303,9 +365,16 @@ impl Replay {
     }
 
     /// Stored episodes with their origin, oldest first.
-    pub fn read(&self, request: &pb::ReadEpisodesRequest) -> Result<Vec<pb::StoredEpisode>, RequestError> {
+    pub fn read(
+        &self,
+        request: &pb::ReadEpisodesRequest,
+    ) -> Result<Vec<pb::StoredEpisode>, RequestError> {
         let env = self.resolve(&request.env_id)?;
-        let limit = if request.limit == 0 { usize::MAX } else { request.limit as usize };
+        let limit = if request.limit == 0 {
+            usize::MAX
+        } else {
+            request.limit as usize
+        };
         Ok(env
             .table
             .read(request.after_id, limit, request.real_only)
@@ -324,17 +393,28 @@ impl Replay {
                 1 => Ok(Arc::clone(&tables[0])),
                 n => Err(RequestError::AmbiguousEnv {
                     tables: n,
-                    ids: tables.iter().map(|t| t.task.env_id).collect::<Vec<_>>().join(", "),
+                    ids: tables
+                        .iter()
+                        .map(|t| t.task.env_id)
+                        .collect::<Vec<_>>()
+                        .join(", "),
                 }),
             };
         }
-        let task = task::find(env_id)
-            .ok_or_else(|| RequestError::UnknownEnv { env_id: env_id.to_owned(), known: task::known_ids() })?;
+        let task = task::find(env_id).ok_or_else(|| RequestError::UnknownEnv {
+            env_id: env_id.to_owned(),
+            known: task::known_ids(),
+        })?;
         Ok(self.table(task))
     }
 
     fn table(&self, task: &'static Task) -> Arc<EnvTable> {
-        if let Some(t) = self.tables.read().unwrap_or_else(|e| e.into_inner()).get(task.env_id) {
+        if let Some(t) = self
+            .tables
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(task.env_id)
+        {
             return Arc::clone(t);
         }
         let mut tables = self.tables.write().unwrap_or_else(|e| e.into_inner());
@@ -342,7 +422,12 @@ impl Replay {
             tracing::info!(env_id = task.env_id, "new table");
             Arc::new(EnvTable {
                 task,
-                table: Table::new(self.config.capacity, task.obs_dim, self.config.max_episode_steps, Arc::clone(&self.ids)),
+                table: Table::new(
+                    self.config.capacity,
+                    task.obs_dim,
+                    self.config.max_episode_steps,
+                    Arc::clone(&self.ids),
+                ),
                 limiter: RateLimiter::new(self.config.rate_limit),
                 stats: TableStats::new(),
             })
@@ -355,7 +440,12 @@ impl Replay {
     }
 
     pub(crate) fn tables_now(&self) -> Vec<Arc<EnvTable>> {
-        self.tables.read().unwrap_or_else(|e| e.into_inner()).values().cloned().collect()
+        self.tables
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .values()
+            .cloned()
+            .collect()
     }
 
     /// A generator for one operation: from `seed` when given, else the next stream of the
@@ -381,7 +471,11 @@ async fn log(wal: Arc<Wal>, record: pb::WalRecord) -> Result<(), crate::error::P
     }
     match tokio::task::spawn_blocking(move || wal.sync(ticket)).await {
         Ok(synced) => synced,
-        Err(e) => Err(crate::error::PersistError::io("fsync", std::path::Path::new("the write-ahead log"), std::io::Error::other(e))),
+        Err(e) => Err(crate::error::PersistError::io(
+            "fsync",
+            std::path::Path::new("the write-ahead log"),
+            std::io::Error::other(e),
+        )),
     }
 }
 
@@ -409,7 +503,11 @@ pub(crate) fn transform_from_proto(kind: i32, angle: f64) -> Option<Transform> {
 }
 
 /// A stored trajectory as the wire (ReadEpisodes) and checkpoints carry it.
-pub(crate) fn stored_episode(meta: &EpisodeMeta, data: EpisodeData, env_id: &str) -> pb::StoredEpisode {
+pub(crate) fn stored_episode(
+    meta: &EpisodeMeta,
+    data: EpisodeData,
+    env_id: &str,
+) -> pb::StoredEpisode {
     let (transform, angle) = transform_to_proto(meta.transform);
     pb::StoredEpisode {
         id: meta.id,
@@ -423,5 +521,10 @@ pub(crate) fn stored_episode(meta: &EpisodeMeta, data: EpisodeData, env_id: &str
 /// The ack of an episode refused as bad input (INVALID_ARGUMENT), `error` naming the field;
 /// the same whichever transport brought it.
 pub(crate) fn refusal(sequence: u64, error: String) -> pb::InsertAck {
-    pb::InsertAck { sequence, error_code: Code::InvalidArgument as i32, error, ..Default::default() }
+    pb::InsertAck {
+        sequence,
+        error_code: Code::InvalidArgument as i32,
+        error,
+        ..Default::default()
+    }
 }

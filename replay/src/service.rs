@@ -5,13 +5,13 @@ use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
 
+use ker_proto::access::{ServeError, ServerAccess};
 use ker_proto::v1 as pb;
 use pb::replay_service_server::{ReplayService, ReplayServiceServer};
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::{Stream, StreamExt};
-use ker_proto::access::{ServeError, ServerAccess};
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status, Streaming};
@@ -45,7 +45,10 @@ impl ReplayService for Service {
     type SampleStreamStream = BoxStream<pb::Batch>;
     type ReadEpisodesStream = BoxStream<pb::StoredEpisode>;
 
-    async fn insert(&self, request: Request<Streaming<pb::Episode>>) -> Result<Response<Self::InsertStream>, Status> {
+    async fn insert(
+        &self,
+        request: Request<Streaming<pb::Episode>>,
+    ) -> Result<Response<Self::InsertStream>, Status> {
         let mut inbound = request.into_inner();
         let (tx, rx) = mpsc::channel(16);
         let replay = Arc::clone(&self.replay);
@@ -78,7 +81,10 @@ impl ReplayService for Service {
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 
-    async fn sample(&self, request: Request<pb::SampleRequest>) -> Result<Response<pb::Batch>, Status> {
+    async fn sample(
+        &self,
+        request: Request<pb::SampleRequest>,
+    ) -> Result<Response<pb::Batch>, Status> {
         let request = request.into_inner();
         tokio::select! {
             _ = self.shutdown.cancelled() => Err(crate::error::RequestError::ShuttingDown.into()),
@@ -119,7 +125,10 @@ impl ReplayService for Service {
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 
-    async fn stats(&self, _: Request<pb::StatsRequest>) -> Result<Response<pb::StatsResponse>, Status> {
+    async fn stats(
+        &self,
+        _: Request<pb::StatsRequest>,
+    ) -> Result<Response<pb::StatsResponse>, Status> {
         Ok(Response::new(self.replay.stats()))
     }
 
@@ -130,15 +139,26 @@ impl ReplayService for Service {
         let request = request.into_inner();
         // Fail a bad request at once, then page through the table, so the read lock is
         // held for one page at a time however much is read.
-        self.replay.read(&pb::ReadEpisodesRequest { limit: 1, ..request.clone() })?;
+        self.replay.read(&pb::ReadEpisodesRequest {
+            limit: 1,
+            ..request.clone()
+        })?;
         let (tx, rx) = mpsc::channel(READ_PAGE);
         let replay = Arc::clone(&self.replay);
         tokio::spawn(async move {
-            let mut left = if request.limit == 0 { u64::MAX } else { request.limit as u64 };
+            let mut left = if request.limit == 0 {
+                u64::MAX
+            } else {
+                request.limit as u64
+            };
             let mut after_id = request.after_id;
             while left > 0 {
                 let page = READ_PAGE.min(left as usize) as u32;
-                let episodes = match replay.read(&pb::ReadEpisodesRequest { after_id, limit: page, ..request.clone() }) {
+                let episodes = match replay.read(&pb::ReadEpisodesRequest {
+                    after_id,
+                    limit: page,
+                    ..request.clone()
+                }) {
                     Ok(e) if e.is_empty() => break,
                     Ok(e) => e,
                     Err(e) => {
@@ -163,7 +183,10 @@ impl ReplayService for Service {
 /// clients) expect RESOURCE_EXHAUSTED and the flag to raise.
 fn oversize_to_resource_exhausted(status: Status) -> Status {
     if status.code() == tonic::Code::OutOfRange && status.message().contains("too large") {
-        Status::resource_exhausted(format!("episode: {} (raise it with --max-message-bytes)", status.message()))
+        Status::resource_exhausted(format!(
+            "episode: {} (raise it with --max-message-bytes)",
+            status.message()
+        ))
     } else {
         status
     }
@@ -180,7 +203,10 @@ pub struct MessageLimits {
 
 impl Default for MessageLimits {
     fn default() -> Self {
-        Self { max_decode_bytes: 4 << 20, max_encode_bytes: 64 << 20 }
+        Self {
+            max_decode_bytes: 4 << 20,
+            max_encode_bytes: 64 << 20,
+        }
     }
 }
 
@@ -196,7 +222,9 @@ pub async fn serve(
 ) -> Result<(), ServeError> {
     let token = CancellationToken::new();
     let (health_reporter, health) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<ReplayServiceServer<Service>>().await;
+    health_reporter
+        .set_serving::<ReplayServiceServer<Service>>()
+        .await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(ker_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -209,7 +237,9 @@ pub async fn serve(
     let signal = async move {
         shutdown.await;
         tracing::info!("shutting down: ending open streams");
-        health_reporter.set_not_serving::<ReplayServiceServer<Service>>().await;
+        health_reporter
+            .set_not_serving::<ReplayServiceServer<Service>>()
+            .await;
         stop.cancel();
     };
     access

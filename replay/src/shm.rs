@@ -29,12 +29,14 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::request_response::{RequestResponseOpenError, RequestResponseOpenOrCreateError};
+use iceoryx2::service::builder::request_response::{
+    RequestResponseOpenError, RequestResponseOpenOrCreateError,
+};
+use ker_proto::v1 as pb;
+use prost::Message;
 use rustix::event::{EventfdFlags, PollFd, PollFlags, Timespec, eventfd, poll};
 use rustix::fd::{BorrowedFd, OwnedFd};
 use rustix::io::Errno;
-use ker_proto::v1 as pb;
-use prost::Message;
 use tokio::runtime::Handle;
 use tokio_util::sync::CancellationToken;
 
@@ -62,7 +64,12 @@ impl Default for ShmConfig {
     /// proportional to max_actors × max_in_flight (measured: 0.5 s of server CPU at
     /// 128 × 16, 30 ms at 16 × 8).
     fn default() -> Self {
-        Self { service: "ker/v1/episodes".into(), max_actors: 80, max_in_flight: 4, max_episode_bytes: 4 << 20 }
+        Self {
+            service: "ker/v1/episodes".into(),
+            max_actors: 80,
+            max_in_flight: 4,
+            max_episode_bytes: 4 << 20,
+        }
     }
 }
 
@@ -84,7 +91,11 @@ pub struct ShmListener {
 impl ShmListener {
     /// Creates (or, after a crash, reclaims and reopens) the services and starts serving them
     /// on a thread of its own. Fails if the services cannot be set up.
-    pub fn start(replay: Arc<Replay>, config: ShmConfig, shutdown: CancellationToken) -> Result<Self, ShmError> {
+    pub fn start(
+        replay: Arc<Replay>,
+        config: ShmConfig,
+        shutdown: CancellationToken,
+    ) -> Result<Self, ShmError> {
         let runtime = Handle::current();
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         let thread = std::thread::Builder::new()
@@ -103,7 +114,9 @@ impl ShmListener {
         match ready_rx.recv() {
             Ok(Ok(())) => Ok(Self { thread }),
             Ok(Err(e)) => Err(e),
-            Err(_) => Err(ShmError::Setup("the listener thread died during set-up".into())),
+            Err(_) => Err(ShmError::Setup(
+                "the listener thread died during set-up".into(),
+            )),
         }
     }
 
@@ -159,11 +172,16 @@ impl Endpoint {
         // A server killed earlier leaves its ports behind; reclaim them before reopening.
         let cleaned = node.try_cleanup_dead_nodes();
         if cleaned.cleanups > 0 {
-            tracing::warn!(nodes = cleaned.cleanups, "reclaimed iceoryx2 resources of dead processes");
+            tracing::warn!(
+                nodes = cleaned.cleanups,
+                "reclaimed iceoryx2 resources of dead processes"
+            );
         }
         let nodes = config.max_actors + 1;
         let service = node
-            .service_builder(&ServiceName::new(name).map_err(setup("bad --shm-service name", name))?)
+            .service_builder(
+                &ServiceName::new(name).map_err(setup("bad --shm-service name", name))?,
+            )
             .request_response::<[u8], [u8]>()
             .request_user_header::<EpisodeHeader>()
             .enable_safe_overflow_for_requests(false)
@@ -176,7 +194,11 @@ impl Endpoint {
             .max_response_buffer_size(1)
             .open_or_create()
             .map_err(|e| {
-                let what = if smaller_limits(&e) { STALE_LIMITS } else { "cannot create or open the request-response service" };
+                let what = if smaller_limits(&e) {
+                    STALE_LIMITS
+                } else {
+                    "cannot create or open the request-response service"
+                };
                 setup(what, name)(e)
             })?;
         let server = service
@@ -184,10 +206,15 @@ impl Endpoint {
             .initial_max_slice_len(256)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
-            .map_err(setup("cannot create the server port (is another replay server serving it?)", name))?;
+            .map_err(setup(
+                "cannot create the server port (is another replay server serving it?)",
+                name,
+            ))?;
         let ready = format!("{name}/ready");
         let event = node
-            .service_builder(&ServiceName::new(&ready).map_err(setup("bad event service name", &ready))?)
+            .service_builder(
+                &ServiceName::new(&ready).map_err(setup("bad event service name", &ready))?,
+            )
             .event()
             // Actors only ever notify event 0, and each wake scans every possible id (255 by default).
             .event_id_max_value(0)
@@ -196,10 +223,19 @@ impl Endpoint {
             .max_nodes(nodes)
             .open_or_create()
             .map_err(setup("cannot create or open the event service", &ready))?;
-        let listener = event.listener_builder().create().map_err(setup("cannot create the listener", &ready))?;
-        let finished = eventfd(0, EventfdFlags::NONBLOCK | EventfdFlags::CLOEXEC).map_err(setup("cannot create an eventfd", name))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(setup("cannot create the listener", &ready))?;
+        let finished = eventfd(0, EventfdFlags::NONBLOCK | EventfdFlags::CLOEXEC)
+            .map_err(setup("cannot create an eventfd", name))?;
         tracing::info!(service = %name, max_actors = config.max_actors, "shared-memory listener ready");
-        Ok(Self { node, server, listener, finished: Arc::new(finished) })
+        Ok(Self {
+            node,
+            server,
+            listener,
+            finished: Arc::new(finished),
+        })
     }
 
     /// Sleeps until an actor notifies, a held-back insert finishes, or [`TICK`] passes.
@@ -209,8 +245,12 @@ impl Endpoint {
     /// a third of the server's CPU per episode.
     fn sleep(&self) -> rustix::io::Result<()> {
         // SAFETY: the descriptor is the listener's, which outlives this borrow.
-        let socket = unsafe { BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle()) };
-        let mut fds = [PollFd::new(&socket, PollFlags::IN), PollFd::new(&*self.finished, PollFlags::IN)];
+        let socket =
+            unsafe { BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle()) };
+        let mut fds = [
+            PollFd::new(&socket, PollFlags::IN),
+            PollFd::new(&*self.finished, PollFlags::IN),
+        ];
         let tick = Timespec::try_from(TICK).expect("TICK fits a timespec");
         match poll(&mut fds, Some(&tick)) {
             // A signal (SIGCONT after a stop, one of tokio's) cut the sleep short: look for work.
@@ -224,10 +264,19 @@ impl Endpoint {
         Ok(())
     }
 
-    fn serve(&self, replay: &Arc<Replay>, config: &ShmConfig, runtime: &Handle, shutdown: &CancellationToken) {
+    fn serve(
+        &self,
+        replay: &Arc<Replay>,
+        config: &ShmConfig,
+        runtime: &Handle,
+        shutdown: &CancellationToken,
+    ) {
         // Inserts the rate limiter holds back finish on the runtime; their requests wait here.
         let (done_tx, done_rx) = std::sync::mpsc::channel();
-        let report = Report { acks: done_tx, wake: self.finished.clone() };
+        let report = Report {
+            acks: done_tx,
+            wake: self.finished.clone(),
+        };
         let mut waiting: HashMap<u64, Request> = HashMap::new();
         let mut next_key = 0u64;
         let mut last_cleanup = Instant::now();
@@ -248,10 +297,15 @@ impl Endpoint {
                         let header = *request.user_header();
                         match decode(&header, request.payload(), config.max_episode_bytes) {
                             Ok(episodes) => {
-                                replay.shm.episodes.fetch_add(episodes.len() as u64, Ordering::Relaxed);
+                                replay
+                                    .shm
+                                    .episodes
+                                    .fetch_add(episodes.len() as u64, Ordering::Relaxed);
                                 let key = next_key;
                                 next_key += 1;
-                                match start_inserts(replay, episodes, runtime, shutdown, key, &report) {
+                                match start_inserts(
+                                    replay, episodes, runtime, shutdown, key, &report,
+                                ) {
                                     Some(acks) => respond(&request, &acks, replay),
                                     None => {
                                         waiting.insert(key, request);
@@ -281,8 +335,14 @@ impl Endpoint {
                 last_cleanup = Instant::now();
                 let cleaned = self.node.try_cleanup_dead_nodes();
                 if cleaned.cleanups > 0 {
-                    replay.shm.dead_actors.fetch_add(cleaned.cleanups, Ordering::Relaxed);
-                    tracing::warn!(nodes = cleaned.cleanups, "an actor died without closing; reclaimed its shared memory");
+                    replay
+                        .shm
+                        .dead_actors
+                        .fetch_add(cleaned.cleanups, Ordering::Relaxed);
+                    tracing::warn!(
+                        nodes = cleaned.cleanups,
+                        "an actor died without closing; reclaimed its shared memory"
+                    );
                 }
             }
         }
@@ -332,7 +392,10 @@ fn start_inserts(
         pb::InsertAckBatch { acks }
     });
     let _context = runtime.enter();
-    if let Poll::Ready(acks) = inserts.as_mut().poll(&mut Context::from_waker(Waker::noop())) {
+    if let Poll::Ready(acks) = inserts
+        .as_mut()
+        .poll(&mut Context::from_waker(Waker::noop()))
+    {
         return Some(acks);
     }
     let (report, shutdown) = (report.clone(), shutdown.clone());
@@ -349,7 +412,9 @@ fn start_inserts(
 /// announces (one when the count itself is out of range).
 fn refusals(header: &EpisodeHeader, error: &str) -> pb::InsertAckBatch {
     let count = header.episode_count().unwrap_or(1);
-    let acks = (0..count as u64).map(|i| refusal(header.sequence.wrapping_add(i), error.to_owned())).collect();
+    let acks = (0..count as u64)
+        .map(|i| refusal(header.sequence.wrapping_add(i), error.to_owned()))
+        .collect();
     pb::InsertAckBatch { acks }
 }
 
@@ -359,7 +424,11 @@ fn respond(request: &Request, acks: &pb::InsertAckBatch, replay: &Replay) {
     let sent = request
         .loan_slice_uninit(bytes.len())
         .map_err(|e| format!("{e:?}"))
-        .and_then(|r| r.write_from_slice(&bytes).send().map_err(|e| format!("{e:?}")));
+        .and_then(|r| {
+            r.write_from_slice(&bytes)
+                .send()
+                .map_err(|e| format!("{e:?}"))
+        });
     if let Err(e) = sent {
         replay.shm.undelivered_acks.fetch_add(1, Ordering::Relaxed);
         let sequence = acks.acks.first().map_or(0, |a| a.sequence);
@@ -372,34 +441,55 @@ pub type Decoded = Result<pb::Episode, (u64, String)>;
 
 /// The episodes a request carries, an episode larger than the limit refused alone, or why
 /// the request as a whole is malformed (naming the field).
-pub fn decode(header: &EpisodeHeader, payload: &[u8], max_episode_bytes: usize) -> Result<Vec<Decoded>, String> {
+pub fn decode(
+    header: &EpisodeHeader,
+    payload: &[u8],
+    max_episode_bytes: usize,
+) -> Result<Vec<Decoded>, String> {
     if header.format != FORMAT {
-        return Err(format!("header.format: {} is not this server's format {FORMAT}; update the actor or the server", header.format));
+        return Err(format!(
+            "header.format: {} is not this server's format {FORMAT}; update the actor or the server",
+            header.format
+        ));
     }
     let count = header.episode_count()?;
     if header.payload_len as usize != payload.len() {
-        return Err(format!("header.payload_len: {} but the payload has {} bytes", header.payload_len, payload.len()));
+        return Err(format!(
+            "header.payload_len: {} but the payload has {} bytes",
+            header.payload_len,
+            payload.len()
+        ));
     }
     if payload.len() > max_episode_bytes.saturating_mul(count) {
-        return Err(format!("payload: {} bytes for {count} episodes exceed --shm-max-episode-bytes {max_episode_bytes} each", payload.len()));
+        return Err(format!(
+            "payload: {} bytes for {count} episodes exceed --shm-max-episode-bytes {max_episode_bytes} each",
+            payload.len()
+        ));
     }
     // One copy of the whole request, which the episodes' byte fields then share, instead of
     // an allocation and a copy for each field of each episode.
     let batch = pb::EpisodeBatch::decode(prost::bytes::Bytes::copy_from_slice(payload))
         .map_err(|e| format!("payload: not an encoded ker.v1.EpisodeBatch ({e})"))?;
     if batch.episodes.len() != count {
-        return Err(format!("header.episodes: {count} but the payload holds {}", batch.episodes.len()));
+        return Err(format!(
+            "header.episodes: {count} but the payload holds {}",
+            batch.episodes.len()
+        ));
     }
     for (i, episode) in batch.episodes.iter().enumerate() {
         let expected = header.sequence.wrapping_add(i as u64);
         if episode.sequence != expected {
-            return Err(format!("episodes[{i}].sequence: {} but the header's sequence makes it {expected}", episode.sequence));
+            return Err(format!(
+                "episodes[{i}].sequence: {} but the header's sequence makes it {expected}",
+                episode.sequence
+            ));
         }
     }
     let sized = |episode: pb::Episode| match episode.encoded_len() {
-        bytes if bytes > max_episode_bytes => {
-            Err((episode.sequence, format!("episode: {bytes} bytes exceed --shm-max-episode-bytes {max_episode_bytes}")))
-        }
+        bytes if bytes > max_episode_bytes => Err((
+            episode.sequence,
+            format!("episode: {bytes} bytes exceed --shm-max-episode-bytes {max_episode_bytes}"),
+        )),
         _ => Ok(episode),
     };
     Ok(batch.episodes.into_iter().map(sized).collect())
@@ -411,14 +501,28 @@ mod tests {
     use crate::shm_payload::MAX_EPISODES_PER_REQUEST;
 
     fn batch(sequences: &[u64]) -> (Vec<pb::Episode>, Vec<u8>) {
-        let episodes: Vec<_> =
-            sequences.iter().map(|&sequence| pb::Episode { env_id: "FetchPush-v4".into(), sequence, ..Default::default() }).collect();
-        let bytes = pb::EpisodeBatch { episodes: episodes.clone() }.encode_to_vec();
+        let episodes: Vec<_> = sequences
+            .iter()
+            .map(|&sequence| pb::Episode {
+                env_id: "FetchPush-v4".into(),
+                sequence,
+                ..Default::default()
+            })
+            .collect();
+        let bytes = pb::EpisodeBatch {
+            episodes: episodes.clone(),
+        }
+        .encode_to_vec();
         (episodes, bytes)
     }
 
     fn header(payload: &[u8], sequence: u64, episodes: u32) -> EpisodeHeader {
-        EpisodeHeader { format: FORMAT, payload_len: payload.len() as u32, sequence, episodes }
+        EpisodeHeader {
+            format: FORMAT,
+            payload_len: payload.len() as u32,
+            sequence,
+            episodes,
+        }
     }
 
     fn decoded(episodes: Vec<pb::Episode>) -> Vec<Decoded> {
@@ -428,33 +532,77 @@ mod tests {
     #[test]
     fn decode_names_what_is_wrong() {
         let (episodes, bytes) = batch(&[7]);
-        assert_eq!(decode(&header(&bytes, 7, 1), &bytes, 1 << 20).unwrap(), decoded(episodes));
-        let wrong_format = EpisodeHeader { format: FORMAT + 1, ..header(&bytes, 7, 1) };
-        assert!(decode(&wrong_format, &bytes, 1 << 20).unwrap_err().starts_with("header.format"));
+        assert_eq!(
+            decode(&header(&bytes, 7, 1), &bytes, 1 << 20).unwrap(),
+            decoded(episodes)
+        );
+        let wrong_format = EpisodeHeader {
+            format: FORMAT + 1,
+            ..header(&bytes, 7, 1)
+        };
+        assert!(
+            decode(&wrong_format, &bytes, 1 << 20)
+                .unwrap_err()
+                .starts_with("header.format")
+        );
         let short = &bytes[..bytes.len() - 1];
-        assert!(decode(&header(&bytes, 7, 1), short, 1 << 20).unwrap_err().starts_with("header.payload_len"));
-        assert!(decode(&header(short, 7, 1), short, 1 << 20).unwrap_err().starts_with("payload: not an encoded"));
-        assert!(decode(&header(&bytes, 7, 1), &bytes, 4).unwrap_err().contains("bytes for 1 episodes exceed --shm-max-episode-bytes"));
-        assert!(decode(&header(&bytes, 8, 1), &bytes, 1 << 20).unwrap_err().starts_with("episodes[0].sequence"));
+        assert!(
+            decode(&header(&bytes, 7, 1), short, 1 << 20)
+                .unwrap_err()
+                .starts_with("header.payload_len")
+        );
+        assert!(
+            decode(&header(short, 7, 1), short, 1 << 20)
+                .unwrap_err()
+                .starts_with("payload: not an encoded")
+        );
+        assert!(
+            decode(&header(&bytes, 7, 1), &bytes, 4)
+                .unwrap_err()
+                .contains("bytes for 1 episodes exceed --shm-max-episode-bytes")
+        );
+        assert!(
+            decode(&header(&bytes, 8, 1), &bytes, 1 << 20)
+                .unwrap_err()
+                .starts_with("episodes[0].sequence")
+        );
         for count in [0, MAX_EPISODES_PER_REQUEST + 1] {
-            assert!(decode(&header(&bytes, 7, count), &bytes, 1 << 20).unwrap_err().starts_with("header.episodes: "));
+            assert!(
+                decode(&header(&bytes, 7, count), &bytes, 1 << 20)
+                    .unwrap_err()
+                    .starts_with("header.episodes: ")
+            );
         }
     }
 
     #[test]
     fn a_batch_decodes_in_order_with_consecutive_sequences() {
         let (episodes, bytes) = batch(&[3, 4, 5]);
-        assert_eq!(decode(&header(&bytes, 3, 3), &bytes, 1 << 20).unwrap(), decoded(episodes.clone()));
-        assert!(decode(&header(&bytes, 3, 2), &bytes, 1 << 20).unwrap_err().contains("the payload holds 3"));
+        assert_eq!(
+            decode(&header(&bytes, 3, 3), &bytes, 1 << 20).unwrap(),
+            decoded(episodes.clone())
+        );
+        assert!(
+            decode(&header(&bytes, 3, 2), &bytes, 1 << 20)
+                .unwrap_err()
+                .contains("the payload holds 3")
+        );
         let (_, gap) = batch(&[3, 5]);
-        assert!(decode(&header(&gap, 3, 2), &gap, 1 << 20).unwrap_err().starts_with("episodes[1].sequence: 5"));
+        assert!(
+            decode(&header(&gap, 3, 2), &gap, 1 << 20)
+                .unwrap_err()
+                .starts_with("episodes[1].sequence: 5")
+        );
     }
 
     #[test]
     fn an_episode_over_the_size_limit_is_refused_alone() {
         let (mut episodes, _) = batch(&[3, 4, 5]);
         episodes[1].actor_id = "x".repeat(200);
-        let bytes = pb::EpisodeBatch { episodes: episodes.clone() }.encode_to_vec();
+        let bytes = pb::EpisodeBatch {
+            episodes: episodes.clone(),
+        }
+        .encode_to_vec();
         let limit = episodes[1].encoded_len() - 1;
         // Within the request's total (3 × limit), but the middle episode alone is over the limit.
         assert!(bytes.len() <= 3 * limit && episodes[1].encoded_len() > limit);
@@ -462,15 +610,34 @@ mod tests {
         assert_eq!(got[0], Ok(episodes[0].clone()));
         assert_eq!(got[2], Ok(episodes[2].clone()));
         let (sequence, error) = got[1].clone().unwrap_err();
-        assert!(sequence == 4 && error.starts_with("episode: ") && error.contains("--shm-max-episode-bytes"), "{error}");
+        assert!(
+            sequence == 4
+                && error.starts_with("episode: ")
+                && error.contains("--shm-max-episode-bytes"),
+            "{error}"
+        );
     }
 
     #[test]
     fn refusals_answer_every_announced_episode() {
-        let sequences = |h: &EpisodeHeader| refusals(h, "x").acks.iter().map(|a| a.sequence).collect::<Vec<_>>();
+        let sequences = |h: &EpisodeHeader| {
+            refusals(h, "x")
+                .acks
+                .iter()
+                .map(|a| a.sequence)
+                .collect::<Vec<_>>()
+        };
         assert_eq!(sequences(&header(&[], 9, 3)), [9, 10, 11]);
         assert_eq!(sequences(&header(&[], 9, 0)), [9]);
-        assert_eq!(sequences(&header(&[], 9, MAX_EPISODES_PER_REQUEST + 1)), [9]);
-        assert!(refusals(&header(&[], 9, 2), "why").acks.iter().all(|a| a.error == "why" && a.error_code != 0));
+        assert_eq!(
+            sequences(&header(&[], 9, MAX_EPISODES_PER_REQUEST + 1)),
+            [9]
+        );
+        assert!(
+            refusals(&header(&[], 9, 2), "why")
+                .acks
+                .iter()
+                .all(|a| a.error == "why" && a.error_code != 0)
+        );
     }
 }

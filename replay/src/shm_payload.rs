@@ -42,7 +42,10 @@ impl EpisodeHeader {
         if (1..=MAX_EPISODES_PER_REQUEST).contains(&self.episodes) {
             Ok(self.episodes as usize)
         } else {
-            Err(format!("header.episodes: {} is not in 1..={MAX_EPISODES_PER_REQUEST}", self.episodes))
+            Err(format!(
+                "header.episodes: {} is not in 1..={MAX_EPISODES_PER_REQUEST}",
+                self.episodes
+            ))
         }
     }
 

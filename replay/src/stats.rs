@@ -71,11 +71,21 @@ impl TableStats {
     pub fn new() -> Self {
         let mut recent = Recent::default();
         recent.history.push_back((Instant::now(), 0, 0));
-        Self { counters: Counters::default(), recent: Mutex::new(recent) }
+        Self {
+            counters: Counters::default(),
+            recent: Mutex::new(recent),
+        }
     }
 
     /// Records an episode an actor sent (stored or eval): success at its last step.
-    pub fn record_episode(&self, actor_id: &str, steps: usize, success: bool, eval: bool, policy_version: u64) {
+    pub fn record_episode(
+        &self,
+        actor_id: &str,
+        steps: usize,
+        success: bool,
+        eval: bool,
+        policy_version: u64,
+    ) {
         let mut r = self.lock();
         let window = if eval { &mut r.eval } else { &mut r.train };
         if window.len() == RECENT {
@@ -85,7 +95,10 @@ impl TableStats {
         let actor = r
             .actors
             .entry(actor_id.to_owned())
-            .or_insert_with(|| pb::ActorStats { actor_id: actor_id.to_owned(), ..Default::default() });
+            .or_insert_with(|| pb::ActorStats {
+                actor_id: actor_id.to_owned(),
+                ..Default::default()
+            });
         if eval {
             actor.eval_episodes += 1;
         } else {
@@ -97,7 +110,12 @@ impl TableStats {
 
     /// Fills the counter, rate and success fields of a `TableStats` message; the rate
     /// limiter owns the inserted and sampled transition counts.
-    pub fn fill(&self, inserted_transitions: u64, sampled_transitions: u64, out: &mut pb::TableStats) {
+    pub fn fill(
+        &self,
+        inserted_transitions: u64,
+        sampled_transitions: u64,
+        out: &mut pb::TableStats,
+    ) {
         let c = &self.counters;
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
         out.inserted_real_episodes = load(&c.inserted_episodes);
@@ -108,12 +126,19 @@ impl TableStats {
         out.eval_successes = load(&c.eval_successes);
         out.sampled_batches = load(&c.sampled_batches);
         out.sampled_transitions = sampled_transitions;
-        out.samples_per_insert = ratio(out.sampled_transitions as f64, out.inserted_real_transitions as f64);
+        out.samples_per_insert = ratio(
+            out.sampled_transitions as f64,
+            out.inserted_real_transitions as f64,
+        );
 
         let mut r = self.lock();
         let now = Instant::now();
-        if r.history.back().is_none_or(|last| now.duration_since(last.0) >= Duration::from_secs(1)) {
-            r.history.push_back((now, out.inserted_real_transitions, out.sampled_transitions));
+        if r.history
+            .back()
+            .is_none_or(|last| now.duration_since(last.0) >= Duration::from_secs(1))
+        {
+            r.history
+                .push_back((now, out.inserted_real_transitions, out.sampled_transitions));
         }
         while r.history.len() > 2 && now.duration_since(r.history[1].0) >= RATE_WINDOW {
             r.history.pop_front();
@@ -122,9 +147,18 @@ impl TableStats {
         let dt = now.duration_since(t0).as_secs_f64();
         out.inserts_per_s = ratio((out.inserted_real_transitions - i0) as f64, dt);
         out.samples_per_s = ratio((out.sampled_transitions - s0) as f64, dt);
-        let rate = |w: &VecDeque<bool>| ratio(w.iter().filter(|&&s| s).count() as f64, w.len() as f64);
-        out.train_success_rate = if r.train.is_empty() { f64::NAN } else { rate(&r.train) };
-        out.eval_success_rate = if r.eval.is_empty() { f64::NAN } else { rate(&r.eval) };
+        let rate =
+            |w: &VecDeque<bool>| ratio(w.iter().filter(|&&s| s).count() as f64, w.len() as f64);
+        out.train_success_rate = if r.train.is_empty() {
+            f64::NAN
+        } else {
+            rate(&r.train)
+        };
+        out.eval_success_rate = if r.eval.is_empty() {
+            f64::NAN
+        } else {
+            rate(&r.eval)
+        };
         out.recent_train_episodes = r.train.len() as u32;
         out.recent_eval_episodes = r.eval.len() as u32;
         out.actors = r.actors.values().cloned().collect();

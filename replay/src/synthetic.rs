@@ -43,7 +43,10 @@ pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
         let achieved = if has_object { object } else { grip };
         achieved_goals.extend(achieved.map(|v| v as f32));
         if t > 0 {
-            let d: f32 = (0..GOAL_DIM).map(|k| (achieved[k] as f32 - goal[k]).powi(2)).sum::<f32>().sqrt();
+            let d: f32 = (0..GOAL_DIM)
+                .map(|k| (achieved[k] as f32 - goal[k]).powi(2))
+                .sum::<f32>()
+                .sqrt();
             successes.push(d <= task.distance_threshold);
         }
         if t < steps {

@@ -64,7 +64,10 @@ impl Occupancy {
         let (episodes, transitions) = if ep.is_real() {
             (&mut self.real_episodes, &mut self.real_transitions)
         } else {
-            (&mut self.augmented_episodes, &mut self.augmented_transitions)
+            (
+                &mut self.augmented_episodes,
+                &mut self.augmented_transitions,
+            )
         };
         if add {
             *episodes += 1;
@@ -189,9 +192,11 @@ impl View<'_> {
         let d = self.obs_dim;
         EpisodeData {
             observations: self.inner.observations[rows.start * d..rows.end * d].to_vec(),
-            achieved_goals: self.inner.achieved_goals[rows.start * GOAL_DIM..rows.end * GOAL_DIM].to_vec(),
+            achieved_goals: self.inner.achieved_goals[rows.start * GOAL_DIM..rows.end * GOAL_DIM]
+                .to_vec(),
             desired_goal: ep.desired_goal,
-            actions: self.inner.actions[rows.start * ACTION_DIM..(rows.end - 1) * ACTION_DIM].to_vec(),
+            actions: self.inner.actions[rows.start * ACTION_DIM..(rows.end - 1) * ACTION_DIM]
+                .to_vec(),
             successes: self.inner.successes[rows.start + 1..rows.end].to_vec(),
         }
     }
@@ -202,7 +207,13 @@ impl Table {
     pub fn new(capacity: u64, obs_dim: usize, max_steps: usize, ids: Arc<EpisodeIds>) -> Self {
         let capacity_rows = capacity as usize;
         let ring_rows = capacity_rows + capacity_rows.div_ceil(50) + max_steps + 1;
-        Self { capacity, obs_dim, ring_rows, ids, inner: RwLock::default() }
+        Self {
+            capacity,
+            obs_dim,
+            ring_rows,
+            ids,
+            inner: RwLock::default(),
+        }
     }
 
     pub fn capacity(&self) -> u64 {
@@ -214,7 +225,8 @@ impl Table {
     pub fn insert(&self, real: EpisodeData, copies: Vec<KerCopy>) -> Inserted {
         let mut inner = self.exclusive();
         let id = self.ids.take(1 + copies.len() as u64);
-        let group = std::iter::once((Transform::Identity, real)).chain(copies.into_iter().map(|c| (c.transform, c.data)));
+        let group = std::iter::once((Transform::Identity, real))
+            .chain(copies.into_iter().map(|c| (c.transform, c.data)));
         let mut evicted = 0;
         for (offset, (transform, data)) in group.enumerate() {
             let meta = EpisodeMeta {
@@ -234,7 +246,14 @@ impl Table {
     /// come oldest first, as they were stored.
     pub fn restore(&self, id: u64, source_id: u64, transform: Transform, data: EpisodeData) {
         let mut inner = self.exclusive();
-        let meta = EpisodeMeta { id, source_id, transform, start: 0, steps: data.steps(), desired_goal: data.desired_goal };
+        let meta = EpisodeMeta {
+            id,
+            source_id,
+            transform,
+            start: 0,
+            steps: data.steps(),
+            desired_goal: data.desired_goal,
+        };
         self.append(&mut inner, meta, &data);
     }
 
@@ -266,13 +285,15 @@ impl Table {
             grow(&mut inner.achieved_goals, rows * GOAL_DIM, end * GOAL_DIM);
             grow(&mut inner.actions, rows * ACTION_DIM, end * ACTION_DIM);
             grow(&mut inner.successes, rows, end);
-            inner.occupancy.bytes = (4 * (inner.observations.capacity()
-                + inner.achieved_goals.capacity()
-                + inner.actions.capacity())
+            inner.occupancy.bytes = (4
+                * (inner.observations.capacity()
+                    + inner.achieved_goals.capacity()
+                    + inner.actions.capacity())
                 + inner.successes.capacity()) as u64;
         }
         inner.observations[start * d..end * d].copy_from_slice(&data.observations);
-        inner.achieved_goals[start * GOAL_DIM..end * GOAL_DIM].copy_from_slice(&data.achieved_goals);
+        inner.achieved_goals[start * GOAL_DIM..end * GOAL_DIM]
+            .copy_from_slice(&data.achieved_goals);
         inner.actions[start * ACTION_DIM..(end - 1) * ACTION_DIM].copy_from_slice(&data.actions);
         inner.successes[start] = false;
         inner.successes[start + 1..end].copy_from_slice(&data.successes);
@@ -286,15 +307,27 @@ impl Table {
 
     /// Holds the read lock for one chunk of work; keep it short.
     pub fn view(&self) -> View<'_> {
-        View { inner: self.shared(), obs_dim: self.obs_dim }
+        View {
+            inner: self.shared(),
+            obs_dim: self.obs_dim,
+        }
     }
 
     /// Stored episodes with an id above `after_id`, oldest first, copied out.
-    pub fn read(&self, after_id: u64, limit: usize, real_only: bool) -> Vec<(EpisodeMeta, EpisodeData)> {
+    pub fn read(
+        &self,
+        after_id: u64,
+        limit: usize,
+        real_only: bool,
+    ) -> Vec<(EpisodeMeta, EpisodeData)> {
         let view = self.view();
         let eps = &view.inner.episodes;
         let first = eps.partition_point(|e| e.id <= after_id);
-        eps.range(first..).filter(|e| !real_only || e.is_real()).take(limit).map(|e| (*e, view.episode(e))).collect()
+        eps.range(first..)
+            .filter(|e| !real_only || e.is_real())
+            .take(limit)
+            .map(|e| (*e, view.episode(e)))
+            .collect()
     }
 
     pub fn occupancy(&self) -> Occupancy {

@@ -108,9 +108,15 @@ pub const ACTION_DIM: usize = 4;
 
 /// `table0` of push.xml, pick_and_place.xml and reach.xml: centre (1.3, 0.75), half-size
 /// (0.25, 0.35).
-const SMALL_TABLE: Workspace = Workspace { x: (1.05, 1.55), y: (0.40, 1.10) };
+const SMALL_TABLE: Workspace = Workspace {
+    x: (1.05, 1.55),
+    y: (0.40, 1.10),
+};
 /// `table0` of slide.xml: centre (1.3244, 0.7502), half-size (0.625, 0.45).
-const SLIDE_TABLE: Workspace = Workspace { x: (0.6994, 1.9494), y: (0.3002, 1.2002) };
+const SLIDE_TABLE: Workspace = Workspace {
+    x: (0.6994, 1.9494),
+    y: (0.3002, 1.2002),
+};
 
 const BASE_PIVOT: [f64; 3] = [0.695, 0.75, 0.0];
 const BASE_THETA_MAX: f64 = 0.1443;
@@ -153,7 +159,10 @@ pub static TASKS: &[Task] = &[
         pivot: [0.34, 0.75, 0.0],
         theta_max: 0.0697,
         distance_threshold: 0.05,
-        goal_augment: GoalAugment::Planar { x: (0.695, 1.945), y: (0.3, 1.2) },
+        goal_augment: GoalAugment::Planar {
+            x: (0.695, 1.945),
+            y: (0.3, 1.2),
+        },
         workspace: SLIDE_TABLE,
     },
 ];
@@ -165,7 +174,11 @@ pub fn find(env_id: &str) -> Option<&'static Task> {
 
 /// The known env ids, for error messages.
 pub fn known_ids() -> String {
-    TASKS.iter().map(|t| t.env_id).collect::<Vec<_>>().join(", ")
+    TASKS
+        .iter()
+        .map(|t| t.env_id)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 #[cfg(test)]
@@ -181,7 +194,11 @@ mod tests {
                     *c += 1;
                 }
             }
-            assert!(covered.iter().all(|&c| c == 1), "{}: {covered:?}", task.env_id);
+            assert!(
+                covered.iter().all(|&c| c == 1),
+                "{}: {covered:?}",
+                task.env_id
+            );
         }
     }
 

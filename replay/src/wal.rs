@@ -114,30 +114,51 @@ fn segments(dir: &Path) -> Result<Vec<(u64, PathBuf)>, PersistError> {
 /// Reads every record of the log in `dir` (none when there is no log).
 pub fn recover(dir: &Path) -> Result<Recovered, PersistError> {
     let found = segments(dir)?;
-    let mut out = Recovered { segments: found.len(), ..Recovered::default() };
+    let mut out = Recovered {
+        segments: found.len(),
+        ..Recovered::default()
+    };
     for (i, (_, path)) in found.iter().enumerate() {
         let newest = i + 1 == found.len();
         let mut bytes = Vec::new();
-        File::open(path).and_then(|mut f| f.read_to_end(&mut bytes)).map_err(|e| PersistError::io("read", path, e))?;
+        File::open(path)
+            .and_then(|mut f| f.read_to_end(&mut bytes))
+            .map_err(|e| PersistError::io("read", path, e))?;
         if bytes.len() < HEADER {
             // A segment made just before a crash may not have its header yet.
             if newest {
                 out.torn_tail = !bytes.is_empty();
                 continue;
             }
-            return Err(PersistError::corrupt(path, "shorter than its 12-byte header"));
+            return Err(PersistError::corrupt(
+                path,
+                "shorter than its 12-byte header",
+            ));
         }
         if &bytes[..8] != MAGIC {
-            return Err(PersistError::corrupt(path, "not a write-ahead log segment (bad magic)"));
+            return Err(PersistError::corrupt(
+                path,
+                "not a write-ahead log segment (bad magic)",
+            ));
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
         if version != FORMAT {
-            return Err(PersistError::corrupt(path, &format!("format {version}, this server reads format {FORMAT}")));
+            return Err(PersistError::corrupt(
+                path,
+                &format!("format {version}, this server reads format {FORMAT}"),
+            ));
         }
         let mut at = HEADER;
         while at < bytes.len() {
             let torn = |what: &str| {
-                if newest { Ok(()) } else { Err(PersistError::corrupt(path, &format!("{what} at byte {at} of an older segment"))) }
+                if newest {
+                    Ok(())
+                } else {
+                    Err(PersistError::corrupt(
+                        path,
+                        &format!("{what} at byte {at} of an older segment"),
+                    ))
+                }
             };
             let Some(frame) = bytes.get(at..at + 8) else {
                 torn("a record header cut short")?;
@@ -147,7 +168,10 @@ pub fn recover(dir: &Path) -> Result<Recovered, PersistError> {
             let len = u32::from_le_bytes(frame[..4].try_into().expect("4 bytes"));
             let crc = u32::from_le_bytes(frame[4..].try_into().expect("4 bytes"));
             if u64::from(len) > crate::persistence::MAX_RECORD_BYTES {
-                return Err(PersistError::corrupt(path, &format!("a record of {len} bytes at byte {at}")));
+                return Err(PersistError::corrupt(
+                    path,
+                    &format!("a record of {len} bytes at byte {at}"),
+                ));
             }
             let Some(body) = bytes.get(at + 8..at + 8 + len as usize) else {
                 torn("a record cut short")?;
@@ -160,10 +184,14 @@ pub fn recover(dir: &Path) -> Result<Recovered, PersistError> {
                     out.torn_tail = true;
                     break;
                 }
-                return Err(PersistError::corrupt(path, &format!("checksum mismatch in the record at byte {at}")));
+                return Err(PersistError::corrupt(
+                    path,
+                    &format!("checksum mismatch in the record at byte {at}"),
+                ));
             }
-            let record = pb::WalRecord::decode(body)
-                .map_err(|e| PersistError::corrupt(path, &format!("undecodable record at byte {at}: {e}")))?;
+            let record = pb::WalRecord::decode(body).map_err(|e| {
+                PersistError::corrupt(path, &format!("undecodable record at byte {at}: {e}"))
+            })?;
             out.records.push(record);
             at += 8 + len as usize;
         }
@@ -181,7 +209,12 @@ impl Wal {
         Ok(Self {
             dir: dir.to_owned(),
             policy,
-            segment: Mutex::new(Segment { number, file: Arc::new(file), written: 0, bytes: HEADER as u64 }),
+            segment: Mutex::new(Segment {
+                number,
+                file: Arc::new(file),
+                written: 0,
+                bytes: HEADER as u64,
+            }),
             synced: Mutex::new(0),
         })
     }
@@ -201,7 +234,11 @@ impl Wal {
         if let Err(e) = (&*segment.file).write_all(&frame) {
             // A partial frame would read as damage in the middle of the log: cut it off.
             let _ = segment.file.set_len(segment.bytes);
-            return Err(PersistError::io("append to", &segment_path(&self.dir, segment.number), e));
+            return Err(PersistError::io(
+                "append to",
+                &segment_path(&self.dir, segment.number),
+                e,
+            ));
         }
         segment.bytes += frame.len() as u64;
         segment.written += 1;
@@ -231,7 +268,8 @@ impl Wal {
         if *synced >= upto {
             return Ok(());
         }
-        file.sync_data().map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, number), e))?;
+        file.sync_data()
+            .map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, number), e))?;
         *synced = upto;
         Ok(())
     }
@@ -249,7 +287,9 @@ impl Wal {
             segment.bytes = HEADER as u64;
             (std::mem::replace(&mut segment.file, file), segment.written)
         };
-        old_file.sync_data().map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, next - 1), e))?;
+        old_file
+            .sync_data()
+            .map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, next - 1), e))?;
         *synced = (*synced).max(written);
         Ok(next - 1)
     }
@@ -267,7 +307,11 @@ impl Wal {
     }
 
     /// Syncs on an interval until `stop` (the interval policy).
-    pub fn spawn_syncer(self: &Arc<Self>, every: Duration, stop: tokio_util::sync::CancellationToken) {
+    pub fn spawn_syncer(
+        self: &Arc<Self>,
+        every: Duration,
+        stop: tokio_util::sync::CancellationToken,
+    ) {
         let wal = Arc::clone(self);
         std::thread::Builder::new()
             .name("wal-sync".into())
@@ -292,9 +336,13 @@ fn create_segment(dir: &Path, number: u64) -> Result<File, PersistError> {
         .map_err(|e| PersistError::io("create", &path, e))?;
     let mut head = MAGIC.to_vec();
     head.extend_from_slice(&FORMAT.to_le_bytes());
-    file.write_all(&head).map_err(|e| PersistError::io("write", &path, e))?;
-    file.sync_all().map_err(|e| PersistError::io("fsync", &path, e))?;
-    File::open(log_dir(dir)).and_then(|d| d.sync_all()).map_err(|e| PersistError::io("fsync", &log_dir(dir), e))?;
+    file.write_all(&head)
+        .map_err(|e| PersistError::io("write", &path, e))?;
+    file.sync_all()
+        .map_err(|e| PersistError::io("fsync", &path, e))?;
+    File::open(log_dir(dir))
+        .and_then(|d| d.sync_all())
+        .map_err(|e| PersistError::io("fsync", &log_dir(dir), e))?;
     Ok(file)
 }
 

@@ -32,47 +32,79 @@ impl TestServer {
         let addr = format!("http://{}", listener.local_addr().unwrap());
         let (stop, stopped) = oneshot::channel::<()>();
         let replay = Arc::new(Replay::new(config).unwrap());
-        let handle = tokio::spawn(serve(replay, listener, MessageLimits::default(), Default::default(), async move {
-            let _ = stopped.await;
-        }));
-        Self { addr, stop: Some(stop), handle }
+        let handle = tokio::spawn(serve(
+            replay,
+            listener,
+            MessageLimits::default(),
+            Default::default(),
+            async move {
+                let _ = stopped.await;
+            },
+        ));
+        Self {
+            addr,
+            stop: Some(stop),
+            handle,
+        }
     }
 
     async fn client(&self) -> ReplayServiceClient<Channel> {
-        ReplayServiceClient::connect(self.addr.clone()).await.unwrap().max_decoding_message_size(64 << 20)
+        ReplayServiceClient::connect(self.addr.clone())
+            .await
+            .unwrap()
+            .max_decoding_message_size(64 << 20)
     }
 
     async fn stop(mut self) {
         self.stop.take().unwrap().send(()).unwrap();
-        tokio::time::timeout(Duration::from_secs(5), self.handle).await.expect("stops in time").unwrap().unwrap();
+        tokio::time::timeout(Duration::from_secs(5), self.handle)
+            .await
+            .expect("stops in time")
+            .unwrap()
+            .unwrap();
     }
 }
 
 /// No ratio, sampling from the first episode: the tests drive the limiter themselves.
 fn free_config() -> ReplayConfig {
     ReplayConfig {
-        rate_limit: RateLimiterConfig { min_size: 1, samples_per_insert: 0.0, ..Default::default() },
+        rate_limit: RateLimiterConfig {
+            min_size: 1,
+            samples_per_insert: 0.0,
+            ..Default::default()
+        },
         seed: Some(7),
         ..Default::default()
     }
 }
 
 fn push_episode(seed: u64) -> pb::Episode {
-    let mut e = synthetic::episode(task::find("FetchPush-v4").unwrap(), 50, &mut SmallRng::seed_from_u64(seed));
+    let mut e = synthetic::episode(
+        task::find("FetchPush-v4").unwrap(),
+        50,
+        &mut SmallRng::seed_from_u64(seed),
+    );
     e.actor_id = "a1".into();
     e.sequence = seed;
     e
 }
 
 /// Sends `episodes` over one Insert stream and returns the acks.
-async fn insert_all(client: &mut ReplayServiceClient<Channel>, episodes: Vec<pb::Episode>) -> Vec<pb::InsertAck> {
+async fn insert_all(
+    client: &mut ReplayServiceClient<Channel>,
+    episodes: Vec<pb::Episode>,
+) -> Vec<pb::InsertAck> {
     let n = episodes.len();
     let (tx, rx) = mpsc::channel(n.max(1));
     for e in episodes {
         tx.send(e).await.unwrap();
     }
     drop(tx);
-    let mut acks = client.insert(ReceiverStream::new(rx)).await.unwrap().into_inner();
+    let mut acks = client
+        .insert(ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
     let mut out = vec![];
     while let Some(ack) = acks.message().await.unwrap() {
         out.push(ack);
@@ -82,7 +114,11 @@ async fn insert_all(client: &mut ReplayServiceClient<Channel>, episodes: Vec<pb:
 }
 
 async fn table_stats(client: &mut ReplayServiceClient<Channel>) -> pb::StatsResponse {
-    client.stats(pb::StatsRequest {}).await.unwrap().into_inner()
+    client
+        .stats(pb::StatsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
 }
 
 #[tokio::test]
@@ -92,14 +128,21 @@ async fn insert_sample_stats_and_read_back() {
     let sent: Vec<pb::Episode> = (1..=3).map(push_episode).collect();
     let acks = insert_all(&mut client, sent.clone()).await;
     for (ack, ep) in acks.iter().zip(&sent) {
-        assert_eq!((ack.sequence, ack.error_code, ack.error.as_str()), (ep.sequence, 0, ""));
+        assert_eq!(
+            (ack.sequence, ack.error_code, ack.error.as_str()),
+            (ep.sequence, 0, "")
+        );
         assert!(ack.episode_id > 0);
         assert_eq!(ack.copies_stored + ack.copies_rejected, 16);
     }
     let stored: u64 = acks.iter().map(|a| a.copies_stored as u64).sum();
 
     let batch = client
-        .sample(pb::SampleRequest { env_id: "FetchPush-v4".into(), batch_size: 64, ..Default::default() })
+        .sample(pb::SampleRequest {
+            env_id: "FetchPush-v4".into(),
+            batch_size: 64,
+            ..Default::default()
+        })
         .await
         .unwrap()
         .into_inner();
@@ -111,9 +154,20 @@ async fn insert_sample_stats_and_read_back() {
     assert_eq!(floats(&batch.actions), 64 * 4);
     assert_eq!(floats(&batch.goals), 5 * 64 * 3);
     assert_eq!(floats(&batch.rewards), 5 * 64);
-    assert_eq!((batch.episode_ids.len(), batch.steps.len(), batch.her_relabelled.len()), (64, 64, 64));
+    assert_eq!(
+        (
+            batch.episode_ids.len(),
+            batch.steps.len(),
+            batch.her_relabelled.len()
+        ),
+        (64, 64, 64)
+    );
     // An empty env_id names the only table.
-    let default_batch = client.sample(pb::SampleRequest::default()).await.unwrap().into_inner();
+    let default_batch = client
+        .sample(pb::SampleRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(default_batch.size, 256);
 
     let stats = table_stats(&mut client).await;
@@ -124,16 +178,30 @@ async fn insert_sample_stats_and_read_back() {
     assert_eq!(t.augmented_episodes, stored - 3);
     assert_eq!(t.augmented_transitions, (stored - 3) * 50);
     assert_eq!(t.copies_rejected, 48 - stored);
-    assert_eq!((t.inserted_real_episodes, t.inserted_real_transitions), (3, 150));
+    assert_eq!(
+        (t.inserted_real_episodes, t.inserted_real_transitions),
+        (3, 150)
+    );
     assert_eq!((t.sampled_batches, t.sampled_transitions), (2, 64 + 256));
     assert!((t.samples_per_insert - 320.0 / 150.0).abs() < 1e-9);
     assert_eq!(t.actors.len(), 1);
-    assert_eq!((t.actors[0].actor_id.as_str(), t.actors[0].episodes, t.actors[0].transitions), ("a1", 3, 150));
+    assert_eq!(
+        (
+            t.actors[0].actor_id.as_str(),
+            t.actors[0].episodes,
+            t.actors[0].transitions
+        ),
+        ("a1", 3, 150)
+    );
     assert_eq!(t.recent_train_episodes, 3);
     assert!(t.eval_success_rate.is_nan());
     assert!(t.memory_bytes > stored * 50 * 25 * 4 && stats.memory_bytes == t.memory_bytes);
 
-    let read = |real_only| pb::ReadEpisodesRequest { env_id: "FetchPush-v4".into(), real_only, ..Default::default() };
+    let read = |real_only| pb::ReadEpisodesRequest {
+        env_id: "FetchPush-v4".into(),
+        real_only,
+        ..Default::default()
+    };
     let mut real = vec![];
     let mut s = client.read_episodes(read(true)).await.unwrap().into_inner();
     while let Some(e) = s.message().await.unwrap() {
@@ -141,22 +209,52 @@ async fn insert_sample_stats_and_read_back() {
     }
     assert_eq!(real.len(), 3);
     for (r, (ack, sent)) in real.iter().zip(acks.iter().zip(&sent)) {
-        assert_eq!((r.id, r.source_id, r.transform), (ack.episode_id, ack.episode_id, pb::TransformKind::Identity as i32));
+        assert_eq!(
+            (r.id, r.source_id, r.transform),
+            (
+                ack.episode_id,
+                ack.episode_id,
+                pb::TransformKind::Identity as i32
+            )
+        );
         let ep = r.episode.as_ref().unwrap();
-        assert_eq!((&ep.observations, &ep.actions, &ep.successes), (&sent.observations, &sent.actions, &sent.successes));
+        assert_eq!(
+            (&ep.observations, &ep.actions, &ep.successes),
+            (&sent.observations, &sent.actions, &sent.successes)
+        );
     }
     let mut all = vec![];
-    let mut s = client.read_episodes(read(false)).await.unwrap().into_inner();
+    let mut s = client
+        .read_episodes(read(false))
+        .await
+        .unwrap()
+        .into_inner();
     while let Some(e) = s.message().await.unwrap() {
         all.push(e);
     }
     assert_eq!(all.len() as u64, stored);
     let copies: Vec<_> = all.iter().filter(|e| e.id != e.source_id).collect();
-    assert!(copies.iter().all(|c| acks.iter().any(|a| a.episode_id == c.source_id)));
-    assert!(copies.iter().any(|c| c.transform == pb::TransformKind::Rotation as i32 && c.angle < 0.0));
-    assert!(copies.iter().any(|c| c.transform == pb::TransformKind::Reflection as i32 && c.angle == 0.0));
+    assert!(
+        copies
+            .iter()
+            .all(|c| acks.iter().any(|a| a.episode_id == c.source_id))
+    );
+    assert!(
+        copies
+            .iter()
+            .any(|c| c.transform == pb::TransformKind::Rotation as i32 && c.angle < 0.0)
+    );
+    assert!(
+        copies
+            .iter()
+            .any(|c| c.transform == pb::TransformKind::Reflection as i32 && c.angle == 0.0)
+    );
     let paged = client
-        .read_episodes(pb::ReadEpisodesRequest { after_id: all[0].id, limit: 2, ..read(false) })
+        .read_episodes(pb::ReadEpisodesRequest {
+            after_id: all[0].id,
+            limit: 2,
+            ..read(false)
+        })
         .await
         .unwrap()
         .into_inner();
@@ -180,9 +278,24 @@ async fn eval_episodes_count_in_success_rates_but_are_not_stored() {
     *bad.successes.last_mut().unwrap() = false;
     bad.eval = true;
     let acks = insert_all(&mut client, vec![good, bad, push_episode(3)]).await;
-    assert_eq!((acks[0].episode_id, acks[0].copies_stored, acks[0].error_code), (0, 0, 0));
+    assert_eq!(
+        (
+            acks[0].episode_id,
+            acks[0].copies_stored,
+            acks[0].error_code
+        ),
+        (0, 0, 0)
+    );
     let t = &table_stats(&mut client).await.tables[0];
-    assert_eq!((t.eval_episodes, t.eval_successes, t.recent_eval_episodes, t.eval_success_rate), (2, 1, 2, 0.5));
+    assert_eq!(
+        (
+            t.eval_episodes,
+            t.eval_successes,
+            t.recent_eval_episodes,
+            t.eval_success_rate
+        ),
+        (2, 1, 2, 0.5)
+    );
     assert_eq!((t.real_episodes, t.recent_train_episodes), (1, 1));
     assert_eq!(t.actors[0].eval_episodes, 2);
     server.stop().await;
@@ -212,7 +325,10 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     edit("achieved_goals", &mut e.achieved_goals, |v| v[7] = f32::NAN).unwrap();
     cases.push((e, "achieved_goals: value NaN at index 7"));
     let mut e = push_episode(7);
-    edit("desired_goal", &mut e.desired_goal, |v| v[1] = f32::INFINITY).unwrap();
+    edit("desired_goal", &mut e.desired_goal, |v| {
+        v[1] = f32::INFINITY
+    })
+    .unwrap();
     cases.push((e, "desired_goal: value inf at index 1"));
     let mut e = push_episode(12);
     edit("observations", &mut e.observations, |v| v[30] = 3e38).unwrap();
@@ -221,7 +337,11 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     edit("desired_goal", &mut e.desired_goal, |v| v.push(0.0)).unwrap();
     cases.push((e, "desired_goal: 4 values, expected 3"));
     cases.push((
-        synthetic::episode(task::find("FetchPush-v4").unwrap(), 1001, &mut SmallRng::seed_from_u64(9)),
+        synthetic::episode(
+            task::find("FetchPush-v4").unwrap(),
+            1001,
+            &mut SmallRng::seed_from_u64(9),
+        ),
         "actions: 1001 steps is more than the server's limit of 1000",
     ));
     let mut e = push_episode(10);
@@ -229,7 +349,10 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     cases.push((e, "actions: the episode has no steps"));
     let mut e = push_episode(13);
     e.achieved_goals.truncate(e.achieved_goals.len() - 2);
-    cases.push((e, "achieved_goals: 610 bytes is not a whole number of 4-byte floats"));
+    cases.push((
+        e,
+        "achieved_goals: 610 bytes is not a whole number of 4-byte floats",
+    ));
 
     let n = cases.len();
     let expected: Vec<&str> = cases.iter().map(|c| c.1).collect();
@@ -238,16 +361,26 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     let acks = insert_all(&mut client, episodes).await;
     for (ack, want) in acks.iter().zip(&expected) {
         assert_eq!(ack.error_code, Code::InvalidArgument as i32, "{want}");
-        assert!(ack.error.starts_with(want), "{:?} should start with {want:?}", ack.error);
+        assert!(
+            ack.error.starts_with(want),
+            "{:?} should start with {want:?}",
+            ack.error
+        );
         assert_eq!(ack.episode_id, 0);
     }
-    assert_eq!(acks[n].error_code, 0, "the stream goes on after bad episodes");
+    assert_eq!(
+        acks[n].error_code, 0,
+        "the stream goes on after bad episodes"
+    );
 
     let stats = table_stats(&mut client).await;
     assert_eq!(stats.invalid_episodes, n as u64);
     let after = &stats.tables[0];
     assert_eq!(after.real_episodes, before.real_episodes + 1);
-    assert_eq!(after.inserted_real_transitions, before.inserted_real_transitions + 50);
+    assert_eq!(
+        after.inserted_real_transitions,
+        before.inserted_real_transitions + 50
+    );
     server.stop().await;
 }
 
@@ -266,7 +399,11 @@ async fn an_oversize_message_is_refused_and_the_server_keeps_serving() {
     };
     let status = result.expect_err("an 8 MB episode is over the 4 MiB limit");
     assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
-    assert!(status.message().starts_with("episode: ") && status.message().contains("--max-message-bytes"), "{status:?}");
+    assert!(
+        status.message().starts_with("episode: ")
+            && status.message().contains("--max-message-bytes"),
+        "{status:?}"
+    );
     let acks = insert_all(&mut client, vec![push_episode(2)]).await;
     assert_eq!(acks[0].error_code, 0);
     server.stop().await;
@@ -275,30 +412,54 @@ async fn an_oversize_message_is_refused_and_the_server_keeps_serving() {
 #[tokio::test]
 async fn bad_sample_requests_get_clear_statuses() {
     let config = ReplayConfig {
-        rate_limit: RateLimiterConfig { min_size: 1000, samples_per_insert: 0.0, ..Default::default() },
+        rate_limit: RateLimiterConfig {
+            min_size: 1000,
+            samples_per_insert: 0.0,
+            ..Default::default()
+        },
         ..free_config()
     };
     let server = TestServer::start(config).await;
     let mut client = server.client().await;
-    let no_table = client.sample(pb::SampleRequest::default()).await.unwrap_err();
+    let no_table = client
+        .sample(pb::SampleRequest::default())
+        .await
+        .unwrap_err();
     assert_eq!(no_table.code(), Code::InvalidArgument);
     assert!(no_table.message().starts_with("env_id"), "{no_table:?}");
     let unknown = client
-        .sample(pb::SampleRequest { env_id: "CartPole-v1".into(), ..Default::default() })
+        .sample(pb::SampleRequest {
+            env_id: "CartPole-v1".into(),
+            ..Default::default()
+        })
         .await
         .unwrap_err();
     assert_eq!(unknown.code(), Code::InvalidArgument);
-    assert!(unknown.message().contains("FetchPush-v4"), "the message lists the known envs: {unknown:?}");
-    let push = |batch_size, timeout_ms| pb::SampleRequest { env_id: "FetchPush-v4".into(), batch_size, timeout_ms, seed: 0 };
+    assert!(
+        unknown.message().contains("FetchPush-v4"),
+        "the message lists the known envs: {unknown:?}"
+    );
+    let push = |batch_size, timeout_ms| pb::SampleRequest {
+        env_id: "FetchPush-v4".into(),
+        batch_size,
+        timeout_ms,
+        seed: 0,
+    };
     let too_big = client.sample(push(100_000, 0)).await.unwrap_err();
     assert_eq!(too_big.code(), Code::ResourceExhausted);
     assert!(too_big.message().starts_with("batch_size"), "{too_big:?}");
     insert_all(&mut client, vec![push_episode(1)]).await;
     let waited = client.sample(push(256, 50)).await.unwrap_err();
     assert_eq!(waited.code(), Code::DeadlineExceeded);
-    assert!(waited.message().contains("50 of the 1000 real transitions"), "{waited:?}");
+    assert!(
+        waited.message().contains("50 of the 1000 real transitions"),
+        "{waited:?}"
+    );
     let stream = client
-        .sample_stream(pb::SampleStreamRequest { request: Some(push(100_000, 0)), count: 1 })
+        .sample_stream(pb::SampleStreamRequest {
+            request: Some(push(100_000, 0)),
+            count: 1,
+        })
         .await
         .unwrap_err();
     assert_eq!(stream.code(), Code::ResourceExhausted);
@@ -310,9 +471,17 @@ async fn sample_stream_delivers_the_count_and_seeds_reproduce() {
     let server = TestServer::start(free_config()).await;
     let mut client = server.client().await;
     insert_all(&mut client, (1..=4).map(push_episode).collect()).await;
-    let request = pb::SampleRequest { env_id: "FetchPush-v4".into(), batch_size: 32, seed: 99, timeout_ms: 0 };
+    let request = pb::SampleRequest {
+        env_id: "FetchPush-v4".into(),
+        batch_size: 32,
+        seed: 99,
+        timeout_ms: 0,
+    };
     let mut stream = client
-        .sample_stream(pb::SampleStreamRequest { request: Some(request.clone()), count: 5 })
+        .sample_stream(pb::SampleStreamRequest {
+            request: Some(request.clone()),
+            count: 5,
+        })
         .await
         .unwrap()
         .into_inner();
@@ -321,60 +490,114 @@ async fn sample_stream_delivers_the_count_and_seeds_reproduce() {
         batches.push(b);
     }
     assert_eq!(batches.len(), 5);
-    assert_ne!(batches[0].goals, batches[1].goals, "each streamed batch is a new draw");
+    assert_ne!(
+        batches[0].goals, batches[1].goals,
+        "each streamed batch is a new draw"
+    );
     let a = client.sample(request.clone()).await.unwrap().into_inner();
     let b = client.sample(request).await.unwrap().into_inner();
     assert_eq!(a, b);
-    assert_eq!(a, batches[0], "the stream's first batch uses the request's seed");
+    assert_eq!(
+        a, batches[0],
+        "the stream's first batch uses the request's seed"
+    );
     server.stop().await;
 }
 
 #[tokio::test]
 async fn health_and_reflection_answer() {
     let server = TestServer::start(free_config()).await;
-    let channel = Channel::from_shared(server.addr.clone()).unwrap().connect().await.unwrap();
+    let channel = Channel::from_shared(server.addr.clone())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
     let status = health
-        .check(tonic_health::pb::HealthCheckRequest { service: "ker.v1.ReplayService".into() })
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: "ker.v1.ReplayService".into(),
+        })
         .await
         .unwrap()
         .into_inner()
         .status;
-    assert_eq!(status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    assert_eq!(
+        status,
+        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    );
 
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
     use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
     use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
     use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
-    use tonic_reflection::pb::v1::ServerReflectionRequest;
     let mut reflection = ServerReflectionClient::new(channel);
-    let request = ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) };
-    let mut responses = reflection.server_reflection_info(tokio_stream::iter([request])).await.unwrap().into_inner();
-    let Some(MessageResponse::ListServicesResponse(list)) = responses.message().await.unwrap().unwrap().message_response else {
+    let request = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
+    let mut responses = reflection
+        .server_reflection_info(tokio_stream::iter([request]))
+        .await
+        .unwrap()
+        .into_inner();
+    let Some(MessageResponse::ListServicesResponse(list)) =
+        responses.message().await.unwrap().unwrap().message_response
+    else {
         panic!("expected a service list");
     };
     let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-    assert!(names.contains(&"ker.v1.ReplayService".to_string()), "{names:?}");
-    assert!(names.contains(&"grpc.health.v1.Health".to_string()), "{names:?}");
+    assert!(
+        names.contains(&"ker.v1.ReplayService".to_string()),
+        "{names:?}"
+    );
+    assert!(
+        names.contains(&"grpc.health.v1.Health".to_string()),
+        "{names:?}"
+    );
     server.stop().await;
 }
 
 #[tokio::test]
 async fn shutdown_ends_open_streams() {
     let config = ReplayConfig {
-        rate_limit: RateLimiterConfig { min_size: 1_000_000, samples_per_insert: 0.0, ..Default::default() },
+        rate_limit: RateLimiterConfig {
+            min_size: 1_000_000,
+            samples_per_insert: 0.0,
+            ..Default::default()
+        },
         ..free_config()
     };
     let server = TestServer::start(config).await;
     let mut client = server.client().await;
     // A learner waiting on the limiter and an actor with an idle stream.
-    let request = pb::SampleRequest { env_id: "FetchPush-v4".into(), ..Default::default() };
-    let mut batches = client.sample_stream(pb::SampleStreamRequest { request: Some(request), count: 0 }).await.unwrap().into_inner();
+    let request = pb::SampleRequest {
+        env_id: "FetchPush-v4".into(),
+        ..Default::default()
+    };
+    let mut batches = client
+        .sample_stream(pb::SampleStreamRequest {
+            request: Some(request),
+            count: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
     let (tx, rx) = mpsc::channel(1);
     tx.send(push_episode(1)).await.unwrap();
-    let mut acks = client.insert(ReceiverStream::new(rx)).await.unwrap().into_inner();
+    let mut acks = client
+        .insert(ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(acks.message().await.unwrap().unwrap().error_code, 0);
     server.stop().await;
-    assert!(matches!(acks.message().await, Ok(None) | Err(_)), "the insert stream ended");
-    assert!(matches!(batches.message().await, Ok(None) | Err(_)), "the sample stream ended");
+    assert!(
+        matches!(acks.message().await, Ok(None) | Err(_)),
+        "the insert stream ended"
+    );
+    assert!(
+        matches!(batches.message().await, Ok(None) | Err(_)),
+        "the sample stream ended"
+    );
     drop(tx);
 }

@@ -25,11 +25,21 @@ const MAX_STEPS: usize = 12;
 enum Damage {
     None,
     /// Puts this value at this (wrapped) index of one of the four float arrays.
-    Value { array: usize, index: usize, value: f32 },
+    Value {
+        array: usize,
+        index: usize,
+        value: f32,
+    },
     /// Adds or drops values at the end of one array.
-    Resize { array: usize, by: i8 },
+    Resize {
+        array: usize,
+        by: i8,
+    },
     /// Cuts 1 to 3 bytes off one array, so it is no whole number of floats.
-    Ragged { array: usize, cut: usize },
+    Ragged {
+        array: usize,
+        cut: usize,
+    },
     /// Names a task the server does not know.
     UnknownEnv,
 }
@@ -66,48 +76,58 @@ fn array(e: &mut pb::Episode, i: usize) -> &mut Bytes {
 
 /// A well-formed episode of a random task with positions near the table, then damaged.
 fn episode() -> impl Strategy<Value = pb::Episode> {
-    (0..TASKS.len(), 1..=MAX_STEPS + 2, any::<bool>(), damage()).prop_flat_map(|(task, steps, eval, damage)| {
-        let task = &TASKS[task];
-        let near = |n: usize| prop::collection::vec(-2.0f32..2.0, n..=n);
-        (
-            near((steps + 1) * task.obs_dim),
-            near((steps + 1) * GOAL_DIM),
-            near(GOAL_DIM),
-            prop::collection::vec(-1.0f32..1.0, steps * ACTION_DIM..=steps * ACTION_DIM),
-            prop::collection::vec(any::<bool>(), steps..=steps),
-        )
-            .prop_map(move |(observations, achieved_goals, desired_goal, actions, successes)| {
-                let mut e = pb::Episode {
-                    env_id: task.env_id.to_owned(),
-                    observations: to_bytes(observations),
-                    achieved_goals: to_bytes(achieved_goals),
-                    desired_goal: to_bytes(desired_goal),
-                    actions: to_bytes(actions),
-                    successes,
-                    eval,
-                    ..Default::default()
-                };
-                match damage.clone() {
-                    Damage::None => {}
-                    Damage::Value { array: a, index, value } => edit("damaged", array(&mut e, a), |v| {
-                        let i = index % v.len();
-                        v[i] = value;
-                    })
-                    .expect("whole floats"),
-                    Damage::Resize { array: a, by } => edit("damaged", array(&mut e, a), |v| {
-                        let len = (v.len() as i64 + by as i64).max(0) as usize;
-                        v.resize(len, 0.5);
-                    })
-                    .expect("whole floats"),
-                    Damage::Ragged { array: a, cut } => {
-                        let bytes = array(&mut e, a);
-                        bytes.truncate(bytes.len().saturating_sub(cut));
-                    }
-                    Damage::UnknownEnv => e.env_id = "FetchNope-v9".into(),
-                }
-                e
-            })
-    })
+    (0..TASKS.len(), 1..=MAX_STEPS + 2, any::<bool>(), damage()).prop_flat_map(
+        |(task, steps, eval, damage)| {
+            let task = &TASKS[task];
+            let near = |n: usize| prop::collection::vec(-2.0f32..2.0, n..=n);
+            (
+                near((steps + 1) * task.obs_dim),
+                near((steps + 1) * GOAL_DIM),
+                near(GOAL_DIM),
+                prop::collection::vec(-1.0f32..1.0, steps * ACTION_DIM..=steps * ACTION_DIM),
+                prop::collection::vec(any::<bool>(), steps..=steps),
+            )
+                .prop_map(
+                    move |(observations, achieved_goals, desired_goal, actions, successes)| {
+                        let mut e = pb::Episode {
+                            env_id: task.env_id.to_owned(),
+                            observations: to_bytes(observations),
+                            achieved_goals: to_bytes(achieved_goals),
+                            desired_goal: to_bytes(desired_goal),
+                            actions: to_bytes(actions),
+                            successes,
+                            eval,
+                            ..Default::default()
+                        };
+                        match damage.clone() {
+                            Damage::None => {}
+                            Damage::Value {
+                                array: a,
+                                index,
+                                value,
+                            } => edit("damaged", array(&mut e, a), |v| {
+                                let i = index % v.len();
+                                v[i] = value;
+                            })
+                            .expect("whole floats"),
+                            Damage::Resize { array: a, by } => {
+                                edit("damaged", array(&mut e, a), |v| {
+                                    let len = (v.len() as i64 + by as i64).max(0) as usize;
+                                    v.resize(len, 0.5);
+                                })
+                                .expect("whole floats")
+                            }
+                            Damage::Ragged { array: a, cut } => {
+                                let bytes = array(&mut e, a);
+                                bytes.truncate(bytes.len().saturating_sub(cut));
+                            }
+                            Damage::UnknownEnv => e.env_id = "FetchNope-v9".into(),
+                        }
+                        e
+                    },
+                )
+        },
+    )
 }
 
 fn all_finite(values: &[f32]) -> bool {
@@ -125,7 +145,10 @@ fn most_generated_episodes_are_accepted_so_the_pipeline_is_exercised() {
     let accepted = (0..400)
         .filter(|_| validate(strategy.new_tree(&mut runner).unwrap().current(), MAX_STEPS).is_ok())
         .count();
-    assert!((150..=390).contains(&accepted), "{accepted} of 400 accepted: both paths must be common");
+    assert!(
+        (150..=390).contains(&accepted),
+        "{accepted} of 400 accepted: both paths must be common"
+    );
 }
 
 proptest! {

@@ -12,7 +12,10 @@ fn soon(ms: u64) -> Instant {
 
 #[tokio::test]
 async fn sampling_waits_for_the_minimum_size() {
-    let l = RateLimiter::new(RateLimiterConfig { min_size: 100, ..Default::default() });
+    let l = RateLimiter::new(RateLimiterConfig {
+        min_size: 100,
+        ..Default::default()
+    });
     let err = l.sample(256, soon(20)).await.unwrap_err();
     assert!(err.0.contains("0 of the 100"), "{err}");
     l.insert(50).await;
@@ -24,13 +27,21 @@ async fn sampling_waits_for_the_minimum_size() {
 
 #[tokio::test]
 async fn a_learner_ahead_waits_until_an_insert_lets_it_go() {
-    let config = RateLimiterConfig { min_size: 1, samples_per_insert: 2.0, tolerance: 100.0, insert_policy: InsertPolicy::Wait };
+    let config = RateLimiterConfig {
+        min_size: 1,
+        samples_per_insert: 2.0,
+        tolerance: 100.0,
+        insert_policy: InsertPolicy::Wait,
+    };
     let l = Arc::new(RateLimiter::new(config));
     l.insert(50).await;
     // 2 × 50 = 100 owed; the learner may run up to 100 ahead: 200 sampled is the edge.
     l.sample(150, soon(10)).await.unwrap();
     l.sample(150, soon(10)).await.unwrap();
-    assert!(l.sample(1, soon(10)).await.is_err(), "300 sampled for 50 inserted is 200 ahead");
+    assert!(
+        l.sample(1, soon(10)).await.is_err(),
+        "300 sampled for 50 inserted is 200 ahead"
+    );
     let waiter = tokio::spawn({
         let l = Arc::clone(&l);
         async move { l.sample(10, soon(5_000)).await }
@@ -44,11 +55,19 @@ async fn a_learner_ahead_waits_until_an_insert_lets_it_go() {
 
 #[tokio::test]
 async fn actors_ahead_wait_or_are_admitted_as_configured() {
-    let wait = RateLimiterConfig { min_size: 10, samples_per_insert: 10.0, tolerance: 100.0, insert_policy: InsertPolicy::Wait };
+    let wait = RateLimiterConfig {
+        min_size: 10,
+        samples_per_insert: 10.0,
+        tolerance: 100.0,
+        insert_policy: InsertPolicy::Wait,
+    };
     let l = Arc::new(RateLimiter::new(wait));
     l.insert(50).await; // below min_size before: always admitted
     let blocked = timeout(Duration::from_millis(30), l.insert(50)).await;
-    assert!(blocked.is_err(), "500 owed to the learner is more than 100 ahead");
+    assert!(
+        blocked.is_err(),
+        "500 owed to the learner is more than 100 ahead"
+    );
     let insert = tokio::spawn({
         let l = Arc::clone(&l);
         async move { l.insert(50).await }
@@ -56,11 +75,19 @@ async fn actors_ahead_wait_or_are_admitted_as_configured() {
     tokio::time::sleep(Duration::from_millis(20)).await;
     assert_eq!(l.state().inserts_waiting, 1);
     l.sample(450, soon(10)).await.unwrap();
-    timeout(Duration::from_secs(5), insert).await.unwrap().unwrap();
+    timeout(Duration::from_secs(5), insert)
+        .await
+        .unwrap()
+        .unwrap();
 
-    let admit = RateLimiter::new(RateLimiterConfig { insert_policy: InsertPolicy::Admit, ..wait });
+    let admit = RateLimiter::new(RateLimiterConfig {
+        insert_policy: InsertPolicy::Admit,
+        ..wait
+    });
     for _ in 0..100 {
-        timeout(Duration::from_millis(100), admit.insert(50)).await.unwrap();
+        timeout(Duration::from_millis(100), admit.insert(50))
+            .await
+            .unwrap();
     }
 }
 
@@ -68,7 +95,12 @@ async fn actors_ahead_wait_or_are_admitted_as_configured() {
 async fn both_sides_progress_and_hold_the_ratio() {
     // Episodes of 50 transitions, batches of 256, the paper's ratio: neither a batch nor
     // an episode's worth of samples fits in the tolerance, and still nothing deadlocks.
-    let config = RateLimiterConfig { min_size: 100, samples_per_insert: 204.8, tolerance: 1000.0, insert_policy: InsertPolicy::Wait };
+    let config = RateLimiterConfig {
+        min_size: 100,
+        samples_per_insert: 204.8,
+        tolerance: 1000.0,
+        insert_policy: InsertPolicy::Wait,
+    };
     let l = Arc::new(RateLimiter::new(config));
     let actors: Vec<_> = (0..4)
         .map(|_| {
@@ -97,7 +129,9 @@ async fn both_sides_progress_and_hold_the_ratio() {
         }
         learner.await.unwrap()
     };
-    let batches = timeout(Duration::from_secs(60), all).await.expect("no deadlock");
+    let batches = timeout(Duration::from_secs(60), all)
+        .await
+        .expect("no deadlock");
     let s = l.state();
     assert_eq!(s.inserted, 4 * 50 * 50);
     assert_eq!(s.sampled, 256 * batches);

@@ -11,7 +11,9 @@ use replay::task::{self, SlotKind, TASKS, Task};
 
 fn episode(task: &Task, seed: u64) -> EpisodeData {
     let mut rng = SmallRng::seed_from_u64(seed);
-    validate(synthetic::episode(task, 50, &mut rng), 1000).unwrap().data
+    validate(synthetic::episode(task, 50, &mut rng), 1000)
+        .unwrap()
+        .data
 }
 
 fn close(a: &[f32], b: &[f32], tol: f32) -> bool {
@@ -29,13 +31,25 @@ fn assert_same_episode(task: &Task, a: &EpisodeData, b: &EpisodeData) {
     assert!(close(&a.achieved_goals, &b.achieved_goals, 1e-5));
     assert!(close(&a.desired_goal, &b.desired_goal, 1e-5));
     assert!(close(&a.actions, &b.actions, 1e-5));
-    for (ra, rb) in a.observations.chunks(task.obs_dim).zip(b.observations.chunks(task.obs_dim)) {
+    for (ra, rb) in a
+        .observations
+        .chunks(task.obs_dim)
+        .zip(b.observations.chunks(task.obs_dim))
+    {
         for slot in task.layout {
             let r = slot.start..slot.start + slot.width();
             if slot.kind == SlotKind::Orientation {
-                assert!(same_rotation(&ra[r.clone()], &rb[r]), "{}: orientation", task.env_id);
+                assert!(
+                    same_rotation(&ra[r.clone()], &rb[r]),
+                    "{}: orientation",
+                    task.env_id
+                );
             } else {
-                assert!(close(&ra[r.clone()], &rb[r.clone()], 1e-5), "{}: slot {slot:?}", task.env_id);
+                assert!(
+                    close(&ra[r.clone()], &rb[r.clone()], 1e-5),
+                    "{}: slot {slot:?}",
+                    task.env_id
+                );
             }
         }
     }
@@ -48,7 +62,11 @@ fn every_reflection_is_an_involution() {
         for theta in [0.0, 0.05, task.theta_max, -0.3] {
             let s = Isometry::new(Transform::Reflection(theta), task.pivot);
             let once = s.episode(task, &ep);
-            assert_ne!(once.observations, ep.observations, "{}: θ={theta} changed nothing", task.env_id);
+            assert_ne!(
+                once.observations, ep.observations,
+                "{}: θ={theta} changed nothing",
+                task.env_id
+            );
             assert_same_episode(task, &s.episode(task, &once), &ep);
         }
     }
@@ -69,7 +87,11 @@ fn points_keep_their_distance_to_the_plane_on_the_other_side() {
     let task = task::find("FetchPush-v4").unwrap();
     let theta: f64 = 0.12;
     let normal = [-theta.sin(), theta.cos(), 0.0];
-    let signed = |p: [f64; 3]| (0..3).map(|k| (p[k] - task.pivot[k]) * normal[k]).sum::<f64>();
+    let signed = |p: [f64; 3]| {
+        (0..3)
+            .map(|k| (p[k] - task.pivot[k]) * normal[k])
+            .sum::<f64>()
+    };
     let s = Isometry::new(Transform::Reflection(theta), task.pivot);
     for p in [[1.3, 0.9, 0.42], [1.1, 0.5, 0.6], [0.695, 0.75, 0.1]] {
         let q = s.point(p);
@@ -85,7 +107,11 @@ fn the_zero_mirror_maps_y_to_one_and_a_half_minus_y() {
     for task in TASKS {
         let s = Isometry::new(Transform::Reflection(0.0), task.pivot);
         let q = s.point([1.3, 0.62, 0.42]);
-        assert!((q[0] - 1.3).abs() < 1e-12 && (q[1] - 0.88).abs() < 1e-12 && (q[2] - 0.42).abs() < 1e-12);
+        assert!(
+            (q[0] - 1.3).abs() < 1e-12
+                && (q[1] - 0.88).abs() < 1e-12
+                && (q[2] - 0.42).abs() < 1e-12
+        );
     }
 }
 
@@ -98,12 +124,20 @@ fn a_reflected_goal_is_achieved_exactly_when_the_original_was() {
             let copy = Isometry::new(Transform::Reflection(0.1), task.pivot).episode(task, &ep);
             for t in 0..=ep.steps() {
                 let r = reward(task, ep.achieved_goal(t), &ep.desired_goal);
-                assert_eq!(r, reward(task, copy.achieved_goal(t), &copy.desired_goal), "{} t={t}", task.env_id);
+                assert_eq!(
+                    r,
+                    reward(task, copy.achieved_goal(t), &copy.desired_goal),
+                    "{} t={t}",
+                    task.env_id
+                );
                 agreed_successes += (r == 0.0) as usize;
             }
         }
     }
-    assert!(agreed_successes > 0, "the episodes should include some successes");
+    assert!(
+        agreed_successes > 0,
+        "the episodes should include some successes"
+    );
 }
 
 #[test]
@@ -113,12 +147,18 @@ fn orientations_go_through_rotation_matrices_and_stay_proper() {
     let (theta, psi) = (0.1, 0.7);
     let s = Isometry::new(Transform::Reflection(theta), task.pivot);
     let e = s.orientation([0.0, 0.0, psi]);
-    assert!(e[0].abs() < 1e-12 && e[1].abs() < 1e-12 && (e[2] - (2.0 * theta - psi)).abs() < 1e-12, "{e:?}");
+    assert!(
+        e[0].abs() < 1e-12 && e[1].abs() < 1e-12 && (e[2] - (2.0 * theta - psi)).abs() < 1e-12,
+        "{e:?}"
+    );
     // A tilted cube: the new orientation is S·R·M, a proper rotation.
     let tilted = [0.4, -0.3, 1.1];
     let out = euler_to_mat(s.orientation(tilted));
     let expect = mat_mul(
-        &mat_mul(&Transform::Reflection(theta).matrix(), &euler_to_mat(tilted)),
+        &mat_mul(
+            &Transform::Reflection(theta).matrix(),
+            &euler_to_mat(tilted),
+        ),
         &[[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]],
     );
     assert!((det(&expect) - 1.0).abs() < 1e-12);
@@ -156,7 +196,10 @@ fn spin_flips_under_a_mirror_and_fingers_swap() {
     row[10] = 0.02;
     let mut out = vec![0f32; 25];
     Isometry::new(Transform::Reflection(0.1), task.pivot).observation(task, &row, &mut out);
-    assert!((out[19] + 0.3).abs() < 1e-7, "a mirrored spin turns the other way: {out:?}");
+    assert!(
+        (out[19] + 0.3).abs() < 1e-7,
+        "a mirrored spin turns the other way: {out:?}"
+    );
     assert_eq!((out[9], out[10]), (0.02, 0.01));
     Isometry::new(Transform::Rotation(0.1), task.pivot).observation(task, &row, &mut out);
     assert!((out[19] - 0.3).abs() < 1e-7, "a rotation keeps the spin");
@@ -179,15 +222,32 @@ fn default_ker_makes_sixteen_trajectories_with_mirrors() {
     assert_eq!(config.trajectories(), 16);
     let transforms = config.draw(task, &mut SmallRng::seed_from_u64(4));
     assert_eq!(transforms.len(), 15);
-    let reflections: Vec<f64> = transforms.iter().filter_map(|t| match t {
-        Transform::Reflection(a) => Some(*a),
-        _ => None,
-    }).collect();
+    let reflections: Vec<f64> = transforms
+        .iter()
+        .filter_map(|t| match t {
+            Transform::Reflection(a) => Some(*a),
+            _ => None,
+        })
+        .collect();
     assert_eq!(reflections.len(), 8, "7 random planes and the θ=0 mirror");
-    assert!(reflections.iter().all(|a| (0.0..=task.theta_max).contains(a)));
+    assert!(
+        reflections
+            .iter()
+            .all(|a| (0.0..=task.theta_max).contains(a))
+    );
     assert!(reflections.contains(&0.0));
-    assert_eq!(transforms.iter().filter(|t| matches!(t, Transform::Rotation(_))).count(), 7);
-    let plain = KerConfig { reflections: 3, mirror: false, workspace_check: true };
+    assert_eq!(
+        transforms
+            .iter()
+            .filter(|t| matches!(t, Transform::Rotation(_)))
+            .count(),
+        7
+    );
+    let plain = KerConfig {
+        reflections: 3,
+        mirror: false,
+        workspace_check: true,
+    };
     assert_eq!(plain.draw(task, &mut SmallRng::seed_from_u64(4)).len(), 3);
     assert_eq!(plain.trajectories(), 4);
 }
@@ -201,19 +261,36 @@ fn copies_that_leave_the_table_are_refused_and_counted() {
         ep.achieved_goals[t * 3] = 1.53;
         ep.achieved_goals[t * 3 + 1] = 1.08;
     }
-    let rotated = Isometry::new(Transform::Reflection(task.theta_max), task.pivot).episode(task, &ep);
+    let rotated =
+        Isometry::new(Transform::Reflection(task.theta_max), task.pivot).episode(task, &ep);
     assert!(leaves_workspace(task, &ep, &rotated));
     let mirrored = Isometry::new(Transform::Reflection(0.0), task.pivot).episode(task, &ep);
-    assert!(!leaves_workspace(task, &ep, &mirrored), "the table is symmetric about y = 0.75");
+    assert!(
+        !leaves_workspace(task, &ep, &mirrored),
+        "the table is symmetric about y = 0.75"
+    );
 
-    let out = augment(task, &KerConfig::default(), &ep, &mut SmallRng::seed_from_u64(6));
+    let out = augment(
+        task,
+        &KerConfig::default(),
+        &ep,
+        &mut SmallRng::seed_from_u64(6),
+    );
     assert!(out.rejected > 0);
     assert_eq!(out.rejected + out.copies.len(), 15);
     for c in &out.copies {
         assert!(!leaves_workspace(task, &ep, &c.data));
     }
-    let unchecked = KerConfig { workspace_check: false, ..KerConfig::default() };
-    assert_eq!(augment(task, &unchecked, &ep, &mut SmallRng::seed_from_u64(6)).copies.len(), 15);
+    let unchecked = KerConfig {
+        workspace_check: false,
+        ..KerConfig::default()
+    };
+    assert_eq!(
+        augment(task, &unchecked, &ep, &mut SmallRng::seed_from_u64(6))
+            .copies
+            .len(),
+        15
+    );
 }
 
 #[test]
@@ -225,6 +302,11 @@ fn a_central_episode_keeps_all_its_copies() {
         ep.achieved_goals[t * 3 + 1] = 0.75;
     }
     ep.desired_goal = [1.3, 0.75, 0.42];
-    let out = augment(task, &KerConfig::default(), &ep, &mut SmallRng::seed_from_u64(8));
+    let out = augment(
+        task,
+        &KerConfig::default(),
+        &ep,
+        &mut SmallRng::seed_from_u64(8),
+    );
     assert_eq!((out.rejected, out.copies.len()), (0, 15));
 }

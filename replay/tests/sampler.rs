@@ -17,7 +17,12 @@ fn table_of(task: &Task, lengths: &[usize]) -> Table {
     let table = Table::new(1_000_000, task.obs_dim, 1000, Default::default());
     let mut rng = SmallRng::seed_from_u64(11);
     for &steps in lengths {
-        table.insert(validate(synthetic::episode(task, steps, &mut rng), 1000).unwrap().data, vec![]);
+        table.insert(
+            validate(synthetic::episode(task, steps, &mut rng), 1000)
+                .unwrap()
+                .data,
+            vec![],
+        );
     }
     table
 }
@@ -35,7 +40,11 @@ fn floats(b: &[u8]) -> Vec<f32> {
 }
 
 fn stored(table: &Table) -> HashMap<u64, EpisodeData> {
-    table.read(0, usize::MAX, false).into_iter().map(|(m, d)| (m.id, d)).collect()
+    table
+        .read(0, usize::MAX, false)
+        .into_iter()
+        .map(|(m, d)| (m.id, d))
+        .collect()
 }
 
 #[test]
@@ -47,21 +56,43 @@ fn her_relabels_the_configured_fraction_with_future_achieved_goals() {
     let batch = sample(task, &config, &t, 20_000, 1);
     let relabelled = batch.her_relabelled.iter().filter(|&&r| r).count() as f64 / 20_000.0;
     assert!((relabelled - 0.8).abs() < 0.015, "{relabelled}");
-    let (goals, obs, actions) = (floats(&batch.goals), floats(&batch.observations), floats(&batch.actions));
+    let (goals, obs, actions) = (
+        floats(&batch.goals),
+        floats(&batch.observations),
+        floats(&batch.actions),
+    );
     for i in 0..20_000 {
         let ep = &episodes[&batch.episode_ids[i]];
         let step = batch.steps[i] as usize;
-        assert_eq!(&obs[i * 25..(i + 1) * 25], &ep.observations[step * 25..(step + 1) * 25]);
-        assert_eq!(&actions[i * 4..(i + 1) * 4], &ep.actions[step * 4..(step + 1) * 4]);
+        assert_eq!(
+            &obs[i * 25..(i + 1) * 25],
+            &ep.observations[step * 25..(step + 1) * 25]
+        );
+        assert_eq!(
+            &actions[i * 4..(i + 1) * 4],
+            &ep.actions[step * 4..(step + 1) * 4]
+        );
         let goal = &goals[i * 3..i * 3 + 3];
         if batch.her_relabelled[i] {
             let found = (step + 1..=ep.steps()).any(|f| ep.achieved_goal(f) == goal);
-            assert!(found, "goal {goal:?} is not an achieved goal after step {step}");
+            assert!(
+                found,
+                "goal {goal:?} is not an achieved goal after step {step}"
+            );
         } else {
             assert_eq!(goal, &ep.desired_goal);
         }
     }
-    let none = sample(task, &SamplerConfig { future_p: 0.0, ..config }, &t, 1000, 3);
+    let none = sample(
+        task,
+        &SamplerConfig {
+            future_p: 0.0,
+            ..config
+        },
+        &t,
+        1000,
+        3,
+    );
     assert!(none.her_relabelled.iter().all(|r| !r));
 }
 
@@ -95,7 +126,10 @@ fn ger_offsets_fill_the_success_ball_uniformly() {
     let frac = inner as f64 / n as f64;
     assert!((frac - 0.125).abs() < 0.01, "{frac}");
     for m in mean {
-        assert!((m / n as f64).abs() < 0.001, "offsets are centred: {mean:?}");
+        assert!(
+            (m / n as f64).abs() < 0.001,
+            "offsets are centred: {mean:?}"
+        );
     }
 }
 
@@ -105,14 +139,22 @@ fn ball_offset_radius_follows_the_cube_root_law() {
     let n = 50_000;
     let mut below = [0usize; 4];
     for _ in 0..n {
-        let r = ball_offset(1.0, &mut rng).iter().map(|x| x * x).sum::<f64>().sqrt();
+        let r = ball_offset(1.0, &mut rng)
+            .iter()
+            .map(|x| x * x)
+            .sum::<f64>()
+            .sqrt();
         for (q, slot) in below.iter_mut().enumerate() {
             *slot += (r < (q as f64 + 1.0) / 4.0) as usize;
         }
     }
     for (q, count) in below.iter().enumerate() {
         let expect = ((q as f64 + 1.0) / 4.0).powi(3);
-        assert!((*count as f64 / n as f64 - expect).abs() < 0.01, "P(r < {}) = {count}/{n}", (q + 1) as f64 / 4.0);
+        assert!(
+            (*count as f64 / n as f64 - expect).abs() < 0.01,
+            "P(r < {}) = {count}/{n}",
+            (q + 1) as f64 / 4.0
+        );
     }
 }
 
@@ -121,33 +163,62 @@ fn rewards_agree_with_the_relabelled_goals() {
     for task in replay::task::TASKS {
         let t = table(task, 20);
         let batch = sample(task, &SamplerConfig::default(), &t, 2000, 7);
-        let (next_ag, goals, rewards) = (floats(&batch.next_achieved_goals), floats(&batch.goals), floats(&batch.rewards));
+        let (next_ag, goals, rewards) = (
+            floats(&batch.next_achieved_goals),
+            floats(&batch.goals),
+            floats(&batch.rewards),
+        );
         let b = batch.size as usize;
         assert_eq!(rewards.len(), batch.goal_copies as usize * b);
         let mut successes = 0;
         for row in 0..batch.goal_copies as usize * b {
             let i = row % b;
-            let r = reward(task, &next_ag[i * 3..i * 3 + 3], &goals[row * 3..row * 3 + 3]);
+            let r = reward(
+                task,
+                &next_ag[i * 3..i * 3 + 3],
+                &goals[row * 3..row * 3 + 3],
+            );
             assert_eq!(rewards[row], r, "{} row {row}", task.env_id);
             successes += (r == 0.0) as usize;
         }
-        assert!(successes > 0, "{}: HER should make some successes", task.env_id);
+        assert!(
+            successes > 0,
+            "{}: HER should make some successes",
+            task.env_id
+        );
     }
 }
 
 #[test]
 fn slide_jitters_in_the_plane_and_clips_to_the_table() {
     let task = task::find("FetchSlide-v4").unwrap();
-    let GoalAugment::Planar { x, y } = task.goal_augment else { panic!("Slide is planar") };
+    let GoalAugment::Planar { x, y } = task.goal_augment else {
+        panic!("Slide is planar")
+    };
     let t = table(task, 20);
-    let batch = sample(task, &SamplerConfig { ger_radius: 0.5, ..Default::default() }, &t, 5000, 9);
+    let batch = sample(
+        task,
+        &SamplerConfig {
+            ger_radius: 0.5,
+            ..Default::default()
+        },
+        &t,
+        5000,
+        9,
+    );
     let goals = floats(&batch.goals);
     let b = 5000;
     let mut clipped = 0;
     for row in b..5 * b {
-        let (g, base) = (&goals[row * 3..row * 3 + 3], &goals[(row % b) * 3..(row % b) * 3 + 3]);
+        let (g, base) = (
+            &goals[row * 3..row * 3 + 3],
+            &goals[(row % b) * 3..(row % b) * 3 + 3],
+        );
         assert_eq!(g[2], base[2], "z is never jittered");
-        assert!((x.0..=x.1).contains(&g[0]) && (y.0..=y.1).contains(&g[1]), "{g:?}");
+        assert!(
+            (x.0..=x.1).contains(&g[0]) && (y.0..=y.1).contains(&g[1]),
+            "{g:?}"
+        );
         clipped += (g[0] == x.0 || g[0] == x.1 || g[1] == y.0 || g[1] == y.1) as usize;
     }
     assert!(clipped > 0, "a 0.5 m radius must reach the clip box");
@@ -158,7 +229,10 @@ fn reach_has_no_ger() {
     let task = task::find("FetchReach-v4").unwrap();
     let t = table(task, 5);
     let batch = sample(task, &SamplerConfig::default(), &t, 256, 11);
-    assert_eq!((batch.goal_copies, batch.goals.len(), batch.obs_dim), (1, 256 * 3 * 4, 10));
+    assert_eq!(
+        (batch.goal_copies, batch.goals.len(), batch.obs_dim),
+        (1, 256 * 3 * 4, 10)
+    );
 }
 
 #[test]
@@ -176,12 +250,26 @@ fn draws_are_uniform_over_transitions_not_episodes() {
     let t = table_of(task, &[10, 90]);
     let batch = sample(task, &SamplerConfig::default(), &t, 20_000, 15);
     let long_id = t.read(0, 2, false)[1].0.id;
-    let long = batch.episode_ids.iter().filter(|&&id| id == long_id).count() as f64 / 20_000.0;
+    let long = batch
+        .episode_ids
+        .iter()
+        .filter(|&&id| id == long_id)
+        .count() as f64
+        / 20_000.0;
     assert!((long - 0.9).abs() < 0.01, "{long}");
 }
 
 #[test]
 fn an_empty_table_gives_no_batch() {
     let task = task::find("FetchPush-v4").unwrap();
-    assert!(build_batch(task, &SamplerConfig::default(), &table(task, 0), 1, &mut SmallRng::seed_from_u64(16)).is_none());
+    assert!(
+        build_batch(
+            task,
+            &SamplerConfig::default(),
+            &table(task, 0),
+            1,
+            &mut SmallRng::seed_from_u64(16)
+        )
+        .is_none()
+    );
 }

@@ -15,8 +15,19 @@ fn evicts_whole_episodes_oldest_first_within_capacity() {
     let mut evicted = 0;
     let mut ids = vec![];
     for _ in 0..10 {
-        let real = validate(replay::synthetic::episode(task, 50, &mut rng), 1000).unwrap().data;
-        let copies = augment(task, &KerConfig { workspace_check: false, ..KerConfig::default() }, &real, &mut rng).copies;
+        let real = validate(replay::synthetic::episode(task, 50, &mut rng), 1000)
+            .unwrap()
+            .data;
+        let copies = augment(
+            task,
+            &KerConfig {
+                workspace_check: false,
+                ..KerConfig::default()
+            },
+            &real,
+            &mut rng,
+        )
+        .copies;
         let inserted = table.insert(real, copies);
         evicted += inserted.evicted;
         ids.push(inserted.id);
@@ -24,18 +35,35 @@ fn evicts_whole_episodes_oldest_first_within_capacity() {
         assert!(occ.transitions() <= 2_000, "{occ:?}");
         assert_eq!(occ.transitions() % 50, 0, "only whole episodes are stored");
     }
-    assert_eq!(ids, (0..10).map(|i| 1 + 16 * i).collect::<Vec<u64>>(), "ids ascend, 16 per real episode");
+    assert_eq!(
+        ids,
+        (0..10).map(|i| 1 + 16 * i).collect::<Vec<u64>>(),
+        "ids ascend, 16 per real episode"
+    );
     let occ = table.occupancy();
     assert_eq!(occ.transitions(), 2_000);
     assert_eq!(evicted, 160 - 40);
     let left = table.read(0, usize::MAX, false);
     assert_eq!(left.len(), 40);
-    assert_eq!(left[0].0.id, 121, "the oldest left is right after the last evicted");
+    assert_eq!(
+        left[0].0.id, 121,
+        "the oldest left is right after the last evicted"
+    );
     assert!(left.windows(2).all(|w| w[0].0.id < w[1].0.id));
     let real = table.read(0, usize::MAX, true);
-    assert_eq!(real.iter().map(|e| e.0.id).collect::<Vec<_>>(), vec![129, 145]);
+    assert_eq!(
+        real.iter().map(|e| e.0.id).collect::<Vec<_>>(),
+        vec![129, 145]
+    );
     assert!(real.iter().all(|e| e.0.source_id == e.0.id));
-    assert_eq!(table.read(130, 3, false).iter().map(|e| e.0.id).collect::<Vec<_>>(), vec![131, 132, 133]);
+    assert_eq!(
+        table
+            .read(130, 3, false)
+            .iter()
+            .map(|e| e.0.id)
+            .collect::<Vec<_>>(),
+        vec![131, 132, 133]
+    );
     assert_eq!(occ.real_episodes, 2, "{occ:?}");
     assert!(occ.bytes >= 40 * (51 * 25 + 51 * 3 + 51 * 4) * 4);
 }
@@ -48,7 +76,12 @@ fn the_ring_wraps_and_read_back_matches_what_was_stored() {
     let table = Table::new(500, task.obs_dim, 60, Default::default());
     let mut sent = std::collections::VecDeque::new();
     for i in 0..200 {
-        let data = validate(replay::synthetic::episode(task, 5 + (i * 7) % 55, &mut rng), 1000).unwrap().data;
+        let data = validate(
+            replay::synthetic::episode(task, 5 + (i * 7) % 55, &mut rng),
+            1000,
+        )
+        .unwrap()
+        .data;
         let id = table.insert(data.clone(), vec![]).id;
         sent.push_back((id, data));
         let occ = table.occupancy();

@@ -16,7 +16,11 @@ pub fn config() -> ReplayConfig {
         capacity: 20_000,
         max_episode_steps: 60,
         max_batch_size: 512,
-        rate_limit: RateLimiterConfig { min_size: 1, samples_per_insert: 0.0, ..RateLimiterConfig::default() },
+        rate_limit: RateLimiterConfig {
+            min_size: 1,
+            samples_per_insert: 0.0,
+            ..RateLimiterConfig::default()
+        },
         seed: Some(1),
         ..ReplayConfig::default()
     }
@@ -31,7 +35,11 @@ pub fn block_on<F: std::future::Future>(f: F) -> F::Output {
     static RUNTIME: OnceLock<Runtime> = OnceLock::new();
     RUNTIME
         .get_or_init(|| {
-            tokio::runtime::Builder::new_current_thread().enable_time().start_paused(true).build().expect("a runtime")
+            tokio::runtime::Builder::new_current_thread()
+                .enable_time()
+                .start_paused(true)
+                .build()
+                .expect("a runtime")
         })
         .block_on(f)
 }
@@ -43,10 +51,28 @@ pub fn insert_and_use(episode: ker_proto::v1::Episode) {
     let env_id = episode.env_id.clone();
     let ack = block_on(replay.insert(episode));
     if ack.error_code == 0 && ack.episode_id != 0 {
-        let request = ker_proto::v1::SampleRequest { env_id: env_id.clone(), batch_size: 64, seed: 3, timeout_ms: 1 };
-        let batch = block_on(replay.sample(&request)).expect("a table that just stored an episode samples");
-        assert_eq!(batch.rewards.len(), 4 * (batch.goal_copies * batch.size) as usize, "one f32 reward per goal copy and row");
-        let read = ker_proto::v1::ReadEpisodesRequest { env_id, after_id: ack.episode_id - 1, limit: 1, real_only: true };
-        assert!(!replay.read(&read).expect("the table exists").is_empty(), "the newest episode is never the one evicted");
+        let request = ker_proto::v1::SampleRequest {
+            env_id: env_id.clone(),
+            batch_size: 64,
+            seed: 3,
+            timeout_ms: 1,
+        };
+        let batch =
+            block_on(replay.sample(&request)).expect("a table that just stored an episode samples");
+        assert_eq!(
+            batch.rewards.len(),
+            4 * (batch.goal_copies * batch.size) as usize,
+            "one f32 reward per goal copy and row"
+        );
+        let read = ker_proto::v1::ReadEpisodesRequest {
+            env_id,
+            after_id: ack.episode_id - 1,
+            limit: 1,
+            real_only: true,
+        };
+        assert!(
+            !replay.read(&read).expect("the table exists").is_empty(),
+            "the newest episode is never the one evicted"
+        );
     }
 }
