@@ -13,18 +13,27 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "actor"))
-from ker_actor.wire import f32, from_f32, replay_pb2, policy_pb2  # noqa: E402
+from ker_actor.wire import f32, from_f32, policy_pb2, replay_pb2  # noqa: E402
 
 CORPUS = Path(__file__).resolve().parent / "corpus"
 # (env id, observation width); goals are 3 wide and actions 4 for every Fetch task.
-TASKS = [("FetchPush-v4", 25), ("FetchReach-v4", 10), ("FetchSlide-v4", 25), ("FetchPickAndPlace-v4", 25)]
+TASKS = [
+    ("FetchPush-v4", 25),
+    ("FetchReach-v4", 10),
+    ("FetchSlide-v4", 25),
+    ("FetchPickAndPlace-v4", 25),
+]
 
 
-def episode(env_id: str, obs_dim: int, steps: int, rng: np.random.Generator, **fields) -> replay_pb2.Episode:
+def episode(
+    env_id: str, obs_dim: int, steps: int, rng: np.random.Generator, **fields
+) -> replay_pb2.Episode:
     centre = np.array([1.3, 0.75, 0.45] * (obs_dim // 3) + [0.0] * (obs_dim % 3))
     return replay_pb2.Episode(
         env_id=env_id,
-        observations=f32(rng.uniform(-0.05, 0.05, (steps + 1) * obs_dim) + np.tile(centre, steps + 1)),
+        observations=f32(
+            rng.uniform(-0.05, 0.05, (steps + 1) * obs_dim) + np.tile(centre, steps + 1)
+        ),
         achieved_goals=f32(np.tile([1.3, 0.75, 0.42], steps + 1)),
         desired_goal=f32([1.35, 0.8, 0.42]),
         actions=f32(rng.uniform(-1, 1, steps * 4)),
@@ -72,12 +81,37 @@ def varint(n: int) -> bytes:
 
 def checkpoint(eps: list[replay_pb2.Episode], version: int) -> bytes:
     """A real episode and two copies: in full (format 1), or as transforms only (format 2)."""
-    records = [replay_pb2.CheckpointRecord(table=replay_pb2.CheckpointTable(env_id="FetchPush-v4", inserted_transitions=6, sampled_transitions=2))]
-    records += [replay_pb2.CheckpointRecord(episode=replay_pb2.StoredEpisode(
-                    id=i + 1, source_id=1, transform=t, angle=0.3, episode=e if version == 1 or t == 0 else None))
-                for i, (e, t) in enumerate(zip(eps, [0, 1, 2]))]
-    records.append(replay_pb2.CheckpointRecord(end=replay_pb2.CheckpointEnd(tables=1, episodes=len(records) - 1, next_episode_id=len(eps) + 1)))
-    return b"KERRPLY\0" + struct.pack("<I", version) + b"".join(varint(len(b)) + b for b in (r.SerializeToString() for r in records))
+    records = [
+        replay_pb2.CheckpointRecord(
+            table=replay_pb2.CheckpointTable(
+                env_id="FetchPush-v4", inserted_transitions=6, sampled_transitions=2
+            )
+        )
+    ]
+    records += [
+        replay_pb2.CheckpointRecord(
+            episode=replay_pb2.StoredEpisode(
+                id=i + 1,
+                source_id=1,
+                transform=t,
+                angle=0.3,
+                episode=e if version == 1 or t == 0 else None,
+            )
+        )
+        for i, (e, t) in enumerate(zip(eps, [0, 1, 2]))
+    ]
+    records.append(
+        replay_pb2.CheckpointRecord(
+            end=replay_pb2.CheckpointEnd(
+                tables=1, episodes=len(records) - 1, next_episode_id=len(eps) + 1
+            )
+        )
+    )
+    return (
+        b"KERRPLY\0"
+        + struct.pack("<I", version)
+        + b"".join(varint(len(b)) + b for b in (r.SerializeToString() for r in records))
+    )
 
 
 def main() -> None:
@@ -85,10 +119,17 @@ def main() -> None:
     for i, ep in enumerate(eps):
         body = ep.SerializeToString()
         write("episode", f"{i:02}", body)
-        write("shm_request", f"{i:02}", struct.pack("<IIQ", 1, len(body), ep.sequence) + body)
+        write(
+            "shm_request",
+            f"{i:02}",
+            struct.pack("<IIQ", 1, len(body), ep.sequence) + body,
+        )
     requests = [
         replay_pb2.SampleRequest(env_id="FetchPush-v4", batch_size=32, seed=5, timeout_ms=10),
-        replay_pb2.SampleStreamRequest(request=replay_pb2.SampleRequest(env_id="FetchReach-v4", batch_size=8), count=2),
+        replay_pb2.SampleStreamRequest(
+            request=replay_pb2.SampleRequest(env_id="FetchReach-v4", batch_size=8),
+            count=2,
+        ),
         replay_pb2.StatsRequest(),
         replay_pb2.ReadEpisodesRequest(env_id="FetchPush-v4", after_id=2, limit=3, real_only=True),
         policy_pb2.PolicyRequest(have_version=3),
@@ -96,8 +137,17 @@ def main() -> None:
     for i, r in enumerate(requests):
         write("requests", f"{i}", bytes([i]) + r.SerializeToString())
     push = [e for e in eps if e.env_id == "FetchPush-v4" and len(e.successes) == 5]
-    copies = [replay_pb2.WalCopy(transform=1, angle=0.2), replay_pb2.WalCopy(transform=2, angle=-0.4)]
-    record = replay_pb2.WalRecord(episode_id=1, episode=push[0], copies=copies, sampled_transitions=4, inserted_transitions=5)
+    copies = [
+        replay_pb2.WalCopy(transform=1, angle=0.2),
+        replay_pb2.WalCopy(transform=2, angle=-0.4),
+    ]
+    record = replay_pb2.WalRecord(
+        episode_id=1,
+        episode=push[0],
+        copies=copies,
+        sampled_transitions=4,
+        inserted_transitions=5,
+    )
     write("restore", "wal", b"\1" + wal_segment([record]))
     write("restore", "wal-record", b"\2" + record.SerializeToString())
     write("restore", "wal-older", b"\3" + wal_segment([record]))

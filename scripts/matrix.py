@@ -39,7 +39,11 @@ THRESHOLDS = (0.5, 0.8, 0.9)
 
 
 # Each method's label in curves and tables, and the run.sh flags that select it.
-METHODS = {"ker-ger": ("KER + GER", []), "her": ("plain HER", ["--plain-her"]), "ker": ("KER alone", ["--no-ger"])}
+METHODS = {
+    "ker-ger": ("KER + GER", []),
+    "her": ("plain HER", ["--plain-her"]),
+    "ker": ("KER alone", ["--no-ger"]),
+}
 
 
 @dataclass(frozen=True)
@@ -65,9 +69,20 @@ class Entry:
         label = METHODS[self.method][0]
         return f"{label} ({self.note})" if self.note else label
 
-    def command(self, state: Path, resume: bool, ports: tuple[int, int] = (50051, 50052)) -> list[str]:
-        cmd = ["scripts/run.sh", "--env", self.env, "--max-env-steps", str(self.budget),
-               "--eval-every", str(self.epoch), "--run-dir", str(state / self.name)]
+    def command(
+        self, state: Path, resume: bool, ports: tuple[int, int] = (50051, 50052)
+    ) -> list[str]:
+        cmd = [
+            "scripts/run.sh",
+            "--env",
+            self.env,
+            "--max-env-steps",
+            str(self.budget),
+            "--eval-every",
+            str(self.epoch),
+            "--run-dir",
+            str(state / self.name),
+        ]
         if ports != (50051, 50052):
             cmd += ["--replay-port", str(ports[0]), "--learner-port", str(ports[1])]
         cmd += METHODS[self.method][1]
@@ -83,19 +98,41 @@ MATRIX = [
     Entry("fetchpush-ker-ger", "FetchPush-v4", "ker-ger", 100_000, 0.9, 100_000),
     Entry("fetchpush-her", "FetchPush-v4", "her", 100_000),
     Entry("fetchslide-ker-ger", "FetchSlide-v4", "ker-ger", 100_000, 0.8, 90_000),
-    Entry("fetchpickandplace-ker-ger", "FetchPickAndPlace-v4", "ker-ger", 300_000, 0.8, 275_000),
+    Entry(
+        "fetchpickandplace-ker-ger",
+        "FetchPickAndPlace-v4",
+        "ker-ger",
+        300_000,
+        0.8,
+        275_000,
+    ),
     Entry("fetchslide-her", "FetchSlide-v4", "her", 100_000),
     Entry("fetchpickandplace-her", "FetchPickAndPlace-v4", "her", 300_000),
     # Slide again to 300,000 with the learner's current update order (both gradients from the
     # parameters before the update), which the 100,000 runs above predate.
-    Entry("fetchslide-ker-ger-300k", "FetchSlide-v4", "ker-ger", 300_000, 0.8, 90_000, note="current learner"),
+    Entry(
+        "fetchslide-ker-ger-300k",
+        "FetchSlide-v4",
+        "ker-ger",
+        300_000,
+        0.8,
+        90_000,
+        note="current learner",
+    ),
     # Its baseline: the same learner and budget with KER and GER off.
     Entry("fetchslide-her-300k", "FetchSlide-v4", "her", 300_000, note="current learner"),
     # Which augmentation Slide's runs owe their lead to: KER with GER off.
     Entry("fetchslide-ker-300k", "FetchSlide-v4", "ker", 300_000, note="current learner"),
     # Whether MuJoCo 3's contacts are what holds Slide back: plain HER again on MuJoCo 2.3.7
     # (the paper ran gym's FetchSlide-v1, the same model and table, on mujoco-py's MuJoCo 1.5).
-    Entry("fetchslide-her-300k-mujoco2", "FetchSlide-v4", "her", 300_000, note="MuJoCo 2.3.7", mujoco="2.3.7"),
+    Entry(
+        "fetchslide-her-300k-mujoco2",
+        "FetchSlide-v4",
+        "her",
+        300_000,
+        note="MuJoCo 2.3.7",
+        mujoco="2.3.7",
+    ),
 ]
 
 
@@ -116,7 +153,9 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 def evals(folder: Path) -> list[tuple[int, float]]:
     """(scheduled env steps, success) of every eval round logged."""
-    return [(int(r["scheduled_steps"]), float(r["success_rate"])) for r in rows(folder / "eval.csv")]
+    return [
+        (int(r["scheduled_steps"]), float(r["success_rate"])) for r in rows(folder / "eval.csv")
+    ]
 
 
 def done(entry: Entry, folder: Path) -> bool:
@@ -137,7 +176,11 @@ def pack(entry: Entry, state: Path, results: Path) -> None:
     folder, packed = state / entry.name, results / entry.name / "state"
     shutil.rmtree(packed, ignore_errors=True)
     latest = folder / "checkpoints" / "LATEST"
-    if done(entry, folder) or not latest.exists() or not (folder / "replay" / "replay.ckpt").exists():
+    if (
+        done(entry, folder)
+        or not latest.exists()
+        or not (folder / "replay" / "replay.ckpt").exists()
+    ):
         return
     name = latest.read_text().strip()
     shutil.copytree(folder / "checkpoints" / name, packed / "checkpoints" / name)
@@ -191,7 +234,7 @@ def report(state: Path, results: Path) -> Path:
         "2-core machine, one training actor process (2 envs) and one eval actor; eval success is",
         f"the mean of 10 deterministic episodes every {EPOCH:,} real env steps (the paper's epoch);",
         "the replay server's rate limiter holds 204.8 sampled transitions per real one (the",
-        "paper's 40 batches of 256 per 50-step episode, DESIGN.md §5). \"steps to X\" is the first",
+        'paper\'s 40 batches of 256 per 50-step episode, DESIGN.md §5). "steps to X" is the first',
         "eval at or above X (single 10-episode evals are noisy: see the curves).",
         "",
         "| run | method | real env steps | last eval | mean of last 3 | steps to 0.5 | to 0.8 | to 0.9 | target | wall time | sampled per real transition |",
@@ -201,7 +244,9 @@ def report(state: Path, results: Path) -> Path:
     for entry in MATRIX:
         folder = state / entry.name
         if not (folder / "eval.csv").exists():
-            lines.append(f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) | | | | | | | | |")
+            lines.append(
+                f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) | | | | | | | | |"
+            )
             continue
         out = results / entry.name
         out.mkdir(exist_ok=True)
@@ -212,7 +257,9 @@ def report(state: Path, results: Path) -> Path:
         progress = rows(folder / "progress.csv")
         last = progress[-1] if progress else {}
         steps = max(int(last.get("env_steps", 0) or 0), points[-1][0] if points else 0)
-        status = f"{steps:,} of {entry.budget:,}" + ("" if done(entry, folder) else " (in progress)")
+        status = f"{steps:,} of {entry.budget:,}" + (
+            "" if done(entry, folder) else " (in progress)"
+        )
         last3 = [s for _, s in points[-3:]]
         target = ""
         if entry.target is not None:
@@ -228,8 +275,13 @@ def report(state: Path, results: Path) -> Path:
         )
         shown = state.relative_to(ROOT) if state.is_relative_to(ROOT) else state
         commands.append(f"{entry.name}: {' '.join(entry.command(shown, resume=False))}")
-    lines += ["", "`.venv/bin/python scripts/matrix.py` runs what is left; each entry is this command (with",
-              "`--resume` when it goes on from a checkpoint):", "", "```"]
+    lines += [
+        "",
+        "`.venv/bin/python scripts/matrix.py` runs what is left; each entry is this command (with",
+        "`--resume` when it goes on from a checkpoint):",
+        "",
+        "```",
+    ]
     lines += commands + ["```", ""]
     for env in dict.fromkeys(e.env for e in MATRIX):
         runs = [e for e in MATRIX if e.env == env and (state / e.name / "eval.csv").exists()]
@@ -243,8 +295,11 @@ def report(state: Path, results: Path) -> Path:
         for e in runs:
             pts = evals(state / e.name)
             per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
-            lines += [f"- {e.label} ([eval.csv]({e.name}/eval.csv), [progress.csv]({e.name}/progress.csv)), "
-                      f"every {e.epoch:,} steps from 0: {per_epoch}", ""]
+            lines += [
+                f"- {e.label} ([eval.csv]({e.name}/eval.csv), [progress.csv]({e.name}/progress.csv)), "
+                f"every {e.epoch:,} steps from 0: {per_epoch}",
+                "",
+            ]
     page = results / "README.md"
     page.write_text("\n".join(lines))
     return page
@@ -257,14 +312,44 @@ def interrupted(*_) -> None:
 def main() -> None:
     # SIGTERM (a batch system, `kill`) stops an entry as cleanly as Ctrl-C does.
     signal.signal(signal.SIGTERM, interrupted)
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--only", action="append", choices=[e.name for e in MATRIX], help="run only these entries (repeat)")
-    p.add_argument("--list", action="store_true", help="say what is done and what is left, run nothing")
-    p.add_argument("--report", action="store_true", help="only rewrite the results page from the state folder")
-    p.add_argument("--state-dir", type=Path, default=ROOT / "runs" / "matrix", help="run folders (checkpoints, replay store, logs)")
-    p.add_argument("--results-dir", type=Path, default=ROOT / "results" / "matrix", help="where the page, PNGs and CSVs go")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--only",
+        action="append",
+        choices=[e.name for e in MATRIX],
+        help="run only these entries (repeat)",
+    )
+    p.add_argument(
+        "--list",
+        action="store_true",
+        help="say what is done and what is left, run nothing",
+    )
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="only rewrite the results page from the state folder",
+    )
+    p.add_argument(
+        "--state-dir",
+        type=Path,
+        default=ROOT / "runs" / "matrix",
+        help="run folders (checkpoints, replay store, logs)",
+    )
+    p.add_argument(
+        "--results-dir",
+        type=Path,
+        default=ROOT / "results" / "matrix",
+        help="where the page, PNGs and CSVs go",
+    )
     p.add_argument("--replay-port", type=int, default=50051, help="replay server port of the runs")
-    p.add_argument("--learner-port", type=int, default=50052, help="learner's policy port of the runs")
+    p.add_argument(
+        "--learner-port",
+        type=int,
+        default=50052,
+        help="learner's policy port of the runs",
+    )
     a = p.parse_args()
     entries = [e for e in MATRIX if not a.only or e.name in a.only]
     for e in MATRIX:
@@ -273,7 +358,11 @@ def main() -> None:
         for e in entries:
             folder = a.state_dir / e.name
             pts = evals(folder)
-            state = "done" if done(e, folder) else (f"at {pts[-1][0]:,} steps, resumable" if pts else "not started")
+            state = (
+                "done"
+                if done(e, folder)
+                else (f"at {pts[-1][0]:,} steps, resumable" if pts else "not started")
+            )
             print(f"{e.name:28} {e.env:22} {e.label:10} {e.budget:>8,} steps  {state}")
         return
     if not a.report:
@@ -286,7 +375,10 @@ def main() -> None:
                 code = run_entry(e, a.state_dir, (a.replay_port, a.learner_port))
             except KeyboardInterrupt:
                 pack(e, a.state_dir, a.results_dir)
-                print(f"== stopped; wrote {report(a.state_dir, a.results_dir)}; run again to resume", flush=True)
+                print(
+                    f"== stopped; wrote {report(a.state_dir, a.results_dir)}; run again to resume",
+                    flush=True,
+                )
                 sys.exit(130)
             pack(e, a.state_dir, a.results_dir)
             report(a.state_dir, a.results_dir)

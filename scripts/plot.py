@@ -52,14 +52,20 @@ def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: 
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("csv", nargs="+", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True)
     p.add_argument("--label", action="append", help="one per csv, in order")
     p.add_argument("--title", default=None)
     a = p.parse_args()
     labels = a.label or [c.parent.name for c in a.csv]
-    draw([(*read(path), label) for path, label in zip(a.csv, labels)], a.output, a.title or ", ".join(labels))
+    draw(
+        [(*read(path), label) for path, label in zip(a.csv, labels)],
+        a.output,
+        a.title or ", ".join(labels),
+    )
     print(f"wrote {a.output}")
 
 

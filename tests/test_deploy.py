@@ -16,7 +16,6 @@ from pathlib import Path
 import grpc
 import pytest
 import yaml
-
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
 from test_system import free_port
 
@@ -30,7 +29,13 @@ def kubectl() -> str:
     """kubectl from PATH; as root, Debian's kubernetes-client is installed when it is missing."""
     found = shutil.which("kubectl")
     if found is None and os.geteuid() == 0:
-        install = ["apt-get", "install", "-y", "--no-install-recommends", "kubernetes-client"]
+        install = [
+            "apt-get",
+            "install",
+            "-y",
+            "--no-install-recommends",
+            "kubernetes-client",
+        ]
         if subprocess.run(install, capture_output=True, timeout=600).returncode != 0:
             subprocess.run(["apt-get", "update"], check=True, capture_output=True, timeout=600)
             subprocess.run(install, check=True, capture_output=True, timeout=600)
@@ -42,15 +47,30 @@ def kubectl() -> str:
 
 @pytest.mark.parametrize("kustomization", ["base", "overlays/gpu"])
 def test_k8s_renders_and_validates(kustomization, tmp_path):
-    r = subprocess.run([kubectl(), "kustomize", str(K8S / kustomization)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [kubectl(), "kustomize", str(K8S / kustomization)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     rendered = tmp_path / "rendered.yaml"
     rendered.write_text(r.stdout)
     docs = {(d["kind"], d["metadata"]["name"]): d for d in yaml.safe_load_all(r.stdout)}
     kinds = {k for k, _ in docs}
-    assert {"StatefulSet", "Deployment", "Service", "ConfigMap", "PersistentVolumeClaim"} <= kinds, kinds
-    v = subprocess.run([str(VENV_BIN / "kubernetes-validate"), "--strict", "--quiet", str(rendered)],
-                       capture_output=True, text=True, timeout=120)
+    assert {
+        "StatefulSet",
+        "Deployment",
+        "Service",
+        "ConfigMap",
+        "PersistentVolumeClaim",
+    } <= kinds, kinds
+    v = subprocess.run(
+        [str(VENV_BIN / "kubernetes-validate"), "--strict", "--quiet", str(rendered)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert v.returncode == 0 and "ERROR" not in v.stdout, v.stdout + v.stderr
 
     def container(kind: str, name: str) -> dict:
@@ -58,13 +78,22 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
 
     # The replay server keeps its checkpoints on its volume; replay and learner are probed
     # through gRPC health.
-    assert docs[("StatefulSet", "ker-replay")]["spec"]["volumeClaimTemplates"][0]["metadata"]["name"] == "data"
+    assert (
+        docs[("StatefulSet", "ker-replay")]["spec"]["volumeClaimTemplates"][0]["metadata"]["name"]
+        == "data"
+    )
     replay_c = container("StatefulSet", "ker-replay")
     mount = next(m["mountPath"] for m in replay_c["volumeMounts"] if m["name"] == "data")
     assert f"--data-dir={mount}" in replay_c["args"]
-    for kind, name, port in [("StatefulSet", "ker-replay", 50051), ("Deployment", "ker-learner", 50052)]:
+    for kind, name, port in [
+        ("StatefulSet", "ker-replay", 50051),
+        ("Deployment", "ker-learner", 50052),
+    ]:
         c = container(kind, name)
-        assert c["readinessProbe"]["grpc"]["port"] == port and c["livenessProbe"]["grpc"]["port"] == port
+        assert (
+            c["readinessProbe"]["grpc"]["port"] == port
+            and c["livenessProbe"]["grpc"]["port"] == port
+        )
     # Every $(VAR) in an argument is a key of the generated ConfigMap the pod reads.
     config = next(d for (k, _), d in docs.items() if k == "ConfigMap")
     for (kind, name), d in docs.items():
@@ -77,7 +106,10 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
                     assert key in config["data"], f"{name}: {arg} names no ConfigMap key"
     learner = container("Deployment", "ker-learner")
     if kustomization == "overlays/gpu":
-        assert "--device=cuda" in learner["args"] and learner["resources"]["limits"]["nvidia.com/gpu"] == 1
+        assert (
+            "--device=cuda" in learner["args"]
+            and learner["resources"]["limits"]["nvidia.com/gpu"] == 1
+        )
     else:
         assert "nvidia.com/gpu" not in learner["resources"].get("limits", {})
 
@@ -113,35 +145,72 @@ def training_actors(stub) -> set[str]:
 def test_compose_runs_scales_and_leaves_nothing():
     project = f"kertest{os.getpid()}"
     replay_port, learner_port = free_port(), free_port()
-    env = dict(os.environ, KER_ENV="FetchReach-v4", KER_REPLAY_PORT=str(replay_port),
-               KER_LEARNER_PORT=str(learner_port), KER_TAG="test")
-    build = subprocess.run([str(ROOT / "deploy" / "build-images.sh")], env=env, capture_output=True, text=True, timeout=1200)
+    env = dict(
+        os.environ,
+        KER_ENV="FetchReach-v4",
+        KER_REPLAY_PORT=str(replay_port),
+        KER_LEARNER_PORT=str(learner_port),
+        KER_TAG="test",
+    )
+    build = subprocess.run(
+        [str(ROOT / "deploy" / "build-images.sh")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
     compose = ["docker-compose", "-f", str(COMPOSE), "-p", project, "--profile", "shm"]
 
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run(compose + list(args), env=env, capture_output=True, text=True, timeout=300)
+        return subprocess.run(
+            compose + list(args), env=env, capture_output=True, text=True, timeout=300
+        )
 
     try:
         up = run("up", "-d", "--scale", "actor=2", "--scale", "actor-shm=0")
         assert up.returncode == 0, up.stderr
-        replay = replay_pb2_grpc.ReplayServiceStub(grpc.insecure_channel(f"127.0.0.1:{replay_port}"))
-        learner = policy_pb2_grpc.PolicyServiceStub(grpc.insecure_channel(f"127.0.0.1:{learner_port}"))
-        two = wait_for("episodes from 2 training actors", lambda: len(training_actors(replay)) >= 2 and training_actors(replay), 300)
+        replay = replay_pb2_grpc.ReplayServiceStub(
+            grpc.insecure_channel(f"127.0.0.1:{replay_port}")
+        )
+        learner = policy_pb2_grpc.PolicyServiceStub(
+            grpc.insecure_channel(f"127.0.0.1:{learner_port}")
+        )
+        two = wait_for(
+            "episodes from 2 training actors",
+            lambda: len(training_actors(replay)) >= 2 and training_actors(replay),
+            300,
+        )
         assert len(two) == 2, two
-        wait_for("learner updates", lambda: learner.GetPolicy(policy_pb2.PolicyRequest(), timeout=5).updates > 0, 300)
+        wait_for(
+            "learner updates",
+            lambda: learner.GetPolicy(policy_pb2.PolicyRequest(), timeout=5).updates > 0,
+            300,
+        )
 
         up = run("up", "-d", "--scale", "actor=3", "--scale", "actor-shm=0", "--no-recreate")
         assert up.returncode == 0, up.stderr
-        three = wait_for("a third actor", lambda: len(training_actors(replay)) >= 3 and training_actors(replay), 300)
+        three = wait_for(
+            "a third actor",
+            lambda: len(training_actors(replay)) >= 3 and training_actors(replay),
+            300,
+        )
         assert two < three and len(three) == 3, (two, three)
         assert replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes == 0
 
         # The shm profile's actor reaches the replay server through shared memory across containers.
         up = run("up", "-d", "--scale", "actor=3", "--scale", "actor-shm=1", "--no-recreate")
         assert up.returncode == 0, up.stderr
-        wait_for("episodes over shared memory", lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes > 0, 300)
-        four = wait_for("the shm actor in the stats", lambda: len(training_actors(replay)) >= 4 and training_actors(replay), 300)
+        wait_for(
+            "episodes over shared memory",
+            lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes > 0,
+            300,
+        )
+        four = wait_for(
+            "the shm actor in the stats",
+            lambda: len(training_actors(replay)) >= 4 and training_actors(replay),
+            300,
+        )
         assert three < four, (three, four)
 
         # The replay store outlives its container: checkpointed to its volume on stop,
@@ -150,9 +219,17 @@ def test_compose_runs_scales_and_leaves_nothing():
         assert run("stop", "replay").returncode == 0
         assert "replay checkpoint written" in run("logs", "replay").stdout
         assert run("start", "replay").returncode == 0
-        restored = wait_for("the restored store", lambda: "store restored" in run("logs", "replay").stdout, 120)
+        restored = wait_for(
+            "the restored store",
+            lambda: "store restored" in run("logs", "replay").stdout,
+            120,
+        )
         assert restored
-        back = wait_for("stats after the restart", lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).tables, 120)
+        back = wait_for(
+            "stats after the restart",
+            lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).tables,
+            120,
+        )
         assert back[0].real_episodes >= min(held, 1), (held, back[0].real_episodes)
     except AssertionError:
         print(run("logs", "--tail", "30").stdout[-6000:])
@@ -162,7 +239,9 @@ def test_compose_runs_scales_and_leaves_nothing():
     assert down.returncode == 0, down.stderr
     label = f"label=com.docker.compose.project={project}"
     for what in (["ps", "-a"], ["network", "ls"], ["volume", "ls"]):
-        left = subprocess.run(["docker", *what, "-q", "--filter", label], capture_output=True, text=True).stdout.split()
+        left = subprocess.run(
+            ["docker", *what, "-q", "--filter", label], capture_output=True, text=True
+        ).stdout.split()
         assert left == [], f"docker {' '.join(what)} still lists {left}"
     # The containers' programs, as the host sees them, are gone too.
     for cmd in ("--listen=0.0.0.0:5005", "/opt/ker/bin/python -m ker_actor"):

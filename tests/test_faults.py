@@ -15,7 +15,6 @@ from pathlib import Path
 
 import grpc
 import pytest
-
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +50,10 @@ class Services:
     def __init__(self, tmp: Path):
         self.tmp = tmp
         self.replay_port, self.learner_port = free_port(), free_port()
-        self.replay_addr, self.learner_addr = f"127.0.0.1:{self.replay_port}", f"127.0.0.1:{self.learner_port}"
+        self.replay_addr, self.learner_addr = (
+            f"127.0.0.1:{self.replay_port}",
+            f"127.0.0.1:{self.learner_port}",
+        )
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
@@ -67,19 +69,71 @@ class Services:
 
     def start_replay(self) -> None:
         # No interval checkpoint: what was acknowledged before the kill lives only in the log.
-        self.start("replay", [str(BIN / "replay"), "serve", "--listen", self.replay_addr, "--data-dir", str(self.tmp / "replay-data"),
-                              "--checkpoint-interval-s", "0", "--samples-per-insert", "0", "--min-size", "100"])
+        self.start(
+            "replay",
+            [
+                str(BIN / "replay"),
+                "serve",
+                "--listen",
+                self.replay_addr,
+                "--data-dir",
+                str(self.tmp / "replay-data"),
+                "--checkpoint-interval-s",
+                "0",
+                "--samples-per-insert",
+                "0",
+                "--min-size",
+                "100",
+            ],
+        )
         wait_for("the replay server", lambda: self.stats() is not None, 20, self.logs())
 
     def start_learner(self, *extra: str) -> None:
-        self.start("learner", [str(BIN / "learner"), "--replay", f"http://{self.replay_addr}", "--listen", self.learner_addr, "--env", ENV,
-                               "--run-dir", str(self.tmp / "learner-run"), "--checkpoint-interval-s", "2", "--log-interval-s", "2",
-                               "--set", "batch_size=64", *extra])
+        self.start(
+            "learner",
+            [
+                str(BIN / "learner"),
+                "--replay",
+                f"http://{self.replay_addr}",
+                "--listen",
+                self.learner_addr,
+                "--env",
+                ENV,
+                "--run-dir",
+                str(self.tmp / "learner-run"),
+                "--checkpoint-interval-s",
+                "2",
+                "--log-interval-s",
+                "2",
+                "--set",
+                "batch_size=64",
+                *extra,
+            ],
+        )
 
     def start_actor(self, i: int) -> None:
-        self.start(f"actor-{i}", [str(ROOT / ".venv" / "bin" / "ker-actor"), "--env", ENV, "--replay", self.replay_addr,
-                                  "--learner", self.learner_addr, "--envs", "1", "--actor-id", f"actor-{i}", "--seed", str(i),
-                                  "--max-in-flight", str(MAX_IN_FLIGHT), "--progress-interval", "0"])
+        self.start(
+            f"actor-{i}",
+            [
+                str(ROOT / ".venv" / "bin" / "ker-actor"),
+                "--env",
+                ENV,
+                "--replay",
+                self.replay_addr,
+                "--learner",
+                self.learner_addr,
+                "--envs",
+                "1",
+                "--actor-id",
+                f"actor-{i}",
+                "--seed",
+                str(i),
+                "--max-in-flight",
+                str(MAX_IN_FLIGHT),
+                "--progress-interval",
+                "0",
+            ],
+        )
 
     def kill(self, name: str) -> None:
         self.procs[name].send_signal(signal.SIGKILL)
@@ -96,42 +150,75 @@ class Services:
 
     def stats(self) -> replay_pb2.TableStats | None:
         with grpc.insecure_channel(self.replay_addr) as ch:
-            reply = replay_pb2_grpc.ReplayServiceStub(ch).Stats(replay_pb2.StatsRequest(), timeout=2)
+            reply = replay_pb2_grpc.ReplayServiceStub(ch).Stats(
+                replay_pb2.StatsRequest(), timeout=2
+            )
         return next((t for t in reply.tables if t.env_id == ENV), replay_pb2.TableStats())
 
     def policy_version(self) -> int:
         with grpc.insecure_channel(self.learner_addr) as ch:
-            return policy_pb2_grpc.PolicyServiceStub(ch).GetPolicy(policy_pb2.PolicyRequest(), timeout=2).version
+            return (
+                policy_pb2_grpc.PolicyServiceStub(ch)
+                .GetPolicy(policy_pb2.PolicyRequest(), timeout=2)
+                .version
+            )
 
 
-def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(tmp_path):
+def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
+    tmp_path,
+):
     for binary in ("replay", "learner"):
         if not (BIN / binary).exists():
-            pytest.fail(f"{BIN / binary} is missing: build it with `cargo build --release` (tests/run.sh does)")
+            pytest.fail(
+                f"{BIN / binary} is missing: build it with `cargo build --release` (tests/run.sh does)"
+            )
     s = Services(tmp_path)
     try:
         s.start_replay()
         s.start_learner()
         for i in range(ACTORS):
             s.start_actor(i)
-        wait_for("the learner's first policy and 40 stored episodes",
-                 lambda: s.policy_version() > 0 and s.stats().real_episodes >= 40, 120, s.logs())
+        wait_for(
+            "the learner's first policy and 40 stored episodes",
+            lambda: s.policy_version() > 0 and s.stats().real_episodes >= 40,
+            120,
+            s.logs(),
+        )
 
         # An actor dies: the server only counts; everyone else goes on.
         s.kill("actor-0")
         time.sleep(1)
         dead = next(a for a in s.stats().actors if a.actor_id == "actor-0").episodes
         at = s.stats().real_episodes
-        wait_for("more episodes from the other actors", lambda: s.stats().real_episodes >= at + 16, 60, s.logs())
+        wait_for(
+            "more episodes from the other actors",
+            lambda: s.stats().real_episodes >= at + 16,
+            60,
+            s.logs(),
+        )
 
         # The learner dies: the actors keep collecting with the policy they have.
-        wait_for("a learner checkpoint", lambda: (tmp_path / "learner-run" / "checkpoints" / "LATEST").exists(), 30, s.logs())
+        wait_for(
+            "a learner checkpoint",
+            lambda: (tmp_path / "learner-run" / "checkpoints" / "LATEST").exists(),
+            30,
+            s.logs(),
+        )
         s.kill("learner")
         at = s.stats().real_episodes
-        wait_for("episodes collected without a learner", lambda: s.stats().real_episodes >= at + 16, 60, s.logs())
+        wait_for(
+            "episodes collected without a learner",
+            lambda: s.stats().real_episodes >= at + 16,
+            60,
+            s.logs(),
+        )
         s.start_learner("--resume")
-        wait_for("the learner back from its checkpoint", lambda: "resumed from checkpoint" in s.log("learner") and s.policy_version() > 0,
-                 60, s.logs())
+        wait_for(
+            "the learner back from its checkpoint",
+            lambda: "resumed from checkpoint" in s.log("learner") and s.policy_version() > 0,
+            60,
+            s.logs(),
+        )
 
         # The replay server dies between checkpoints and comes back on the same data. The
         # learner is paused around it, so its sample count is still and the actors' later
@@ -140,15 +227,32 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(t
         time.sleep(1)
         sampled = s.stats().sampled_transitions
         at = s.stats().real_episodes
-        wait_for("inserts after the learner's last sample", lambda: s.stats().real_episodes >= at + 8, 30, s.logs())
+        wait_for(
+            "inserts after the learner's last sample",
+            lambda: s.stats().real_episodes >= at + 8,
+            30,
+            s.logs(),
+        )
         s.kill("replay")
         s.start_replay()
         assert "write-ahead log replayed" in s.log("replay")
-        assert sampled > 0 and s.stats().sampled_transitions == sampled, "the rate limiter's count came back"
+        assert sampled > 0 and s.stats().sampled_transitions == sampled, (
+            "the rate limiter's count came back"
+        )
         s.procs["learner"].send_signal(signal.SIGCONT)
         restored = s.stats().real_episodes
-        wait_for("the actors reconnected", lambda: s.stats().real_episodes >= restored + 16, 60, s.logs())
-        wait_for("the learner sampling again", lambda: s.stats().sampled_transitions > sampled, 60, s.logs())
+        wait_for(
+            "the actors reconnected",
+            lambda: s.stats().real_episodes >= restored + 16,
+            60,
+            s.logs(),
+        )
+        wait_for(
+            "the learner sampling again",
+            lambda: s.stats().sampled_transitions > sampled,
+            60,
+            s.logs(),
+        )
 
         # Every acknowledged episode is in the store: each surviving actor's own count (its
         # final line), plus what the dead actor had delivered before the kill.

@@ -31,10 +31,25 @@ def free_port() -> int:
 
 
 def matrix(state: Path, results: Path, *extra: str) -> subprocess.Popen:
-    args = ["--state-dir", str(state), "--results-dir", str(results),
-            "--replay-port", str(free_port()), "--learner-port", str(free_port()), *extra]
-    return subprocess.Popen([str(PYTHON), "-c", MAIN, *args], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env={**os.environ, "KER_SKIP_BUILD": "1"})
+    args = [
+        "--state-dir",
+        str(state),
+        "--results-dir",
+        str(results),
+        "--replay-port",
+        str(free_port()),
+        "--learner-port",
+        str(free_port()),
+        *extra,
+    ]
+    return subprocess.Popen(
+        [str(PYTHON), "-c", MAIN, *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "KER_SKIP_BUILD": "1"},
+    )
 
 
 def scheduled(path: Path) -> list[int]:
@@ -88,7 +103,9 @@ def test_an_entry_on_another_mujoco_runs_its_actors_on_that_release_and_the_rest
     other = next(e for e in matrix.MATRIX if e.mujoco)
     cmd = other.command(state, resume=False)
     assert cmd[cmd.index("--mujoco") + 1] == other.mujoco
-    assert all("--mujoco" not in e.command(state, resume=True) for e in matrix.MATRIX if not e.mujoco)
+    assert all(
+        "--mujoco" not in e.command(state, resume=True) for e in matrix.MATRIX if not e.mujoco
+    )
 
 
 def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
@@ -97,7 +114,7 @@ def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
 
     formats = {
         "eval.csv": "env_steps,scheduled_steps,policy_version,episodes,successes,success_rate,unix_time\n"
-                    "5012,5000,9,10,3,0.3000,1.0\n",
+        "5012,5000,9,10,3,0.3000,1.0\n",
         "progress.csv": "wall_s,env_steps,updates,eval_success\n1.0,4000,10,\n2.0,5000,20,0.3\n",
         "reference.csv": "epoch,env_steps,test_success,train_success,critic_loss,wall_s\n1,5000,0.3,0.1,0.01,48\n",
     }

@@ -25,10 +25,31 @@ def listening(port: int) -> bool:
 
 def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -> None:
     r = subprocess.run(
-        [str(ROOT / "scripts" / "run.sh"), "--env", "FetchReach-v4", "--actors", "1", "--max-env-steps", "40000",
-         "--stop-at-eval-success", "0.95", "--run-dir", str(run_dir), "--replay-port", str(replay_port),
-         "--learner-port", str(learner_port), *extra, "--", "--log-interval-s", "5"],
-        capture_output=True, text=True, timeout=600, cwd=ROOT,
+        [
+            str(ROOT / "scripts" / "run.sh"),
+            "--env",
+            "FetchReach-v4",
+            "--actors",
+            "1",
+            "--max-env-steps",
+            "40000",
+            "--stop-at-eval-success",
+            "0.95",
+            "--run-dir",
+            str(run_dir),
+            "--replay-port",
+            str(replay_port),
+            "--learner-port",
+            str(learner_port),
+            *extra,
+            "--",
+            "--log-interval-s",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
 
@@ -44,7 +65,9 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     assert (run_dir / "curve.png").stat().st_size > 1000
     assert (run_dir / "checkpoints" / "LATEST").exists()
     assert not listening(replay_port) and not listening(learner_port), "every service stopped"
-    leftover = subprocess.run(["pgrep", "-f", f"127.0.0.1:{replay_port}"], capture_output=True, text=True).stdout
+    leftover = subprocess.run(
+        ["pgrep", "-f", f"127.0.0.1:{replay_port}"], capture_output=True, text=True
+    ).stdout
     assert leftover == "", f"orphan processes: {leftover}"
 
     # The learner continues from its checkpoint: same curve file, clock and versions go on;
@@ -58,10 +81,23 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     assert int(more[-1]["policy_version"]) > int(rows[-1]["policy_version"])
 
 
-def test_a_mujoco_release_that_is_no_version_number_is_refused_before_anything_starts(tmp_path):
+def test_a_mujoco_release_that_is_no_version_number_is_refused_before_anything_starts(
+    tmp_path,
+):
     run_dir = tmp_path / "never"
-    r = subprocess.run([str(ROOT / "scripts" / "run.sh"), "--mujoco", "../3.11", "--run-dir", str(run_dir)],
-                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    r = subprocess.run(
+        [
+            str(ROOT / "scripts" / "run.sh"),
+            "--mujoco",
+            "../3.11",
+            "--run-dir",
+            str(run_dir),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert r.returncode == 2
     assert "--mujoco takes a release number such as 2.3.7, not ../3.11" in r.stderr
     assert not run_dir.exists()

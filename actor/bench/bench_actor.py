@@ -13,23 +13,34 @@ import argparse
 import time
 
 import numpy as np
-
 from ker_actor.adder import EpisodeAdder, to_proto
 from ker_actor.policy import NumpyPolicy, explore
 from ker_actor.rollout import Rollout, make_env
 from ker_actor.wire import policy_pb2
 
 
-def random_policy_message(obs_dim: int, goal_dim: int, hidden: int = 256, seed: int = 0) -> policy_pb2.Policy:
+def random_policy_message(
+    obs_dim: int, goal_dim: int, hidden: int = 256, seed: int = 0
+) -> policy_pb2.Policy:
     rng = np.random.default_rng(seed)
     sizes = [obs_dim + goal_dim, hidden, hidden, hidden, 4]
     layers = []
     for i, (n_in, n_out) in enumerate(zip(sizes, sizes[1:])):
         act = policy_pb2.ACTIVATION_TANH if i == len(sizes) - 2 else policy_pb2.ACTIVATION_RELU
         w = rng.normal(0, 1 / np.sqrt(n_in), (n_in, n_out)).astype(np.float32)
-        layers.append(policy_pb2.Layer(inputs=n_in, outputs=n_out, weight=w.ravel(), bias=np.zeros(n_out), activation=act))
+        layers.append(
+            policy_pb2.Layer(
+                inputs=n_in,
+                outputs=n_out,
+                weight=w.ravel(),
+                bias=np.zeros(n_out),
+                activation=act,
+            )
+        )
     norm = lambda d: policy_pb2.Normalizer(mean=np.zeros(d), std=np.ones(d), clip=5.0)  # noqa: E731
-    return policy_pb2.Policy(version=1, obs=norm(obs_dim), goal=norm(goal_dim), layers=layers, max_action=1.0)
+    return policy_pb2.Policy(
+        version=1, obs=norm(obs_dim), goal=norm(goal_dim), layers=layers, max_action=1.0
+    )
 
 
 def raw_steps_per_s(env_id: str, steps: int) -> float:
@@ -68,10 +79,18 @@ def actor_steps_per_s(env_id: str, n_envs: int, steps: int, replay: str | None) 
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--env", default="FetchPush-v4")
     p.add_argument("--steps", type=int, default=5000, help="env steps per measurement")
-    p.add_argument("--envs", type=int, nargs="+", default=[1, 2, 4], help="envs per process to measure")
+    p.add_argument(
+        "--envs",
+        type=int,
+        nargs="+",
+        default=[1, 2, 4],
+        help="envs per process to measure",
+    )
     p.add_argument("--replay", default=None, help="also stream to this replay server")
     a = p.parse_args()
     raw = raw_steps_per_s(a.env, a.steps)
@@ -83,7 +102,9 @@ def main() -> None:
         print(f"{f'actor, {m} envs, policy + exploration':<40} {rate:>9.0f} {rate / raw:>7.0%}")
         if a.replay:
             rate = actor_steps_per_s(a.env, m, a.steps, a.replay)
-            print(f"{f'actor, {m} envs, + streaming to replay':<40} {rate:>9.0f} {rate / raw:>7.0%}")
+            print(
+                f"{f'actor, {m} envs, + streaming to replay':<40} {rate:>9.0f} {rate / raw:>7.0%}"
+            )
 
 
 if __name__ == "__main__":

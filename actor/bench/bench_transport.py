@@ -37,7 +37,6 @@ REPLAY_BIN = ROOT / "target" / "release" / "replay"
 def sender(args: argparse.Namespace) -> None:
     """One actor process: waits for the common start time, sends, prints its figures."""
     import numpy as np
-
     from ker_actor.adder import EpisodeAdder
     from ker_actor.shm import ShmEpisodeAdder
     from ker_actor.synthetic import push_episode
@@ -77,13 +76,30 @@ def free_port() -> int:
 
 def proc_cpu_s(pid: int) -> float:
     """CPU time of every thread of a process, from the scheduler's nanosecond counters."""
-    return sum(int(open(f"/proc/{pid}/task/{t}/schedstat").read().split()[0]) for t in os.listdir(f"/proc/{pid}/task")) / 1e9
+    return (
+        sum(
+            int(open(f"/proc/{pid}/task/{t}/schedstat").read().split()[0])
+            for t in os.listdir(f"/proc/{pid}/task")
+        )
+        / 1e9
+    )
 
 
 def episodes_per_request(port: int) -> float:
     """How many episodes the shm actors batched in each request, from the server's stats."""
-    out = subprocess.run([str(REPLAY_BIN), "stats", "--addr", f"http://127.0.0.1:{port}", "--format", "json"],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [
+            str(REPLAY_BIN),
+            "stats",
+            "--addr",
+            f"http://127.0.0.1:{port}",
+            "--format",
+            "json",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     shm = json.loads(out)["shm"]
     return int(shm["episodes"]) / int(shm["requests"])
 
@@ -91,17 +107,53 @@ def episodes_per_request(port: int) -> float:
 def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bool) -> dict:
     port, service = free_port(), f"ker/bench/{uuid.uuid4().hex[:8]}"
     augment = [] if ker else ["--ker-reflections", "0", "--ker-mirror", "false"]
-    server = subprocess.Popen([str(REPLAY_BIN), "serve", "--listen", f"127.0.0.1:{port}", "--shm", "--shm-service", service,
-                               "--samples-per-insert", "0", "--capacity", "100000", *augment],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        [
+            str(REPLAY_BIN),
+            "serve",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--shm",
+            "--shm-service",
+            service,
+            "--samples-per-insert",
+            "0",
+            "--capacity",
+            "100000",
+            *augment,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         time.sleep(1.0)
         target = service if transport == "shm" else f"127.0.0.1:{port}"
         start_at = time.time() + 3.0 + 0.25 * actors
-        senders = [subprocess.Popen([sys.executable, __file__, "--sender", "--transport", transport, "--target", target,
-                                     "--episodes", str(episodes), "--in-flight", str(in_flight), "--start-at", str(start_at)],
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
-                   for _ in range(actors)]
+        senders = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    __file__,
+                    "--sender",
+                    "--transport",
+                    transport,
+                    "--target",
+                    target,
+                    "--episodes",
+                    str(episodes),
+                    "--in-flight",
+                    str(in_flight),
+                    "--start-at",
+                    str(start_at),
+                ],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+                cwd=ROOT,
+            )
+            for _ in range(actors)
+        ]
         time.sleep(max(0.0, start_at - time.time()))
         server_cpu0, t0 = proc_cpu_s(server.pid), time.perf_counter()
         results = []
@@ -121,7 +173,9 @@ def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bo
         server.send_signal(signal.SIGTERM)
         server.wait(20)
     acked = sum(int(r[1]) for r in results)
-    assert all(r[0] == "1" for r in results) and acked == actors * episodes, f"{transport}: lost episodes: {results}"
+    assert all(r[0] == "1" for r in results) and acked == actors * episodes, (
+        f"{transport}: lost episodes: {results}"
+    )
     latencies = sorted(float(x) for r in results if len(r) > 4 and r[4] for x in r[4].split(","))
     return {
         "episodes_per_s": acked / wall,
@@ -134,13 +188,34 @@ def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bo
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--actors", type=int, nargs="+", default=[1, 4, 16], help="actor process counts to compare")
-    p.add_argument("--episodes", type=int, default=32000,
-                   help="episodes in all per throughput run, split evenly across the actor processes (latency runs: a quarter); "
-                        "the same for every actor count, so each run wraps the 2,000-episode table as often")
-    p.add_argument("--repeats", type=int, default=3, help="runs of every case; the table shows medians (this VM's speed drifts)")
-    p.add_argument("--ker", action="store_true", help="keep KER on in the server (16 trajectories per episode)")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--actors",
+        type=int,
+        nargs="+",
+        default=[1, 4, 16],
+        help="actor process counts to compare",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=32000,
+        help="episodes in all per throughput run, split evenly across the actor processes (latency runs: a quarter); "
+        "the same for every actor count, so each run wraps the 2,000-episode table as often",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="runs of every case; the table shows medians (this VM's speed drifts)",
+    )
+    p.add_argument(
+        "--ker",
+        action="store_true",
+        help="keep KER on in the server (16 trajectories per episode)",
+    )
     p.add_argument("--sender", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--transport", help=argparse.SUPPRESS)
     p.add_argument("--target", help=argparse.SUPPRESS)
@@ -152,10 +227,16 @@ def main() -> None:
         return
     if not REPLAY_BIN.exists():
         sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
-    print(f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per throughput run, {max(1, args.episodes // 4)} per latency run; "
-          f"{os.cpu_count()} cores\n")
-    print(f"Each figure is the median of {args.repeats} runs, the transports taking turns; the last column lists each run's ratio.\n")
-    print("| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode | latency p50 ms | p99 ms | episodes per shm request |")
+    print(
+        f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per throughput run, {max(1, args.episodes // 4)} per latency run; "
+        f"{os.cpu_count()} cores\n"
+    )
+    print(
+        f"Each figure is the median of {args.repeats} runs, the transports taking turns; the last column lists each run's ratio.\n"
+    )
+    print(
+        "| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode | latency p50 ms | p99 ms | episodes per shm request |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for n in args.actors:
         runs = {"grpc": [], "shm": []}
@@ -164,13 +245,25 @@ def main() -> None:
                 tp = run_case(transport, n, 4, max(1, args.episodes // n), args.ker)
                 lat = run_case(transport, n, 1, max(1, args.episodes // 4 // n), args.ker)
                 runs[transport].append({**tp, "p50_ms": lat["p50_ms"], "p99_ms": lat["p99_ms"]})
-        median = {t: {k: statistics.median(r[k] for r in rs) if rs[0][k] is not None else None for k in rs[0]} for t, rs in runs.items()}
+        median = {
+            t: {
+                k: statistics.median(r[k] for r in rs) if rs[0][k] is not None else None
+                for k in rs[0]
+            }
+            for t, rs in runs.items()
+        }
         for transport, m in median.items():
             batching = f"{m['episodes_per_request']:.1f}" if m["episodes_per_request"] else ""
-            print(f"| {n} | {transport} | {m['episodes_per_s']:.0f} | {m['server_us_per_episode']:.0f} | "
-                  f"{m['actor_us_per_episode']:.0f} | {m['p50_ms']:.2f} | {m['p99_ms']:.2f} | {batching} |", flush=True)
+            print(
+                f"| {n} | {transport} | {m['episodes_per_s']:.0f} | {m['server_us_per_episode']:.0f} | "
+                f"{m['actor_us_per_episode']:.0f} | {m['p50_ms']:.2f} | {m['p99_ms']:.2f} | {batching} |",
+                flush=True,
+            )
         ratio = median["grpc"]["server_us_per_episode"] / median["shm"]["server_us_per_episode"]
-        each = ", ".join(f"{g['server_us_per_episode'] / s['server_us_per_episode']:.1f}" for g, s in zip(runs["grpc"], runs["shm"]))
+        each = ", ".join(
+            f"{g['server_us_per_episode'] / s['server_us_per_episode']:.1f}"
+            for g, s in zip(runs["grpc"], runs["shm"])
+        )
         print(f"| {n} | grpc / shm | | {ratio:.1f}x | | | | runs: {each} |", flush=True)
 
 

@@ -25,17 +25,20 @@ import sys
 
 import grpc
 import numpy as np
+from bench_transport import REPLAY_BIN, free_port
 from gymnasium_robotics.utils import rotations
-
 from ker_actor.adder import EpisodeAdder, to_proto, wait_for_server
 from ker_actor.rollout import EpisodeArrays, make_env
 from ker_actor.wire import from_f32, replay_pb2, replay_pb2_grpc
 
-from bench_transport import REPLAY_BIN, free_port
-
 # gymnasium-robotics' observation order for the object tasks (fetch_env._get_obs; the same
 # layout as replay/src/task.rs): the slices a start state is set from.
-GRIP_POS, OBJECT_POS, GRIPPER_STATE, OBJECT_ROT = slice(0, 3), slice(3, 6), slice(9, 11), slice(11, 14)
+GRIP_POS, OBJECT_POS, GRIPPER_STATE, OBJECT_ROT = (
+    slice(0, 3),
+    slice(3, 6),
+    slice(9, 11),
+    slice(11, 14),
+)
 # Physics steps (of n_substeps each) the arm gets to reach the start gripper position, as
 # the env's own set-up gives it.
 SETTLE_STEPS = 10
@@ -76,21 +79,34 @@ def scripted_episode(env, rng: np.random.Generator, seed: int) -> EpisodeArrays:
         ag.append(o["achieved_goal"])
         actions.append(a)
         successes.append(bool(info["is_success"]))
-    return EpisodeArrays(np.asarray(obs, np.float32), np.asarray(ag, np.float32), goal.astype(np.float32),
-                         np.asarray(actions, np.float32), np.asarray(successes))
+    return EpisodeArrays(
+        np.asarray(obs, np.float32),
+        np.asarray(ag, np.float32),
+        goal.astype(np.float32),
+        np.asarray(actions, np.float32),
+        np.asarray(successes),
+    )
 
 
-def read_stored(address: str, env_id: str, episodes: int, newest: bool) -> list[replay_pb2.StoredEpisode]:
+def read_stored(
+    address: str, env_id: str, episodes: int, newest: bool
+) -> list[replay_pb2.StoredEpisode]:
     """`episodes` real episodes the server holds for env_id (the oldest, or the newest), each
     with its copies."""
     with grpc.insecure_channel(address) as channel:
         stub = replay_pb2_grpc.ReplayServiceStub(channel)
 
         def read(after_id: int, limit: int) -> list[replay_pb2.StoredEpisode]:
-            return list(stub.ReadEpisodes(replay_pb2.ReadEpisodesRequest(env_id=env_id, after_id=after_id, limit=limit)))
+            return list(
+                stub.ReadEpisodes(
+                    replay_pb2.ReadEpisodesRequest(env_id=env_id, after_id=after_id, limit=limit)
+                )
+            )
 
         def real_ids(stored: list[replay_pb2.StoredEpisode]) -> list[int]:
-            return sorted({s.source_id for s in stored if s.transform == replay_pb2.TRANSFORM_KIND_IDENTITY})
+            return sorted(
+                {s.source_id for s in stored if s.transform == replay_pb2.TRANSFORM_KIND_IDENTITY}
+            )
 
         if not newest:
             stored = read(0, 0)
@@ -130,8 +146,11 @@ def collect(env_id: str, episodes: int, seed: int) -> list[replay_pb2.StoredEpis
     if not REPLAY_BIN.exists():
         sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
     address = f"127.0.0.1:{free_port()}"
-    server = subprocess.Popen([str(REPLAY_BIN), "serve", "--listen", address, "--samples-per-insert", "0"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        [str(REPLAY_BIN), "serve", "--listen", address, "--samples-per-insert", "0"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         wait_for_server(address, 30)
         send_scripted(address, env_id, episodes, seed)
@@ -159,10 +178,17 @@ def set_start(env, first_obs: np.ndarray) -> None:
         for _ in range(SETTLE_STEPS):
             mujoco.mj_step(model, data, nstep=u.n_substeps)
         target = target + first_obs[GRIP_POS] - utils.get_site_xpos(model, data, "robot0:grip")
-    for name, q in zip(("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint"), first_obs[GRIPPER_STATE]):
+    for name, q in zip(
+        ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint"),
+        first_obs[GRIPPER_STATE],
+    ):
         utils.set_joint_qpos(model, data, name, q)
-    utils.set_joint_qpos(model, data, "object0:joint",
-                         np.concatenate([first_obs[OBJECT_POS], rotations.euler2quat(first_obs[OBJECT_ROT])]))
+    utils.set_joint_qpos(
+        model,
+        data,
+        "object0:joint",
+        np.concatenate([first_obs[OBJECT_POS], rotations.euler2quat(first_obs[OBJECT_ROT])]),
+    )
     data.qvel[:] = 0.0
     mujoco.mj_forward(model, data)
 
@@ -190,16 +216,20 @@ def replay(env, stored: replay_pb2.StoredEpisode) -> dict:
         "final_error": np.linalg.norm(path[-1] - ag[-1]),
         "max_error": np.max(np.linalg.norm(path - ag[1:], axis=1)),
         # The copy's outcome for its own goal (success or not at the last step) holds in the sim.
-        "same_outcome": (np.linalg.norm(path[-1] - goal) < threshold) == (np.linalg.norm(ag[-1] - goal) < threshold),
+        "same_outcome": (np.linalg.norm(path[-1] - goal) < threshold)
+        == (np.linalg.norm(ag[-1] - goal) < threshold),
         "grip_error": np.max(np.linalg.norm(np.asarray(grip) - obs[1:, GRIP_POS], axis=1)),
     }
 
 
 def table(env_id: str, results: list[dict]) -> list[str]:
-    lines = [f"### {env_id}", "",
-             "| trajectories | count | object moved | gripper max error mm (median) | "
-             "final object error mm, moved: median / p90 | max object error mm, moved (median) | same outcome, moved |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        f"### {env_id}",
+        "",
+        "| trajectories | count | object moved | gripper max error mm (median) | "
+        "final object error mm, moved: median / p90 | max object error mm, moved (median) | same outcome, moved |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for kind in TRANSFORMS.values():
         rows = [r for r in results if r["kind"] == kind]
         if not rows:
@@ -209,24 +239,48 @@ def table(env_id: str, results: list[dict]) -> list[str]:
         lines.append(
             f"| {kind} | {len(rows)} | {len(moved)} | "
             f"{1e3 * np.median([r['grip_error'] for r in rows]):.0f} | "
-            + (f"{np.median(final):.0f} / {np.percentile(final, 90):.0f} | "
-               f"{1e3 * np.median([r['max_error'] for r in moved]):.0f} | "
-               f"{np.mean([r['same_outcome'] for r in moved]):.0%} |" if moved else "| | |"))
+            + (
+                f"{np.median(final):.0f} / {np.percentile(final, 90):.0f} | "
+                f"{1e3 * np.median([r['max_error'] for r in moved]):.0f} | "
+                f"{np.mean([r['same_outcome'] for r in moved]):.0%} |"
+                if moved
+                else "| | |"
+            )
+        )
     return lines
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", nargs="+", default=["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"],
-                   help="object tasks to measure (default: all three)")
-    p.add_argument("--episodes", type=int, default=16, help="real episodes per env; each brings its KER copies (default 16)")
-    p.add_argument("--from", dest="source", metavar="HOST:PORT",
-                   help="read the newest --episodes real episodes and their copies from this running replay server "
-                        "instead of collecting scripted ones (default: collect)")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--env",
+        nargs="+",
+        default=["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"],
+        help="object tasks to measure (default: all three)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=16,
+        help="real episodes per env; each brings its KER copies (default 16)",
+    )
+    p.add_argument(
+        "--from",
+        dest="source",
+        metavar="HOST:PORT",
+        help="read the newest --episodes real episodes and their copies from this running replay server "
+        "instead of collecting scripted ones (default: collect)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the scripted episodes (default 0)")
     a = p.parse_args()
     for env_id in a.env:
-        stored = read_stored(a.source, env_id, a.episodes, newest=True) if a.source else collect(env_id, a.episodes, a.seed)
+        stored = (
+            read_stored(a.source, env_id, a.episodes, newest=True)
+            if a.source
+            else collect(env_id, a.episodes, a.seed)
+        )
         if not stored:
             sys.exit(f"no stored episodes of {env_id} to replay")
         env = make_env(env_id)

@@ -24,7 +24,9 @@ AT_BOUND = 1e-3
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--env", default="FetchSlide-v4", help="Fetch env id (default FetchSlide-v4)")
     p.add_argument("--episodes", type=int, default=40, help="episodes to step (default 40)")
     a = p.parse_args()
@@ -39,14 +41,18 @@ def main() -> None:
         o, _ = env.reset(seed=ep)
         rests.append(o["observation"][5])
         for t in range(env.spec.max_episode_steps):
-            action = rng.uniform(-1, 1, 4) if ep % 2 else np.array([1.0, 0.3 * np.sin(t / 5), 0.0, 0.0])
+            action = (
+                rng.uniform(-1, 1, 4) if ep % 2 else np.array([1.0, 0.3 * np.sin(t / 5), 0.0, 0.0])
+            )
             env.step(action)
             steps += 1
             for j in arm:
                 q, (lo, hi) = d.qpos[m.jnt_qposadr[j]], m.jnt_range[j]
                 at_bound[j] += q <= lo + AT_BOUND or q >= hi - AT_BOUND
-    print(f"{a.env} on MuJoCo {mujoco.__version__}: the puck rests at z {np.mean(rests):.4f} m "
-          f"(table top 0.400, puck half-height 0.020)")
+    print(
+        f"{a.env} on MuJoCo {mujoco.__version__}: the puck rests at z {np.mean(rests):.4f} m "
+        f"(table top 0.400, puck half-height 0.020)"
+    )
     print(f"{'joint':28} {'range':>16} {'steps at a bound':>17}")
     for j in arm:
         lo, hi = m.jnt_range[j]

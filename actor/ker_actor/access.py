@@ -36,7 +36,9 @@ class Access:
             if not token:
                 raise AccessError(f"--token-file {token_file} is empty; put the shared token in it")
             if not all(33 <= ord(c) <= 126 for c in token):
-                raise AccessError(f"--token-file {token_file}: the token must be printable ASCII without spaces (it travels in a header)")
+                raise AccessError(
+                    f"--token-file {token_file}: the token must be printable ASCII without spaces (it travels in a header)"
+                )
         if tls_ca:
             try:
                 ca = Path(tls_ca).read_bytes()
@@ -46,7 +48,9 @@ class Access:
 
     def channel(self, address: str) -> grpc.Channel:
         if self.ca is not None:
-            return grpc.secure_channel(address, grpc.ssl_channel_credentials(root_certificates=self.ca))
+            return grpc.secure_channel(
+                address, grpc.ssl_channel_credentials(root_certificates=self.ca)
+            )
         return grpc.insecure_channel(address)
 
     @property

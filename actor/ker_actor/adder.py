@@ -12,7 +12,7 @@ import logging
 import threading
 import time
 from collections import OrderedDict
-from typing import Callable
+from collections.abc import Callable
 
 import grpc
 
@@ -27,7 +27,9 @@ class ReplayUnreachable(ConnectionError):
     """The replay server did not answer within the connect timeout."""
 
 
-def to_proto(env_id: str, ep: EpisodeArrays, actor_id: str, policy_version: int, eval: bool) -> replay_pb2.Episode:
+def to_proto(
+    env_id: str, ep: EpisodeArrays, actor_id: str, policy_version: int, eval: bool
+) -> replay_pb2.Episode:
     return replay_pb2.Episode(
         env_id=env_id,
         observations=f32(ep.observations),
@@ -57,8 +59,13 @@ def wait_for_server(address: str, timeout_s: float, access: Access = Access()) -
 class EpisodeAdder:
     """Sends episodes and tracks their acknowledgements, in a background thread."""
 
-    def __init__(self, address: str, max_in_flight: int = 64, backoff_s: tuple[float, float] = (0.2, 5.0),
-                 access: Access = Access()):
+    def __init__(
+        self,
+        address: str,
+        max_in_flight: int = 64,
+        backoff_s: tuple[float, float] = (0.2, 5.0),
+        access: Access = Access(),
+    ):
         self.address = address
         self.access = access
         # Set when the server refuses the token: nothing will ever be stored, so add() raises.
@@ -80,15 +87,26 @@ class EpisodeAdder:
         self._thread = threading.Thread(target=self._run, name="episode-adder", daemon=True)
         self._thread.start()
 
-    def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = lambda: False) -> int:
+    def add(
+        self,
+        episode: replay_pb2.Episode,
+        should_stop: Callable[[], bool] = lambda: False,
+    ) -> int:
         """Queues an episode, waiting while too many are unacknowledged (unless
         ``should_stop()`` turns true: then it is queued at once for the final flush);
         returns its sequence."""
         with self._cond:
-            while len(self._pending) >= self.max_in_flight and not self._closing and not should_stop() and not self.refused:
+            while (
+                len(self._pending) >= self.max_in_flight
+                and not self._closing
+                and not should_stop()
+                and not self.refused
+            ):
                 self._cond.wait(0.1)
             if self.refused:
-                raise AccessRefused(f"the replay server at {self.address} refused this actor: {self.refused}")
+                raise AccessRefused(
+                    f"the replay server at {self.address} refused this actor: {self.refused}"
+                )
             seq = self._next_sequence
             self._next_sequence += 1
             episode.sequence = seq
@@ -167,7 +185,11 @@ class EpisodeAdder:
                 with self._cond:
                     if code == grpc.StatusCode.UNAUTHENTICATED:
                         self.refused = f"{e.details()} (--token-file)"
-                        log.error("replay server at %s refused this actor: %s", self.address, self.refused)
+                        log.error(
+                            "replay server at %s refused this actor: %s",
+                            self.address,
+                            self.refused,
+                        )
                         self._cond.notify_all()
                         return
                     if self._closing and (not self._pending or code == grpc.StatusCode.CANCELLED):
@@ -177,8 +199,13 @@ class EpisodeAdder:
                         seq, _ = self._pending.popitem(last=False)
                         log.error("replay server refused episode %d: %s", seq, e.details())
                         self._cond.notify_all()
-                log.warning("replay stream to %s broke (%s); %d unacked, reconnecting in %.1f s",
-                            self.address, code, self.unacked, delay)
+                log.warning(
+                    "replay stream to %s broke (%s); %d unacked, reconnecting in %.1f s",
+                    self.address,
+                    code,
+                    self.unacked,
+                    delay,
+                )
                 self.reconnects += 1
                 time.sleep(delay)
                 delay = min(delay * 2, self.backoff_s[1])
@@ -196,4 +223,3 @@ class EpisodeAdder:
             else:
                 self.stored_copies += ack.copies_stored
             self._cond.notify_all()
-

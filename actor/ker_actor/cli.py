@@ -41,30 +41,129 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         description="Collect episodes of a goal-conditioned gymnasium env (MuJoCo Fetch) and stream them to the KER/GER replay server.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--env", default=DEFAULTS.env_id, help="gymnasium env id: FetchReach-v4, FetchPush-v4, FetchSlide-v4, FetchPickAndPlace-v4, or any env with a dict observation (observation, achieved_goal, desired_goal)")
-    p.add_argument("--replay", default=DEFAULTS.replay, help="replay server address HOST:PORT (--transport grpc)")
-    p.add_argument("--transport", choices=["grpc", "shm"], default=DEFAULTS.transport, help="how episodes reach the replay server: gRPC, or iceoryx2 shared memory with a server on this host started with --shm")
-    p.add_argument("--shm-service", default=DEFAULTS.shm_service, help="iceoryx2 service name, as the server's --shm-service")
-    p.add_argument("--learner", default=DEFAULTS.learner, help="learner address HOST:PORT for policy weights; 'none' acts at random")
-    p.add_argument("--envs", type=int, default=DEFAULTS.envs, help="envs stepped together in each process (batched inference)")
-    p.add_argument("--processes", type=int, default=1, help="actor processes, one per core is a good start")
-    p.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="base seed, or 'random' (drawn from the OS and printed; for replicas started from one command line, e.g. compose's --scale); process i uses seed + 1000 * i")
-    p.add_argument("--episodes", type=int, default=DEFAULTS.episodes, help="episodes per process, 0 = until stopped")
-    p.add_argument("--eval", action="store_true", help="deterministic policy without noise; episodes are flagged eval (counted, not trained on)")
-    p.add_argument("--random-eps", type=float, default=DEFAULTS.random_eps, help="probability of a uniform random action")
-    p.add_argument("--noise-eps", type=float, default=DEFAULTS.noise_eps, help="std of the Gaussian noise added to the policy's action")
-    p.add_argument("--actor-id", default=None, help="name in the replay server's per-actor stats (default: HOST-PID); process i adds -i")
-    p.add_argument("--max-in-flight", type=int, default=DEFAULTS.max_in_flight, help="unacknowledged episodes before collection waits (--transport shm: unanswered requests, and this + 16 episodes unacknowledged, queued together for the next request)")
-    p.add_argument("--connect-timeout", type=float, default=DEFAULTS.connect_timeout_s, help="seconds to wait for the replay server at start")
-    p.add_argument("--pause", type=float, default=DEFAULTS.pause_s, help="seconds to pause after each round of --envs episodes (paces an eval actor)")
-    p.add_argument("--eval-every", type=int, default=DEFAULTS.eval_every, help="with --eval: one round of --envs episodes each time the replay server's real env steps reach the next multiple of this (the paper: 5000, with --envs 10); 0 = round after round, paced by --pause")
-    p.add_argument("--eval-log", default=DEFAULTS.eval_log, help="with --eval: append one CSV row per round (env steps, policy version, successes); a restarted eval actor goes on from its last row")
-    p.add_argument("--learner-grace", type=float, default=DEFAULTS.learner_grace_s, help="stop (exit code 5) once the learner has been unreachable this many seconds, counted from the start until first contact; 0 = keep collecting forever")
-    p.add_argument("--progress-interval", type=float, default=DEFAULTS.progress_interval_s, help="seconds between progress lines, 0 = none")
-    p.add_argument("--token-file", default=os.environ.get("KER_TOKEN_FILE"),
-                   help="file with the token servers started with --token-file require (env KER_TOKEN_FILE; default: none)")
-    p.add_argument("--tls-ca", default=os.environ.get("KER_TLS_CA"),
-                   help="PEM of the CA that signed the servers' TLS certificates; dials them over TLS (env KER_TLS_CA; default: plain text)")
+    p.add_argument(
+        "--env",
+        default=DEFAULTS.env_id,
+        help="gymnasium env id: FetchReach-v4, FetchPush-v4, FetchSlide-v4, FetchPickAndPlace-v4, or any env with a dict observation (observation, achieved_goal, desired_goal)",
+    )
+    p.add_argument(
+        "--replay",
+        default=DEFAULTS.replay,
+        help="replay server address HOST:PORT (--transport grpc)",
+    )
+    p.add_argument(
+        "--transport",
+        choices=["grpc", "shm"],
+        default=DEFAULTS.transport,
+        help="how episodes reach the replay server: gRPC, or iceoryx2 shared memory with a server on this host started with --shm",
+    )
+    p.add_argument(
+        "--shm-service",
+        default=DEFAULTS.shm_service,
+        help="iceoryx2 service name, as the server's --shm-service",
+    )
+    p.add_argument(
+        "--learner",
+        default=DEFAULTS.learner,
+        help="learner address HOST:PORT for policy weights; 'none' acts at random",
+    )
+    p.add_argument(
+        "--envs",
+        type=int,
+        default=DEFAULTS.envs,
+        help="envs stepped together in each process (batched inference)",
+    )
+    p.add_argument(
+        "--processes",
+        type=int,
+        default=1,
+        help="actor processes, one per core is a good start",
+    )
+    p.add_argument(
+        "--seed",
+        type=seed_arg,
+        default=DEFAULTS.seed,
+        help="base seed, or 'random' (drawn from the OS and printed; for replicas started from one command line, e.g. compose's --scale); process i uses seed + 1000 * i",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=DEFAULTS.episodes,
+        help="episodes per process, 0 = until stopped",
+    )
+    p.add_argument(
+        "--eval",
+        action="store_true",
+        help="deterministic policy without noise; episodes are flagged eval (counted, not trained on)",
+    )
+    p.add_argument(
+        "--random-eps",
+        type=float,
+        default=DEFAULTS.random_eps,
+        help="probability of a uniform random action",
+    )
+    p.add_argument(
+        "--noise-eps",
+        type=float,
+        default=DEFAULTS.noise_eps,
+        help="std of the Gaussian noise added to the policy's action",
+    )
+    p.add_argument(
+        "--actor-id",
+        default=None,
+        help="name in the replay server's per-actor stats (default: HOST-PID); process i adds -i",
+    )
+    p.add_argument(
+        "--max-in-flight",
+        type=int,
+        default=DEFAULTS.max_in_flight,
+        help="unacknowledged episodes before collection waits (--transport shm: unanswered requests, and this + 16 episodes unacknowledged, queued together for the next request)",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=DEFAULTS.connect_timeout_s,
+        help="seconds to wait for the replay server at start",
+    )
+    p.add_argument(
+        "--pause",
+        type=float,
+        default=DEFAULTS.pause_s,
+        help="seconds to pause after each round of --envs episodes (paces an eval actor)",
+    )
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=DEFAULTS.eval_every,
+        help="with --eval: one round of --envs episodes each time the replay server's real env steps reach the next multiple of this (the paper: 5000, with --envs 10); 0 = round after round, paced by --pause",
+    )
+    p.add_argument(
+        "--eval-log",
+        default=DEFAULTS.eval_log,
+        help="with --eval: append one CSV row per round (env steps, policy version, successes); a restarted eval actor goes on from its last row",
+    )
+    p.add_argument(
+        "--learner-grace",
+        type=float,
+        default=DEFAULTS.learner_grace_s,
+        help="stop (exit code 5) once the learner has been unreachable this many seconds, counted from the start until first contact; 0 = keep collecting forever",
+    )
+    p.add_argument(
+        "--progress-interval",
+        type=float,
+        default=DEFAULTS.progress_interval_s,
+        help="seconds between progress lines, 0 = none",
+    )
+    p.add_argument(
+        "--token-file",
+        default=os.environ.get("KER_TOKEN_FILE"),
+        help="file with the token servers started with --token-file require (env KER_TOKEN_FILE; default: none)",
+    )
+    p.add_argument(
+        "--tls-ca",
+        default=os.environ.get("KER_TLS_CA"),
+        help="PEM of the CA that signed the servers' TLS certificates; dials them over TLS (env KER_TLS_CA; default: plain text)",
+    )
     a = p.parse_args(argv)
     for name in ("envs", "processes"):
         if getattr(a, name) < 1:
@@ -122,9 +221,9 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     from .access import Access, AccessError, AccessRefused
     from .adder import EpisodeAdder, ReplayUnreachable, to_proto, wait_for_server
     from .evaluation import EvalRow, EvalSchedule
-    from .shm import ShmEpisodeAdder
     from .policy import explore
     from .rollout import EnvError, Rollout
+    from .shm import ShmEpisodeAdder
     from .variable_source import PolicySource
 
     stop = stop or Stop()
@@ -140,7 +239,9 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         return 2
     try:
         if config.transport == "shm":
-            adder = ShmEpisodeAdder(config.shm_service, config.max_in_flight, config.connect_timeout_s)
+            adder = ShmEpisodeAdder(
+                config.shm_service, config.max_in_flight, config.connect_timeout_s
+            )
         else:
             wait_for_server(config.replay, config.connect_timeout_s, access)
             adder = EpisodeAdder(config.replay, max_in_flight=config.max_in_flight, access=access)
@@ -172,22 +273,36 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
     def learner_lost() -> bool:
         """True (once said, for good) when the learner has been away longer than the grace."""
         nonlocal learner_gone
-        if not learner_gone and config.learner_grace_s and source.unreachable_for() > config.learner_grace_s:
+        if (
+            not learner_gone
+            and config.learner_grace_s
+            and source.unreachable_for() > config.learner_grace_s
+        ):
             learner_gone = True
-            print(f"ker-actor: the learner at {config.learner} has been unreachable for more than "
-                  f"{config.learner_grace_s:g} s (--learner-grace); stopping", file=sys.stderr, flush=True)
+            print(
+                f"ker-actor: the learner at {config.learner} has been unreachable for more than "
+                f"{config.learner_grace_s:g} s (--learner-grace); stopping",
+                file=sys.stderr,
+                flush=True,
+            )
         return learner_gone
 
     # With an eval log or an eval period, rounds are timed by and logged against the replay
     # server's env steps (always over gRPC: Stats is not on the shm path).
     schedule = None
     if config.eval and (config.eval_every or config.eval_log):
-        schedule = EvalSchedule(config.replay, config.env_id, config.eval_every, config.eval_log, access)
+        schedule = EvalSchedule(
+            config.replay, config.env_id, config.eval_every, config.eval_log, access
+        )
     recent = deque(maxlen=100)
     started = last_print = time.monotonic()
     refused = None
     try:
-        while not stop() and not learner_lost() and (config.episodes == 0 or episodes < config.episodes):
+        while (
+            not stop()
+            and not learner_lost()
+            and (config.episodes == 0 or episodes < config.episodes)
+        ):
             due = schedule.wait(lambda: stop() or learner_lost()) if schedule else None
             if schedule and due is None:
                 break
@@ -201,7 +316,10 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
                 schedule.record(EvalRow(due[0], due[1], version, len(batch), successes))
             for ep in batch:
                 # A rate limiter waiting for a learner that is gone would hold this add forever.
-                adder.add(to_proto(config.env_id, ep, config.actor_id, version, config.eval), lambda: stop() or learner_lost())
+                adder.add(
+                    to_proto(config.env_id, ep, config.actor_id, version, config.eval),
+                    lambda: stop() or learner_lost(),
+                )
                 episodes += 1
                 steps += ep.steps
                 recent.append(bool(ep.successes[-1]))
@@ -228,13 +346,22 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         print(f"ker-actor: {refused}", file=sys.stderr)
         return 6
     if learner_gone:
-        print(f"[{config.actor_id}] stopped without a learner: {episodes} episodes, {adder.acked} acknowledged, {adder.unacked} not", flush=True)
+        print(
+            f"[{config.actor_id}] stopped without a learner: {episodes} episodes, {adder.acked} acknowledged, {adder.unacked} not",
+            flush=True,
+        )
         return 5
     if not flushed:
         where = config.shm_service if config.transport == "shm" else config.replay
-        print(f"ker-actor: {adder.unacked} episodes were not acknowledged by {where}", file=sys.stderr)
+        print(
+            f"ker-actor: {adder.unacked} episodes were not acknowledged by {where}",
+            file=sys.stderr,
+        )
         return 4
-    print(f"[{config.actor_id}] done: {episodes} episodes, {adder.acked} acknowledged, {adder.stored_copies} trajectories stored, {len(adder.rejected)} refused", flush=True)
+    print(
+        f"[{config.actor_id}] done: {episodes} episodes, {adder.acked} acknowledged, {adder.stored_copies} trajectories stored, {len(adder.rejected)} refused",
+        flush=True,
+    )
     return 1 if adder.rejected else 0
 
 
@@ -243,11 +370,20 @@ def _child(config: ActorConfig) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
     config, processes = parse_args(argv)
     # The MuJoCo release is named because physics differ between releases (run.sh --mujoco).
-    log.info("actor %s on %s (MuJoCo %s): seed %d, %d process(es) x %d envs", config.actor_id, config.env_id,
-             version("mujoco"), config.seed, processes, config.envs)
+    log.info(
+        "actor %s on %s (MuJoCo %s): seed %d, %d process(es) x %d envs",
+        config.actor_id,
+        config.env_id,
+        version("mujoco"),
+        config.seed,
+        processes,
+        config.envs,
+    )
     if processes == 1:
         sys.exit(run_actor(config))
     # SIGINT from a terminal reaches the whole process group; SIGTERM to the parent is
@@ -255,7 +391,9 @@ def main(argv: list[str] | None = None) -> None:
     ctx = mp.get_context("spawn")
     children = []
     for i in range(processes):
-        child_config = dataclasses.replace(config, seed=config.seed + 1000 * i, actor_id=f"{config.actor_id}-{i}")
+        child_config = dataclasses.replace(
+            config, seed=config.seed + 1000 * i, actor_id=f"{config.actor_id}-{i}"
+        )
         proc = ctx.Process(target=_child, args=(child_config,), name=f"ker-actor-{i}")
         proc.start()
         children.append(proc)

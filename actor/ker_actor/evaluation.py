@@ -13,15 +13,23 @@ from __future__ import annotations
 import csv
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import grpc
 
 from .access import Access, AccessRefused
 from .wire import replay_pb2, replay_pb2_grpc
 
-COLUMNS = ["env_steps", "scheduled_steps", "policy_version", "episodes", "successes", "success_rate", "unix_time"]
+COLUMNS = [
+    "env_steps",
+    "scheduled_steps",
+    "policy_version",
+    "episodes",
+    "successes",
+    "success_rate",
+    "unix_time",
+]
 
 
 @dataclass(frozen=True)
@@ -36,8 +44,15 @@ class EvalRow:
 
 
 class EvalSchedule:
-    def __init__(self, replay: str, env_id: str, every: int, log_path: str | None,
-                 access: Access = Access(), poll_s: float = 1.0):
+    def __init__(
+        self,
+        replay: str,
+        env_id: str,
+        every: int,
+        log_path: str | None,
+        access: Access = Access(),
+        poll_s: float = 1.0,
+    ):
         self.env_id = env_id
         self.every = every
         self.log_path = log_path
@@ -55,12 +70,19 @@ class EvalSchedule:
     def env_steps(self) -> int | None:
         """Real env steps stored for this env, or None while the server cannot be asked."""
         try:
-            stats = self._stub.Stats(replay_pb2.StatsRequest(), metadata=self.access.metadata, timeout=10)
+            stats = self._stub.Stats(
+                replay_pb2.StatsRequest(), metadata=self.access.metadata, timeout=10
+            )
         except grpc.RpcError as e:
             if e.code() == grpc.StatusCode.UNAUTHENTICATED:
-                raise AccessRefused(f"the replay server refused Stats: {e.details()} (--token-file)") from None
+                raise AccessRefused(
+                    f"the replay server refused Stats: {e.details()} (--token-file)"
+                ) from None
             return None
-        return next((t.inserted_real_transitions for t in stats.tables if t.env_id == self.env_id), 0)
+        return next(
+            (t.inserted_real_transitions for t in stats.tables if t.env_id == self.env_id),
+            0,
+        )
 
     def wait(self, should_stop: Callable[[], bool]) -> tuple[int, int] | None:
         """Blocks until the next round is due; (env steps now, scheduled steps), or None if stopped."""
@@ -82,8 +104,17 @@ class EvalSchedule:
             w = csv.writer(f)
             if new:
                 w.writerow(COLUMNS)
-            w.writerow([row.env_steps, row.scheduled_steps, row.policy_version, row.episodes, row.successes,
-                        f"{row.successes / row.episodes:.4f}", f"{time.time():.1f}"])
+            w.writerow(
+                [
+                    row.env_steps,
+                    row.scheduled_steps,
+                    row.policy_version,
+                    row.episodes,
+                    row.successes,
+                    f"{row.successes / row.episodes:.4f}",
+                    f"{time.time():.1f}",
+                ]
+            )
             f.flush()
             os.fsync(f.fileno())
 

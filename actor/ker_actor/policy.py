@@ -34,7 +34,9 @@ class Normalizer:
         mean = np.asarray(msg.mean, dtype=np.float32)
         std = np.asarray(msg.std, dtype=np.float32)
         if mean.shape != (dim,) or std.shape != (dim,):
-            raise ValueError(f"{field}: mean and std must have {dim} values, got {mean.size} and {std.size}")
+            raise ValueError(
+                f"{field}: mean and std must have {dim} values, got {mean.size} and {std.size}"
+            )
         if not np.all(std > 0):
             raise ValueError(f"{field}.std: every value must be positive")
         return cls(mean, std, float(msg.clip))
@@ -62,8 +64,16 @@ class NumpyPolicy:
             w = np.asarray(layer.weight, dtype=np.float32)
             b = np.asarray(layer.bias, dtype=np.float32)
             if w.size != layer.inputs * layer.outputs or b.size != layer.outputs:
-                raise ValueError(f"layers[{i}]: weight must be {layer.inputs}x{layer.outputs} and bias {layer.outputs}")
-            layers.append((w.reshape(layer.inputs, layer.outputs), b, _ACTIVATIONS[layer.activation]))
+                raise ValueError(
+                    f"layers[{i}]: weight must be {layer.inputs}x{layer.outputs} and bias {layer.outputs}"
+                )
+            layers.append(
+                (
+                    w.reshape(layer.inputs, layer.outputs),
+                    b,
+                    _ACTIVATIONS[layer.activation],
+                )
+            )
             inputs = layer.outputs
         return cls(
             version=msg.version,
@@ -81,7 +91,13 @@ class NumpyPolicy:
         return self.max_action * x
 
 
-def explore(actions: np.ndarray, rng: np.random.Generator, noise_eps: float, random_eps: float, max_u: float = 1.0) -> np.ndarray:
+def explore(
+    actions: np.ndarray,
+    rng: np.random.Generator,
+    noise_eps: float,
+    random_eps: float,
+    max_u: float = 1.0,
+) -> np.ndarray:
     """baselines' exploration: Gaussian noise (× max_u), clipped, then with probability
     random_eps a uniform random action instead."""
     u = actions + noise_eps * max_u * rng.standard_normal(actions.shape)

@@ -3,8 +3,8 @@ their episodes into the arrays the replay server stores."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import gymnasium as gym
 import gymnasium_robotics
@@ -37,9 +37,14 @@ def make_env(env_id: str) -> gym.Env:
         fetch = ", ".join(f"Fetch{t}-v4" for t in ("Reach", "Push", "Slide", "PickAndPlace"))
         raise EnvError(f"unknown env {env_id!r} ({e}); try one of {fetch}") from None
     space = env.observation_space
-    if not (isinstance(space, gym.spaces.Dict) and {"observation", "achieved_goal", "desired_goal"} <= set(space.spaces)):
+    if not (
+        isinstance(space, gym.spaces.Dict)
+        and {"observation", "achieved_goal", "desired_goal"} <= set(space.spaces)
+    ):
         env.close()
-        raise EnvError(f"{env_id!r} is not goal-conditioned: its observation must be a dict with observation, achieved_goal and desired_goal")
+        raise EnvError(
+            f"{env_id!r} is not goal-conditioned: its observation must be a dict with observation, achieved_goal and desired_goal"
+        )
     return env
 
 
@@ -60,7 +65,9 @@ class Rollout:
         for e in self.envs:
             e.close()
 
-    def run(self, policy: Policy, should_stop: Callable[[], bool] = lambda: False) -> list[EpisodeArrays]:
+    def run(
+        self, policy: Policy, should_stop: Callable[[], bool] = lambda: False
+    ) -> list[EpisodeArrays]:
         """One episode from each env; [] when stopped part-way (partial episodes are dropped)."""
         current = []
         for env in self.envs:

@@ -24,7 +24,7 @@ import ctypes
 import logging
 import time
 from collections import OrderedDict, deque
-from typing import Callable
+from collections.abc import Callable
 
 import iceoryx2 as iox2
 
@@ -69,11 +69,15 @@ def _unreachable(service: str, waited_s: float, e: Exception) -> str:
     """Why the service could not be opened, and the fix."""
     cause = f"{type(e).__name__}: {e}"
     if "ExceedsMaxNumberOf" in str(e):
-        return (f"the replay server on shared-memory service {service!r} has as many actors as it takes, and none left "
-                f"within {waited_s:g} s ({cause}): stop its actors and the server, then start the server with a larger "
-                f"`replay serve --shm-max-actors` (the actors still connected keep the old limit), or use --transport grpc")
-    return (f"no replay server serves shared-memory service {service!r} within {waited_s:g} s ({cause}): "
-            f"start it with `replay serve --shm --shm-service {service}` on this host, or use --transport grpc")
+        return (
+            f"the replay server on shared-memory service {service!r} has as many actors as it takes, and none left "
+            f"within {waited_s:g} s ({cause}): stop its actors and the server, then start the server with a larger "
+            f"`replay serve --shm-max-actors` (the actors still connected keep the old limit), or use --transport grpc"
+        )
+    return (
+        f"no replay server serves shared-memory service {service!r} within {waited_s:g} s ({cause}): "
+        f"start it with `replay serve --shm --shm-service {service}` on this host, or use --transport grpc"
+    )
 
 
 class _Pending:
@@ -93,10 +97,19 @@ class _Pending:
 class ShmEpisodeAdder:
     """Sends episodes over shared memory and tracks their acknowledgements."""
 
-    def __init__(self, service: str = "ker/v1/episodes", max_in_flight: int = 4, connect_timeout_s: float = 30.0):
+    def __init__(
+        self,
+        service: str = "ker/v1/episodes",
+        max_in_flight: int = 4,
+        connect_timeout_s: float = 30.0,
+    ):
         self.service_name = service
         self.max_in_flight = max_in_flight
-        self._node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(iox2.ServiceType.Ipc)
+        self._node = (
+            iox2.NodeBuilder.new()
+            .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+            .create(iox2.ServiceType.Ipc)
+        )
         deadline = time.monotonic() + connect_timeout_s
         while True:
             try:
@@ -106,7 +119,11 @@ class ShmEpisodeAdder:
                     .request_header(EpisodeHeader)
                     .open()
                 )
-                event = self._node.service_builder(iox2.ServiceName.new(f"{service}/ready")).event().open()
+                event = (
+                    self._node.service_builder(iox2.ServiceName.new(f"{service}/ready"))
+                    .event()
+                    .open()
+                )
                 break
             except Exception as e:  # iceoryx2 raises one exception type per failure cause
                 if time.monotonic() >= deadline:
@@ -114,11 +131,19 @@ class ShmEpisodeAdder:
                 time.sleep(0.2)
         limit = rr.static_config.max_active_requests_per_client
         if max_in_flight > limit:
-            log.warning("--max-in-flight %d is more than the server's --shm-max-in-flight %d; using %d", max_in_flight, limit, limit)
+            log.warning(
+                "--max-in-flight %d is more than the server's --shm-max-in-flight %d; using %d",
+                max_in_flight,
+                limit,
+                limit,
+            )
             self.max_in_flight = limit
         self.max_unacked = self.max_in_flight + MAX_EPISODES_PER_REQUEST
         self._client = (
-            rr.client_builder().initial_max_slice_len(INITIAL_SLICE_BYTES).allocation_strategy(iox2.AllocationStrategy.PowerOfTwo).create()
+            rr.client_builder()
+            .initial_max_slice_len(INITIAL_SLICE_BYTES)
+            .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)
+            .create()
         )
         self._notifier = event.notifier_builder().create()
         # Episodes not sent yet, oldest first: (sequence, encoded one-episode batch).
@@ -131,7 +156,11 @@ class ShmEpisodeAdder:
         self.rejected: list[replay_pb2.InsertAck] = []
         self.reconnects = 0
 
-    def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = lambda: False) -> int:
+    def add(
+        self,
+        episode: replay_pb2.Episode,
+        should_stop: Callable[[], bool] = lambda: False,
+    ) -> int:
         """Sends an episode, or queues it for the next request while ``max_in_flight`` are
         unanswered, first waiting while ``max_unacked`` are unacknowledged (unless
         ``should_stop()`` turns true); returns its sequence."""
@@ -189,7 +218,12 @@ class ShmEpisodeAdder:
                 self._send(pending)
             except Exception as e:  # the server is going away: _collect sends it again later
                 pending.sent_at = time.monotonic()
-                log.warning("cannot send shared-memory request %d yet (%s: %s)", pending.first, type(e).__name__, e)
+                log.warning(
+                    "cannot send shared-memory request %d yet (%s: %s)",
+                    pending.first,
+                    type(e).__name__,
+                    e,
+                )
                 return
 
     def _send(self, pending: _Pending) -> None:
@@ -228,19 +262,32 @@ class ShmEpisodeAdder:
                     self._send(p)
                 except Exception as e:  # no server yet: try again later
                     p.sent_at = now
-                    log.warning("cannot send shared-memory request %d yet (%s: %s)", seq, type(e).__name__, e)
+                    log.warning(
+                        "cannot send shared-memory request %d yet (%s: %s)",
+                        seq,
+                        type(e).__name__,
+                        e,
+                    )
         self._send_queued()
 
     def _on_ack(self, seq: int, p: _Pending, response) -> None:
-        acks = list(replay_pb2.InsertAckBatch.FromString(bytes(response.payload().as_memory_view())).acks)
+        acks = list(
+            replay_pb2.InsertAckBatch.FromString(bytes(response.payload().as_memory_view())).acks
+        )
         response.delete()
         p.response.delete()
         del self._pending[seq]
         expected = range(p.first, p.first + p.count)
         if [a.sequence for a in acks] != list(expected):
             # Only a server that breaks the protocol answers this way; never count such episodes as stored.
-            acks = [replay_pb2.InsertAck(sequence=s, error_code=13, error=f"the server's response did not acknowledge episode {s}")
-                    for s in expected]
+            acks = [
+                replay_pb2.InsertAck(
+                    sequence=s,
+                    error_code=13,
+                    error=f"the server's response did not acknowledge episode {s}",
+                )
+                for s in expected
+            ]
         self.acked += len(acks)
         for ack in acks:
             if ack.error_code:

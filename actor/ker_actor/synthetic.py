@@ -15,7 +15,9 @@ _OBS_CENTRE = np.array([1.3, 0.75, 0.5] * 8 + [0.0])
 def push_episode(rng: np.random.Generator, actor_id: str, steps: int = 50) -> replay_pb2.Episode:
     return replay_pb2.Episode(
         env_id="FetchPush-v4",
-        observations=f32(rng.uniform(-0.05, 0.05, (steps + 1) * 25) + np.tile(_OBS_CENTRE, steps + 1)),
+        observations=f32(
+            rng.uniform(-0.05, 0.05, (steps + 1) * 25) + np.tile(_OBS_CENTRE, steps + 1)
+        ),
         achieved_goals=f32(np.tile([1.3, 0.75, 0.42], steps + 1)),
         desired_goal=f32([1.35, 0.8, 0.42]),
         actions=f32(rng.uniform(-1, 1, steps * 4)),

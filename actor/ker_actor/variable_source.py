@@ -22,7 +22,14 @@ class PolicySource:
     is None and the actor acts at random; after it goes away the last policy is kept.
     """
 
-    def __init__(self, address: str | None, obs_dim: int, goal_dim: int, retry_s: float = 2.0, access: Access = Access()):
+    def __init__(
+        self,
+        address: str | None,
+        obs_dim: int,
+        goal_dim: int,
+        retry_s: float = 2.0,
+        access: Access = Access(),
+    ):
         self.address = address
         self.access = access
         self.obs_dim = obs_dim
@@ -62,24 +69,38 @@ class PolicySource:
                 grpc.channel_ready_future(channel).result(timeout=self.retry_s)
                 self._down_since = None
                 stub = policy_pb2_grpc.PolicyServiceStub(channel)
-                for msg in stub.WatchPolicy(policy_pb2.PolicyRequest(have_version=self.version), metadata=self.access.metadata):
+                for msg in stub.WatchPolicy(
+                    policy_pb2.PolicyRequest(have_version=self.version),
+                    metadata=self.access.metadata,
+                ):
                     if self._stop.is_set():
                         return
                     if msg.layers and msg.version > self.version:
                         try:
                             self._policy = NumpyPolicy.from_proto(msg, self.obs_dim, self.goal_dim)
                         except ValueError as e:
-                            log.error("learner sent a policy that does not fit this env: %s", e)
+                            log.error(
+                                "learner sent a policy that does not fit this env: %s",
+                                e,
+                            )
                     warned = False
             except (grpc.RpcError, grpc.FutureTimeoutError) as e:
                 if self._down_since is None:
                     self._down_since = time.monotonic()
                 if isinstance(e, grpc.RpcError) and e.code() == grpc.StatusCode.UNAUTHENTICATED:
-                    log.error("learner at %s refused this actor: %s (--token-file)", self.address, e.details())
+                    log.error(
+                        "learner at %s refused this actor: %s (--token-file)",
+                        self.address,
+                        e.details(),
+                    )
                 elif not warned:
                     code = e.code() if isinstance(e, grpc.RpcError) else "not reachable"
-                    log.warning("no learner at %s (%s); acting with %s", self.address, code,
-                                f"policy v{self.version}" if self._policy else "random actions")
+                    log.warning(
+                        "no learner at %s (%s); acting with %s",
+                        self.address,
+                        code,
+                        f"policy v{self.version}" if self._policy else "random actions",
+                    )
                     warned = True
             finally:
                 channel.close()

@@ -37,14 +37,22 @@ def generate() -> None:
 
     digest = _digest()
     if digest is None:
-        raise RuntimeError(f"no .proto files under {PROTO_DIR}; set KER_PROTO_DIR to the repo's proto/ folder")
+        raise RuntimeError(
+            f"no .proto files under {PROTO_DIR}; set KER_PROTO_DIR to the repo's proto/ folder"
+        )
     GEN_DIR.mkdir(exist_ok=True)
     with open(GEN_DIR / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if STAMP.exists() and STAMP.read_text() == digest:
             return
         include = Path(protoc.__file__).parent / "_proto"
-        args = ["protoc", f"-I{PROTO_DIR}", f"-I{include}", f"--python_out={GEN_DIR}", f"--grpc_python_out={GEN_DIR}"]
+        args = [
+            "protoc",
+            f"-I{PROTO_DIR}",
+            f"-I{include}",
+            f"--python_out={GEN_DIR}",
+            f"--grpc_python_out={GEN_DIR}",
+        ]
         if protoc.main(args + [str(PROTO_DIR / p) for p in PROTOS]) != 0:
             raise RuntimeError(f"protoc failed on {PROTOS} in {PROTO_DIR}")
         STAMP.write_text(digest)
@@ -74,7 +82,15 @@ def from_f32(data: bytes) -> np.ndarray:
     return np.frombuffer(data, dtype="<f4")
 
 
-__all__ = ["f32", "from_f32", "generate", "policy_pb2", "policy_pb2_grpc", "replay_pb2", "replay_pb2_grpc"]
+__all__ = [
+    "f32",
+    "from_f32",
+    "generate",
+    "policy_pb2",
+    "policy_pb2_grpc",
+    "replay_pb2",
+    "replay_pb2_grpc",
+]
 
 if __name__ == "__main__":
     generate()

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import grpc
 import pytest
-
 from ker_actor.wire import replay_pb2, replay_pb2_grpc
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,16 +37,29 @@ class ReplayProcess:
 
     def start(self) -> ReplayProcess:
         if not REPLAY_BIN.exists():
-            pytest.fail(f"{REPLAY_BIN} is missing: build it with `cargo build --release -p replay` (tests/run.sh does)")
+            pytest.fail(
+                f"{REPLAY_BIN} is missing: build it with `cargo build --release -p replay` (tests/run.sh does)"
+            )
         log = open(self.log_path, "ab")
-        self.proc = subprocess.Popen([str(REPLAY_BIN), "serve", "--listen", self.address, *self.args], stdout=log, stderr=log)
-        channel = (grpc.secure_channel(self.address, grpc.ssl_channel_credentials(self.tls_ca.read_bytes()))
-                   if self.tls_ca else grpc.insecure_channel(self.address))
+        self.proc = subprocess.Popen(
+            [str(REPLAY_BIN), "serve", "--listen", self.address, *self.args],
+            stdout=log,
+            stderr=log,
+        )
+        channel = (
+            grpc.secure_channel(
+                self.address, grpc.ssl_channel_credentials(self.tls_ca.read_bytes())
+            )
+            if self.tls_ca
+            else grpc.insecure_channel(self.address)
+        )
         try:
             grpc.channel_ready_future(channel).result(timeout=20)
         except grpc.FutureTimeoutError:
             self.kill()
-            pytest.fail(f"replay did not start on {self.address}: {self.log_path.read_text()[-2000:]}")
+            pytest.fail(
+                f"replay did not start on {self.address}: {self.log_path.read_text()[-2000:]}"
+            )
         finally:
             channel.close()
         return self
@@ -71,7 +83,9 @@ class ReplayProcess:
 
     def stats(self) -> replay_pb2.StatsResponse:
         with grpc.insecure_channel(self.address) as channel:
-            return replay_pb2_grpc.ReplayServiceStub(channel).Stats(replay_pb2.StatsRequest(), timeout=10)
+            return replay_pb2_grpc.ReplayServiceStub(channel).Stats(
+                replay_pb2.StatsRequest(), timeout=10
+            )
 
     def table(self, env_id: str) -> replay_pb2.TableStats:
         for t in self.stats().tables:
@@ -86,8 +100,18 @@ def replay_server(tmp_path):
     paper's rate limiter only when asked) and stops them afterwards."""
     started: list[ReplayProcess] = []
 
-    def start(*args: str, port: int | None = None, rate_limited: bool = False, tls_ca: Path | None = None) -> ReplayProcess:
-        p = ReplayProcess(port or free_port(), ([] if rate_limited else FREE) + list(args), tmp_path / f"replay-{len(started)}.log", tls_ca)
+    def start(
+        *args: str,
+        port: int | None = None,
+        rate_limited: bool = False,
+        tls_ca: Path | None = None,
+    ) -> ReplayProcess:
+        p = ReplayProcess(
+            port or free_port(),
+            ([] if rate_limited else FREE) + list(args),
+            tmp_path / f"replay-{len(started)}.log",
+            tls_ca,
+        )
         started.append(p)
         return p.start()
 
@@ -98,5 +122,9 @@ def replay_server(tmp_path):
 
 def run_actor_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "ker_actor.cli", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+        [sys.executable, "-m", "ker_actor.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
     )

@@ -6,18 +6,71 @@ import subprocess
 
 from conftest import REPLAY_BIN, run_actor_cli
 
-EPISODES = ("--env", "FetchReach-v4", "--learner", "none", "--episodes", "2", "--envs", "1", "--actor-id", "a")
+EPISODES = (
+    "--env",
+    "FetchReach-v4",
+    "--learner",
+    "none",
+    "--episodes",
+    "2",
+    "--envs",
+    "1",
+    "--actor-id",
+    "a",
+)
 
 
 def certificates(folder):
     """A CA and a certificate for 127.0.0.1 signed by it."""
+
     def run(*args):
         subprocess.run(["openssl", *args], cwd=folder, check=True, capture_output=True)
-    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1", "-subj", "/CN=ker test CA")
-    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "server.key", "-out", "server.csr", "-subj", "/CN=127.0.0.1")
+
+    run(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "1",
+        "-subj",
+        "/CN=ker test CA",
+    )
+    run(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "server.key",
+        "-out",
+        "server.csr",
+        "-subj",
+        "/CN=127.0.0.1",
+    )
     (folder / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1\nbasicConstraints=CA:FALSE\n")
-    run("x509", "-req", "-in", "server.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "server.pem",
-        "-days", "1", "-extfile", "ext.cnf")
+    run(
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "1",
+        "-extfile",
+        "ext.cnf",
+    )
     return folder / "ca.pem", folder / "server.pem", folder / "server.key"
 
 
@@ -34,10 +87,26 @@ def test_token_required_by_the_server_is_sent_by_actors_and_the_cli(replay_serve
     assert r.returncode == 6, r.stdout + r.stderr
     assert "refused this actor: authorization: missing" in r.stderr and "--token-file" in r.stderr
 
-    stats = subprocess.run([str(REPLAY_BIN), "stats", "--addr", f"http://{server.address}", "--token-file", str(token)],
-                           capture_output=True, text=True, timeout=30)
+    stats = subprocess.run(
+        [
+            str(REPLAY_BIN),
+            "stats",
+            "--addr",
+            f"http://{server.address}",
+            "--token-file",
+            str(token),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert stats.returncode == 0 and "FetchReach-v4" in stats.stdout, stats.stderr
-    denied = subprocess.run([str(REPLAY_BIN), "stats", "--addr", f"http://{server.address}"], capture_output=True, text=True, timeout=30)
+    denied = subprocess.run(
+        [str(REPLAY_BIN), "stats", "--addr", f"http://{server.address}"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert denied.returncode != 0 and "authorization: missing" in denied.stderr, denied.stderr
 
     r = run_actor_cli(*EPISODES, "--replay", server.address, "--token-file", str(tmp_path / "nope"))
@@ -48,7 +117,23 @@ def test_actors_reach_a_tls_server_through_its_ca(replay_server, tmp_path):
     ca, cert, key = certificates(tmp_path)
     token = tmp_path / "token"
     token.write_text("tls-token")
-    server = replay_server("--tls-cert", str(cert), "--tls-key", str(key), "--token-file", str(token), tls_ca=ca)
-    r = run_actor_cli(*EPISODES, "--replay", server.address, "--token-file", str(token), "--tls-ca", str(ca))
+    server = replay_server(
+        "--tls-cert",
+        str(cert),
+        "--tls-key",
+        str(key),
+        "--token-file",
+        str(token),
+        tls_ca=ca,
+    )
+    r = run_actor_cli(
+        *EPISODES,
+        "--replay",
+        server.address,
+        "--token-file",
+        str(token),
+        "--tls-ca",
+        str(ca),
+    )
     assert r.returncode == 0, r.stderr
     assert "done: 2 episodes, 2 acknowledged" in r.stdout

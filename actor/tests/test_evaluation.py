@@ -7,17 +7,38 @@ import sys
 import time
 
 import numpy as np
-
+from conftest import ROOT, run_actor_cli
 from ker_actor.adder import EpisodeAdder
 from ker_actor.synthetic import push_episode
-from conftest import ROOT, run_actor_cli
 
 
 def eval_actor(address: str, log, episodes: int) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "ker_actor.cli", "--env", "FetchPush-v4", "--replay", address, "--learner", "none",
-         "--eval", "--envs", "2", "--episodes", str(episodes), "--eval-every", "100", "--eval-log", str(log)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "ker_actor.cli",
+            "--env",
+            "FetchPush-v4",
+            "--replay",
+            address,
+            "--learner",
+            "none",
+            "--eval",
+            "--envs",
+            "2",
+            "--episodes",
+            str(episodes),
+            "--eval-every",
+            "100",
+            "--eval-log",
+            str(log),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def logged(log) -> list[dict]:
@@ -48,14 +69,21 @@ def test_rounds_follow_the_env_steps_and_a_restart_goes_on_from_the_log(replay_s
     log = tmp_path / "eval.csv"
     proc = eval_actor(server.address, log, episodes=4)
     first = wait_rows(log, 1, proc)
-    assert (first[0]["env_steps"], first[0]["scheduled_steps"], first[0]["episodes"]) == ("0", "0", "2")
+    assert (
+        first[0]["env_steps"],
+        first[0]["scheduled_steps"],
+        first[0]["episodes"],
+    ) == ("0", "0", "2")
     time.sleep(2)
     assert len(logged(log)) == 1, "an eval round ran before the next 100 env steps were stored"
     train(server.address, 3, seed=1)  # 150 steps: the round due at 100 runs once, not twice
     rows = wait_rows(log, 2, proc)
     assert proc.wait(60) == 0, proc.communicate()
     # The round may start once the second episode is stored, before the third arrives.
-    assert rows[1]["scheduled_steps"] == "100" and rows[1]["env_steps"] in ("100", "150"), rows[1]
+    assert rows[1]["scheduled_steps"] == "100" and rows[1]["env_steps"] in (
+        "100",
+        "150",
+    ), rows[1]
     assert server.table("FetchPush-v4").eval_episodes == 4
 
     again = eval_actor(server.address, log, episodes=2)

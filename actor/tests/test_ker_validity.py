@@ -23,7 +23,9 @@ FOLLOWS_MM = 40
 WRONG_MM = 100
 
 
-def test_copies_replay_in_mujoco_as_they_claim_and_unreflected_actions_do_not(replay_server):
+def test_copies_replay_in_mujoco_as_they_claim_and_unreflected_actions_do_not(
+    replay_server,
+):
     server = replay_server("--seed", "7")
     kv.send_scripted(server.address, ENV, 1, seed=3)
     stored = kv.read_stored(server.address, ENV, 1, newest=False)
@@ -32,9 +34,14 @@ def test_copies_replay_in_mujoco_as_they_claim_and_unreflected_actions_do_not(re
     env = make_env(ENV)
     try:
         results = [kv.replay(env, s) for s in stored]
-        assert all(r["grip_error"] * 1e3 < FOLLOWS_MM for r in results), [round(r["grip_error"] * 1e3) for r in results]
+        assert all(r["grip_error"] * 1e3 < FOLLOWS_MM for r in results), [
+            round(r["grip_error"] * 1e3) for r in results
+        ]
         real = next(s for s in stored if kv.TRANSFORMS[s.transform] == "real")
-        copy = max((s for s in stored if kv.TRANSFORMS[s.transform] == "reflection"), key=lambda s: abs(s.angle))
+        copy = max(
+            (s for s in stored if kv.TRANSFORMS[s.transform] == "reflection"),
+            key=lambda s: abs(s.angle),
+        )
         wrong = type(copy)()
         wrong.CopyFrom(copy)
         # The copy's start and claimed path with the real episode's (unreflected) actions.

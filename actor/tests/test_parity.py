@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 from google.protobuf import json_format
-
 from ker_actor.policy import NumpyPolicy
 from ker_actor.wire import policy_pb2
 

@@ -2,14 +2,15 @@
 
 import numpy as np
 import pytest
-
 from ker_actor.policy import NumpyPolicy, explore
 from ker_actor.wire import policy_pb2
 
 
 def layer(w, b, act):
     w = np.asarray(w, dtype=np.float32)
-    return policy_pb2.Layer(inputs=w.shape[0], outputs=w.shape[1], weight=w.ravel(), bias=b, activation=act)
+    return policy_pb2.Layer(
+        inputs=w.shape[0], outputs=w.shape[1], weight=w.ravel(), bias=b, activation=act
+    )
 
 
 def small_policy(clip=5.0):
@@ -19,7 +20,11 @@ def small_policy(clip=5.0):
         obs=policy_pb2.Normalizer(mean=[1.0, 0.0], std=[2.0, 1.0], clip=clip),
         goal=policy_pb2.Normalizer(mean=[0.5], std=[0.5], clip=clip),
         layers=[
-            layer([[1.0, -1.0], [0.5, 0.0], [0.0, 2.0]], [0.1, -0.2], policy_pb2.ACTIVATION_RELU),
+            layer(
+                [[1.0, -1.0], [0.5, 0.0], [0.0, 2.0]],
+                [0.1, -0.2],
+                policy_pb2.ACTIVATION_RELU,
+            ),
             layer([[1.0], [-0.5]], [0.0], policy_pb2.ACTIVATION_TANH),
         ],
         max_action=2.0,

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from ker_actor.rollout import EnvError, Rollout, make_env
 
 
@@ -22,11 +21,17 @@ def test_fetch_push_episode_shapes_and_success_flags():
         # The achieved goal is the object's position, observation[3:6].
         np.testing.assert_allclose(ep.achieved_goals, ep.observations[:, 3:6], atol=1e-6)
         # object_rel_pos = object - gripper.
-        np.testing.assert_allclose(ep.observations[:, 6:9], ep.observations[:, 3:6] - ep.observations[:, 0:3], atol=1e-5)
+        np.testing.assert_allclose(
+            ep.observations[:, 6:9],
+            ep.observations[:, 3:6] - ep.observations[:, 0:3],
+            atol=1e-5,
+        )
         # Success after step t is the distance from achieved goal t+1 to the goal.
         d = np.linalg.norm(ep.achieved_goals[1:] - ep.desired_goal, axis=1)
         np.testing.assert_array_equal(ep.successes, d < env.distance_threshold)
-    assert not np.array_equal(episodes[0].desired_goal, episodes[1].desired_goal), "each env has its own goal"
+    assert not np.array_equal(episodes[0].desired_goal, episodes[1].desired_goal), (
+        "each env has its own goal"
+    )
 
 
 def test_stopping_drops_the_partial_episode():

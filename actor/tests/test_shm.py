@@ -19,7 +19,6 @@ import uuid
 import grpc
 import numpy as np
 import pytest
-
 from conftest import REPLAY_BIN, ROOT, free_port, run_actor_cli
 from ker_actor.adder import ReplayUnreachable
 from ker_actor.shm import WAITING, ShmEpisodeAdder, answer
@@ -46,13 +45,20 @@ sys.stdin.read()
 adder.close(5)
 """
 
+
 def service_name() -> str:
     return f"ker/test/{uuid.uuid4().hex[:12]}"
 
 
 def start_sender(service: str, count: int, actor_id: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", SENDER, service, str(count), actor_id], cwd=ROOT,
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-c", SENDER, service, str(count), actor_id],
+        cwd=ROOT,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def finish(sender: subprocess.Popen) -> str:
@@ -67,8 +73,15 @@ def finish(sender: subprocess.Popen) -> str:
 
 
 def episode(rng: np.random.Generator, **fields) -> replay_pb2.Episode:
-    base = dict(env_id="FetchReach-v4", observations=f32(rng.uniform(-1, 1, 51 * 10)), achieved_goals=f32(rng.uniform(-1, 1, 51 * 3)),
-                desired_goal=f32([1.3, 0.7, 0.5]), actions=f32(rng.uniform(-1, 1, 50 * 4)), successes=[False] * 50, actor_id="unit")
+    base = dict(
+        env_id="FetchReach-v4",
+        observations=f32(rng.uniform(-1, 1, 51 * 10)),
+        achieved_goals=f32(rng.uniform(-1, 1, 51 * 3)),
+        desired_goal=f32([1.3, 0.7, 0.5]),
+        actions=f32(rng.uniform(-1, 1, 50 * 4)),
+        successes=[False] * 50,
+        actor_id="unit",
+    )
     base.update(fields)
     return replay_pb2.Episode(**base)
 
@@ -84,31 +97,65 @@ def wait_until(what: str, check, timeout_s: float = 20.0):
 
 
 def test_header_layout_matches_the_server():
-    layout = json.loads(subprocess.run([str(REPLAY_BIN), "shm-layout"], capture_output=True, text=True, check=True).stdout)
+    layout = json.loads(
+        subprocess.run(
+            [str(REPLAY_BIN), "shm-layout"], capture_output=True, text=True, check=True
+        ).stdout
+    )
     assert layout["type_name"] == EpisodeHeader.type_name()
     assert layout["format"] == FORMAT
     assert layout["max_episodes_per_request"] == MAX_EPISODES_PER_REQUEST
-    assert (layout["size"], layout["align"]) == (ctypes.sizeof(EpisodeHeader), ctypes.alignment(EpisodeHeader))
-    python_fields = [[name, getattr(EpisodeHeader, name).offset, getattr(EpisodeHeader, name).size] for name, _ in EpisodeHeader._fields_]
+    assert (layout["size"], layout["align"]) == (
+        ctypes.sizeof(EpisodeHeader),
+        ctypes.alignment(EpisodeHeader),
+    )
+    python_fields = [
+        [name, getattr(EpisodeHeader, name).offset, getattr(EpisodeHeader, name).size]
+        for name, _ in EpisodeHeader._fields_
+    ]
     assert layout["fields"] == python_fields
 
 
 def test_cli_round_trip_over_shm(replay_server):
     service = service_name()
     server = replay_server("--shm", "--shm-service", service, "--ker-workspace-check", "false")
-    r = run_actor_cli("--env", "FetchPush-v4", "--transport", "shm", "--shm-service", service, "--learner", "none",
-                      "--episodes", "4", "--envs", "2", "--actor-id", "shm")
+    r = run_actor_cli(
+        "--env",
+        "FetchPush-v4",
+        "--transport",
+        "shm",
+        "--shm-service",
+        service,
+        "--learner",
+        "none",
+        "--episodes",
+        "4",
+        "--envs",
+        "2",
+        "--actor-id",
+        "shm",
+    )
     assert r.returncode == 0, r.stderr
     assert "done: 4 episodes, 4 acknowledged, 64 trajectories stored, 0 refused" in r.stdout
     stats = server.stats()
-    assert (stats.shm.service, stats.shm.episodes, stats.shm.malformed) == (service, 4, 0)
+    assert (stats.shm.service, stats.shm.episodes, stats.shm.malformed) == (
+        service,
+        4,
+        0,
+    )
     assert 1 <= stats.shm.requests <= 4
     t = server.table("FetchPush-v4")
     assert (t.real_episodes, t.augmented_episodes) == (4, 4 * 15)
     assert [(a.actor_id, a.episodes) for a in t.actors] == [("shm", 4)]
 
 
-def send_by_hand(adder: ShmEpisodeAdder, data: bytes, sequence: int, episodes: int, payload_len: int | None = None) -> list:
+def send_by_hand(
+    adder: ShmEpisodeAdder,
+    data: bytes,
+    sequence: int,
+    episodes: int,
+    payload_len: int | None = None,
+) -> list:
     """Sends one request around the adder's bookkeeping; returns its acks."""
     request = adder._client.loan_slice_uninit(len(data))
     ctypes.memmove(request.payload().as_ptr(), data, len(data))
@@ -118,7 +165,9 @@ def send_by_hand(adder: ShmEpisodeAdder, data: bytes, sequence: int, episodes: i
     pending = request.assume_init().send()
     adder._notifier.notify()
     response = wait_until("the response", pending.receive)
-    acks = list(replay_pb2.InsertAckBatch.FromString(bytes(response.payload().as_memory_view())).acks)
+    acks = list(
+        replay_pb2.InsertAckBatch.FromString(bytes(response.payload().as_memory_view())).acks
+    )
     response.delete()
     pending.delete()
     return acks
@@ -131,31 +180,53 @@ def test_malformed_and_non_finite_payloads_are_refused_and_counted(replay_server
     rng = np.random.default_rng(0)
     try:
         # A header whose length disagrees with the payload: each announced episode is refused.
-        data = replay_pb2.EpisodeBatch(episodes=[episode(rng, sequence=99), episode(rng, sequence=100)]).SerializeToString()
+        data = replay_pb2.EpisodeBatch(
+            episodes=[episode(rng, sequence=99), episode(rng, sequence=100)]
+        ).SerializeToString()
         acks = send_by_hand(adder, data, 99, 2, payload_len=len(data) + 5)
         assert [(a.sequence, a.error_code) for a in acks] == [(99, 3), (100, 3)], acks
         assert all(a.error.startswith("header.payload_len") for a in acks)
         # A batch whose sequences do not follow the header's.
-        data = replay_pb2.EpisodeBatch(episodes=[episode(rng, sequence=7), episode(rng, sequence=9)]).SerializeToString()
+        data = replay_pb2.EpisodeBatch(
+            episodes=[episode(rng, sequence=7), episode(rng, sequence=9)]
+        ).SerializeToString()
         acks = send_by_hand(adder, data, 7, 2)
-        assert [a.sequence for a in acks] == [7, 8] and acks[0].error.startswith("episodes[1].sequence: 9"), acks
+        assert [a.sequence for a in acks] == [7, 8] and acks[0].error.startswith(
+            "episodes[1].sequence: 9"
+        ), acks
 
         obs = rng.uniform(-1, 1, 51 * 10)
         obs[17] = np.nan
         adder.add(episode(rng, observations=f32(obs)))
         adder.add(episode(rng))
         assert adder.flush(10)
-        assert len(adder.rejected) == 1 and "observations" in adder.rejected[0].error and "finite" in adder.rejected[0].error
+        assert (
+            len(adder.rejected) == 1
+            and "observations" in adder.rejected[0].error
+            and "finite" in adder.rejected[0].error
+        )
     finally:
         adder.close(5)
     stats = server.stats()
-    assert (stats.shm.malformed, stats.invalid_episodes, stats.shm.episodes) == (2, 1, 2)
+    assert (stats.shm.malformed, stats.invalid_episodes, stats.shm.episodes) == (
+        2,
+        1,
+        2,
+    )
     assert server.table("FetchReach-v4").real_episodes == 1
 
 
 def test_one_request_stores_each_episode_or_refuses_it_alone(replay_server):
     service = service_name()
-    server = replay_server("--shm", "--shm-service", service, "--ker-reflections", "0", "--ker-mirror", "false")
+    server = replay_server(
+        "--shm",
+        "--shm-service",
+        service,
+        "--ker-reflections",
+        "0",
+        "--ker-mirror",
+        "false",
+    )
     adder = ShmEpisodeAdder(service, connect_timeout_s=10)
     rng = np.random.default_rng(1)
     try:
@@ -169,7 +240,12 @@ def test_one_request_stores_each_episode_or_refuses_it_alone(replay_server):
     assert [a.error_code for a in acks] == [0, 3, 0] and "desired_goal" in acks[1].error
     assert acks[0].episode_id and acks[2].episode_id > acks[0].episode_id
     stats = server.stats()
-    assert (stats.shm.requests, stats.shm.episodes, stats.shm.malformed, stats.invalid_episodes) == (1, 3, 0, 1)
+    assert (
+        stats.shm.requests,
+        stats.shm.episodes,
+        stats.shm.malformed,
+        stats.invalid_episodes,
+    ) == (1, 3, 0, 1)
     assert server.table("FetchReach-v4").real_episodes == 2
 
 
@@ -184,14 +260,21 @@ def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_s
         # max_unacked in all. (The stop also interrupts the listener's sleep, which must
         # not end it.)
         server.proc.send_signal(signal.SIGSTOP)
-        wait_until("the server stopped", lambda: open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "T")
+        wait_until(
+            "the server stopped",
+            lambda: (
+                open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "T"
+            ),
+        )
         try:
             for _ in range(total):
                 adder.add(episode(rng))
             assert adder.unacked == total
             blocked = time.monotonic()
             adder.add(episode(rng), should_stop=lambda: time.monotonic() - blocked > 0.5)
-            assert time.monotonic() - blocked > 0.5, "add did not wait with max_unacked episodes unacknowledged"
+            assert time.monotonic() - blocked > 0.5, (
+                "add did not wait with max_unacked episodes unacknowledged"
+            )
         finally:
             server.proc.send_signal(signal.SIGCONT)
         assert adder.flush(10) and adder.acked == total + 1 and not adder.rejected
@@ -199,16 +282,35 @@ def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_s
         adder.close(5)
     stats = server.stats()
     # The first episode alone, then everything that queued behind it (the one that waited too).
-    assert (stats.shm.requests, stats.shm.episodes) == (1 + -(-total // MAX_EPISODES_PER_REQUEST), total + 1)
+    assert (stats.shm.requests, stats.shm.episodes) == (
+        1 + -(-total // MAX_EPISODES_PER_REQUEST),
+        total + 1,
+    )
     assert server.table("FetchReach-v4").real_episodes == total + 1
 
 
-def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_through(replay_server):
+def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_through(
+    replay_server,
+):
     """The runtime wakes the listener when a held insert finishes (eventfd), rather than
     the ack waiting for the listener's 250 ms tick."""
     service = service_name()
-    server = replay_server("--shm", "--shm-service", service, "--ker-reflections", "0", "--ker-mirror", "false",
-                           "--min-size", "50", "--samples-per-insert", "1", "--spi-tolerance", "1", rate_limited=True)
+    server = replay_server(
+        "--shm",
+        "--shm-service",
+        service,
+        "--ker-reflections",
+        "0",
+        "--ker-mirror",
+        "false",
+        "--min-size",
+        "50",
+        "--samples-per-insert",
+        "1",
+        "--spi-tolerance",
+        "1",
+        rate_limited=True,
+    )
     adder = ShmEpisodeAdder(service, max_in_flight=1, connect_timeout_s=10)
     rng = np.random.default_rng(3)
     try:
@@ -219,7 +321,10 @@ def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_thro
             for _ in range(3):
                 adder.add(episode(rng))
                 assert not adder.flush(0.3), "the rate limiter let an insert through early"
-                stub.Sample(replay_pb2.SampleRequest(env_id="FetchReach-v4", batch_size=50), timeout=10)
+                stub.Sample(
+                    replay_pb2.SampleRequest(env_id="FetchReach-v4", batch_size=50),
+                    timeout=10,
+                )
                 released = time.monotonic()
                 assert adder.flush(5)
                 assert time.monotonic() - released < 0.1, "the ack waited for the listener's tick"
@@ -235,7 +340,10 @@ def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):
     wait_until("the victim's episodes", lambda: server.stats().shm.episodes >= 20)
     victim.send_signal(signal.SIGKILL)
     victim.wait(10)
-    wait_until("the dead actor's resources reclaimed", lambda: server.stats().shm.dead_actors >= 1)
+    wait_until(
+        "the dead actor's resources reclaimed",
+        lambda: server.stats().shm.dead_actors >= 1,
+    )
     survivor = start_sender(service, 10, "survivor")
     out, err = survivor.communicate(timeout=60)
     assert survivor.returncode == 0 and "acked 10 flushed True" in out, err
@@ -292,13 +400,19 @@ def test_many_actors_at_once_deliver_every_episode(replay_server, actors, each):
         for i, s in enumerate(senders):
             ready, _, _ = select.select([s.stdout], [], [], max(0.0, deadline - time.monotonic()))
             line = s.stdout.readline() if ready else "(nothing within 240 s)"
-            assert line.strip() == f"acked {each} flushed True", f"actor a{i}: {line!r} {finish(s)[-1500:]}"
+            assert line.strip() == f"acked {each} flushed True", (
+                f"actor a{i}: {line!r} {finish(s)[-1500:]}"
+            )
     finally:
         for s in senders:
             finish(s)
     assert all(s.returncode == 0 for s in senders)
     stats = server.stats()
-    assert (stats.shm.episodes, stats.shm.malformed, stats.shm.undelivered_acks) == (actors * each, 0, 0)
+    assert (stats.shm.episodes, stats.shm.malformed, stats.shm.undelivered_acks) == (
+        actors * each,
+        0,
+        0,
+    )
     t = server.table("FetchPush-v4")
     assert t.real_episodes == actors * each and t.evicted_episodes == 0
     assert sorted(a.actor_id for a in t.actors) == sorted(f"a{i}" for i in range(actors))
@@ -330,8 +444,20 @@ def test_idle_server_sleeps(replay_server, actors):
 
 
 def test_actor_without_server_says_how_to_start_one():
-    r = run_actor_cli("--env", "FetchReach-v4", "--transport", "shm", "--shm-service", service_name(), "--learner", "none",
-                      "--episodes", "1", "--connect-timeout", "1")
+    r = run_actor_cli(
+        "--env",
+        "FetchReach-v4",
+        "--transport",
+        "shm",
+        "--shm-service",
+        service_name(),
+        "--learner",
+        "none",
+        "--episodes",
+        "1",
+        "--connect-timeout",
+        "1",
+    )
     assert r.returncode == 3
     assert "replay serve --shm" in r.stderr
 
@@ -347,14 +473,33 @@ def test_an_actor_past_the_limit_is_told_which_flag_raises_it(replay_server):
         first.close(1)
 
 
-def test_a_server_asking_more_of_a_service_its_actors_still_hold_says_how_to_go_on(replay_server):
+def test_a_server_asking_more_of_a_service_its_actors_still_hold_says_how_to_go_on(
+    replay_server,
+):
     service = service_name()
     first = replay_server("--shm", "--shm-service", service, "--shm-max-actors", "1")
     adder = ShmEpisodeAdder(service, connect_timeout_s=10)
     try:
         assert first.stop() == 0
-        larger = subprocess.run([str(REPLAY_BIN), "serve", "--listen", f"127.0.0.1:{free_port()}", "--shm", "--shm-service", service,
-                                 "--shm-max-actors", "2"], capture_output=True, text=True, timeout=30)
-        assert larger.returncode != 0 and "stop them first, or serve a new --shm-service" in larger.stderr, larger.stderr
+        larger = subprocess.run(
+            [
+                str(REPLAY_BIN),
+                "serve",
+                "--listen",
+                f"127.0.0.1:{free_port()}",
+                "--shm",
+                "--shm-service",
+                service,
+                "--shm-max-actors",
+                "2",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert (
+            larger.returncode != 0
+            and "stop them first, or serve a new --shm-service" in larger.stderr
+        ), larger.stderr
     finally:
         adder.close(1)

@@ -18,10 +18,14 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path[:0] = [str(ROOT / "actor"), str(ROOT / "actor" / "bench"), str(Path(__file__).parent)]
+sys.path[:0] = [
+    str(ROOT / "actor"),
+    str(ROOT / "actor" / "bench"),
+    str(Path(__file__).parent),
+]
 
-from ker_validity import TRANSFORMS, collect  # noqa: E402
 from ker_actor.wire import from_f32, replay_pb2  # noqa: E402
+from ker_validity import TRANSFORMS, collect  # noqa: E402
 from reference_augment import SYMMETRIES, plane, transform  # noqa: E402
 
 # Both sides store float32; the Euler angles go through a matrix and back.
@@ -33,8 +37,12 @@ def arrays(stored: replay_pb2.StoredEpisode) -> dict[str, np.ndarray]:
     ep = stored.episode
     ag = from_f32(ep.achieved_goals).reshape(-1, 3)
     steps = len(ag) - 1
-    return {"o": from_f32(ep.observations).reshape(len(ag), -1), "ag": ag,
-            "g": np.tile(from_f32(ep.desired_goal), (steps, 1)), "u": from_f32(ep.actions).reshape(steps, -1)}
+    return {
+        "o": from_f32(ep.observations).reshape(len(ag), -1),
+        "ag": ag,
+        "g": np.tile(from_f32(ep.desired_goal), (steps, 1)),
+        "u": from_f32(ep.actions).reshape(steps, -1),
+    }
 
 
 def matrix(stored: replay_pb2.StoredEpisode) -> np.ndarray:
@@ -45,7 +53,9 @@ def matrix(stored: replay_pb2.StoredEpisode) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def differences(env_id: str, stored: list[replay_pb2.StoredEpisode]) -> dict[tuple[str, str], float]:
+def differences(
+    env_id: str, stored: list[replay_pb2.StoredEpisode]
+) -> dict[tuple[str, str], float]:
     """The largest difference between the server's copies and the reference's, per copy kind
     and field."""
     real = {s.source_id: s for s in stored if s.transform == replay_pb2.TRANSFORM_KIND_IDENTITY}
@@ -62,8 +72,15 @@ def differences(env_id: str, stored: list[replay_pb2.StoredEpisode]) -> dict[tup
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="FetchSlide-v4", choices=sorted(SYMMETRIES), help="Fetch env id (default FetchSlide-v4)")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--env",
+        default="FetchSlide-v4",
+        choices=sorted(SYMMETRIES),
+        help="Fetch env id (default FetchSlide-v4)",
+    )
     p.add_argument("--episodes", type=int, default=4, help="real episodes to send (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the scripted episodes (default 0)")
     a = p.parse_args()

@@ -29,7 +29,10 @@ SYMMETRIES = {
 SLIDE_GOAL_LOW, SLIDE_GOAL_HIGH = np.array([0.695, 0.3]), np.array([1.945, 1.2])
 # The object tasks' observation (DESIGN.md §2): points, free vectors, the angular velocity
 # (a pseudovector), the object's Euler angles, and the fingers' positions and velocities.
-POINTS, VECTORS = (slice(0, 3), slice(3, 6)), (slice(6, 9), slice(14, 17), slice(20, 23))
+POINTS, VECTORS = (
+    (slice(0, 3), slice(3, 6)),
+    (slice(6, 9), slice(14, 17), slice(20, 23)),
+)
 VELR, ROT, FINGERS = slice(17, 20), slice(11, 14), (slice(9, 11), slice(23, 25))
 MIRROR_Y = np.diag([1.0, -1.0, 1.0])
 
@@ -59,21 +62,34 @@ def transform(ep: dict[str, np.ndarray], m: np.ndarray, pivot: np.ndarray) -> di
             out[:, sl] = o[:, sl][:, ::-1]
     u = ep["u"].copy()
     u[:, :3] = u[:, :3] @ m.T
-    return {"o": out.astype(np.float32), "ag": point(ep["ag"]).astype(np.float32),
-            "g": point(ep["g"]).astype(np.float32), "u": u.astype(np.float32)}
+    return {
+        "o": out.astype(np.float32),
+        "ag": point(ep["ag"]).astype(np.float32),
+        "g": point(ep["g"]).astype(np.float32),
+        "u": u.astype(np.float32),
+    }
 
 
-def kaleidoscope(ep: dict[str, np.ndarray], sym: Symmetry, rng: np.random.Generator,
-                 reflections: int) -> list[dict[str, np.ndarray]]:
+def kaleidoscope(
+    ep: dict[str, np.ndarray], sym: Symmetry, rng: np.random.Generator, reflections: int
+) -> list[dict[str, np.ndarray]]:
     """The authors' set: the real episode, `reflections` reflections at θ ~ U(0, θmax), and
     the table's mirror (θ = 0) of each of those."""
     pivot = np.array(sym.pivot)
-    first = [ep] + [transform(ep, plane(rng.uniform(0, sym.theta_max)), pivot) for _ in range(reflections)]
+    first = [ep] + [
+        transform(ep, plane(rng.uniform(0, sym.theta_max)), pivot) for _ in range(reflections)
+    ]
     return first + [transform(e, plane(0.0), pivot) for e in first]
 
 
-def ger(b: dict[str, np.ndarray], copies: int, radius: float, sym: Symmetry, rng: np.random.Generator,
-        reward) -> dict[str, np.ndarray]:
+def ger(
+    b: dict[str, np.ndarray],
+    copies: int,
+    radius: float,
+    sym: Symmetry,
+    rng: np.random.Generator,
+    reward,
+) -> dict[str, np.ndarray]:
     """The batch and `copies` more of it whose goals move by offsets uniform in the ball
     (Slide: the same draw with z = 0, goals clipped to the table); rewards recomputed."""
     n = len(b["g"])

@@ -35,9 +35,8 @@ import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
 import torch
-from torch import nn
-
 from reference_augment import SYMMETRIES, ger, kaleidoscope
+from torch import nn
 
 gym.register_envs(gymnasium_robotics)
 
@@ -78,18 +77,25 @@ class Normalizer:
 
     def update(self, x: np.ndarray) -> None:
         self.sum += x.sum(0)
-        self.sumsq += (x ** 2).sum(0)
+        self.sumsq += (x**2).sum(0)
         self.count += len(x)
         self.mean = self.sum / self.count
-        self.std = np.sqrt(np.maximum(self.eps ** 2, self.sumsq / self.count - self.mean ** 2))
+        self.std = np.sqrt(np.maximum(self.eps**2, self.sumsq / self.count - self.mean**2))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return np.clip((x - self.mean) / self.std, -self.clip, self.clip)
 
 
 def mlp(inputs: int, outputs: int, hidden: int) -> nn.Sequential:
-    layers = [nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-              nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, outputs)]
+    layers = [
+        nn.Linear(inputs, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, outputs),
+    ]
     for layer in layers:
         if isinstance(layer, nn.Linear):  # tf.layers.dense's defaults: Glorot uniform, zero bias
             nn.init.xavier_uniform_(layer.weight)
@@ -111,15 +117,24 @@ class Episodes:
         self.next = (self.next + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, n: int, rng: np.random.Generator, future_p: float, reward) -> dict[str, np.ndarray]:
+    def sample(
+        self, n: int, rng: np.random.Generator, future_p: float, reward
+    ) -> dict[str, np.ndarray]:
         return her_transitions(self.data, self.size, n, rng, future_p, reward)
 
 
-def her_transitions(data, episodes: int, n: int, rng, future_p: float, reward) -> dict[str, np.ndarray]:
+def her_transitions(
+    data, episodes: int, n: int, rng, future_p: float, reward
+) -> dict[str, np.ndarray]:
     t_max = data["u"].shape[1]
     ep, t = rng.integers(0, episodes, n), rng.integers(0, t_max, n)
-    out = {"o": data["o"][ep, t], "o2": data["o"][ep, t + 1], "u": data["u"][ep, t],
-           "g": data["g"][ep, t].copy(), "ag2": data["ag"][ep, t + 1]}
+    out = {
+        "o": data["o"][ep, t],
+        "o2": data["o"][ep, t + 1],
+        "u": data["u"][ep, t],
+        "g": data["g"][ep, t].copy(),
+        "ag2": data["ag"][ep, t + 1],
+    }
     her = rng.uniform(size=n) < future_p
     future = t + 1 + (rng.uniform(size=n) * (t_max - t)).astype(int)
     out["g"][her] = data["ag"][ep[her], future[her]]
@@ -131,8 +146,14 @@ class Agent:
     def __init__(self, dims: dict[str, int], max_u: float, cfg: Config):
         self.cfg, self.max_u = cfg, max_u
         o, g, u = dims["o"], dims["g"], dims["u"]
-        self.actor, self.critic = mlp(o + g, u, cfg.hidden), mlp(o + g + u, 1, cfg.hidden)
-        self.target_actor, self.target_critic = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
+        self.actor, self.critic = (
+            mlp(o + g, u, cfg.hidden),
+            mlp(o + g + u, 1, cfg.hidden),
+        )
+        self.target_actor, self.target_critic = (
+            copy.deepcopy(self.actor),
+            copy.deepcopy(self.critic),
+        )
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
         self.o_norm = Normalizer(o, cfg.norm_eps, cfg.norm_clip)
@@ -147,14 +168,22 @@ class Agent:
         self.g_norm.update(self.clip(g))
 
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(np.concatenate([self.o_norm(self.clip(o)), self.g_norm(self.clip(g))], -1),
-                               dtype=torch.float32)
+        return torch.as_tensor(
+            np.concatenate([self.o_norm(self.clip(o)), self.g_norm(self.clip(g))], -1),
+            dtype=torch.float32,
+        )
 
-    def pi(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
+    def pi(
+        self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator
+    ) -> np.ndarray:
         with torch.no_grad():
             u = self.max_u * torch.tanh(self.actor(self.inputs(o[None], g[None])))[0].numpy()
         if explore:
-            u = np.clip(u + self.cfg.noise_eps * self.max_u * rng.normal(size=u.shape), -self.max_u, self.max_u)
+            u = np.clip(
+                u + self.cfg.noise_eps * self.max_u * rng.normal(size=u.shape),
+                -self.max_u,
+                self.max_u,
+            )
             if rng.uniform() < self.cfg.random_eps:
                 u = rng.uniform(-self.max_u, self.max_u, u.shape)
         return u
@@ -165,14 +194,18 @@ class Agent:
         clip_return = 1.0 / (1.0 - self.cfg.gamma)
         with torch.no_grad():
             u2 = torch.tanh(self.target_actor(x2))
-            y = (r + self.cfg.gamma * self.target_critic(torch.cat([x2, u2], 1))).clamp(-clip_return, 0.0)
+            y = (r + self.cfg.gamma * self.target_critic(torch.cat([x2, u2], 1))).clamp(
+                -clip_return, 0.0
+            )
         critic_loss = (self.critic(torch.cat([x, u], 1)) - y).pow(2).mean()
         self.critic_opt.zero_grad()
         critic_loss.backward()
         # Both gradients from the parameters before this update, as baselines' one sess.run.
         self.critic.requires_grad_(False)
         pi = torch.tanh(self.actor(x))
-        actor_loss = -self.critic(torch.cat([x, pi], 1)).mean() + self.cfg.action_l2 * pi.pow(2).mean()
+        actor_loss = (
+            -self.critic(torch.cat([x, pi], 1)).mean() + self.cfg.action_l2 * pi.pow(2).mean()
+        )
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.critic.requires_grad_(True)
@@ -182,7 +215,10 @@ class Agent:
 
     def update_targets(self) -> None:
         with torch.no_grad():
-            for net, target in ((self.actor, self.target_actor), (self.critic, self.target_critic)):
+            for net, target in (
+                (self.actor, self.target_actor),
+                (self.critic, self.target_critic),
+            ):
                 for p, tp in zip(net.parameters(), target.parameters()):
                     tp.mul_(self.cfg.polyak).add_((1 - self.cfg.polyak) * p)
 
@@ -198,17 +234,47 @@ def episode(env, agent: Agent, explore: bool, rng: np.random.Generator, seed: in
         obs, _, _, _, info = env.step(action)
         o.append(obs["observation"])
         ag.append(obs["achieved_goal"])
-    return {"o": np.array(o), "ag": np.array(ag), "g": np.array(g), "u": np.array(u)}, float(info["is_success"])
+    return {
+        "o": np.array(o),
+        "ag": np.array(ag),
+        "g": np.array(g),
+        "u": np.array(u),
+    }, float(info["is_success"])
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--env", default="FetchSlide-v4", help="Fetch env id (default FetchSlide-v4)")
-    p.add_argument("--epochs", type=int, default=60, help="epochs of 5,000 env steps (default 60: 300,000 steps)")
-    p.add_argument("--seed", type=int, default=0, help="seed of torch, numpy and the envs (default 0)")
-    p.add_argument("--threads", type=int, default=torch.get_num_threads(), help="torch threads (default: all cores)")
-    p.add_argument("--ker", action="store_true", help="store KER's 16 trajectories per real episode (default off)")
-    p.add_argument("--ger", action="store_true", help="add GER's 4 jittered goals per sampled transition (default off)")
+    p.add_argument(
+        "--epochs",
+        type=int,
+        default=60,
+        help="epochs of 5,000 env steps (default 60: 300,000 steps)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of torch, numpy and the envs (default 0)",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=torch.get_num_threads(),
+        help="torch threads (default: all cores)",
+    )
+    p.add_argument(
+        "--ker",
+        action="store_true",
+        help="store KER's 16 trajectories per real episode (default off)",
+    )
+    p.add_argument(
+        "--ger",
+        action="store_true",
+        help="add GER's 4 jittered goals per sampled transition (default off)",
+    )
     p.add_argument("--csv", type=Path, required=True, help="where to write one row per epoch")
     a = p.parse_args()
     if (a.ker or a.ger) and a.env not in SYMMETRIES:
@@ -219,8 +285,12 @@ def main() -> int:
     rng = np.random.default_rng(a.seed)
     env, test_env = gym.make(a.env), gym.make(a.env)
     obs, _ = env.reset(seed=a.seed)
-    dims = {"o": obs["observation"].size, "ag": obs["achieved_goal"].size, "g": obs["desired_goal"].size,
-            "u": env.action_space.shape[0]}
+    dims = {
+        "o": obs["observation"].size,
+        "ag": obs["achieved_goal"].size,
+        "g": obs["desired_goal"].size,
+        "u": env.action_space.shape[0],
+    }
     t = env.spec.max_episode_steps
     reward = lambda ag, g: env.unwrapped.compute_reward(ag, g, None)  # noqa: E731
     agent = Agent(dims, float(env.action_space.high[0]), cfg)
@@ -230,7 +300,16 @@ def main() -> int:
     start, episodes = time.time(), 0
     with open(a.csv, "w", newline="") as f:
         out = csv.writer(f)
-        out.writerow(["epoch", "env_steps", "test_success", "train_success", "critic_loss", "wall_s"])
+        out.writerow(
+            [
+                "epoch",
+                "env_steps",
+                "test_success",
+                "train_success",
+                "critic_loss",
+                "wall_s",
+            ]
+        )
         for epoch in range(1, a.epochs + 1):
             train_success, losses = [], []
             for _ in range(cfg.cycles_per_epoch):
@@ -240,7 +319,14 @@ def main() -> int:
                 for stored in kaleidoscope(ep, sym, rng, cfg.ker_reflections) if a.ker else [ep]:
                     buffer.store(stored)
                     # baselines normalises with the episode's own HER-relabelled transitions.
-                    seen = her_transitions({k: v[None] for k, v in stored.items()}, 1, t, rng, cfg.future_p, reward)
+                    seen = her_transitions(
+                        {k: v[None] for k, v in stored.items()},
+                        1,
+                        t,
+                        rng,
+                        cfg.future_p,
+                        reward,
+                    )
                     agent.observe(seen["o"], seen["g"])
                 for _ in range(cfg.batches_per_cycle):
                     batch = buffer.sample(cfg.batch, rng, cfg.future_p, reward)
@@ -248,12 +334,25 @@ def main() -> int:
                         batch = ger(batch, cfg.ger_copies, cfg.ger_radius, sym, rng, reward)
                     losses.append(agent.train(batch))
                 agent.update_targets()
-            test = [episode(test_env, agent, False, rng, 10**6 + epoch * 100 + i)[1] for i in range(cfg.test_episodes)]
-            row = [epoch, episodes * t, np.mean(test), np.mean(train_success), np.mean(losses), round(time.time() - start)]
+            test = [
+                episode(test_env, agent, False, rng, 10**6 + epoch * 100 + i)[1]
+                for i in range(cfg.test_episodes)
+            ]
+            row = [
+                epoch,
+                episodes * t,
+                np.mean(test),
+                np.mean(train_success),
+                np.mean(losses),
+                round(time.time() - start),
+            ]
             out.writerow(row)
             f.flush()
-            print(f"epoch {epoch:3d}  env steps {episodes * t:7d}  test {row[2]:.2f}  train {row[3]:.2f}  "
-                  f"critic {row[4]:.4f}  {row[5]} s", flush=True)
+            print(
+                f"epoch {epoch:3d}  env steps {episodes * t:7d}  test {row[2]:.2f}  train {row[3]:.2f}  "
+                f"critic {row[4]:.4f}  {row[5]} s",
+                flush=True,
+            )
     return 0
 
 

@@ -19,14 +19,24 @@ GAMMA, CLIP_RETURN, POLYAK, ACTION_L2, LR = 0.98, 50.0, 0.95, 1.0, 1e-3
 
 
 def mlp(inputs: int, outputs: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inputs, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(),
-                         nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, outputs))
+    return nn.Sequential(
+        nn.Linear(inputs, 256),
+        nn.ReLU(),
+        nn.Linear(256, 256),
+        nn.ReLU(),
+        nn.Linear(256, 256),
+        nn.ReLU(),
+        nn.Linear(256, outputs),
+    )
 
 
 class Ddpg:
     def __init__(self):
         self.actor, self.critic = mlp(OBS + GOAL, ACT), mlp(OBS + GOAL + ACT, 1)
-        self.target_actor, self.target_critic = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
+        self.target_actor, self.target_critic = (
+            copy.deepcopy(self.actor),
+            copy.deepcopy(self.critic),
+        )
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=LR, eps=1e-8)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=LR, eps=1e-8)
         self.mean, self.std = torch.zeros(OBS + GOAL), torch.ones(OBS + GOAL)
@@ -59,8 +69,10 @@ class Ddpg:
         self.updates += 1
         if self.updates % 40 == 0:
             with torch.no_grad():
-                for t, s in zip(list(self.target_actor.parameters()) + list(self.target_critic.parameters()),
-                                list(self.actor.parameters()) + list(self.critic.parameters())):
+                for t, s in zip(
+                    list(self.target_actor.parameters()) + list(self.target_critic.parameters()),
+                    list(self.actor.parameters()) + list(self.critic.parameters()),
+                ):
                     t.mul_(POLYAK).add_((1 - POLYAK) * s)
 
 
@@ -72,8 +84,11 @@ def main() -> None:
     torch.manual_seed(0)
     for rows in (256, 1280):
         ddpg = Ddpg()
-        batches = [[torch.rand(rows, d) * 2 - 1 for d in (OBS, OBS, GOAL, ACT)] + [-(torch.arange(rows) % 2).float()[:, None]]
-                   for _ in range(4)]
+        batches = [
+            [torch.rand(rows, d) * 2 - 1 for d in (OBS, OBS, GOAL, ACT)]
+            + [-(torch.arange(rows) % 2).float()[:, None]]
+            for _ in range(4)
+        ]
         measured = 400 if rows == 256 else 100
         for i in range(20):
             ddpg.update(*batches[i % 4])
@@ -81,7 +96,16 @@ def main() -> None:
         for i in range(measured):
             ddpg.update(*batches[i % 4])
         per_s = measured / (time.perf_counter() - start)
-        print(json.dumps({"impl": f"torch-{torch.__version__}", "threads": a.threads, "batch": rows, "updates_per_s": round(per_s, 1)}))
+        print(
+            json.dumps(
+                {
+                    "impl": f"torch-{torch.__version__}",
+                    "threads": a.threads,
+                    "batch": rows,
+                    "updates_per_s": round(per_s, 1),
+                }
+            )
+        )
 
 
 if __name__ == "__main__":
