@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import plot  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-EPOCH = 5_000  # DESIGN.md §6: 1 epoch = 5,000 env steps; 10 test rollouts per epoch (§5)
+EPOCH = 5_000  # docs/DESIGN.md §6: 1 epoch = 5,000 env steps; 10 test rollouts per epoch (§5)
 THRESHOLDS = (0.5, 0.8, 0.9)
 
 
@@ -136,7 +136,7 @@ MATRIX = [
 ]
 
 
-# What the paper's authors report (DESIGN.md §6, ITER with 1 worker, read off their curves).
+# What the paper's authors report (docs/DESIGN.md §6, ITER with 1 worker, read off their curves).
 ANCHORS = {
     "FetchPush-v4": "ITER 0.8 at ~85,000 steps and ~1.0 by ~140,000; plain HER 0.8 only at ~1,000,000",
     "FetchSlide-v4": "ITER 0.8 at ~90,000 steps; plain HER 0.8 at ~250,000",
@@ -234,8 +234,8 @@ def report(state: Path, results: Path) -> Path:
         "2-core machine, one training actor process (2 envs) and one eval actor; eval success is",
         f"the mean of 10 deterministic episodes every {EPOCH:,} real env steps (the paper's epoch);",
         "the replay server's rate limiter holds 204.8 sampled transitions per real one (the",
-        'paper\'s 40 batches of 256 per 50-step episode, DESIGN.md §5). "steps to X" is the first',
-        "eval at or above X (single 10-episode evals are noisy: see the curves).",
+        'paper\'s 40 batches of 256 per 50-step episode, docs/DESIGN.md §5). "steps to X" is the',
+        "first eval at or above X (single 10-episode evals are noisy: see the curves).",
         "",
         "| run | method | real env steps | last eval | mean of last 3 | steps to 0.5 | to 0.8 | to 0.9 | target | wall time | sampled per real transition |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",

@@ -1,7 +1,7 @@
 """How physical are KER's copies? Each stored trajectory (the real episode and its
 reflections and rotations, as the replay server made them) is replayed in MuJoCo: the sim
 is put in the trajectory's first state, its actions are applied, and the object's path is
-compared with the one the trajectory claims (DESIGN.md §3: "measure how physically valid a
+compared with the one the trajectory claims (docs/DESIGN.md §3: "measure how physically valid a
 copy is by replaying its reflected actions in MuJoCo from the reflected start").
 
     .venv/bin/python actor/bench/ker_validity.py [--env FetchPush-v4 FetchSlide-v4] [--episodes 16]

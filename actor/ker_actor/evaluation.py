@@ -1,6 +1,6 @@
 """When an eval actor evaluates, and the log of what it measured.
 
-The paper's protocol (DESIGN.md §5): after every epoch of 5,000 real env steps, 10
+The paper's protocol (docs/DESIGN.md §5): after every epoch of 5,000 real env steps, 10
 deterministic test rollouts with the current policy. ``EvalSchedule`` reads the real env
 steps from the replay server's Stats (eval episodes are not counted there), holds the eval
 actor back until the next multiple of ``every`` is reached (``every`` = 0: evaluate round

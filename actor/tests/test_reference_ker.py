@@ -1,4 +1,4 @@
-"""The replay server's KER copies against a second implementation of DESIGN.md §3, the one
+"""The replay server's KER copies against a second implementation of docs/DESIGN.md §3, the one
 learner/bench/reference_her.py trains with (learner/bench/reference_augment.py): every copy
 of scripted episodes on each object task is the reference's transform of its real episode,
 to float32 rounding."""

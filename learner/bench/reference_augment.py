@@ -1,4 +1,4 @@
-"""KER and GER for reference_her.py, written again from DESIGN.md §3–§4 with numpy alone
+"""KER and GER for reference_her.py, written again from docs/DESIGN.md §3–§4 with numpy alone
 (no part of this project), so that check_reference_ker.py and its test can hold the replay
 server's copies against it in the actors' venv."""
 
@@ -12,7 +12,7 @@ from gymnasium_robotics.utils import rotations
 
 @dataclass(frozen=True)
 class Symmetry:
-    """Where KER's planes stand (DESIGN.md §3, from the authors' code): through the pivot,
+    """Where KER's planes stand (docs/DESIGN.md §3, from the authors' code): through the pivot,
     at angles up to theta_max from the table's mirror plane y = 0.75; and GER's mode."""
 
     pivot: tuple[float, float, float]
@@ -25,9 +25,9 @@ SYMMETRIES = {
     "FetchPickAndPlace-v4": Symmetry((0.695, 0.75, 0.0), 0.1443, False),
     "FetchSlide-v4": Symmetry((0.34, 0.75, 0.0), 0.0697, True),
 }
-# Slide's GER goals stay on its table (DESIGN.md §4).
+# Slide's GER goals stay on its table (docs/DESIGN.md §4).
 SLIDE_GOAL_LOW, SLIDE_GOAL_HIGH = np.array([0.695, 0.3]), np.array([1.945, 1.2])
-# The object tasks' observation (DESIGN.md §2): points, free vectors, the angular velocity
+# The object tasks' observation (docs/DESIGN.md §2): points, free vectors, the angular velocity
 # (a pseudovector), the object's Euler angles, and the fingers' positions and velocities.
 POINTS, VECTORS = (
     (slice(0, 3), slice(3, 6)),
@@ -95,7 +95,7 @@ def ger(
     n = len(b["g"])
     out = {k: np.concatenate([v] * (1 + copies)) for k, v in b.items()}
     d = rng.normal(size=(copies * n, 3))
-    # r = radius·U^(1/3) over a uniform direction: uniform in the ball (DESIGN.md §4).
+    # r = radius·U^(1/3) over a uniform direction: uniform in the ball (docs/DESIGN.md §4).
     d *= (radius * rng.uniform(size=copies * n) ** (1 / 3) / np.linalg.norm(d, axis=1))[:, None]
     if sym.planar_ger:
         d[:, 2] = 0.0

@@ -1,5 +1,5 @@
 """A reference for the learner's learning, not its speed: OpenAI baselines' DDPG + HER as
-the ITER paper ran it (DESIGN.md §5: 1 worker, an epoch of 100 cycles of 1 episode, 40
+the ITER paper ran it (docs/DESIGN.md §5: 1 worker, an epoch of 100 cycles of 1 episode, 40
 batches of 256 and one target update), written in PyTorch from the algorithm's description,
 in one process with one env and no part of this project. Where it and `scripts/run.sh
 --plain-her` learn a task alike, the task (or the simulator) sets the pace, not our learner.
@@ -7,7 +7,7 @@ in one process with one env and no part of this project. Where it and `scripts/r
 --ker and --ger add the paper's augmentation the way the authors' code places it: KER's 16
 trajectories per real episode stored in the buffer (and seen by the normalisers), GER's 4
 jittered goals per sampled transition (a batch of 256 becomes 1,280), the maths written
-again from DESIGN.md §3–§4 in reference_augment.py. Where it and `scripts/run.sh` (KER +
+again from docs/DESIGN.md §3–§4 in reference_augment.py. Where it and `scripts/run.sh` (KER +
 GER) learn a task alike, our augmentation is not what sets the pace either.
 `check_reference_ker.py` shows that its copies are the replay server's.
 

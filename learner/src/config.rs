@@ -1,5 +1,5 @@
 //! The learner's hyper-parameters in one struct. Defaults are OpenAI baselines' DDPG+HER
-//! for Fetch, as the ITER paper used them (`shared/DESIGN.md` §5); a TOML file and the CLI
+//! for Fetch, as the ITER paper used them (`docs/DESIGN.md` §5); a TOML file and the CLI
 //! override them.
 
 use serde::{Deserialize, Serialize};

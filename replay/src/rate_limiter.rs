@@ -37,7 +37,7 @@ pub struct RateLimiterConfig {
 }
 
 impl Default for RateLimiterConfig {
-    /// The paper's ratio: 40 batches of 256 per 50-step episode (`shared/DESIGN.md` §5);
+    /// The paper's ratio: 40 batches of 256 per 50-step episode (`docs/DESIGN.md` §5);
     /// a tolerance of 10 such episodes.
     fn default() -> Self {
         Self {

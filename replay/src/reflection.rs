@@ -1,5 +1,5 @@
 //! The maths of KER: reflections through vertical planes and rotations about a vertical
-//! axis, applied to every part of a Fetch episode (`shared/DESIGN.md` §3).
+//! axis, applied to every part of a Fetch episode (`docs/DESIGN.md` §3).
 //!
 //! A reflection through the vertical plane through the pivot b at angle θ to the x axis is
 //! `S = Rz(θ)·M·Rz(−θ) = Rz(2θ)·M` with `M = diag(1, −1, 1)`. Then

@@ -1,4 +1,4 @@
-//! HER + GER at sample time (`shared/DESIGN.md` §4): draws and relabels one minibatch.
+//! HER + GER at sample time (`docs/DESIGN.md` §4): draws and relabels one minibatch.
 
 use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;

@@ -2,7 +2,7 @@
 //! bound, success threshold, GER mode, workspace) in one place.
 //!
 //! Sources: gymnasium-robotics 1.4.2 (`fetch/*.xml`, `fetch_env.py`) for layouts, tables and
-//! thresholds; the ITER authors' code for pivots and θmax (see `shared/DESIGN.md` §2–§4).
+//! thresholds; the ITER authors' code for pivots and θmax (see `docs/DESIGN.md` §2–§4).
 
 /// How one slice of an observation transforms under a reflection or rotation about a
 /// vertical axis (see [`crate::reflection`]).
