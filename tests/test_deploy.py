@@ -1,8 +1,8 @@
 """Deployment: the Kubernetes base and its GPU overlay render and pass the Kubernetes schema;
 the compose file, with images built here, runs the whole system, scales its actors (gRPC
 ones, then a shared-memory one in another container), keeps the replay store across a
-restart of its container, and `down` leaves nothing behind. The compose test needs a Docker engine and skips, saying so,
-when none answers."""
+restart of its container, and `down` leaves nothing behind. The compose test needs a Docker
+engine and skips, saying so, when none answers."""
 
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
         )
     # Every $(VAR) in an argument is a key of the generated ConfigMap the pod reads.
     config = next(d for (k, _), d in docs.items() if k == "ConfigMap")
-    for (kind, name), d in docs.items():
+    for kind, name in docs:
         if kind in ("StatefulSet", "Deployment"):
             c = container(kind, name)
             assert c["envFrom"][0]["configMapRef"]["name"] == config["metadata"]["name"]

@@ -140,7 +140,7 @@ class Services:
         self.procs[name].wait(10)
 
     def stop_all(self) -> None:
-        for name, proc in reversed(list(self.procs.items())):
+        for proc in reversed(list(self.procs.values())):
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
                 try:
@@ -170,7 +170,8 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
     for binary in ("replay", "learner"):
         if not (BIN / binary).exists():
             pytest.fail(
-                f"{BIN / binary} is missing: build it with `cargo build --release` (tests/run.sh does)"
+                f"{BIN / binary} is missing: build it with `cargo build --release` "
+                "(tests/run.sh does)"
             )
     s = Services(tmp_path)
     try:

@@ -19,7 +19,8 @@ PYTHON = ROOT / ".venv" / "bin" / "python"
 # matrix.py's own main over one small FetchReach entry (an eval round every 1,000 steps).
 MAIN = (
     "import sys; sys.path.insert(0, 'scripts'); import matrix; "
-    "matrix.MATRIX[:] = [matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 6000, 0.9, 6000, epoch=1000)]; "
+    "matrix.MATRIX[:] = "
+    "[matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 6000, 0.9, 6000, epoch=1000)]; "
     "matrix.main()"
 )
 
@@ -113,10 +114,11 @@ def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
     import plot
 
     formats = {
-        "eval.csv": "env_steps,scheduled_steps,policy_version,episodes,successes,success_rate,unix_time\n"
-        "5012,5000,9,10,3,0.3000,1.0\n",
+        "eval.csv": "env_steps,scheduled_steps,policy_version,episodes,successes,success_rate,"
+        "unix_time\n5012,5000,9,10,3,0.3000,1.0\n",
         "progress.csv": "wall_s,env_steps,updates,eval_success\n1.0,4000,10,\n2.0,5000,20,0.3\n",
-        "reference.csv": "epoch,env_steps,test_success,train_success,critic_loss,wall_s\n1,5000,0.3,0.1,0.01,48\n",
+        "reference.csv": "epoch,env_steps,test_success,train_success,critic_loss,wall_s\n"
+        "1,5000,0.3,0.1,0.01,48\n",
     }
     for name, text in formats.items():
         (tmp_path / name).write_text(text)

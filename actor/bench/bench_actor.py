@@ -2,7 +2,8 @@
 policy inference (a 3x256 network, as the learner publishes) and exploration, and with
 episodes streamed to a real replay server when --replay is given.
 
-    .venv/bin/python actor/bench/bench_actor.py [--env FetchPush-v4] [--steps 5000] [--replay HOST:PORT]
+    .venv/bin/python actor/bench/bench_actor.py [--env FetchPush-v4] [--steps 5000] \
+        [--replay HOST:PORT]
 
 Prints a table; the target is >= 90 % of raw stepping.
 """
@@ -25,7 +26,7 @@ def random_policy_message(
     rng = np.random.default_rng(seed)
     sizes = [obs_dim + goal_dim, hidden, hidden, hidden, 4]
     layers = []
-    for i, (n_in, n_out) in enumerate(zip(sizes, sizes[1:])):
+    for i, (n_in, n_out) in enumerate(zip(sizes, sizes[1:], strict=False)):
         act = policy_pb2.ACTIVATION_TANH if i == len(sizes) - 2 else policy_pb2.ACTIVATION_RELU
         w = rng.normal(0, 1 / np.sqrt(n_in), (n_in, n_out)).astype(np.float32)
         layers.append(

@@ -202,8 +202,9 @@ def main() -> None:
         "--episodes",
         type=int,
         default=32000,
-        help="episodes in all per throughput run, split evenly across the actor processes (latency runs: a quarter); "
-        "the same for every actor count, so each run wraps the 2,000-episode table as often",
+        help="episodes in all per throughput run, split evenly across the actor processes "
+        "(latency runs: a quarter); the same for every actor count, so each run wraps the "
+        "2,000-episode table as often",
     )
     p.add_argument(
         "--repeats",
@@ -228,14 +229,16 @@ def main() -> None:
     if not REPLAY_BIN.exists():
         sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
     print(
-        f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per throughput run, {max(1, args.episodes // 4)} per latency run; "
-        f"{os.cpu_count()} cores\n"
+        f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per throughput run, "
+        f"{max(1, args.episodes // 4)} per latency run; {os.cpu_count()} cores\n"
     )
     print(
-        f"Each figure is the median of {args.repeats} runs, the transports taking turns; the last column lists each run's ratio.\n"
+        f"Each figure is the median of {args.repeats} runs, the transports taking turns; "
+        "the last column lists each run's ratio.\n"
     )
     print(
-        "| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode | latency p50 ms | p99 ms | episodes per shm request |"
+        "| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode "
+        "| latency p50 ms | p99 ms | episodes per shm request |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for n in args.actors:
@@ -255,14 +258,15 @@ def main() -> None:
         for transport, m in median.items():
             batching = f"{m['episodes_per_request']:.1f}" if m["episodes_per_request"] else ""
             print(
-                f"| {n} | {transport} | {m['episodes_per_s']:.0f} | {m['server_us_per_episode']:.0f} | "
-                f"{m['actor_us_per_episode']:.0f} | {m['p50_ms']:.2f} | {m['p99_ms']:.2f} | {batching} |",
+                f"| {n} | {transport} | {m['episodes_per_s']:.0f} "
+                f"| {m['server_us_per_episode']:.0f} | {m['actor_us_per_episode']:.0f} "
+                f"| {m['p50_ms']:.2f} | {m['p99_ms']:.2f} | {batching} |",
                 flush=True,
             )
         ratio = median["grpc"]["server_us_per_episode"] / median["shm"]["server_us_per_episode"]
         each = ", ".join(
             f"{g['server_us_per_episode'] / s['server_us_per_episode']:.1f}"
-            for g, s in zip(runs["grpc"], runs["shm"])
+            for g, s in zip(runs["grpc"], runs["shm"], strict=True)
         )
         print(f"| {n} | grpc / shm | | {ratio:.1f}x | | | | runs: {each} |", flush=True)
 

@@ -181,6 +181,7 @@ def set_start(env, first_obs: np.ndarray) -> None:
     for name, q in zip(
         ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint"),
         first_obs[GRIPPER_STATE],
+        strict=True,
     ):
         utils.set_joint_qpos(model, data, name, q)
     utils.set_joint_qpos(
@@ -227,7 +228,8 @@ def table(env_id: str, results: list[dict]) -> list[str]:
         f"### {env_id}",
         "",
         "| trajectories | count | object moved | gripper max error mm (median) | "
-        "final object error mm, moved: median / p90 | max object error mm, moved (median) | same outcome, moved |",
+        "final object error mm, moved: median / p90 | max object error mm, moved (median) "
+        "| same outcome, moved |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for kind in TRANSFORMS.values():
@@ -270,8 +272,8 @@ def main() -> None:
         "--from",
         dest="source",
         metavar="HOST:PORT",
-        help="read the newest --episodes real episodes and their copies from this running replay server "
-        "instead of collecting scripted ones (default: collect)",
+        help="read the newest --episodes real episodes and their copies from this running replay "
+        "server instead of collecting scripted ones (default: collect)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the scripted episodes (default 0)")
     a = p.parse_args()

@@ -37,7 +37,8 @@ class Access:
                 raise AccessError(f"--token-file {token_file} is empty; put the shared token in it")
             if not all(33 <= ord(c) <= 126 for c in token):
                 raise AccessError(
-                    f"--token-file {token_file}: the token must be printable ASCII without spaces (it travels in a header)"
+                    f"--token-file {token_file}: the token must be printable ASCII without spaces "
+                    "(it travels in a header)"
                 )
         if tls_ca:
             try:
@@ -56,3 +57,7 @@ class Access:
     @property
     def metadata(self) -> tuple[tuple[str, str], ...]:
         return (("authorization", f"Bearer {self.token}"),) if self.token else ()
+
+
+# No token, plain text: the default of everything that dials a server (loopback).
+PLAIN = Access()

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import grpc
 
-from .access import Access, AccessRefused
+from .access import PLAIN, Access, AccessRefused
 from .rollout import EpisodeArrays
 from .wire import f32, replay_pb2, replay_pb2_grpc
 
@@ -43,7 +43,7 @@ def to_proto(
     )
 
 
-def wait_for_server(address: str, timeout_s: float, access: Access = Access()) -> None:
+def wait_for_server(address: str, timeout_s: float, access: Access = PLAIN) -> None:
     channel = access.channel(address)
     try:
         grpc.channel_ready_future(channel).result(timeout=timeout_s)
@@ -64,7 +64,7 @@ class EpisodeAdder:
         address: str,
         max_in_flight: int = 64,
         backoff_s: tuple[float, float] = (0.2, 5.0),
-        access: Access = Access(),
+        access: Access = PLAIN,
     ):
         self.address = address
         self.access = access

@@ -38,13 +38,19 @@ def seed_arg(text: str) -> int:
 def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p = argparse.ArgumentParser(
         prog="ker-actor",
-        description="Collect episodes of a goal-conditioned gymnasium env (MuJoCo Fetch) and stream them to the KER/GER replay server.",
+        description=(
+            "Collect episodes of a goal-conditioned gymnasium env (MuJoCo Fetch) and stream them "
+            "to the KER/GER replay server."
+        ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
         "--env",
         default=DEFAULTS.env_id,
-        help="gymnasium env id: FetchReach-v4, FetchPush-v4, FetchSlide-v4, FetchPickAndPlace-v4, or any env with a dict observation (observation, achieved_goal, desired_goal)",
+        help=(
+            "gymnasium env id: FetchReach-v4, FetchPush-v4, FetchSlide-v4, FetchPickAndPlace-v4, "
+            "or any env with a dict observation (observation, achieved_goal, desired_goal)"
+        ),
     )
     p.add_argument(
         "--replay",
@@ -55,7 +61,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         "--transport",
         choices=["grpc", "shm"],
         default=DEFAULTS.transport,
-        help="how episodes reach the replay server: gRPC, or iceoryx2 shared memory with a server on this host started with --shm",
+        help=(
+            "how episodes reach the replay server: gRPC, or iceoryx2 shared memory with a server "
+            "on this host started with --shm"
+        ),
     )
     p.add_argument(
         "--shm-service",
@@ -83,7 +92,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         "--seed",
         type=seed_arg,
         default=DEFAULTS.seed,
-        help="base seed, or 'random' (drawn from the OS and printed; for replicas started from one command line, e.g. compose's --scale); process i uses seed + 1000 * i",
+        help=(
+            "base seed, or 'random' (drawn from the OS and printed; for replicas started from one "
+            "command line, e.g. compose's --scale); process i uses seed + 1000 * i"
+        ),
     )
     p.add_argument(
         "--episodes",
@@ -94,7 +106,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument(
         "--eval",
         action="store_true",
-        help="deterministic policy without noise; episodes are flagged eval (counted, not trained on)",
+        help=(
+            "deterministic policy without noise; episodes are flagged eval (counted, not trained "
+            "on)"
+        ),
     )
     p.add_argument(
         "--random-eps",
@@ -117,7 +132,11 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         "--max-in-flight",
         type=int,
         default=DEFAULTS.max_in_flight,
-        help="unacknowledged episodes before collection waits (--transport shm: unanswered requests, and this + 16 episodes unacknowledged, queued together for the next request)",
+        help=(
+            "unacknowledged episodes before collection waits (--transport shm: unanswered "
+            "requests, and this + 16 episodes unacknowledged, queued together for the next "
+            "request)"
+        ),
     )
     p.add_argument(
         "--connect-timeout",
@@ -135,18 +154,28 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         "--eval-every",
         type=int,
         default=DEFAULTS.eval_every,
-        help="with --eval: one round of --envs episodes each time the replay server's real env steps reach the next multiple of this (the paper: 5000, with --envs 10); 0 = round after round, paced by --pause",
+        help=(
+            "with --eval: one round of --envs episodes each time the replay server's real env "
+            "steps reach the next multiple of this (the paper: 5000, with --envs 10); 0 = round "
+            "after round, paced by --pause"
+        ),
     )
     p.add_argument(
         "--eval-log",
         default=DEFAULTS.eval_log,
-        help="with --eval: append one CSV row per round (env steps, policy version, successes); a restarted eval actor goes on from its last row",
+        help=(
+            "with --eval: append one CSV row per round (env steps, policy version, successes); a "
+            "restarted eval actor goes on from its last row"
+        ),
     )
     p.add_argument(
         "--learner-grace",
         type=float,
         default=DEFAULTS.learner_grace_s,
-        help="stop (exit code 5) once the learner has been unreachable this many seconds, counted from the start until first contact; 0 = keep collecting forever",
+        help=(
+            "stop (exit code 5) once the learner has been unreachable this many seconds, counted "
+            "from the start until first contact; 0 = keep collecting forever"
+        ),
     )
     p.add_argument(
         "--progress-interval",
@@ -157,12 +186,18 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
     p.add_argument(
         "--token-file",
         default=os.environ.get("KER_TOKEN_FILE"),
-        help="file with the token servers started with --token-file require (env KER_TOKEN_FILE; default: none)",
+        help=(
+            "file with the token servers started with --token-file require (env KER_TOKEN_FILE; "
+            "default: none)"
+        ),
     )
     p.add_argument(
         "--tls-ca",
         default=os.environ.get("KER_TLS_CA"),
-        help="PEM of the CA that signed the servers' TLS certificates; dials them over TLS (env KER_TLS_CA; default: plain text)",
+        help=(
+            "PEM of the CA that signed the servers' TLS certificates; dials them over TLS (env "
+            "KER_TLS_CA; default: plain text)"
+        ),
     )
     a = p.parse_args(argv)
     for name in ("envs", "processes"):
@@ -329,9 +364,10 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
             if config.progress_interval_s and now - last_print >= config.progress_interval_s:
                 last_print = now
                 print(
-                    f"[{config.actor_id}] {episodes} episodes, {steps / (now - started):.0f} steps/s, "
-                    f"success {np.mean(recent) if recent else 0:.2f} (last {len(recent)}), policy v{source.version}, "
-                    f"{adder.unacked} unacked",
+                    f"[{config.actor_id}] {episodes} episodes, "
+                    f"{steps / (now - started):.0f} steps/s, "
+                    f"success {np.mean(recent) if recent else 0:.2f} (last {len(recent)}), "
+                    f"policy v{source.version}, {adder.unacked} unacked",
                     flush=True,
                 )
     except AccessRefused as e:
@@ -347,7 +383,8 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         return 6
     if learner_gone:
         print(
-            f"[{config.actor_id}] stopped without a learner: {episodes} episodes, {adder.acked} acknowledged, {adder.unacked} not",
+            f"[{config.actor_id}] stopped without a learner: {episodes} episodes, "
+            f"{adder.acked} acknowledged, {adder.unacked} not",
             flush=True,
         )
         return 5
@@ -359,7 +396,8 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> int:
         )
         return 4
     print(
-        f"[{config.actor_id}] done: {episodes} episodes, {adder.acked} acknowledged, {adder.stored_copies} trajectories stored, {len(adder.rejected)} refused",
+        f"[{config.actor_id}] done: {episodes} episodes, {adder.acked} acknowledged, "
+        f"{adder.stored_copies} trajectories stored, {len(adder.rejected)} refused",
         flush=True,
     )
     return 1 if adder.rejected else 0

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import grpc
 
-from .access import Access, AccessRefused
+from .access import PLAIN, Access, AccessRefused
 from .wire import replay_pb2, replay_pb2_grpc
 
 COLUMNS = [
@@ -50,7 +50,7 @@ class EvalSchedule:
         env_id: str,
         every: int,
         log_path: str | None,
-        access: Access = Access(),
+        access: Access = PLAIN,
         poll_s: float = 1.0,
     ):
         self.env_id = env_id
@@ -85,7 +85,8 @@ class EvalSchedule:
         )
 
     def wait(self, should_stop: Callable[[], bool]) -> tuple[int, int] | None:
-        """Blocks until the next round is due; (env steps now, scheduled steps), or None if stopped."""
+        """Blocks until the next round is due; (env steps now, scheduled steps), or None if
+        stopped."""
         while not should_stop():
             steps = self.env_steps()
             if steps is not None and steps >= self.next_at:

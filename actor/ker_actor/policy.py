@@ -65,7 +65,8 @@ class NumpyPolicy:
             b = np.asarray(layer.bias, dtype=np.float32)
             if w.size != layer.inputs * layer.outputs or b.size != layer.outputs:
                 raise ValueError(
-                    f"layers[{i}]: weight must be {layer.inputs}x{layer.outputs} and bias {layer.outputs}"
+                    f"layers[{i}]: weight must be {layer.inputs}x{layer.outputs} "
+                    f"and bias {layer.outputs}"
                 )
             layers.append(
                 (

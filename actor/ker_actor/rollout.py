@@ -43,7 +43,8 @@ def make_env(env_id: str) -> gym.Env:
     ):
         env.close()
         raise EnvError(
-            f"{env_id!r} is not goal-conditioned: its observation must be a dict with observation, achieved_goal and desired_goal"
+            f"{env_id!r} is not goal-conditioned: its observation must be a dict with "
+            "observation, achieved_goal and desired_goal"
         )
     return env
 

@@ -70,13 +70,15 @@ def _unreachable(service: str, waited_s: float, e: Exception) -> str:
     cause = f"{type(e).__name__}: {e}"
     if "ExceedsMaxNumberOf" in str(e):
         return (
-            f"the replay server on shared-memory service {service!r} has as many actors as it takes, and none left "
-            f"within {waited_s:g} s ({cause}): stop its actors and the server, then start the server with a larger "
-            f"`replay serve --shm-max-actors` (the actors still connected keep the old limit), or use --transport grpc"
+            f"the replay server on shared-memory service {service!r} has as many actors as it "
+            f"takes, and none left within {waited_s:g} s ({cause}): stop its actors and the "
+            "server, then start the server with a larger `replay serve --shm-max-actors` (the "
+            "actors still connected keep the old limit), or use --transport grpc"
         )
     return (
-        f"no replay server serves shared-memory service {service!r} within {waited_s:g} s ({cause}): "
-        f"start it with `replay serve --shm --shm-service {service}` on this host, or use --transport grpc"
+        f"no replay server serves shared-memory service {service!r} within {waited_s:g} s "
+        f"({cause}): start it with `replay serve --shm --shm-service {service}` on this host, "
+        "or use --transport grpc"
     )
 
 
@@ -279,7 +281,8 @@ class ShmEpisodeAdder:
         del self._pending[seq]
         expected = range(p.first, p.first + p.count)
         if [a.sequence for a in acks] != list(expected):
-            # Only a server that breaks the protocol answers this way; never count such episodes as stored.
+            # Only a server that breaks the protocol answers this way; never count such
+            # episodes as stored.
             acks = [
                 replay_pb2.InsertAck(
                     sequence=s,

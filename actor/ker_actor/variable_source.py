@@ -8,7 +8,7 @@ import time
 
 import grpc
 
-from .access import Access
+from .access import PLAIN, Access
 from .policy import NumpyPolicy
 from .wire import policy_pb2, policy_pb2_grpc
 
@@ -28,7 +28,7 @@ class PolicySource:
         obs_dim: int,
         goal_dim: int,
         retry_s: float = 2.0,
-        access: Access = Access(),
+        access: Access = PLAIN,
     ):
         self.address = address
         self.access = access

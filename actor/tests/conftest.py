@@ -38,7 +38,8 @@ class ReplayProcess:
     def start(self) -> ReplayProcess:
         if not REPLAY_BIN.exists():
             pytest.fail(
-                f"{REPLAY_BIN} is missing: build it with `cargo build --release -p replay` (tests/run.sh does)"
+                f"{REPLAY_BIN} is missing: build it with `cargo build --release -p replay` "
+                "(tests/run.sh does)"
             )
         log = open(self.log_path, "ab")
         self.proc = subprocess.Popen(
@@ -96,8 +97,8 @@ class ReplayProcess:
 
 @pytest.fixture
 def replay_server(tmp_path):
-    """Starts replay servers (``start(*extra_args, port=None, rate_limited=False, tls_ca=None)``; the
-    paper's rate limiter only when asked) and stops them afterwards."""
+    """Starts replay servers (``start(*extra_args, port=None, rate_limited=False,
+    tls_ca=None)``; the paper's rate limiter only when asked) and stops them afterwards."""
     started: list[ReplayProcess] = []
 
     def start(
