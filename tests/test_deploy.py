@@ -10,14 +10,13 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import grpc
 import pytest
 import yaml
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
-from test_system import free_port
+from support import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "deploy" / "compose.yaml"
@@ -122,20 +121,6 @@ def docker_answers() -> str | None:
     return None if r.returncode == 0 else f"no Docker engine answers: {r.stderr.strip()[:200]}"
 
 
-def wait_for(what: str, check, timeout_s: float):
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        try:
-            last = check()
-            if last:
-                return last
-        except grpc.RpcError as e:
-            last = e.code()
-        time.sleep(2)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what} (last: {last})")
-
-
 def training_actors(stub) -> set[str]:
     stats = stub.Stats(replay_pb2.StatsRequest(), timeout=5)
     return {a.actor_id for t in stats.tables for a in t.actors if a.episodes > 0}
@@ -180,12 +165,14 @@ def test_compose_runs_scales_and_leaves_nothing():
             "episodes from 2 training actors",
             lambda: len(training_actors(replay)) >= 2 and training_actors(replay),
             300,
+            interval_s=2,
         )
         assert len(two) == 2, two
         wait_for(
             "learner updates",
             lambda: learner.GetPolicy(policy_pb2.PolicyRequest(), timeout=5).updates > 0,
             300,
+            interval_s=2,
         )
 
         up = run("up", "-d", "--scale", "actor=3", "--scale", "actor-shm=0", "--no-recreate")
@@ -194,6 +181,7 @@ def test_compose_runs_scales_and_leaves_nothing():
             "a third actor",
             lambda: len(training_actors(replay)) >= 3 and training_actors(replay),
             300,
+            interval_s=2,
         )
         assert two < three and len(three) == 3, (two, three)
         assert replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes == 0
@@ -205,11 +193,13 @@ def test_compose_runs_scales_and_leaves_nothing():
             "episodes over shared memory",
             lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).shm.episodes > 0,
             300,
+            interval_s=2,
         )
         four = wait_for(
             "the shm actor in the stats",
             lambda: len(training_actors(replay)) >= 4 and training_actors(replay),
             300,
+            interval_s=2,
         )
         assert three < four, (three, four)
 
@@ -223,12 +213,14 @@ def test_compose_runs_scales_and_leaves_nothing():
             "the restored store",
             lambda: "store restored" in run("logs", "replay").stdout,
             120,
+            interval_s=2,
         )
         assert restored
         back = wait_for(
             "stats after the restart",
             lambda: replay.Stats(replay_pb2.StatsRequest(), timeout=5).tables,
             120,
+            interval_s=2,
         )
         assert back[0].real_episodes >= min(held, 1), (held, back[0].real_episodes)
     except AssertionError:

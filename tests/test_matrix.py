@@ -8,11 +8,12 @@ from __future__ import annotations
 import csv
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from support import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 PYTHON = ROOT / ".venv" / "bin" / "python"
@@ -23,12 +24,6 @@ MAIN = (
     "[matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 6000, 0.9, 6000, epoch=1000)]; "
     "matrix.main()"
 )
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def matrix(state: Path, results: Path, *extra: str) -> subprocess.Popen:

@@ -5,22 +5,10 @@ shutdown leaves no process behind; then it resumes, over the shared-memory trans
 from __future__ import annotations
 
 import csv
-import socket
 import subprocess
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def listening(port: int) -> bool:
-    with socket.socket() as s:
-        return s.connect_ex(("127.0.0.1", port)) == 0
+from support import ROOT, free_port, listening
 
 
 def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -14,15 +13,14 @@ import pytest
 from ker_actor.wire import replay_pb2, replay_pb2_grpc
 
 ROOT = Path(__file__).resolve().parents[2]
+# free_port and wait_for are written once, in tests/support.py, for both test folders.
+sys.path.insert(0, str(ROOT / "tests"))
+from support import free_port, wait_for  # noqa: E402
+
+__all__ = ["REPLAY_BIN", "ROOT", "free_port", "run_actor_cli", "wait_for"]
 REPLAY_BIN = Path(os.environ.get("KER_REPLAY_BIN", ROOT / "target" / "release" / "replay"))
 # Real transitions are stored at once and sampling is free: these tests drive inserts only.
 FREE = ["--samples-per-insert", "0", "--min-size", "1"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class ReplayProcess:

@@ -19,7 +19,7 @@ import uuid
 import grpc
 import numpy as np
 import pytest
-from conftest import REPLAY_BIN, ROOT, free_port, run_actor_cli
+from conftest import REPLAY_BIN, ROOT, free_port, run_actor_cli, wait_for
 from ker_actor.adder import ReplayUnreachable
 from ker_actor.shm import WAITING, ShmEpisodeAdder, answer
 from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
@@ -84,16 +84,6 @@ def episode(rng: np.random.Generator, **fields) -> replay_pb2.Episode:
     )
     base.update(fields)
     return replay_pb2.Episode(**base)
-
-
-def wait_until(what: str, check, timeout_s: float = 20.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = check()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_header_layout_matches_the_server():
@@ -164,7 +154,7 @@ def send_by_hand(
     header.payload_len = len(data) if payload_len is None else payload_len
     pending = request.assume_init().send()
     adder._notifier.notify()
-    response = wait_until("the response", pending.receive)
+    response = wait_for("the response", pending.receive, timeout_s=20, interval_s=0.1)
     acks = list(
         replay_pb2.InsertAckBatch.FromString(bytes(response.payload().as_memory_view())).acks
     )
@@ -260,11 +250,13 @@ def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_s
         # max_unacked in all. (The stop also interrupts the listener's sleep, which must
         # not end it.)
         server.proc.send_signal(signal.SIGSTOP)
-        wait_until(
+        wait_for(
             "the server stopped",
             lambda: (
                 open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "T"
             ),
+            timeout_s=20,
+            interval_s=0.1,
         )
         try:
             for _ in range(total):
@@ -337,12 +329,19 @@ def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):
     service = service_name()
     server = replay_server("--shm", "--shm-service", service)
     victim = start_sender(service, 0, "victim")
-    wait_until("the victim's episodes", lambda: server.stats().shm.episodes >= 20)
+    wait_for(
+        "the victim's episodes",
+        lambda: server.stats().shm.episodes >= 20,
+        timeout_s=20,
+        interval_s=0.1,
+    )
     victim.send_signal(signal.SIGKILL)
     victim.wait(10)
-    wait_until(
+    wait_for(
         "the dead actor's resources reclaimed",
         lambda: server.stats().shm.dead_actors >= 1,
+        timeout_s=20,
+        interval_s=0.1,
     )
     survivor = start_sender(service, 10, "survivor")
     out, err = survivor.communicate(timeout=60)
