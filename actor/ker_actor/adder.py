@@ -13,6 +13,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 import grpc
 
@@ -25,6 +26,36 @@ log = logging.getLogger(__name__)
 
 class ReplayUnreachable(ConnectionError):
     """The replay server did not answer within the connect timeout."""
+
+
+@runtime_checkable
+class EpisodeSink(Protocol):
+    """Where an actor's episodes go, whichever the transport: :class:`EpisodeAdder` (gRPC)
+    and :class:`ker_actor.shm.ShmEpisodeAdder` (shared memory). Each episode is kept until
+    the server acknowledges it; the counts are the actor's final report."""
+
+    # Episodes the server answered for, stored or refused.
+    acked: int
+    # Trajectories stored for them (each real episode and its KER copies).
+    stored_copies: int
+    # The acks of episodes the server refused.
+    rejected: list[replay_pb2.InsertAck]
+
+    @property
+    def unacked(self) -> int: ...
+
+    def add(self, episode: replay_pb2.Episode, should_stop: Callable[[], bool] = ...) -> int:
+        """Hands an episode over, waiting while too many are unacknowledged unless
+        ``should_stop()`` turns true; returns its sequence."""
+        ...
+
+    def flush(self, timeout_s: float) -> bool:
+        """Waits until every episode is acknowledged; False on timeout."""
+        ...
+
+    def close(self, timeout_s: float = 10.0) -> bool:
+        """Flushes, then lets go of the transport; whether everything was acknowledged."""
+        ...
 
 
 def to_proto(

@@ -20,7 +20,7 @@ import grpc
 import numpy as np
 import pytest
 from conftest import REPLAY_BIN, ROOT, free_port, run_actor_cli, wait_for
-from ker_actor.adder import ReplayUnreachable
+from ker_actor.adder import EpisodeSink, ReplayUnreachable
 from ker_actor.shm import WAITING, ShmEpisodeAdder, answer
 from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from ker_actor.wire import f32, replay_pb2, replay_pb2_grpc
@@ -243,6 +243,7 @@ def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_s
     service = service_name()
     server = replay_server("--shm", "--shm-service", service)
     adder = ShmEpisodeAdder(service, max_in_flight=1, connect_timeout_s=10)
+    assert isinstance(adder, EpisodeSink)
     rng = np.random.default_rng(2)
     total = adder.max_unacked
     try:

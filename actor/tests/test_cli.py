@@ -1,0 +1,135 @@
+"""The actor's entry point without a server: settings refused by the dataclass itself, flags
+and help built from it, the exit codes' numbers, and the actor apart from its loop."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from ker_actor.actor import Actor
+from ker_actor.adder import EpisodeAdder, EpisodeSink
+from ker_actor.cli import ExitCode, build_parser, parse_args, run_actor
+from ker_actor.config import ActorConfig, ConfigError
+from ker_actor.rollout import EpisodeArrays
+
+# Defaults the command line takes from the environment or the host, not from the dataclass.
+CLI_DEFAULTS = {"actor_id", "token_file", "tls_ca"}
+
+
+def test_a_config_with_no_envs_is_refused_in_code_as_on_the_command_line():
+    with pytest.raises(ConfigError) as e:
+        run_actor(ActorConfig(envs=0))
+    message = str(e.value)
+    assert "--envs must be at least 1" in message and "ActorConfig.envs is 0" in message, message
+    # main() makes each process's config with replace, which checks again.
+    with pytest.raises(ConfigError, match="ActorConfig.envs is -1"):
+        dataclasses.replace(ActorConfig(), envs=-1)
+    with pytest.raises(ConfigError, match="--eval-every and --eval-log need --eval"):
+        ActorConfig(eval_every=5000)
+    with pytest.raises(ConfigError, match=r"--random-eps must be within \[0, 1\]"):
+        ActorConfig(random_eps=1.5)
+    ActorConfig(envs=1, eval=True, eval_every=5000)
+
+
+def test_every_field_has_its_flag_with_the_help_and_default_the_dataclass_gives():
+    parser = build_parser()
+    by_dest = {a.dest: a for a in parser._actions}
+    help_text = " ".join(parser.format_help().split())
+    for f in dataclasses.fields(ActorConfig):
+        action = by_dest.get(f.name)
+        assert action is not None, f"ActorConfig.{f.name} has no flag"
+        assert action.option_strings == [f.metadata["flag"]], (f.name, action.option_strings)
+        assert action.help == f.metadata["help"] and f.metadata["help"], f.name
+        assert " ".join(f.metadata["help"].split()) in help_text, f.name
+    assert set(by_dest) - {f.name for f in dataclasses.fields(ActorConfig)} == {
+        "help",
+        "processes",
+    }
+    config, processes = parse_args([])
+    assert processes == 1
+    for f in dataclasses.fields(ActorConfig):
+        if f.name not in CLI_DEFAULTS:
+            assert getattr(config, f.name) == f.default, f.name
+
+
+def test_exit_codes_keep_the_numbers_scripts_and_tests_read():
+    assert {c.name: int(c) for c in ExitCode} == {
+        "OK": 0,
+        "EPISODES_REFUSED": 1,
+        "USAGE": 2,
+        "REPLAY_UNREACHABLE": 3,
+        "NOT_ACKNOWLEDGED": 4,
+        "LEARNER_LOST": 5,
+        "ACCESS_REFUSED": 6,
+    }
+
+
+def test_the_grpc_adder_is_an_episode_sink():
+    # The shm adder needs a server to be made: test_shm checks one.
+    adder = EpisodeAdder("127.0.0.1:1")
+    try:
+        assert isinstance(adder, EpisodeSink)
+    finally:
+        adder.close(timeout_s=0)
+
+
+class Policy:
+    def __init__(self, version: int, action: float):
+        self.version, self.action = version, action
+
+    def __call__(self, obs, goal):
+        return np.full((obs.shape[0], 4), self.action, dtype=np.float32)
+
+
+class Policies:
+    def __init__(self):
+        self.policy = None
+
+    def current(self):
+        return self.policy
+
+    @property
+    def version(self):
+        return self.policy.version if self.policy else 0
+
+
+class Sink:
+    def __init__(self):
+        self.added = []
+
+    def add(self, episode, should_stop=lambda: False):
+        self.added.append(episode)
+        return len(self.added)
+
+
+def episode() -> EpisodeArrays:
+    return EpisodeArrays(
+        np.zeros((3, 10), np.float32),
+        np.zeros((3, 3), np.float32),
+        np.zeros(3, np.float32),
+        np.zeros((2, 4), np.float32),
+        np.zeros(2, bool),
+    )
+
+
+@pytest.mark.parametrize("eval", [True, False])
+def test_an_eval_round_acts_with_the_policy_it_began_with_and_training_with_the_newest(eval):
+    space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+    policies, sink = Policies(), Sink()
+    config = ActorConfig(eval=eval, random_eps=0.0, noise_eps=0.0)
+    actor = Actor(config, policies, sink, space)
+    obs, goal = np.zeros((2, 10), np.float32), np.zeros((2, 3), np.float32)
+    actor.begin_round()
+    random = actor.select_action(obs, goal)
+    assert random.shape == (2, 4) and np.all(np.abs(random) <= 1) and actor.version == 0
+    policies.policy = Policy(1, 0.25)
+    actor.begin_round()
+    # A newer policy arrives mid-round.
+    policies.policy = Policy(2, 0.5)
+    expected = 0.25 if eval else 0.5
+    assert np.allclose(actor.select_action(obs, goal), expected)
+    actor.observe(episode(), lambda: False)
+    (sent,) = sink.added
+    assert sent.policy_version == 1 and sent.eval == eval and sent.actor_id == config.actor_id
