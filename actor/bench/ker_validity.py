@@ -47,6 +47,8 @@ AIM_ROUNDS = 3
 # An object that moves less than this over a trajectory was not touched: such a copy is
 # trivially physical, so the table reports the moved ones apart.
 MOVED_M = 0.02
+# A claimed object pose this close to its start is the object still at rest.
+REST_M, REST_DEG = 5e-4, 0.5
 TRANSFORMS = {
     replay_pb2.TRANSFORM_KIND_IDENTITY: "real",
     replay_pb2.TRANSFORM_KIND_REFLECTION: "reflection",
@@ -194,8 +196,26 @@ def set_start(env, first_obs: np.ndarray) -> None:
     mujoco.mj_forward(model, data)
 
 
+def rotation_deg(euler_a: np.ndarray, euler_b: np.ndarray) -> np.ndarray:
+    """The angle between orientations given as the observation's Euler angles, in degrees
+    (through rotation matrices: the same orientation can have other angles)."""
+    a = rotations.euler2mat(np.asarray(euler_a, np.float64))
+    b = rotations.euler2mat(np.asarray(euler_b, np.float64))
+    cos = (np.trace(np.swapaxes(a, -1, -2) @ b, axis1=-2, axis2=-1) - 1) / 2
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
 def replay(env, stored: replay_pb2.StoredEpisode) -> dict:
-    """Replays one stored trajectory; how far the sim's object ends from where it claims."""
+    """Replays one stored trajectory; how far the sim's gripper and object are from where
+    it claims.
+
+    Pushing is chaotic (a contact point a few mm off sends the object elsewhere, even for a
+    real episode), so the object is judged where the claim can be held to it: while the
+    claim has it at rest, the sim's must stay in the claimed pose (``rest_*``: a claimed
+    pose the table cannot hold, e.g. a tilted one, falls); and at the first step the claim
+    moves it, the sim's must move alike (``contact_error``: the miss over the claimed
+    displacement, 0 = the same move, 1 = no move). The path errors (``final_error``,
+    ``max_error``) are for the table's comparison with the real episodes."""
     ep = stored.episode
     obs = from_f32(ep.observations).reshape(-1, env.observation_space["observation"].shape[0])
     ag = from_f32(ep.achieved_goals).reshape(len(obs), -1)
@@ -204,13 +224,25 @@ def replay(env, stored: replay_pb2.StoredEpisode) -> dict:
     env.reset(seed=0)
     set_start(env, obs[0])
     env.unwrapped.goal = goal.astype(np.float64)
-    path, grip = [], []
+    path, sim = [], [obs[0]]
     for a in actions:
         o, *_ = env.step(a)
         path.append(o["achieved_goal"])
-        grip.append(o["observation"][GRIP_POS])
-    path = np.asarray(path)
+        sim.append(o["observation"])
+    path, sim = np.asarray(path), np.asarray(sim)
     threshold = env.unwrapped.distance_threshold
+    pos_error = np.linalg.norm(sim[:, OBJECT_POS] - obs[:, OBJECT_POS], axis=1)
+    rot_error = rotation_deg(sim[:, OBJECT_ROT], obs[:, OBJECT_ROT])
+    # Steps 0..moves-1 the claim has the object where it started.
+    at_rest = (np.linalg.norm(obs[:, OBJECT_POS] - obs[0, OBJECT_POS], axis=1) < REST_M) & (
+        rotation_deg(obs[:, OBJECT_ROT], obs[0, OBJECT_ROT]) < REST_DEG
+    )
+    moves = int(np.argmin(at_rest)) if not at_rest.all() else len(obs)
+    contact_error = None
+    if moves < len(obs):
+        claimed = obs[moves, OBJECT_POS] - obs[moves - 1, OBJECT_POS]
+        simulated = sim[moves, OBJECT_POS] - sim[moves - 1, OBJECT_POS]
+        contact_error = np.linalg.norm(simulated - claimed) / np.linalg.norm(claimed)
     return {
         "kind": TRANSFORMS[stored.transform],
         "moved": np.linalg.norm(ag[-1] - ag[0]) > MOVED_M,
@@ -219,7 +251,12 @@ def replay(env, stored: replay_pb2.StoredEpisode) -> dict:
         # The copy's outcome for its own goal (success or not at the last step) holds in the sim.
         "same_outcome": (np.linalg.norm(path[-1] - goal) < threshold)
         == (np.linalg.norm(ag[-1] - goal) < threshold),
-        "grip_error": np.max(np.linalg.norm(np.asarray(grip) - obs[1:, GRIP_POS], axis=1)),
+        "grip_error": np.max(np.linalg.norm(sim[1:, GRIP_POS] - obs[1:, GRIP_POS], axis=1)),
+        "rest_steps": moves,
+        "rest_error": np.max(pos_error[:moves]),
+        "rest_rot_error_deg": np.max(rot_error[:moves]),
+        "contact_error": contact_error,
+        "final_rot_error_deg": rot_error[-1],
     }
 
 
