@@ -121,14 +121,25 @@ stop_in_order() {
   done
   for p in "$@"; do kill -KILL "$p" 2>/dev/null || true; done
 }
-actor_learner_pid=""
+# Every pid stop_all reads is set before the traps, so a signal at any stage of the start
+# finds them (empty until their process starts) under set -u.
 replay_pid=""
+learner_pid=""
+tail_pid=""
+actor_pids=()
 stop_all() {
   trap - INT TERM EXIT
   echo "== stopping"
-  stop_in_order "${actor_pids[@]}"
+  # ${a[@]+...}: bash before 4.4 calls an empty array unbound.
+  [ ${#actor_pids[@]} -gt 0 ] && stop_in_order ${actor_pids[@]+"${actor_pids[@]}"}
   [ -n "$learner_pid" ] && stop_in_order "$learner_pid"
   [ -n "$replay_pid" ] && stop_in_order "$replay_pid"
+  [ -n "$tail_pid" ] && { kill "$tail_pid" 2>/dev/null || true; }
+  # A signal between a `cmd &` and the `pid=$!` after it leaves that job unrecorded.
+  local left
+  left=$(jobs -p)
+  # shellcheck disable=SC2086  # one pid per word
+  [ -n "$left" ] && stop_in_order $left
   if [ -s "$run_dir/eval.csv" ]; then
     "$venv"/bin/python scripts/plot.py "$run_dir/eval.csv" -o "$run_dir/curve.png" --label "$env_id" || true
   fi
@@ -139,11 +150,26 @@ trap 'stop_all; exit 130' INT
 trap 'stop_all; exit 143' TERM
 trap stop_all EXIT
 
+# Waits until process $2 (the $1, logging to $4) listens on port $3; fails, with the end of
+# its log, if it stops first. The next stage starts only once this one is up.
+wait_listening() {
+  local name=$1 pid=$2 port=$3 log=$4
+  while ! (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null; do
+    if ! kill -0 "$pid" 2>/dev/null; then
+      echo "run.sh: the $name stopped while starting; the end of $log:" >&2
+      tail -n 20 "$log" >&2
+      return 1
+    fi
+    sleep 0.1
+  done
+}
+
 replay_addr=127.0.0.1:$replay_port
 learner_addr=127.0.0.1:$learner_port
 echo "== replay server on $replay_addr"
 target/release/replay serve --listen "$replay_addr" "${replay_args[@]}" >>"$run_dir/replay.log" 2>&1 &
 replay_pid=$!
+wait_listening "replay server" "$replay_pid" "$replay_port" "$run_dir/replay.log"
 echo "== learner on $learner_addr"
 learner_args=(--replay "http://$replay_addr" --listen "$learner_addr" --env "$env_id" --run-dir "$run_dir" --max-env-steps "$max_env_steps" "${resume[@]}")
 [ -n "$stop_at" ] && learner_args+=(--stop-at-eval-success "$stop_at")
@@ -152,6 +178,8 @@ shown=$(stat -c %s "$run_dir/learner.out")
 target/release/learner "${learner_args[@]}" "${learner_extra[@]}" >>"$run_dir/learner.out" 2>>"$run_dir/learner.log" &
 learner_pid=$!
 tail -c +$((shown + 1)) -f --pid="$learner_pid" "$run_dir/learner.out" &
+tail_pid=$!
+wait_listening learner "$learner_pid" "$learner_port" "$run_dir/learner.log"
 echo "== $actors actor process(es) x $envs envs, and one eval actor"
 "$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
   --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30 >>"$run_dir/actors.log" 2>&1 &
