@@ -8,7 +8,7 @@
 # Written for the Compose Specification without a `version:` key, which docker-compose
 # 1.29 (this machine's) and Docker Compose v2 both read. Every setting below comes from an
 # environment variable (or deploy/.env-style file passed with --env-file); the defaults
-# are the paper's (see README, "Running with Docker Compose").
+# are the paper's (see docs/operations.md, "Docker Compose").
 
 x-actor: &actor
   image: ker-actor:${KER_TAG:-latest}
@@ -27,7 +27,7 @@ services:
       - serve
       - --listen=0.0.0.0:50051
       # Only this project's containers share the compose network, and the port is published
-      # on the host's loopback (KER_BIND); README "Access" shows TLS and a token instead.
+      # on the host's loopback (KER_BIND); docs/operations.md, "Access", shows TLS and a token.
       - --insecure-remote
       - --capacity=${KER_REPLAY_CAPACITY:-1000000}
       - --ker-reflections=${KER_REFLECTIONS:-7}

@@ -123,7 +123,7 @@ impl Ddpg {
     /// `sess.run` for both, then both Adam steps), so the two passes are independent and run
     /// side by side on rayon's pool, and so do the two Adam steps: flex splits only matrix
     /// products across cores, and these 256-wide layers leave most of a core idle that way
-    /// (~1.8x the updates/s at batch 1,280 on 2 cores, learner/bench/compare_torch.sh).
+    /// (learner/bench/compare_torch.sh measures the gain).
     pub fn update(&mut self, batch: &TrainBatch) -> UpdateStats {
         self.obs_norm.update(&batch.observations);
         self.goal_norm.update(&batch.goals);

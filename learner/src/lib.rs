@@ -10,7 +10,8 @@
 //! - [`ddpg`]: the training step;
 //! - [`policy_service`]: serves the newest policy to the actors over gRPC;
 //! - [`checkpoint`]: weights, optimisers and normalisers on disk, written atomically;
-//! - [`progress`]: eval success against env steps, as CSV and a live line.
+//! - [`progress`]: eval success against env steps, as CSV and a live line;
+//! - [`trainer`]: the loop: a step, a checkpoint and a progress row when due, a stop reason.
 
 pub mod batch;
 pub mod checkpoint;
@@ -21,3 +22,4 @@ pub mod normalizer;
 pub mod policy_service;
 pub mod prefetch;
 pub mod progress;
+pub mod trainer;

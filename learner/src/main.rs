@@ -1,23 +1,24 @@
 //! `learner`: trains DDPG + HER on the replay server's batches and serves the policy.
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use burn::prelude::Device;
 use clap::{Parser, ValueEnum};
-use ker_proto::access::{Authed, ServerArgs};
-use ker_proto::v1 as pb;
+use ker_proto::access::{ServeError, ServerArgs};
+use ker_proto::v1::replay_service_client::ReplayServiceClient;
 use learner::checkpoint::{self, Checkpoint};
 use learner::config::DdpgConfig;
 use learner::ddpg::{Ddpg, Dims};
 use learner::policy_service::{Publisher, serve};
 use learner::prefetch;
-use learner::progress::{CsvLog, EvalWindow, Row};
-use pb::replay_service_client::ReplayServiceClient;
+use learner::progress::{CsvLog, EvalWindow};
+use learner::trainer::{Limits, Schedule, Trainer, Wiring};
+use tokio::runtime::Runtime;
+use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
-use tracing_subscriber::EnvFilter;
 
 /// mimalloc keeps freed activation buffers for the next update (see learner/Cargo.toml).
 #[global_allocator]
@@ -124,14 +125,91 @@ fn ddpg_config(cli: &Cli) -> Result<DdpgConfig> {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .init();
+    ker_proto::process::init_tracing();
     let cli = Cli::parse();
-    let config = ddpg_config(&cli)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let Some(Started {
+        mut trainer,
+        server,
+        shutdown,
+    }) = start(&cli, &rt)?
+    else {
+        return Ok(());
+    };
+    let reason = trainer.run(|progress| println!("{progress}"))?;
+    shutdown.cancel();
+    let _ = rt.block_on(server);
+    tracing::info!(%reason, updates = trainer.ddpg().updates, "learner stopped");
+    Ok(())
+}
+
+/// The trainer, and the policy service it publishes to, stopped through `shutdown`.
+struct Started {
+    trainer: Trainer,
+    server: JoinHandle<Result<(), ServeError>>,
+    shutdown: CancellationToken,
+}
+
+/// What a run continues from: the checkpoint's networks and counters, if any.
+struct Resumed {
+    checkpoint: Option<Checkpoint>,
+}
+
+impl Resumed {
+    fn load(cli: &Cli, dir: &Path) -> Result<Self> {
+        let checkpoint = if cli.resume {
+            checkpoint::load_latest(dir)?
+        } else {
+            None
+        };
+        if cli.resume && checkpoint.is_none() {
+            tracing::warn!(dir = %dir.display(), "--resume: no checkpoint yet; starting fresh");
+        }
+        if let Some(ck) = &checkpoint
+            && ck.env_id != cli.env
+        {
+            bail!(
+                "the checkpoint in {} is for {}, not --env {}",
+                dir.display(),
+                ck.env_id,
+                cli.env
+            );
+        }
+        Ok(Self { checkpoint })
+    }
+
+    /// The learner, its policy version and the wall time before this run.
+    fn into_ddpg(
+        self,
+        config: DdpgConfig,
+        dims: Dims,
+        device: &Device,
+    ) -> Result<(Ddpg, u64, f64)> {
+        let Some(ck) = self.checkpoint else {
+            return Ok((Ddpg::new(config, dims, device), 0, 0.0));
+        };
+        if ck.state.dims != dims {
+            bail!(
+                "the checkpoint's dimensions {:?} do not match the replay server's {:?}",
+                ck.state.dims,
+                dims
+            );
+        }
+        let (version, elapsed) = (ck.policy_version, ck.elapsed_s);
+        let ddpg = Ddpg::restore(ck.state, ck.actor_optim, ck.critic_optim, device)
+            .map_err(anyhow::Error::msg)?;
+        tracing::info!(updates = ddpg.updates, version, "resumed from checkpoint");
+        Ok((ddpg, version, elapsed))
+    }
+}
+
+/// Starts the policy service, the signal handler and the prefetch task, waits for the first
+/// batch (the task's dimensions) and builds the trainer; None if stopped before that batch.
+fn start(cli: &Cli, rt: &Runtime) -> Result<Option<Started>> {
+    let config = ddpg_config(cli)?;
     let device = device(cli.device)?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads)
@@ -139,40 +217,16 @@ fn main() -> Result<()> {
         .context("--threads")?;
     std::fs::create_dir_all(&cli.run_dir)
         .with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
-    let ckpt_dir = cli.run_dir.join("checkpoints");
-    let resumed = if cli.resume {
-        checkpoint::load_latest(&ckpt_dir)?
-    } else {
-        None
-    };
-    if cli.resume && resumed.is_none() {
-        tracing::warn!(dir = %ckpt_dir.display(), "--resume: no checkpoint yet; starting fresh");
-    }
-    if let Some(ck) = &resumed
-        && ck.env_id != cli.env
-    {
-        bail!(
-            "the checkpoint in {} is for {}, not --env {}",
-            ckpt_dir.display(),
-            ck.env_id,
-            cli.env
-        );
-    }
-
+    let checkpoint_dir = cli.run_dir.join("checkpoints");
+    let resumed = Resumed::load(cli, &checkpoint_dir)?;
     let access = cli.access.resolve(cli.listen)?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    let replay = {
-        let _guard = rt.enter();
-        let (channel, token) = cli
-            .access
-            .client
-            .connect_lazy(&cli.replay)
-            .context("--replay")?;
-        ReplayServiceClient::with_interceptor(channel, token)
-    };
+    let _guard = rt.enter();
+    let (channel, token) = cli
+        .access
+        .client
+        .connect_lazy(&cli.replay)
+        .context("--replay")?;
+    let replay = ReplayServiceClient::with_interceptor(channel, token);
     let shutdown = CancellationToken::new();
     let publisher = Publisher::default();
     let listener = rt
@@ -185,192 +239,68 @@ fn main() -> Result<()> {
         })?;
     tracing::info!(addr = %cli.listen, "policy service listening");
     let server = rt.spawn(serve(publisher.clone(), listener, access, shutdown.clone()));
-    rt.spawn({
-        let shutdown = shutdown.clone();
-        async move {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-                    .expect("SIGTERM handler");
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-            tracing::info!("stopping: writing a checkpoint");
-            shutdown.cancel();
+    let on_signal = shutdown.clone();
+    rt.spawn(async move {
+        if let Err(e) = ker_proto::process::shutdown_signal().await {
+            tracing::error!(error = %e, "cannot watch for SIGINT/SIGTERM; stopping");
         }
+        tracing::info!("stopping: writing a checkpoint");
+        on_signal.cancel();
     });
-    let mut batches = {
-        let _guard = rt.enter();
-        prefetch::spawn(
-            replay.clone(),
-            cli.replay.clone(),
-            cli.env.clone(),
-            config.batch_size,
-            cli.prefetch,
-            shutdown.clone(),
-        )
-    };
-    let mut stats_client = replay;
-
+    let mut batches = prefetch::spawn(
+        replay.clone(),
+        cli.replay.clone(),
+        cli.env.clone(),
+        config.batch_size,
+        cli.prefetch,
+        shutdown.clone(),
+    );
     tracing::info!(replay = %cli.replay, env = %cli.env, "waiting for the first batch");
     let Some(first) = rt.block_on(async {
         tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None }
     }) else {
-        return Ok(());
+        return Ok(None);
     };
     let dims = Dims {
         obs: first.observations.len() / first.rows,
         goal: first.goals.len() / first.rows,
         action: first.actions.len() / first.rows,
     };
-    let (mut ddpg, mut version, elapsed_before) = match resumed {
-        Some(ck) => {
-            if ck.state.dims != dims {
-                bail!(
-                    "the checkpoint's dimensions {:?} do not match the replay server's {:?}",
-                    ck.state.dims,
-                    dims
-                );
-            }
-            let (v, e) = (ck.policy_version, ck.elapsed_s);
-            let d = Ddpg::restore(ck.state, ck.actor_optim, ck.critic_optim, &device)
-                .map_err(anyhow::Error::msg)?;
-            tracing::info!(updates = d.updates, version = v, "resumed from checkpoint");
-            (d, v, e)
-        }
-        None => (Ddpg::new(config, dims, &device), 0, 0.0),
-    };
-    if version > 0 {
-        publisher.publish(ddpg.policy(version, &cli.env));
-    }
-
-    let mut csv =
+    let (ddpg, version, elapsed_before) = resumed.into_ddpg(config, dims, &device)?;
+    let csv =
         CsvLog::open(&cli.run_dir.join("progress.csv")).context("cannot open progress.csv")?;
-    let mut evals = EvalWindow::new(cli.min_eval_episodes);
-    let started = Instant::now();
-    let (mut last_log, mut last_ckpt) = (Instant::now(), Instant::now());
-    let (mut wait, mut compute) = (Duration::ZERO, Duration::ZERO);
-    let mut updates_at_log = ddpg.updates;
-    let mut next = Some(first);
-    let mut stop_reason = "stopped";
-    let save = |ddpg: &Ddpg, version: u64| -> Result<()> {
-        let (actor_optim, critic_optim) = ddpg.optimizer_bytes().map_err(anyhow::Error::msg)?;
-        let ck = Checkpoint {
-            format: checkpoint::FORMAT,
-            env_id: cli.env.clone(),
-            policy_version: version,
-            elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
-            state: ddpg.state(),
-            actor_optim,
-            critic_optim,
-        };
-        let path = checkpoint::save(&ckpt_dir, &ck)?;
-        tracing::info!(path = %path.display(), updates = ddpg.updates, "checkpoint written");
-        Ok(())
+    let wiring = Wiring {
+        rt: rt.handle().clone(),
+        batches,
+        stats: replay,
+        publisher,
+        shutdown: shutdown.clone(),
+        csv,
+        checkpoint_dir,
     };
-
-    loop {
-        let t0 = Instant::now();
-        let batch = match next.take() {
-            Some(b) => b,
-            None => match rt.block_on(async {
-                tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None }
-            }) {
-                Some(b) => b,
-                None => break,
-            },
-        };
-        let t1 = Instant::now();
-        let losses = ddpg.update(&batch);
-        let t2 = Instant::now();
-        wait += t1 - t0;
-        compute += t2 - t1;
-        if ddpg.updates % ddpg.config.publish_every == 0 {
-            version += 1;
-            publisher.publish(ddpg.policy(version, &cli.env));
-        }
-        if cli.max_updates > 0 && ddpg.updates >= cli.max_updates {
-            stop_reason = "reached --max-updates";
-            break;
-        }
-        if last_ckpt.elapsed().as_secs_f64() >= cli.checkpoint_interval_s {
-            save(&ddpg, version)?;
-            last_ckpt = Instant::now();
-        }
-        if last_log.elapsed().as_secs_f64() >= cli.log_interval_s {
-            let dt = last_log.elapsed().as_secs_f64();
-            let t = rt
-                .block_on(table_stats(&mut stats_client, &cli.env))
-                .unwrap_or_default();
-            let eval = evals.observe(&t);
-            let row = Row {
-                wall_s: elapsed_before + started.elapsed().as_secs_f64(),
-                env_steps: t.inserted_real_transitions,
-                updates: ddpg.updates,
-                policy_version: version,
-                eval_episodes: eval.map_or(0, |e| e.0),
-                eval_success: eval.map(|e| e.1),
-                train_success: if t.train_success_rate.is_nan() {
-                    0.0
-                } else {
-                    t.train_success_rate
-                },
-                samples_per_insert: t.samples_per_insert,
-                updates_per_s: (ddpg.updates - updates_at_log) as f64 / dt,
-                wait_fraction: wait.as_secs_f64() / (wait + compute).as_secs_f64().max(1e-9),
-            };
-            csv.append(&row).context("cannot append to progress.csv")?;
-            println!(
-                "{:>7.0} s  env steps {:>8}  updates {:>7} ({:>5.1}/s, {:>3.0}% waiting)  policy v{:<5} eval {:>5}  train {:.2}  critic {:.4}  Q {:.2}",
-                row.wall_s,
-                row.env_steps,
-                row.updates,
-                row.updates_per_s,
-                100.0 * row.wait_fraction,
-                version,
-                row.eval_success
-                    .map_or("-".to_string(), |s| format!("{s:.2}")),
-                row.train_success,
-                losses.critic_loss,
-                losses.q_mean
-            );
-            updates_at_log = ddpg.updates;
-            (wait, compute) = (Duration::ZERO, Duration::ZERO);
-            last_log = Instant::now();
-            if cli.max_env_steps > 0 && row.env_steps >= cli.max_env_steps {
-                stop_reason = "reached --max-env-steps";
-                break;
-            }
-            if let (Some(goal), Some(s)) = (cli.stop_at_eval_success, row.eval_success)
-                && s >= goal
-            {
-                stop_reason = "reached --stop-at-eval-success";
-                break;
-            }
-        }
-    }
-    save(&ddpg, version)?;
-    shutdown.cancel();
-    let _ = rt.block_on(server);
-    tracing::info!(
-        reason = stop_reason,
-        updates = ddpg.updates,
-        "learner stopped"
+    let trainer = Trainer::new(
+        ddpg,
+        version,
+        elapsed_before,
+        cli.env.clone(),
+        first,
+        wiring,
+        EvalWindow::new(cli.min_eval_episodes),
+        Limits {
+            max_updates: cli.max_updates,
+            max_env_steps: cli.max_env_steps,
+            stop_at_eval_success: cli.stop_at_eval_success,
+        },
+        Schedule {
+            progress_every: Duration::from_secs_f64(cli.log_interval_s),
+            checkpoint_every: Duration::from_secs_f64(cli.checkpoint_interval_s),
+        },
     );
-    Ok(())
-}
-
-/// The replay table's stats; None while the server is unreachable (the channel reconnects).
-async fn table_stats(
-    client: &mut ReplayServiceClient<Authed>,
-    env_id: &str,
-) -> Option<pb::TableStats> {
-    let stats = client.stats(pb::StatsRequest {}).await.ok()?;
-    stats
-        .into_inner()
-        .tables
-        .into_iter()
-        .find(|t| t.env_id == env_id)
+    Ok(Some(Started {
+        trainer,
+        server,
+        shutdown,
+    }))
 }
 
 #[cfg(test)]

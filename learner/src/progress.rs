@@ -1,11 +1,14 @@
 //! Progress: eval success (from the eval actors' episodes, as the replay server counts
 //! them) against real env steps, updates and wall time, appended to a CSV file.
 
+use std::fmt;
 use std::fs::{File, OpenOptions};
 use std::io::{self, Write};
 use std::path::Path;
 
 use ker_proto::v1 as pb;
+
+use crate::ddpg::UpdateStats;
 
 pub const CSV_HEADER: &str = "wall_s,env_steps,updates,policy_version,eval_episodes,eval_success,train_success,samples_per_insert,updates_per_s,wait_fraction";
 
@@ -44,6 +47,38 @@ impl Row {
             self.samples_per_insert,
             self.updates_per_s,
             self.wait_fraction
+        )
+    }
+}
+
+/// A progress row with the losses of its last update; `Display` is the terminal line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Progress {
+    pub row: Row,
+    pub losses: UpdateStats,
+}
+
+impl fmt::Display for Progress {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = &self.row;
+        let eval = r
+            .eval_success
+            .map_or_else(|| "-".to_string(), |s| format!("{s:.2}"));
+        write!(
+            f,
+            "{:>7.0} s  env steps {:>8}  updates {:>7} ({:>5.1}/s, {:>3.0}% waiting)  \
+             policy v{:<5} eval {:>5}  train {:.2}  critic {:.4}  actor {:.4}  Q {:.2}",
+            r.wall_s,
+            r.env_steps,
+            r.updates,
+            r.updates_per_s,
+            100.0 * r.wait_fraction,
+            r.policy_version,
+            eval,
+            r.train_success,
+            self.losses.critic_loss,
+            self.losses.actor_loss,
+            self.losses.q_mean
         )
     }
 }

@@ -13,6 +13,7 @@
 //! - [`stats`]: counters, rates and success rates;
 //! - [`server`]: the transport-independent core tying these together per task;
 //! - [`persistence`]: checkpoints of the whole store, written atomically, restored at start;
+//! - [`framing`]: the length-delimited records both on-disk formats use;
 //! - [`wal`]: the write-ahead log that keeps what was acknowledged since the last checkpoint;
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
 //! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the
@@ -21,6 +22,7 @@
 
 pub mod episode;
 pub mod error;
+pub mod framing;
 pub mod kaleidoscope;
 pub mod persistence;
 pub mod rate_limiter;

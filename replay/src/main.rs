@@ -20,7 +20,6 @@ use replay::shm::{ShmConfig, ShmListener};
 use replay::shm_payload::EpisodeHeader;
 use replay::wal::SyncPolicy;
 use tokio_util::sync::CancellationToken;
-use tracing_subscriber::EnvFilter;
 
 #[derive(Parser)]
 #[command(
@@ -204,12 +203,7 @@ impl ServeArgs {
 
 #[tokio::main]
 async fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .init();
+    ker_proto::process::init_tracing();
     match Cli::parse().command {
         Command::Serve(args) => run_server(args).await,
         Command::Stats(args) => print_stats(args).await,
@@ -284,7 +278,9 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     };
     let on_signal = shutdown.clone();
     tokio::spawn(async move {
-        shutdown_signal().await;
+        if let Err(e) = ker_proto::process::shutdown_signal().await {
+            tracing::error!(error = %e, "cannot watch for SIGINT/SIGTERM; stopping");
+        }
         on_signal.cancel();
     });
     if let Some(dir) = args
@@ -330,16 +326,6 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     served?;
     tracing::info!("replay server stopped");
     Ok(())
-}
-
-/// Resolves on the first SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .expect("SIGTERM handler");
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-    }
 }
 
 async fn print_stats(args: StatsArgs) -> Result<()> {

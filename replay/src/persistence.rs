@@ -9,7 +9,7 @@
 //! copy written after its real episode carries only its transform (format 2; format 1
 //! wrote every copy in full and is still read): a restore rebuilds it with the same maths
 //! KER used, so a checkpoint of KER's 16 trajectories per episode is about the size of the
-//! real episodes alone (a full FetchPush table: 9 MB instead of 132 MB). A
+//! real episodes alone. A
 //! checkpoint is written to `replay.ckpt.tmp`, fsynced, renamed over the old one and the
 //! directory fsynced, so a crash leaves either the old checkpoint or the new one. Episodes
 //! acknowledged after the last checkpoint are in the write-ahead log ([`crate::wal`]),
@@ -26,8 +26,8 @@ use prost::Message;
 
 use crate::episode::{EpisodeData, validate};
 use crate::error::PersistError;
-use crate::reflection::{Isometry, Transform};
-use crate::server::{Replay, stored_episode, transform_from_proto};
+use crate::framing::{MAX_RECORD_BYTES, read_varint};
+use crate::server::Replay;
 use crate::wal;
 
 /// Bumped whenever the file's layout or a record's meaning changes.
@@ -36,9 +36,6 @@ pub const FORMAT: u32 = 2;
 const OLDEST_FORMAT: u32 = 1;
 const MAGIC: &[u8; 8] = b"KERRPLY\0";
 const FILE: &str = "replay.ckpt";
-/// A record larger than this is damage, not data (an episode is at most a few MB); shared
-/// with the write-ahead log.
-pub(crate) const MAX_RECORD_BYTES: u64 = 256 << 20;
 /// Episodes copied out of a table under one read lock.
 const PAGE: usize = 256;
 
@@ -99,13 +96,8 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
         Ok(bytes.len() as u64)
     };
     for env in replay.tables_now() {
-        let limiter = env.limiter.state();
         summary.bytes += record(
-            Record::Table(pb::CheckpointTable {
-                env_id: env.task.env_id.to_owned(),
-                inserted_transitions: limiter.inserted,
-                sampled_transitions: limiter.sampled,
-            }),
+            Record::Table(env.limiter.checkpoint_record(env.task.env_id)),
             &mut out,
         )?;
         summary.tables += 1;
@@ -122,7 +114,7 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
                 if meta.source_id == meta.id {
                     source = Some(meta.id);
                 }
-                let mut stored = stored_episode(&meta, data, env.task.env_id);
+                let mut stored = meta.to_stored(data, env.task.env_id);
                 if rebuilt_on_restore {
                     stored.episode = None;
                 }
@@ -201,23 +193,8 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
         let count = counts.entry(valid.task.env_id.to_owned()).or_default();
         count.0 = count.0.max(record.inserted_transitions);
         count.1 = count.1.max(record.sampled_transitions);
-        let copies = record
-            .copies
-            .iter()
-            .map(|c| {
-                let transform = transform_from_proto(c.transform, c.angle).ok_or_else(|| {
-                    PersistError::corrupt(dir, &format!("episode {id}: unknown transform"))
-                })?;
-                Ok((
-                    transform,
-                    Isometry::new(transform, valid.task.pivot).episode(valid.task, &valid.data),
-                ))
-            })
-            .collect::<Result<Vec<_>, PersistError>>()?;
-        env.table.restore(id, id, Transform::Identity, valid.data);
-        for (i, (transform, data)) in copies.into_iter().enumerate() {
-            env.table.restore(id + 1 + i as u64, id, transform, data);
-        }
+        env.restore_logged(id, valid.data, &record.copies)
+            .map_err(|e| PersistError::corrupt(dir, &e))?;
         next_id = id
             .checked_add(1 + record.copies.len() as u64)
             .ok_or_else(|| {
@@ -229,9 +206,7 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
         let env = replay
             .resolve(&env_id)
             .map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
-        let state = env.limiter.state();
-        env.limiter
-            .restore(state.inserted.max(inserted), state.sampled.max(sampled));
+        env.limiter.advance_to(inserted, sampled);
     }
     if log.torn_tail {
         tracing::warn!(dir = %dir.display(), "the write-ahead log ends in a record cut short (the server died writing it, before its ack); ignored");
@@ -316,8 +291,7 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
                 let env = replay
                     .resolve(&t.env_id)
                     .map_err(|e| PersistError::corrupt(&file_path, &e.to_string()))?;
-                env.limiter
-                    .restore(t.inserted_transitions, t.sampled_transitions);
+                env.limiter.restore_record(&t);
                 summary.tables += 1;
                 table = Some(env);
                 source = None;
@@ -326,46 +300,8 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
                 let env = table.as_ref().ok_or_else(|| {
                     PersistError::corrupt(&file_path, "an episode before any table")
                 })?;
-                let transform =
-                    transform_from_proto(stored.transform, stored.angle).ok_or_else(|| {
-                        PersistError::corrupt(
-                            &file_path,
-                            &format!("episode {}: unknown transform", stored.id),
-                        )
-                    })?;
-                let data = match stored.episode {
-                    Some(episode) => {
-                        let valid =
-                            validate(episode, replay.config().max_episode_steps).map_err(|e| {
-                                PersistError::corrupt(
-                                    &file_path,
-                                    &format!("episode {}: {e}", stored.id),
-                                )
-                            })?;
-                        if stored.source_id == stored.id {
-                            source = Some((stored.id, valid.data.clone()));
-                        }
-                        valid.data
-                    }
-                    None => match &source {
-                        Some((id, real))
-                            if *id == stored.source_id && transform != Transform::Identity =>
-                        {
-                            Isometry::new(transform, env.task.pivot).episode(env.task, real)
-                        }
-                        _ => {
-                            return Err(PersistError::corrupt(
-                                &file_path,
-                                &format!(
-                                    "episode {}: no data, and its source {} is not the real episode before it",
-                                    stored.id, stored.source_id
-                                ),
-                            ));
-                        }
-                    },
-                };
-                env.table
-                    .restore(stored.id, stored.source_id, transform, data);
+                env.restore_record(stored, replay.config().max_episode_steps, &mut source)
+                    .map_err(|e| PersistError::corrupt(&file_path, &e))?;
                 summary.episodes += 1;
             }
             Some(Record::End(end)) => {
@@ -386,27 +322,4 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
     }
     tracing::info!(?summary, secs = started.elapsed().as_secs_f64(), path = %file_path.display(), "replay checkpoint restored");
     Ok(Some(summary))
-}
-
-/// A protobuf varint, or None at a clean end of input.
-fn read_varint(input: &mut impl Read) -> std::io::Result<Option<u64>> {
-    let mut value = 0u64;
-    for shift in (0..64).step_by(7) {
-        let mut byte = [0u8];
-        if input.read(&mut byte)? == 0 {
-            return if shift == 0 {
-                Ok(None)
-            } else {
-                Err(std::io::ErrorKind::UnexpectedEof.into())
-            };
-        }
-        value |= u64::from(byte[0] & 0x7f) << shift;
-        if byte[0] & 0x80 == 0 {
-            return Ok(Some(value));
-        }
-    }
-    Err(std::io::Error::new(
-        std::io::ErrorKind::InvalidData,
-        "varint longer than 10 bytes",
-    ))
 }

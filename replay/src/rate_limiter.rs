@@ -11,6 +11,7 @@
 //! Both are checked before the operation is counted, so when one side is blocked the other
 //! is admitted: no state blocks both, whatever the batch and episode sizes.
 
+use ker_proto::v1 as pb;
 use std::sync::Mutex;
 
 use tokio::sync::Notify;
@@ -116,6 +117,28 @@ impl RateLimiter {
 
     pub fn state(&self) -> RateLimiterState {
         *self.lock()
+    }
+
+    /// The counts as a checkpoint's `table` record for `env_id` holds them.
+    pub fn checkpoint_record(&self, env_id: &str) -> pb::CheckpointTable {
+        let s = self.state();
+        pb::CheckpointTable {
+            env_id: env_id.to_owned(),
+            inserted_transitions: s.inserted,
+            sampled_transitions: s.sampled,
+        }
+    }
+
+    /// Moves the counts on to those a log record held, where they are larger (records
+    /// replayed out of order never move them back).
+    pub fn advance_to(&self, inserted: u64, sampled: u64) {
+        let s = self.state();
+        self.restore(s.inserted.max(inserted), s.sampled.max(sampled));
+    }
+
+    /// Restores the counts of a checkpoint's `table` record.
+    pub fn restore_record(&self, record: &pb::CheckpointTable) {
+        self.restore(record.inserted_transitions, record.sampled_transitions);
     }
 
     /// Sets the counts a checkpoint held, and wakes any waiter to re-check.

@@ -12,6 +12,8 @@
 //!
 //! All arithmetic is in f64; episodes are stored as f32.
 
+use ker_proto::v1 as pb;
+
 use crate::episode::EpisodeData;
 use crate::task::{GOAL_DIM, SlotKind, Task};
 
@@ -49,6 +51,29 @@ impl Transform {
         match *self {
             Transform::Identity => 0.0,
             Transform::Reflection(a) | Transform::Rotation(a) => a,
+        }
+    }
+
+    /// As the wire, checkpoints and the log carry it: kind and angle.
+    pub fn to_proto(self) -> (pb::TransformKind, f64) {
+        let kind = match self {
+            Transform::Identity => pb::TransformKind::Identity,
+            Transform::Reflection(_) => pb::TransformKind::Reflection,
+            Transform::Rotation(_) => pb::TransformKind::Rotation,
+        };
+        (kind, self.angle())
+    }
+
+    /// The inverse of [`Transform::to_proto`]; None for a kind this server does not know or
+    /// an angle that is not finite.
+    pub fn from_proto(kind: i32, angle: f64) -> Option<Self> {
+        if !angle.is_finite() {
+            return None;
+        }
+        match pb::TransformKind::try_from(kind).ok()? {
+            pb::TransformKind::Identity => Some(Transform::Identity),
+            pb::TransformKind::Reflection => Some(Transform::Reflection(angle)),
+            pb::TransformKind::Rotation => Some(Transform::Rotation(angle)),
         }
     }
 

@@ -16,10 +16,10 @@ use crate::episode::{EpisodeData, validate};
 use crate::error::RequestError;
 use crate::kaleidoscope::{KerConfig, augment};
 use crate::rate_limiter::{RateLimiter, RateLimiterConfig};
-use crate::reflection::Transform;
+use crate::reflection::{Isometry, Transform};
 use crate::sampler::{SamplerConfig, build_batch};
 use crate::stats::{ShmCounters, TableStats};
-use crate::table::{EpisodeIds, EpisodeMeta, Table};
+use crate::table::{EpisodeIds, Table};
 use crate::task::{self, Task};
 use crate::wal::{SyncPolicy, Wal};
 
@@ -118,6 +118,69 @@ pub struct EnvTable {
 }
 
 impl EnvTable {
+    /// Puts back one trajectory of a checkpoint. A KER copy stored without its data is
+    /// rebuilt from `last_real`, the real episode restored just before it, which this
+    /// updates when `stored` is real. The error names the episode and what is wrong.
+    pub fn restore_record(
+        &self,
+        stored: pb::StoredEpisode,
+        max_steps: usize,
+        last_real: &mut Option<(u64, EpisodeData)>,
+    ) -> Result<(), String> {
+        let id = stored.id;
+        let transform = Transform::from_proto(stored.transform, stored.angle)
+            .ok_or_else(|| format!("episode {id}: unknown transform"))?;
+        let data = match stored.episode {
+            Some(episode) => {
+                let valid =
+                    validate(episode, max_steps).map_err(|e| format!("episode {id}: {e}"))?;
+                if stored.source_id == id {
+                    *last_real = Some((id, valid.data.clone()));
+                }
+                valid.data
+            }
+            None => match last_real {
+                Some((real_id, real))
+                    if *real_id == stored.source_id && transform != Transform::Identity =>
+                {
+                    Isometry::new(transform, self.task.pivot).episode(self.task, real)
+                }
+                _ => {
+                    return Err(format!(
+                        "episode {id}: no data, and its source {} is not the real episode before it",
+                        stored.source_id
+                    ));
+                }
+            },
+        };
+        self.table.restore(id, stored.source_id, transform, data);
+        Ok(())
+    }
+
+    /// Puts back a logged real episode under `id` and its KER copies after it, rebuilt from
+    /// their logged transforms by the maths that made them.
+    pub fn restore_logged(
+        &self,
+        id: u64,
+        real: EpisodeData,
+        copies: &[pb::WalCopy],
+    ) -> Result<(), String> {
+        let copies = copies
+            .iter()
+            .map(|c| {
+                let transform = Transform::from_proto(c.transform, c.angle)
+                    .ok_or_else(|| format!("episode {id}: unknown transform"))?;
+                let data = Isometry::new(transform, self.task.pivot).episode(self.task, &real);
+                Ok((transform, data))
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        self.table.restore(id, id, Transform::Identity, real);
+        for (i, (transform, data)) in copies.into_iter().enumerate() {
+            self.table.restore(id + 1 + i as u64, id, transform, data);
+        }
+        Ok(())
+    }
+
     fn stats_message(&self) -> pb::TableStats {
         let occ = self.table.occupancy();
         let lim = self.limiter.state();
@@ -247,7 +310,7 @@ impl Replay {
         let stored = 1 + augmented.copies.len();
         let logged = self.wal.get().map(|wal| {
             let copies = augmented.copies.iter().map(|c| {
-                let (transform, angle) = transform_to_proto(c.transform);
+                let (transform, angle) = c.transform.to_proto();
                 pb::WalCopy {
                     transform: transform as i32,
                     angle,
@@ -379,7 +442,7 @@ impl Replay {
             .table
             .read(request.after_id, limit, request.real_only)
             .into_iter()
-            .map(|(meta, data)| stored_episode(&meta, data, env.task.env_id))
+            .map(|(meta, data)| meta.to_stored(data, env.task.env_id))
             .collect())
     }
 
@@ -476,45 +539,6 @@ async fn log(wal: Arc<Wal>, record: pb::WalRecord) -> Result<(), crate::error::P
             std::path::Path::new("the write-ahead log"),
             std::io::Error::other(e),
         )),
-    }
-}
-
-/// A transform as the wire, checkpoints and the log carry it: kind and angle.
-pub(crate) fn transform_to_proto(transform: Transform) -> (pb::TransformKind, f64) {
-    let kind = match transform {
-        Transform::Identity => pb::TransformKind::Identity,
-        Transform::Reflection(_) => pb::TransformKind::Reflection,
-        Transform::Rotation(_) => pb::TransformKind::Rotation,
-    };
-    (kind, transform.angle())
-}
-
-/// The inverse of [`transform_to_proto`]; None for a kind this server does not know or an
-/// angle that is not finite.
-pub(crate) fn transform_from_proto(kind: i32, angle: f64) -> Option<Transform> {
-    if !angle.is_finite() {
-        return None;
-    }
-    match pb::TransformKind::try_from(kind).ok()? {
-        pb::TransformKind::Identity => Some(Transform::Identity),
-        pb::TransformKind::Reflection => Some(Transform::Reflection(angle)),
-        pb::TransformKind::Rotation => Some(Transform::Rotation(angle)),
-    }
-}
-
-/// A stored trajectory as the wire (ReadEpisodes) and checkpoints carry it.
-pub(crate) fn stored_episode(
-    meta: &EpisodeMeta,
-    data: EpisodeData,
-    env_id: &str,
-) -> pb::StoredEpisode {
-    let (transform, angle) = transform_to_proto(meta.transform);
-    pb::StoredEpisode {
-        id: meta.id,
-        source_id: meta.source_id,
-        transform: transform as i32,
-        angle,
-        episode: Some(data.into_proto(env_id)),
     }
 }
 

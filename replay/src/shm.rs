@@ -271,15 +271,7 @@ impl Endpoint {
         runtime: &Handle,
         shutdown: &CancellationToken,
     ) {
-        // Inserts the rate limiter holds back finish on the runtime; their requests wait here.
-        let (done_tx, done_rx) = std::sync::mpsc::channel();
-        let report = Report {
-            acks: done_tx,
-            wake: self.finished.clone(),
-        };
-        let mut waiting: HashMap<u64, Request> = HashMap::new();
-        let mut next_key = 0u64;
-        let mut last_cleanup = Instant::now();
+        let mut session = Session::new(self, replay, config, runtime, shutdown);
         while !shutdown.is_cancelled() {
             if let Err(e) = self.sleep() {
                 tracing::error!(error = %e, "shared-memory listener cannot wait for events; stopping it");
@@ -290,64 +282,136 @@ impl Endpoint {
                 tracing::error!(error = ?e, "shared-memory listener cannot take its events; stopping it");
                 return;
             }
-            loop {
-                match self.server.receive() {
-                    Ok(Some(request)) => {
-                        replay.shm.requests.fetch_add(1, Ordering::Relaxed);
-                        let header = *request.user_header();
-                        match decode(&header, request.payload(), config.max_episode_bytes) {
-                            Ok(episodes) => {
-                                replay
-                                    .shm
-                                    .episodes
-                                    .fetch_add(episodes.len() as u64, Ordering::Relaxed);
-                                let key = next_key;
-                                next_key += 1;
-                                match start_inserts(
-                                    replay, episodes, runtime, shutdown, key, &report,
-                                ) {
-                                    Some(acks) => respond(&request, &acks, replay),
-                                    None => {
-                                        waiting.insert(key, request);
-                                    }
-                                }
-                            }
-                            Err(error) => {
-                                replay.shm.malformed.fetch_add(1, Ordering::Relaxed);
-                                tracing::debug!(%error, sequence = header.sequence, "malformed shared-memory request");
-                                respond(&request, &refusals(&header, &error), replay);
-                            }
-                        }
-                    }
-                    Ok(None) => break,
-                    Err(e) => {
-                        tracing::warn!(error = ?e, "cannot receive a shared-memory request");
-                        break;
-                    }
-                }
-            }
-            while let Ok((key, acks)) = done_rx.try_recv() {
-                if let Some(request) = waiting.remove(&key) {
-                    respond(&request, &acks, replay);
-                }
-            }
-            if last_cleanup.elapsed() >= DEAD_ACTOR_SCAN {
-                last_cleanup = Instant::now();
-                let cleaned = self.node.try_cleanup_dead_nodes();
-                if cleaned.cleanups > 0 {
-                    replay
-                        .shm
-                        .dead_actors
-                        .fetch_add(cleaned.cleanups, Ordering::Relaxed);
-                    tracing::warn!(
-                        nodes = cleaned.cleanups,
-                        "an actor died without closing; reclaimed its shared memory"
-                    );
+            session.take_requests();
+            session.answer_finished();
+            session.reclaim_dead_actors();
+        }
+        // Inserts still waiting are abandoned unanswered: their actors resend them to the next server.
+        tracing::info!(
+            abandoned = session.waiting.len(),
+            "shared-memory listener stopped"
+        );
+    }
+}
+
+/// The listener loop's state between wakes.
+struct Session<'a> {
+    endpoint: &'a Endpoint,
+    replay: &'a Arc<Replay>,
+    config: &'a ShmConfig,
+    runtime: &'a Handle,
+    shutdown: &'a CancellationToken,
+    /// Where held-back inserts send their acks; `finished` receives them.
+    report: Report,
+    finished: std::sync::mpsc::Receiver<(u64, pb::InsertAckBatch)>,
+    /// Requests whose inserts the rate limiter holds back, by key.
+    waiting: HashMap<u64, Request>,
+    next_key: u64,
+    last_cleanup: Instant,
+}
+
+impl<'a> Session<'a> {
+    fn new(
+        endpoint: &'a Endpoint,
+        replay: &'a Arc<Replay>,
+        config: &'a ShmConfig,
+        runtime: &'a Handle,
+        shutdown: &'a CancellationToken,
+    ) -> Self {
+        let (acks, finished) = std::sync::mpsc::channel();
+        Self {
+            endpoint,
+            replay,
+            config,
+            runtime,
+            shutdown,
+            report: Report {
+                acks,
+                wake: endpoint.finished.clone(),
+            },
+            finished,
+            waiting: HashMap::new(),
+            next_key: 0,
+            last_cleanup: Instant::now(),
+        }
+    }
+
+    /// Handles every request queued now.
+    fn take_requests(&mut self) {
+        loop {
+            match self.endpoint.server.receive() {
+                Ok(Some(request)) => self.handle(request),
+                Ok(None) => return,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "cannot receive a shared-memory request");
+                    return;
                 }
             }
         }
-        // Inserts still waiting are abandoned unanswered: their actors resend them to the next server.
-        tracing::info!(abandoned = waiting.len(), "shared-memory listener stopped");
+    }
+
+    /// Decodes one request and starts its inserts; answers it at once unless the rate
+    /// limiter holds them back.
+    fn handle(&mut self, request: Request) {
+        let replay = self.replay;
+        replay.shm.requests.fetch_add(1, Ordering::Relaxed);
+        let header = *request.user_header();
+        let episodes = match decode(&header, request.payload(), self.config.max_episode_bytes) {
+            Ok(episodes) => episodes,
+            Err(error) => {
+                replay.shm.malformed.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(%error, sequence = header.sequence, "malformed shared-memory request");
+                respond(&request, &refusals(&header, &error), replay);
+                return;
+            }
+        };
+        replay
+            .shm
+            .episodes
+            .fetch_add(episodes.len() as u64, Ordering::Relaxed);
+        let key = self.next_key;
+        self.next_key += 1;
+        match start_inserts(
+            replay,
+            episodes,
+            self.runtime,
+            self.shutdown,
+            key,
+            &self.report,
+        ) {
+            Some(acks) => respond(&request, &acks, replay),
+            None => {
+                self.waiting.insert(key, request);
+            }
+        }
+    }
+
+    /// Answers the requests whose held-back inserts have finished.
+    fn answer_finished(&mut self) {
+        while let Ok((key, acks)) = self.finished.try_recv() {
+            if let Some(request) = self.waiting.remove(&key) {
+                respond(&request, &acks, self.replay);
+            }
+        }
+    }
+
+    /// Every [`DEAD_ACTOR_SCAN`]: reclaims what killed actors left behind.
+    fn reclaim_dead_actors(&mut self) {
+        if self.last_cleanup.elapsed() < DEAD_ACTOR_SCAN {
+            return;
+        }
+        self.last_cleanup = Instant::now();
+        let cleaned = self.endpoint.node.try_cleanup_dead_nodes();
+        if cleaned.cleanups > 0 {
+            self.replay
+                .shm
+                .dead_actors
+                .fetch_add(cleaned.cleanups, Ordering::Relaxed);
+            tracing::warn!(
+                nodes = cleaned.cleanups,
+                "an actor died without closing; reclaimed its shared memory"
+            );
+        }
     }
 }
 

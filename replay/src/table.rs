@@ -14,6 +14,7 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
+use ker_proto::v1 as pb;
 use rand::Rng;
 
 use crate::episode::EpisodeData;
@@ -32,6 +33,20 @@ pub struct EpisodeMeta {
     pub start: usize,
     pub steps: usize,
     pub desired_goal: [f32; GOAL_DIM],
+}
+
+impl EpisodeMeta {
+    /// The trajectory as the wire (ReadEpisodes) and checkpoints carry it.
+    pub fn to_stored(&self, data: EpisodeData, env_id: &str) -> pb::StoredEpisode {
+        let (transform, angle) = self.transform.to_proto();
+        pb::StoredEpisode {
+            id: self.id,
+            source_id: self.source_id,
+            transform: transform as i32,
+            angle,
+            episode: Some(data.into_proto(env_id)),
+        }
+    }
 }
 
 impl EpisodeMeta {

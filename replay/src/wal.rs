@@ -167,7 +167,7 @@ pub fn recover(dir: &Path) -> Result<Recovered, PersistError> {
             };
             let len = u32::from_le_bytes(frame[..4].try_into().expect("4 bytes"));
             let crc = u32::from_le_bytes(frame[4..].try_into().expect("4 bytes"));
-            if u64::from(len) > crate::persistence::MAX_RECORD_BYTES {
+            if u64::from(len) > crate::framing::MAX_RECORD_BYTES {
                 return Err(PersistError::corrupt(
                     path,
                     &format!("a record of {len} bytes at byte {at}"),

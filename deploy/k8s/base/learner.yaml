@@ -45,7 +45,7 @@ spec:
             - learner
             - --replay=http://replay:50051
             - --listen=0.0.0.0:50052
-            # Reached only through its ClusterIP Service; README "Access" shows TLS + token.
+            # Reached only through its ClusterIP Service; docs/operations.md, "Access", shows TLS + token.
             - --insecure-remote
             - --env=$(KER_ENV)
             - --run-dir=/var/lib/ker/runs/default

@@ -34,7 +34,7 @@ spec:
             - replay
             - serve
             - --listen=0.0.0.0:50051
-            # Reached only through its ClusterIP Service; README "Access" shows TLS + token.
+            # Reached only through its ClusterIP Service; docs/operations.md, "Access", shows TLS + token.
             - --insecure-remote
             - --capacity=$(KER_REPLAY_CAPACITY)
             - --ker-reflections=$(KER_REFLECTIONS)

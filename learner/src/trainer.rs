@@ -1,0 +1,345 @@
+//! The training loop apart from its start-up: one [`Trainer::step`] takes a batch, updates
+//! DDPG, publishes a policy when due, writes a checkpoint when due and a progress row when
+//! due; [`Trainer::run`] repeats it until a [`StopReason`].
+//!
+//! The trainer runs on the caller's thread (burn's CPU backend wants it) and reaches the
+//! async parts, the batch queue and the Stats RPC, through a runtime handle.
+
+use std::fmt;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use ker_proto::access::Authed;
+use ker_proto::v1 as pb;
+use pb::replay_service_client::ReplayServiceClient;
+use tokio::runtime::Handle;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+use crate::batch::TrainBatch;
+use crate::checkpoint::{self, Checkpoint, CheckpointError};
+use crate::ddpg::{Ddpg, UpdateStats};
+use crate::policy_service::Publisher;
+use crate::progress::{CsvLog, EvalWindow, Progress, Row};
+
+/// Why training ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// SIGINT/SIGTERM, or the batch stream closed.
+    Stopped,
+    MaxUpdates,
+    MaxEnvSteps,
+    EvalSuccess,
+}
+
+impl fmt::Display for StopReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            StopReason::Stopped => "stopped",
+            StopReason::MaxUpdates => "reached --max-updates",
+            StopReason::MaxEnvSteps => "reached --max-env-steps",
+            StopReason::EvalSuccess => "reached --stop-at-eval-success",
+        })
+    }
+}
+
+/// When to stop; 0 or None means no limit.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Limits {
+    pub max_updates: u64,
+    pub max_env_steps: u64,
+    pub stop_at_eval_success: Option<f64>,
+}
+
+impl Limits {
+    /// The limit a progress row reaches, if any.
+    fn reached_by(&self, row: &Row) -> Option<StopReason> {
+        if self.max_env_steps > 0 && row.env_steps >= self.max_env_steps {
+            return Some(StopReason::MaxEnvSteps);
+        }
+        match (self.stop_at_eval_success, row.eval_success) {
+            (Some(goal), Some(s)) if s >= goal => Some(StopReason::EvalSuccess),
+            _ => None,
+        }
+    }
+}
+
+/// How often the side work of a step is due.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    pub progress_every: Duration,
+    pub checkpoint_every: Duration,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("cannot serialise the optimiser state: {0}")]
+    Optimizer(String),
+    #[error("cannot append to progress.csv: {0}")]
+    Progress(#[source] std::io::Error),
+}
+
+/// Where the trainer's inputs come from and its outputs go.
+pub struct Wiring {
+    pub rt: Handle,
+    pub batches: mpsc::Receiver<TrainBatch>,
+    /// Asked for the table's Stats at each progress row.
+    pub stats: ReplayServiceClient<Authed>,
+    pub publisher: Publisher,
+    pub shutdown: CancellationToken,
+    pub csv: CsvLog,
+    pub checkpoint_dir: PathBuf,
+}
+
+/// Time and work since the last progress row.
+struct Window {
+    since: Instant,
+    wait: Duration,
+    compute: Duration,
+    updates_at_start: u64,
+}
+
+impl Window {
+    fn new(updates: u64) -> Self {
+        Self {
+            since: Instant::now(),
+            wait: Duration::ZERO,
+            compute: Duration::ZERO,
+            updates_at_start: updates,
+        }
+    }
+}
+
+pub struct Trainer {
+    ddpg: Ddpg,
+    version: u64,
+    env_id: String,
+    io: Wiring,
+    /// The batch the dimensions were read from, trained on first.
+    pending: Option<TrainBatch>,
+    evals: EvalWindow,
+    limits: Limits,
+    schedule: Schedule,
+    /// Wall time of the runs this one resumes.
+    elapsed_before: f64,
+    started: Instant,
+    last_checkpoint: Instant,
+    window: Window,
+    last_losses: UpdateStats,
+}
+
+impl Trainer {
+    /// `first` is trained on before anything from the queue; `version` and `elapsed_before`
+    /// continue a resumed run (0 for a fresh one).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        ddpg: Ddpg,
+        version: u64,
+        elapsed_before: f64,
+        env_id: String,
+        first: TrainBatch,
+        io: Wiring,
+        evals: EvalWindow,
+        limits: Limits,
+        schedule: Schedule,
+    ) -> Self {
+        if version > 0 {
+            io.publisher.publish(ddpg.policy(version, &env_id));
+        }
+        let window = Window::new(ddpg.updates);
+        Self {
+            ddpg,
+            version,
+            env_id,
+            io,
+            pending: Some(first),
+            evals,
+            limits,
+            schedule,
+            elapsed_before,
+            started: Instant::now(),
+            last_checkpoint: Instant::now(),
+            window,
+            last_losses: UpdateStats::default(),
+        }
+    }
+
+    pub fn ddpg(&self) -> &Ddpg {
+        &self.ddpg
+    }
+
+    /// One update, then whatever is due. `on_progress` sees each progress row (already in
+    /// the CSV). Returns the reason to stop, if one came up.
+    pub fn step(
+        &mut self,
+        on_progress: &mut dyn FnMut(&Progress),
+    ) -> Result<Option<StopReason>, TrainError> {
+        let t0 = Instant::now();
+        let Some(batch) = self.next_batch() else {
+            return Ok(Some(StopReason::Stopped));
+        };
+        let t1 = Instant::now();
+        self.last_losses = self.ddpg.update(&batch);
+        self.window.wait += t1 - t0;
+        self.window.compute += t1.elapsed();
+        if self.ddpg.updates % self.ddpg.config.publish_every == 0 {
+            self.version += 1;
+            self.io
+                .publisher
+                .publish(self.ddpg.policy(self.version, &self.env_id));
+        }
+        if self.limits.max_updates > 0 && self.ddpg.updates >= self.limits.max_updates {
+            return Ok(Some(StopReason::MaxUpdates));
+        }
+        if self.last_checkpoint.elapsed() >= self.schedule.checkpoint_every {
+            self.checkpoint()?;
+            self.last_checkpoint = Instant::now();
+        }
+        if self.window.since.elapsed() >= self.schedule.progress_every {
+            let progress = self.progress();
+            self.io
+                .csv
+                .append(&progress.row)
+                .map_err(TrainError::Progress)?;
+            on_progress(&progress);
+            self.window = Window::new(self.ddpg.updates);
+            return Ok(self.limits.reached_by(&progress.row));
+        }
+        Ok(None)
+    }
+
+    /// Steps until a stop reason, then writes the last checkpoint.
+    pub fn run(
+        &mut self,
+        mut on_progress: impl FnMut(&Progress),
+    ) -> Result<StopReason, TrainError> {
+        let reason = loop {
+            if let Some(reason) = self.step(&mut on_progress)? {
+                break reason;
+            }
+        };
+        self.checkpoint()?;
+        Ok(reason)
+    }
+
+    /// Writes a checkpoint of everything a resume needs; returns its folder.
+    pub fn checkpoint(&self) -> Result<PathBuf, TrainError> {
+        let (actor_optim, critic_optim) =
+            self.ddpg.optimizer_bytes().map_err(TrainError::Optimizer)?;
+        let ck = Checkpoint {
+            format: checkpoint::FORMAT,
+            env_id: self.env_id.clone(),
+            policy_version: self.version,
+            elapsed_s: self.wall_s(),
+            state: self.ddpg.state(),
+            actor_optim,
+            critic_optim,
+        };
+        let path = checkpoint::save(&self.io.checkpoint_dir, &ck)?;
+        tracing::info!(path = %path.display(), updates = self.ddpg.updates, "checkpoint written");
+        Ok(path)
+    }
+
+    fn next_batch(&mut self) -> Option<TrainBatch> {
+        if let Some(b) = self.pending.take() {
+            return Some(b);
+        }
+        let (batches, shutdown) = (&mut self.io.batches, &self.io.shutdown);
+        self.io.rt.block_on(async {
+            tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None }
+        })
+    }
+
+    fn wall_s(&self) -> f64 {
+        self.elapsed_before + self.started.elapsed().as_secs_f64()
+    }
+
+    fn progress(&mut self) -> Progress {
+        let dt = self.window.since.elapsed().as_secs_f64();
+        let t = self
+            .io
+            .rt
+            .block_on(table_stats(&mut self.io.stats, &self.env_id))
+            .unwrap_or_default();
+        let eval = self.evals.observe(&t);
+        let busy = (self.window.wait + self.window.compute).as_secs_f64();
+        let row = Row {
+            wall_s: self.wall_s(),
+            env_steps: t.inserted_real_transitions,
+            updates: self.ddpg.updates,
+            policy_version: self.version,
+            eval_episodes: eval.map_or(0, |e| e.0),
+            eval_success: eval.map(|e| e.1),
+            train_success: if t.train_success_rate.is_nan() {
+                0.0
+            } else {
+                t.train_success_rate
+            },
+            samples_per_insert: t.samples_per_insert,
+            updates_per_s: (self.ddpg.updates - self.window.updates_at_start) as f64 / dt,
+            wait_fraction: self.window.wait.as_secs_f64() / busy.max(1e-9),
+        };
+        Progress {
+            row,
+            losses: self.last_losses,
+        }
+    }
+}
+
+/// The replay table's stats; None while the server is unreachable (the channel reconnects).
+async fn table_stats(
+    client: &mut ReplayServiceClient<Authed>,
+    env_id: &str,
+) -> Option<pb::TableStats> {
+    let stats = client.stats(pb::StatsRequest {}).await.ok()?;
+    stats
+        .into_inner()
+        .tables
+        .into_iter()
+        .find(|t| t.env_id == env_id)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(env_steps: u64, eval_success: Option<f64>) -> Row {
+        Row {
+            wall_s: 0.0,
+            env_steps,
+            updates: 0,
+            policy_version: 0,
+            eval_episodes: 0,
+            eval_success,
+            train_success: 0.0,
+            samples_per_insert: 0.0,
+            updates_per_s: 0.0,
+            wait_fraction: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_row_stops_training_only_at_a_limit_it_reaches() {
+        let limits = Limits {
+            max_updates: 0,
+            max_env_steps: 1_000,
+            stop_at_eval_success: Some(0.9),
+        };
+        assert_eq!(limits.reached_by(&row(999, Some(0.8))), None);
+        assert_eq!(limits.reached_by(&row(999, None)), None);
+        assert_eq!(
+            limits.reached_by(&row(1_000, None)),
+            Some(StopReason::MaxEnvSteps)
+        );
+        assert_eq!(
+            limits.reached_by(&row(10, Some(0.9))),
+            Some(StopReason::EvalSuccess)
+        );
+        assert_eq!(
+            Limits::default().reached_by(&row(u64::MAX, Some(1.0))),
+            None
+        );
+    }
+}
