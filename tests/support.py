@@ -33,6 +33,7 @@ def wait_for(
     what: str,
     check: Callable[[], T],
     timeout_s: float = 60.0,
+    *,
     interval_s: float = 0.5,
     logs: Iterable[Path] = (),
 ) -> T:

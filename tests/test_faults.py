@@ -65,7 +65,7 @@ class Services:
                 "100",
             ],
         )
-        wait_for("the replay server", lambda: self.stats() is not None, 20, self.logs())
+        wait_for("the replay server", lambda: self.stats() is not None, 20, logs=self.logs())
 
     def start_learner(self, *extra: str) -> None:
         self.start(
@@ -162,7 +162,7 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
             "the learner's first policy and 40 stored episodes",
             lambda: s.policy_version() > 0 and s.stats().real_episodes >= 40,
             120,
-            s.logs(),
+            logs=s.logs(),
         )
 
         # An actor dies: the server only counts; everyone else goes on.
@@ -174,7 +174,7 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
             "more episodes from the other actors",
             lambda: s.stats().real_episodes >= at + 16,
             60,
-            s.logs(),
+            logs=s.logs(),
         )
 
         # The learner dies: the actors keep collecting with the policy they have.
@@ -182,7 +182,7 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
             "a learner checkpoint",
             lambda: (tmp_path / "learner-run" / "checkpoints" / "LATEST").exists(),
             30,
-            s.logs(),
+            logs=s.logs(),
         )
         s.kill("learner")
         at = s.stats().real_episodes
@@ -190,14 +190,14 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
             "episodes collected without a learner",
             lambda: s.stats().real_episodes >= at + 16,
             60,
-            s.logs(),
+            logs=s.logs(),
         )
         s.start_learner("--resume")
         wait_for(
             "the learner back from its checkpoint",
             lambda: "resumed from checkpoint" in s.log("learner") and s.policy_version() > 0,
             60,
-            s.logs(),
+            logs=s.logs(),
         )
 
         # The replay server dies between checkpoints and comes back on the same data. The
@@ -211,7 +211,7 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
             "inserts after the learner's last sample",
             lambda: s.stats().real_episodes >= at + 8,
             30,
-            s.logs(),
+            logs=s.logs(),
         )
         s.kill("replay")
         s.start_replay()
@@ -225,13 +225,13 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
             "the actors reconnected",
             lambda: s.stats().real_episodes >= restored + 16,
             60,
-            s.logs(),
+            logs=s.logs(),
         )
         wait_for(
             "the learner sampling again",
             lambda: s.stats().sampled_transitions > sampled,
             60,
-            s.logs(),
+            logs=s.logs(),
         )
 
         # Every acknowledged episode is in the store: each surviving actor's own count (its
