@@ -98,7 +98,7 @@ def checkpoint(eps: list[replay_pb2.Episode], version: int) -> bytes:
                 episode=e if version == 1 or t == 0 else None,
             )
         )
-        for i, (e, t) in enumerate(zip(eps, [0, 1, 2]))
+        for i, (e, t) in enumerate(zip(eps, [0, 1, 2], strict=True))
     ]
     records.append(
         replay_pb2.CheckpointRecord(

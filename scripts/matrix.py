@@ -93,7 +93,8 @@ class Entry:
         return cmd
 
 
-# The order issue #8 asks for: the headline first, then the other tasks, baselines where time allows.
+# The order issue #8 asks for: the headline first, then the other tasks, baselines where time
+# allows.
 MATRIX = [
     Entry("fetchpush-ker-ger", "FetchPush-v4", "ker-ger", 100_000, 0.9, 100_000),
     Entry("fetchpush-her", "FetchPush-v4", "her", 100_000),
@@ -138,9 +139,13 @@ MATRIX = [
 
 # What the paper's authors report (docs/DESIGN.md §6, ITER with 1 worker, read off their curves).
 ANCHORS = {
-    "FetchPush-v4": "ITER 0.8 at ~85,000 steps and ~1.0 by ~140,000; plain HER 0.8 only at ~1,000,000",
+    "FetchPush-v4": (
+        "ITER 0.8 at ~85,000 steps and ~1.0 by ~140,000; plain HER 0.8 only at ~1,000,000"
+    ),
     "FetchSlide-v4": "ITER 0.8 at ~90,000 steps; plain HER 0.8 at ~250,000",
-    "FetchPickAndPlace-v4": "ITER 0.8 at ~275,000 steps and ~0.92 from ~350,000; plain HER ~0.6 at 1,000,000",
+    "FetchPickAndPlace-v4": (
+        "ITER 0.8 at ~275,000 steps and ~0.92 from ~350,000; plain HER ~0.6 at 1,000,000"
+    ),
 }
 
 
@@ -232,12 +237,14 @@ def report(state: Path, results: Path) -> Path:
         "",
         "Written by `scripts/matrix.py` (do not edit by hand). Each run: `scripts/run.sh` on this",
         "2-core machine, one training actor process (2 envs) and one eval actor; eval success is",
-        f"the mean of 10 deterministic episodes every {EPOCH:,} real env steps (the paper's epoch);",
+        f"the mean of 10 deterministic episodes every {EPOCH:,} real env steps "
+        "(the paper's epoch);",
         "the replay server's rate limiter holds 204.8 sampled transitions per real one (the",
         'paper\'s 40 batches of 256 per 50-step episode, docs/DESIGN.md §5). "steps to X" is the',
         "first eval at or above X (single 10-episode evals are noisy: see the curves).",
         "",
-        "| run | method | real env steps | last eval | mean of last 3 | steps to 0.5 | to 0.8 | to 0.9 | target | wall time | sampled per real transition |",
+        "| run | method | real env steps | last eval | mean of last 3 | steps to 0.5 | to 0.8 "
+        "| to 0.9 | target | wall time | sampled per real transition |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     commands = []
@@ -245,7 +252,8 @@ def report(state: Path, results: Path) -> Path:
         folder = state / entry.name
         if not (folder / "eval.csv").exists():
             lines.append(
-                f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) | | | | | | | | |"
+                f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) "
+                "| | | | | | | | |"
             )
             continue
         out = results / entry.name
@@ -269,9 +277,11 @@ def report(state: Path, results: Path) -> Path:
             target = f"≥ {entry.target} by {entry.within:,}: {verdict}"
         wall = float(last.get("wall_s", 0) or 0)
         lines.append(
-            f"| {entry.name} | {entry.label} | {status} | {points[-1][1]:.2f} | {sum(last3) / len(last3):.2f} | "
+            f"| {entry.name} | {entry.label} | {status} | {points[-1][1]:.2f} "
+            f"| {sum(last3) / len(last3):.2f} | "
             + " | ".join(fmt_steps(first_at(points, t)) for t in THRESHOLDS)
-            + f" | {target} | {wall / 60:.0f} min | {float(last.get('samples_per_insert', 0) or 0):.1f} |"
+            + f" | {target} | {wall / 60:.0f} min "
+            f"| {float(last.get('samples_per_insert', 0) or 0):.1f} |"
         )
         shown = state.relative_to(ROOT) if state.is_relative_to(ROOT) else state
         commands.append(f"{entry.name}: {' '.join(entry.command(shown, resume=False))}")
@@ -296,7 +306,8 @@ def report(state: Path, results: Path) -> Path:
             pts = evals(state / e.name)
             per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
             lines += [
-                f"- {e.label} ([eval.csv]({e.name}/eval.csv), [progress.csv]({e.name}/progress.csv)), "
+                f"- {e.label} ([eval.csv]({e.name}/eval.csv), "
+                f"[progress.csv]({e.name}/progress.csv)), "
                 f"every {e.epoch:,} steps from 0: {per_epoch}",
                 "",
             ]

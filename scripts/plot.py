@@ -61,8 +61,10 @@ def main() -> None:
     p.add_argument("--title", default=None)
     a = p.parse_args()
     labels = a.label or [c.parent.name for c in a.csv]
+    if len(labels) != len(a.csv):
+        p.error(f"give one --label per csv ({len(a.csv)} csv files, {len(labels)} labels)")
     draw(
-        [(*read(path), label) for path, label in zip(a.csv, labels)],
+        [(*read(path), label) for path, label in zip(a.csv, labels, strict=True)],
         a.output,
         a.title or ", ".join(labels),
     )

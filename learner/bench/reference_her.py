@@ -219,7 +219,7 @@ class Agent:
                 (self.actor, self.target_actor),
                 (self.critic, self.target_critic),
             ):
-                for p, tp in zip(net.parameters(), target.parameters()):
+                for p, tp in zip(net.parameters(), target.parameters(), strict=True):
                     tp.mul_(self.cfg.polyak).add_((1 - self.cfg.polyak) * p)
 
 
@@ -349,7 +349,8 @@ def main() -> int:
             out.writerow(row)
             f.flush()
             print(
-                f"epoch {epoch:3d}  env steps {episodes * t:7d}  test {row[2]:.2f}  train {row[3]:.2f}  "
+                f"epoch {epoch:3d}  env steps {episodes * t:7d}  test {row[2]:.2f}  "
+                f"train {row[3]:.2f}  "
                 f"critic {row[4]:.4f}  {row[5]} s",
                 flush=True,
             )

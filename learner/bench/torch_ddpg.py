@@ -72,6 +72,7 @@ class Ddpg:
                 for t, s in zip(
                     list(self.target_actor.parameters()) + list(self.target_critic.parameters()),
                     list(self.actor.parameters()) + list(self.critic.parameters()),
+                    strict=True,
                 ):
                     t.mul_(POLYAK).add_((1 - POLYAK) * s)
 
