@@ -1,23 +1,36 @@
 #!/usr/bin/env bash
 # The project's test command (see README): installs what is missing (the actors' venv and
-# its gRPC stubs), then runs every Rust test and the actors' pytest suite against the real
-# replay binary. Long learning runs are benchmarks, not tests.
+# its gRPC stubs), checks formatting and lints, then runs every Rust test and the actors'
+# pytest suite against the real replay binary. Long learning runs are benchmarks, not tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+started=$SECONDS
+stage() {
+  echo "== $1 (at $((SECONDS - started)) s)"
+}
 
-echo "== set-up"
+stage "set-up"
 scripts/setup-venv.sh
+
+stage "formatting and lints: cargo fmt, ruff"
+cargo fmt --all --check
+(cd fuzz && cargo fmt --check)
+.venv/bin/ruff format --check .
+.venv/bin/ruff check .
 
 # One optimised build serves the tests, the binaries the Python tests start, and the
 # end-to-end run (benches run once each, in test mode).
-echo "== rust tests"
+stage "rust tests"
 cargo test --locked --release --workspace --all-targets
 
-# The CUDA learner (`--features cuda`) is type-checked: building it downloads LLVM from
-# GitHub in tracel-llvm-bundler's build script, which DOCS_RS=1 skips (and this machine
-# cannot reach); there is no GPU here to run it on.
-echo "== the learner with --features cuda type-checks"
-DOCS_RS=1 cargo check --locked -p learner --features cuda
+# Clippy over every target, with the CUDA learner's code in too: one check pass instead
+# of a clippy pass and a separate `cargo check --features cuda`. Building that feature
+# downloads LLVM in tracel-llvm-bundler's build script, which DOCS_RS=1 skips (this
+# machine cannot reach it); there is no GPU here to run it on. --release shares the build
+# scripts and proc-macros of the build above.
+stage "clippy -D warnings (the learner with --features cuda too)"
+DOCS_RS=1 cargo clippy --locked --release --workspace --all-targets --features learner/cuda -- -D warnings
 
-echo "== python tests"
-KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider
+stage "python tests"
+KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider --durations=15
+stage "done"

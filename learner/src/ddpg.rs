@@ -193,7 +193,7 @@ impl Ddpg {
         (*critic, *actor) = (new_critic, new_actor);
 
         self.updates += 1;
-        if self.updates % c.target_every == 0 {
+        if self.updates.is_multiple_of(c.target_every) {
             self.target_actor = std::mem::replace(&mut self.target_actor, self.actor.valid())
                 .polyak_from(&self.actor, c.polyak);
             self.target_critic = std::mem::replace(&mut self.target_critic, self.critic.valid())

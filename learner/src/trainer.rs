@@ -184,7 +184,11 @@ impl Trainer {
         self.last_losses = self.ddpg.update(&batch);
         self.window.wait += t1 - t0;
         self.window.compute += t1.elapsed();
-        if self.ddpg.updates % self.ddpg.config.publish_every == 0 {
+        if self
+            .ddpg
+            .updates
+            .is_multiple_of(self.ddpg.config.publish_every)
+        {
             self.version += 1;
             self.io
                 .publisher

@@ -162,7 +162,7 @@ fn insert_wal(c: &mut Criterion) {
                 || {
                     // Keep the log short, as checkpoints do.
                     rounds += 1;
-                    if let Some(wal) = wal.as_ref().filter(|_| rounds % 64 == 0) {
+                    if let Some(wal) = wal.as_ref().filter(|_| rounds.is_multiple_of(64)) {
                         let old = wal.rotate().unwrap();
                         wal.remove_through(old).unwrap();
                     }

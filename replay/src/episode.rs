@@ -130,7 +130,7 @@ fn check_values(field: &'static str, values: &[f32]) -> Result<(), EpisodeError>
     }
     let index = values
         .iter()
-        .position(|v| !(v.abs() <= MAX_ABS_VALUE))
+        .position(|v| v.is_nan() || v.abs() > MAX_ABS_VALUE)
         .expect("the fold found one");
     let value = values[index];
     Err(if value.is_finite() {
