@@ -9,8 +9,8 @@ acks allow; the server runs with the rate limiter off and, unless --ker, KER off
 the server's CPU is the transport's and the store's, not the augmentation's (which costs
 the same on both transports). Throughput runs keep 4 episodes in flight per actor (over shm
 4 requests, behind which up to 16 more episodes queue and go together in the next
-request; a gRPC window of 20 changed its server's CPU per episode by under 12 %); latency
-runs keep 1, so the figure is one round trip under the load of N actors. CPU is counted
+request; a wider gRPC window barely moves its server's CPU per episode); latency runs
+keep 1, so the figure is one round trip under the load of N actors. CPU is counted
 from the common start until every actor has its acks, with all actors connected: the steady
 state (with iceoryx2 0.10, an actor joining or leaving costs the server a one-off scan; see
 replay/src/shm.rs). Prints a Markdown table.

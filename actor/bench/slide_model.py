@@ -1,4 +1,4 @@
-"""What the Slide analysis in the README says of FetchSlide-v4's model under the MuJoCo
+"""What the Slide analysis (docs/fetchslide.md) says of FetchSlide-v4's model under the MuJoCo
 release of the interpreter that runs this: where the puck rests on the table, and how often
 the arm's joints sit at a bound (gym's FetchSlide-v1 ran on a MuJoCo that left them
 unlimited). 40 episodes: every other one of uniform random actions, the rest reaching
