@@ -61,8 +61,7 @@ pub struct ShmConfig {
 impl Default for ShmConfig {
     /// Room for 64 actors and an eval actor with spares, and the actors' default in-flight
     /// 4. Not larger: iceoryx2 0.10 pays for each actor connecting or leaving with a scan
-    /// proportional to max_actors × max_in_flight (measured: 0.5 s of server CPU at
-    /// 128 × 16, 30 ms at 16 × 8).
+    /// proportional to max_actors × max_in_flight (docs/benchmarks.md, shared memory).
     fn default() -> Self {
         Self {
             service: "ker/v1/episodes".into(),
@@ -76,8 +75,8 @@ impl Default for ShmConfig {
 /// How long the listener sleeps without events before it looks for shutdown.
 const TICK: Duration = Duration::from_millis(250);
 /// How often it looks for actors that died without closing. Not every tick: iceoryx2 0.10
-/// reads every node's files to find the dead ones (measured: 100 ms of CPU per second at a
-/// 250 ms interval with 64 idle actors connected), and a dead actor only holds one of the
+/// reads every node's files to find the dead ones, which costs an idle server with many
+/// actors connected a visible share of a core, and a dead actor only holds one of the
 /// `max_actors` slots until then.
 const DEAD_ACTOR_SCAN: Duration = Duration::from_secs(5);
 
