@@ -9,7 +9,8 @@ use crate::task::{GOAL_DIM, SlotKind, Task};
 
 /// An episode of `steps` random steps on `task`: the gripper drifts, the object (for
 /// object tasks) is pushed along with it when close, everything stays over the table's
-/// middle, and success flags follow the goal.
+/// middle, and success flags follow the goal. The two finger joints differ (the right one
+/// is always 0.015 further open), so that a mirror's swap of them shows.
 pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
     let ws = task.workspace;
     let mid = |(lo, hi): (f64, f64), r: &mut dyn FnMut() -> f64| lo + (hi - lo) * (0.3 + 0.4 * r());
@@ -33,7 +34,10 @@ pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
                 (SlotKind::Vector, _) => velp.to_vec(),
                 (SlotKind::Orientation, _) => vec![0.01 * u(), 0.01 * u(), 3.0 * u() - 1.5],
                 (SlotKind::Pseudovector, _) => vec![0.01 * u(), 0.01 * u(), 0.05 * u()],
-                (SlotKind::FingerPair, _) => vec![0.02 + 0.01 * u(); 2],
+                (SlotKind::FingerPair, _) => {
+                    let left = 0.02 + 0.01 * u();
+                    vec![left, left + 0.015]
+                }
             };
             for (o, v) in obs[s..s + slot.width()].iter_mut().zip(values) {
                 *o = v as f32;

@@ -206,6 +206,64 @@ fn spin_flips_under_a_mirror_and_fingers_swap() {
     assert_eq!((out[9], out[10]), (0.01, 0.02));
 }
 
+/// Every KER copy of an episode whose two fingers differ: the reflections (mirrors) swap the
+/// left and right finger joints and their velocities, the rotations keep them in place.
+#[test]
+fn ker_copies_swap_the_fingers_exactly_when_they_mirror() {
+    for task in TASKS {
+        let ep = episode(task, 9);
+        let d = task.obs_dim;
+        let fingers: Vec<usize> = task
+            .layout
+            .iter()
+            .filter(|s| s.kind == SlotKind::FingerPair)
+            .map(|s| s.start)
+            .collect();
+        assert_eq!(fingers.len(), 2, "{}: joints and velocities", task.env_id);
+        for row in ep.observations.chunks_exact(d) {
+            for &s in &fingers {
+                assert_ne!(
+                    row[s],
+                    row[s + 1],
+                    "{}: the test needs unequal fingers",
+                    task.env_id
+                );
+            }
+        }
+        let all = KerConfig {
+            workspace_check: false,
+            ..KerConfig::default()
+        };
+        let copies = augment(task, &all, &ep, &mut SmallRng::seed_from_u64(10)).copies;
+        assert_eq!(copies.len(), 15);
+        assert_eq!(copies.iter().filter(|c| c.transform.is_mirror()).count(), 8);
+        for copy in &copies {
+            let mirror = copy.transform.is_mirror();
+            for (t, (row, out)) in ep
+                .observations
+                .chunks_exact(d)
+                .zip(copy.data.observations.chunks_exact(d))
+                .enumerate()
+            {
+                for &s in &fingers {
+                    let expect = if mirror {
+                        [row[s + 1], row[s]]
+                    } else {
+                        [row[s], row[s + 1]]
+                    };
+                    assert_eq!(
+                        out[s..s + 2],
+                        expect,
+                        "{}: {:?}, step {t}, fingers at {s}",
+                        task.env_id,
+                        copy.transform
+                    );
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn the_gripper_command_is_unchanged_and_the_displacement_is_reflected() {
     let task = task::find("FetchSlide-v4").unwrap();
