@@ -12,6 +12,17 @@ use crate::task::{GOAL_DIM, SlotKind, Task};
 /// middle, and success flags follow the goal. The two finger joints differ (the right one
 /// is always 0.015 further open), so that a mirror's swap of them shows.
 pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
+    build(task, steps, false, rng)
+}
+
+/// As [`episode`], but the object (for object tasks) moves with the gripper at every step,
+/// as if carried, so the achieved goal differs from one step to the next on every task
+/// (Reach's is the gripper, which always moves).
+pub fn carried_episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
+    build(task, steps, true, rng)
+}
+
+fn build(task: &Task, steps: usize, carried: bool, rng: &mut impl Rng) -> pb::Episode {
     let ws = task.workspace;
     let mid = |(lo, hi): (f64, f64), r: &mut dyn FnMut() -> f64| lo + (hi - lo) * (0.3 + 0.4 * r());
     let mut u = || rng.random::<f64>();
@@ -58,7 +69,8 @@ pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
             for k in 0..3 {
                 grip[k] += velp[k];
             }
-            if has_object && (0..2).map(|k| (object[k] - grip[k]).powi(2)).sum::<f64>() < 0.0025 {
+            let close = (0..2).map(|k| (object[k] - grip[k]).powi(2)).sum::<f64>() < 0.0025;
+            if has_object && (carried || close) {
                 object[0] += velp[0];
                 object[1] += velp[1];
             }

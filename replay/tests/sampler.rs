@@ -10,7 +10,7 @@ use replay::episode::{EpisodeData, validate};
 use replay::sampler::{SamplerConfig, ball_offset, build_batch, reward};
 use replay::synthetic;
 use replay::table::Table;
-use replay::task::{self, GoalAugment, Task};
+use replay::task::{self, GoalAugment, TASKS, Task};
 
 /// A table of episodes of `task` with the given lengths, nothing augmented.
 fn table_of(task: &Task, lengths: &[usize]) -> Table {
@@ -29,6 +29,18 @@ fn table_of(task: &Task, lengths: &[usize]) -> Table {
 
 fn table(task: &Task, n: usize) -> Table {
     table_of(task, &vec![50; n])
+}
+
+/// A table of `n` 50-step episodes whose achieved goal differs at every step, so that a
+/// HER goal names the one step it was taken from.
+fn carried_table(task: &Task, n: usize) -> Table {
+    let table = Table::new(1_000_000, task.obs_dim, 1000, Default::default());
+    let mut rng = SmallRng::seed_from_u64(12);
+    for _ in 0..n {
+        let ep = synthetic::carried_episode(task, 50, &mut rng);
+        table.insert(validate(ep, 1000).unwrap().data, vec![]);
+    }
+    table
 }
 
 fn sample(task: &Task, config: &SamplerConfig, table: &Table, n: usize, seed: u64) -> pb::Batch {
@@ -94,6 +106,79 @@ fn her_relabels_the_configured_fraction_with_future_achieved_goals() {
         3,
     );
     assert!(none.her_relabelled.iter().all(|r| !r));
+}
+
+/// HER "future" (`docs/DESIGN.md` §4): the goal of the transition t → t+1 of an episode
+/// of T steps is the achieved goal of a step t' uniform in t+1 ..= T, the achieved goal
+/// after the transition or a later one; never that of step t or before.
+#[test]
+fn her_goals_come_from_a_step_uniform_in_t_plus_one_to_the_end() {
+    for task in TASKS {
+        let t = carried_table(task, 40);
+        let episodes = stored(&t);
+        for ep in episodes.values() {
+            for a in 0..ep.steps() {
+                for b in a + 1..=ep.steps() {
+                    assert_ne!(
+                        ep.achieved_goal(a),
+                        ep.achieved_goal(b),
+                        "{}: the test needs a new achieved goal at every step",
+                        task.env_id
+                    );
+                }
+            }
+        }
+        let batch = sample(task, &SamplerConfig::default(), &t, 20_000, 21);
+        let goals = floats(&batch.goals);
+        let (mut relabelled, mut at_next, mut at_end) = (0usize, 0usize, 0usize);
+        let (mut expect_at_each_end, mut position) = (0.0f64, 0.0f64);
+        for i in 0..batch.size as usize {
+            let ep = &episodes[&batch.episode_ids[i]];
+            let (step, end) = (batch.steps[i] as usize, ep.steps());
+            let goal = &goals[i * 3..i * 3 + 3];
+            if !batch.her_relabelled[i] {
+                assert_eq!(goal, &ep.desired_goal);
+                continue;
+            }
+            let from: Vec<usize> = (0..=end).filter(|&f| ep.achieved_goal(f) == goal).collect();
+            assert_eq!(
+                from.len(),
+                1,
+                "{}: goal {goal:?} is no achieved goal of its episode",
+                task.env_id
+            );
+            let f = from[0];
+            assert!(
+                (step + 1..=end).contains(&f),
+                "{}: the transition from step {step} got the achieved goal of step {f}, \
+                 outside {}..={end}",
+                task.env_id,
+                step + 1
+            );
+            // Uniform over the k = T − t candidates: each end has probability 1/k, and
+            // (t' − t − ½)/k averages ½.
+            let k = (end - step) as f64;
+            relabelled += 1;
+            at_next += (f == step + 1) as usize;
+            at_end += (f == end) as usize;
+            expect_at_each_end += 1.0 / k;
+            position += ((f - step) as f64 - 0.5) / k;
+        }
+        let spread = 4.0 * expect_at_each_end.sqrt();
+        for (name, count) in [("t+1", at_next), ("T", at_end)] {
+            assert!(
+                (count as f64 - expect_at_each_end).abs() < spread,
+                "{}: {count} goals from step {name}, expected {expect_at_each_end:.0}",
+                task.env_id
+            );
+        }
+        let position = position / relabelled as f64;
+        assert!(
+            (position - 0.5).abs() < 0.01,
+            "{}: mean position {position} in t+1..=T",
+            task.env_id
+        );
+    }
 }
 
 #[test]
