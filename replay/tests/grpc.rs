@@ -1,10 +1,11 @@
 //! A real tonic server on port 0: insert → sample → stats → read-back, bad input, health,
 //! reflection and graceful shutdown.
 
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::time::Duration;
 
-use ker_proto::floats::{edit, to_bytes};
+use ker_proto::floats::{edit, from_bytes, to_bytes};
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use rand::SeedableRng;
@@ -264,6 +265,134 @@ async fn insert_sample_stats_and_read_back() {
         paged_ids.push(e.id);
     }
     assert_eq!(paged_ids, vec![all[1].id, all[2].id]);
+    server.stop().await;
+}
+
+/// Every row of a served batch is the transition t → t+1 of the stored trajectory that its
+/// `episode_ids` and `steps` name, KER copies included, and every reward, of the HER goal and
+/// of each GER copy, is the sparse reward written out here rather than the server's own
+/// function: −1 when the achieved goal after the transition, ag[t+1], is farther than 0.05
+/// from the goal, else 0.
+#[tokio::test]
+async fn batch_rows_are_steps_t_and_t_plus_one_of_stored_episodes() {
+    let server = TestServer::start(free_config()).await;
+    let mut client = server.client().await;
+    let floats = |b: &[u8]| from_bytes("test", b).unwrap();
+    for task in task::TASKS {
+        let env = task.env_id;
+        let mut rng = SmallRng::seed_from_u64(31);
+        // Achieved goals that move at every step, so a row of the wrong step shows.
+        let sent = (0..4)
+            .map(|_| synthetic::carried_episode(task, 50, &mut rng))
+            .collect();
+        insert_all(&mut client, sent).await;
+        let mut stored = HashMap::new();
+        let mut copies = HashSet::new();
+        let mut s = client
+            .read_episodes(pb::ReadEpisodesRequest {
+                env_id: env.into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        while let Some(e) = s.message().await.unwrap() {
+            if e.id != e.source_id {
+                copies.insert(e.id);
+            }
+            let ep = e.episode.unwrap();
+            let (obs, ag, actions) = (
+                floats(&ep.observations),
+                floats(&ep.achieved_goals),
+                floats(&ep.actions),
+            );
+            stored.insert(e.id, (obs, ag, actions));
+        }
+        assert!(!copies.is_empty(), "{env}: KER copies are stored too");
+        let batch = client
+            .sample(pb::SampleRequest {
+                env_id: env.into(),
+                batch_size: 512,
+                seed: 5,
+                timeout_ms: 0,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let (d, b, goal_copies) = (
+            task.obs_dim,
+            batch.size as usize,
+            batch.goal_copies as usize,
+        );
+        let (obs, next_obs, next_ag, actions, goals, rewards) = (
+            floats(&batch.observations),
+            floats(&batch.next_observations),
+            floats(&batch.next_achieved_goals),
+            floats(&batch.actions),
+            floats(&batch.goals),
+            floats(&batch.rewards),
+        );
+        assert_eq!(rewards.len(), goal_copies * b);
+        // [HER goal, GER goals] × [reward −1, reward 0]
+        let mut seen = [[0usize; 2]; 2];
+        let mut from_copies = 0;
+        for i in 0..b {
+            let id = batch.episode_ids[i];
+            let (ep_obs, ep_ag, ep_actions) = &stored[&id];
+            let t = batch.steps[i] as usize;
+            from_copies += copies.contains(&id) as usize;
+            let at =
+                |v: &[f32], width: usize, step: usize| v[step * width..(step + 1) * width].to_vec();
+            assert_eq!(
+                at(&obs, d, i),
+                at(ep_obs, d, t),
+                "{env} row {i}: observation {t} of episode {id}"
+            );
+            assert_eq!(
+                at(&next_obs, d, i),
+                at(ep_obs, d, t + 1),
+                "{env} row {i}: next observation = observation {} of episode {id}",
+                t + 1
+            );
+            let ag_next = at(ep_ag, 3, t + 1);
+            assert_eq!(
+                at(&next_ag, 3, i),
+                ag_next,
+                "{env} row {i}: next achieved goal = achieved goal {} of episode {id}",
+                t + 1
+            );
+            assert_eq!(
+                at(&actions, 4, i),
+                at(ep_actions, 4, t),
+                "{env} row {i}: action {t} of episode {id}"
+            );
+            for c in 0..goal_copies {
+                let row = c * b + i;
+                let g = at(&goals, 3, row);
+                let distance = (0..3)
+                    .map(|k| (ag_next[k] as f64 - g[k] as f64).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                if (distance - 0.05).abs() < 1e-6 {
+                    continue; // on the threshold within f32 rounding: either reward is right
+                }
+                let expect = if distance > 0.05 { -1.0 } else { 0.0 };
+                assert_eq!(
+                    rewards[row], expect,
+                    "{env} goal copy {c} of row {i}: ag[t+1] {ag_next:?}, goal {g:?}"
+                );
+                seen[(c > 0) as usize][(expect == 0.0) as usize] += 1;
+            }
+        }
+        assert!(from_copies > 0, "{env}: some rows come from KER copies");
+        let kinds = if goal_copies > 1 { 2 } else { 1 };
+        for (kind, counts) in seen.iter().enumerate().take(kinds) {
+            assert!(
+                counts.iter().all(|&n| n > 0),
+                "{env}: rewards of both values for goal kind {kind} (0: HER, 1: GER): {counts:?}"
+            );
+        }
+    }
     server.stop().await;
 }
 
