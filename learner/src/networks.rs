@@ -14,7 +14,9 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    /// Glorot-uniform weights, as TensorFlow's dense layers that baselines used.
+    /// Glorot-uniform weights and zero biases, as the TensorFlow dense layers baselines
+    /// builds (`tf.layers.dense` with a Xavier kernel initialiser and its default zero bias
+    /// initialiser). burn's `Linear` would give the biases the weights' initialiser.
     pub fn new(
         inputs: usize,
         hidden: usize,
@@ -27,9 +29,11 @@ impl Mlp {
         sizes.push(outputs);
         let layers = sizes
             .windows(2)
-            .map(|w| {
-                LinearConfig::new(w[0], w[1])
+            .map(|w| Linear {
+                bias: Some(Initializer::Zeros.init([w[1]], device)),
+                ..LinearConfig::new(w[0], w[1])
                     .with_initializer(Initializer::XavierUniform { gain: 1.0 })
+                    .with_bias(false)
                     .init(device)
             })
             .collect();

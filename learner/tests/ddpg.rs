@@ -10,6 +10,7 @@ use learner::batch::TrainBatch;
 use learner::checkpoint::{self, Checkpoint};
 use learner::config::DdpgConfig;
 use learner::ddpg::{Ddpg, Dims};
+use learner::networks::Mlp;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
@@ -209,6 +210,35 @@ fn a_wire_batch_trains_through_the_same_path() {
     let mut d = Ddpg::new(small(), DIMS, &Device::flex());
     let s = d.update(&TrainBatch::from_proto(&b).unwrap());
     assert!(s.critic_loss.is_finite() && s.actor_loss.is_finite());
+}
+
+/// Biases start at zero, as TensorFlow's dense layers in baselines; weights are
+/// Glorot-uniform, U(±√(6 / (inputs + outputs))).
+#[test]
+fn networks_start_with_zero_biases_and_glorot_weights() {
+    let device = Device::flex();
+    let mlp = Mlp::new(28, 256, 3, 4, &device);
+    let params = mlp.export();
+    assert_eq!(params.len(), 4);
+    for (layer, (p, l)) in params.iter().zip(&mlp.layers).enumerate() {
+        assert!(
+            p.bias.iter().all(|&b| b == 0.0),
+            "layer {layer}: biases {:?}",
+            &p.bias[..4]
+        );
+        let [inputs, outputs] = l.weight.val().dims();
+        let bound = (6.0 / (inputs + outputs) as f32).sqrt();
+        let largest = p.weight.iter().fold(0.0f32, |m, w| m.max(w.abs()));
+        assert!(
+            largest <= bound && largest > 0.9 * bound,
+            "layer {layer}: weights up to {largest}, Glorot's bound {bound}"
+        );
+        let mean_square = p.weight.iter().map(|w| w * w).sum::<f32>() / p.weight.len() as f32;
+        assert!(
+            (mean_square / (bound * bound / 3.0) - 1.0).abs() < 0.2,
+            "layer {layer}: the weights' mean square {mean_square} is not bound²/3"
+        );
+    }
 }
 
 /// Writes burn's actions for known inputs next to the policy message the actors would
