@@ -1,5 +1,7 @@
-//! The training step learns, checkpoints restore exactly, and the policy the actors get
-//! computes what burn computes (the numpy side of that check is actor/tests/test_parity.py).
+//! The training step learns and computes the update's numbers (target clip, action L2
+//! term, Adam, polyak) as a numpy reference does, checkpoints restore exactly, and the
+//! policy the actors get computes what burn computes (the numpy side of that check is
+//! actor/tests/test_parity.py).
 
 use std::path::PathBuf;
 
@@ -9,8 +11,8 @@ use ker_proto::v1 as pb;
 use learner::batch::TrainBatch;
 use learner::checkpoint::{self, Checkpoint};
 use learner::config::DdpgConfig;
-use learner::ddpg::{Ddpg, Dims};
-use learner::networks::Mlp;
+use learner::ddpg::{Ddpg, Dims, UpdateStats};
+use learner::networks::{LayerParams, Mlp};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
@@ -207,9 +209,347 @@ fn a_wire_batch_trains_through_the_same_path() {
         rewards: to_bytes(vec![-1.0, 0.0]),
         ..Default::default()
     };
+    let by_hand = TrainBatch {
+        rows: 2,
+        observations: vec![0.1; 20],
+        next_observations: vec![0.2; 20],
+        goals: vec![0.3; 6],
+        actions: vec![0.5; 8],
+        rewards: vec![-1.0, 0.0],
+    };
     let mut d = Ddpg::new(small(), DIMS, &Device::flex());
-    let s = d.update(&TrainBatch::from_proto(&b).unwrap());
-    assert!(s.critic_loss.is_finite() && s.actor_loss.is_finite());
+    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
+    let mut twin = Ddpg::restore(d.state(), actor_optim, critic_optim, &Device::flex()).unwrap();
+    let wire = TrainBatch::from_proto(&b).unwrap();
+    assert_eq!(wire, by_hand);
+    assert_eq!(d.update(&wire), twin.update(&by_hand));
+    assert_eq!(d.state(), twin.state());
+}
+
+/// A network of the reference: (weight [inputs, outputs] row-major, bias) per layer.
+type Net = &'static [(&'static [f64], &'static [f64])];
+/// Observations, goals, actions, next observations and rewards of 4 transitions.
+type RefBatch = [&'static [f64]; 5];
+
+// The fixed networks and batches of learner/tests/ddpg_reference.py, and the numbers it
+// works out in numpy from them, independently of burn: the statistics (critic loss, actor
+// loss, mean Q) of each of two updates and every network after it.
+// Printed by learner/tests/ddpg_reference.py.
+const ACTOR_0: Net = &[
+    (&[0.6, -0.4, 0.3, 0.8, -0.5, 0.2], &[0.1, -0.1]),
+    (&[0.7, -0.3, -0.6, 0.9], &[0.05, -0.2]),
+];
+const CRITIC_0: Net = &[
+    (
+        &[0.4, -0.3, 0.2, 0.5, -0.6, 0.1, 0.3, -0.4, 0.5, 0.6],
+        &[0.2, 0.1],
+    ),
+    (&[0.8, -0.7], &[0.3]),
+];
+const TARGET_ACTOR_0: Net = &[
+    (&[0.2, 0.5, -0.7, 0.4, 0.6, -0.3], &[-0.1, 0.2]),
+    (&[-0.4, 0.8, 0.5, 0.6], &[0.1, 0.0]),
+];
+const TARGET_CRITIC_0: Net = &[
+    (
+        &[0.9, -0.8, 0.7, 0.6, -0.5, 0.9, 0.4, 0.3, -0.6, 0.8],
+        &[0.1, 0.2],
+    ),
+    (&[40.0, -45.0], &[-20.0]),
+];
+const BATCH_1: RefBatch = [
+    &[0.1, 0.5, 0.3, -0.2, -0.4, 0.1, 0.2, 0.6],
+    &[0.5, -0.3, 0.2, 0.0],
+    &[0.3, -0.6, -0.9, 0.2, 0.5, 0.5, 0.0, -0.1],
+    &[0.2, 0.4, 0.1, -0.1, -0.5, 0.3, 0.4, 0.5],
+    &[-1.0, 0.0, -1.0, -1.0],
+];
+const BATCH_2: RefBatch = [
+    &[-0.2, 0.3, 0.5, 0.1, 0.0, -0.4, 0.3, 0.2],
+    &[0.1, 0.4, -0.2, 0.3],
+    &[-0.5, 0.4, 0.2, 0.8, -0.1, -0.7, 0.6, 0.0],
+    &[-0.1, 0.2, 0.6, 0.0, 0.1, -0.5, 0.2, 0.4],
+    &[0.0, -1.0, -1.0, 0.0],
+];
+// Update 1: r + γ·Q' = [-94.8088185, -12.3763834, -120.549171, 51.1861542] before the clip;
+// the critic loss would be 6571.43079 without it,
+// the actor loss -0.40532 without the L2 term;
+// the smallest non-zero gradient is 0.0278.
+const STATS_1: [f64; 3] = [1299.8417, -0.27526749, 0.476907786];
+const ACTOR_1: Net = &[
+    (
+        &[
+            0.599000024,
+            -0.399000006,
+            0.301000012,
+            0.799000012,
+            -0.499,
+            0.199000003,
+        ],
+        &[0.0990000016, -0.101000001],
+    ),
+    (
+        &[0.698999988, -0.299000012, -0.599000024, 0.898999976],
+        &[0.0510000007, -0.201000003],
+    ),
+];
+const CRITIC_1: Net = &[
+    (
+        &[
+            0.399000006,
+            -0.301000012,
+            0.201000003,
+            0.501,
+            -0.599000024,
+            0.101000001,
+            0.301000012,
+            -0.399000006,
+            0.499,
+            0.599000024,
+        ],
+        &[0.199000003, 0.101000001],
+    ),
+    (&[0.799000012, -0.700999988], &[0.299000012]),
+];
+// Update 2: r + γ·Q' = [-55.9732605, -10.6127516, -20.6, -53.7578319] before the clip;
+// the critic loss would be 1648.92578 without it,
+// the actor loss -0.213506324 without the L2 term;
+// the smallest non-zero gradient is 0.00274.
+const STATS_2: [f64; 3] = [1393.59013, -0.131763178, 0.280309162];
+const ACTOR_2: Net = &[
+    (
+        &[
+            0.598014109,
+            -0.398000484,
+            0.301683824,
+            0.798016948,
+            -0.498926168,
+            0.198366854,
+        ],
+        &[0.0980053633, -0.101924337],
+    ),
+    (
+        &[0.698179746, -0.298033945, -0.598001324, 0.898097667],
+        &[0.052001326, -0.200480395],
+    ),
+];
+const CRITIC_2: Net = &[
+    (
+        &[
+            0.398102489,
+            -0.301935659,
+            0.20198187,
+            0.501997445,
+            -0.599075451,
+            0.101729362,
+            0.300555392,
+            -0.398781156,
+            0.499390389,
+            0.599612947,
+        ],
+        &[0.198153886, 0.101958384],
+    ),
+    (&[0.798022149, -0.701972926], &[0.297998874]),
+];
+const TARGET_ACTOR_2: Net = &[
+    (
+        &[
+            0.219900708,
+            0.455099976,
+            -0.649915797,
+            0.419900853,
+            0.545053714,
+            -0.275081669,
+        ],
+        &[-0.0900997333, 0.184903786],
+    ),
+    (
+        &[-0.345091018, 0.745098314, 0.445099934, 0.614904906],
+        &[0.0976000677, -0.0100240197],
+    ),
+];
+const TARGET_CRITIC_2: Net = &[
+    (
+        &[
+            0.874905102,
+            -0.775096794,
+            0.675099082,
+            0.595099895,
+            -0.504953773,
+            0.860086445,
+            0.395027775,
+            0.265060954,
+            -0.545030503,
+            0.789980659,
+        ],
+        &[0.104907696, 0.195097922],
+    ),
+    (&[38.0399011, -42.7850986], &[-18.9851001]),
+];
+
+/// The reference learner: 2 observation, 1 goal and 2 action values, one hidden layer of 2
+/// ReLU units, baselines' hyper-parameters, targets moved every second update, every
+/// network set from the reference's weights and the optimisers fresh.
+fn reference_learner() -> Ddpg {
+    let config = DdpgConfig {
+        layers: 1,
+        hidden: 2,
+        target_every: 2,
+        ..DdpgConfig::default()
+    };
+    let dims = Dims {
+        obs: 2,
+        goal: 1,
+        action: 2,
+    };
+    let fresh = Ddpg::new(config, dims, &Device::flex());
+    let (actor_optim, critic_optim) = fresh.optimizer_bytes().unwrap();
+    let mut state = fresh.state();
+    for (params, net) in [
+        (&mut state.actor, ACTOR_0),
+        (&mut state.critic, CRITIC_0),
+        (&mut state.target_actor, TARGET_ACTOR_0),
+        (&mut state.target_critic, TARGET_CRITIC_0),
+    ] {
+        assert_eq!(params.len(), net.len());
+        for (p, (w, b)) in params.iter_mut().zip(net) {
+            assert_eq!((p.weight.len(), p.bias.len()), (w.len(), b.len()));
+            p.weight = w.iter().map(|&v| v as f32).collect();
+            p.bias = b.iter().map(|&v| v as f32).collect();
+        }
+    }
+    Ddpg::restore(state, actor_optim, critic_optim, &Device::flex()).unwrap()
+}
+
+fn reference_batch(b: &RefBatch) -> TrainBatch {
+    let f = |i: usize| b[i].iter().map(|&v| v as f32).collect::<Vec<f32>>();
+    TrainBatch {
+        rows: b[4].len(),
+        observations: f(0),
+        goals: f(1),
+        actions: f(2),
+        next_observations: f(3),
+        rewards: f(4),
+    }
+}
+
+fn assert_stats(got: UpdateStats, expect: [f64; 3], update: usize, which: &[usize]) {
+    let got = [got.critic_loss, got.actor_loss, got.q_mean];
+    for &k in which {
+        let name = ["critic loss", "actor loss", "mean Q"][k];
+        assert!(
+            (got[k] as f64 - expect[k]).abs() <= 1e-5 * expect[k].abs().max(1.0),
+            "update {update}: {name} {} where the reference has {}",
+            got[k],
+            expect[k]
+        );
+    }
+}
+
+fn assert_net(got: &[LayerParams], expect: Net, what: &str) {
+    assert_eq!(got.len(), expect.len(), "{what}: layers");
+    for (layer, (p, (w, b))) in got.iter().zip(expect).enumerate() {
+        for (kind, got, expect) in [("weight", &p.weight, w), ("bias", &p.bias, b)] {
+            assert_eq!(got.len(), expect.len(), "{what}, layer {layer}: {kind}s");
+            for (i, (&g, &e)) in got.iter().zip(expect.iter()).enumerate() {
+                assert!(
+                    (g as f64 - e).abs() <= 1e-6 * e.abs().max(1.0),
+                    "{what}, layer {layer} {kind} {i}: {g} where the reference has {e}"
+                );
+            }
+        }
+    }
+}
+
+/// y = clip(r + γ·Q', −1/(1−γ), 0): the reference's r + γ·Q' is below −50 for two rows and
+/// above 0 for one in the first update, below −50 for two in the second; unclipped, the
+/// critic losses would be 6571 and 1649.
+#[test]
+fn the_critic_target_is_clipped_to_minus_fifty_and_zero() {
+    let mut d = reference_learner();
+    assert_eq!((d.config.gamma, d.config.clip_return), (0.98, 50.0));
+    let s = d.update(&reference_batch(&BATCH_1));
+    assert_stats(s, STATS_1, 1, &[0, 2]);
+    let s = d.update(&reference_batch(&BATCH_2));
+    assert_stats(s, STATS_2, 2, &[0, 2]);
+}
+
+/// The actor's loss is −mean Q(x, π(x)) + action_l2·mean(π²) with action_l2 = 1, the mean
+/// taken over every action value; without the L2 term it would be −0.405 and −0.214.
+#[test]
+fn the_actor_loss_has_the_action_l2_term() {
+    let mut d = reference_learner();
+    assert_eq!(d.config.action_l2, 1.0);
+    let s = d.update(&reference_batch(&BATCH_1));
+    assert_stats(s, STATS_1, 1, &[1]);
+    let s = d.update(&reference_batch(&BATCH_2));
+    assert_stats(s, STATS_2, 2, &[1]);
+}
+
+/// Two Adam steps (lr 1e-3, β = 0.9, 0.999, ε = 1e-8) of the actor and the critic on the
+/// reference's gradients: the first moves every parameter by ±lr, the second by an amount
+/// that depends on the ratio of the two steps' gradients.
+#[test]
+fn two_adam_steps_move_the_networks_as_the_reference_does() {
+    let mut d = reference_learner();
+    d.update(&reference_batch(&BATCH_1));
+    let state = d.state();
+    assert_net(&state.actor, ACTOR_1, "actor after update 1");
+    assert_net(&state.critic, CRITIC_1, "critic after update 1");
+    d.update(&reference_batch(&BATCH_2));
+    let state = d.state();
+    assert_net(&state.actor, ACTOR_2, "actor after update 2");
+    assert_net(&state.critic, CRITIC_2, "critic after update 2");
+}
+
+/// With target_every = 2 the targets stay put on the first update and move on the second
+/// to polyak·target + (1 − polyak)·main, polyak = 0.95, from the main networks after that
+/// update's Adam step.
+#[test]
+fn targets_move_by_polyak_averaging_when_due() {
+    let mut d = reference_learner();
+    assert_eq!(d.config.polyak, 0.95);
+    d.update(&reference_batch(&BATCH_1));
+    let state = d.state();
+    assert_net(
+        &state.target_actor,
+        TARGET_ACTOR_0,
+        "target actor after update 1",
+    );
+    assert_net(
+        &state.target_critic,
+        TARGET_CRITIC_0,
+        "target critic after update 1",
+    );
+    d.update(&reference_batch(&BATCH_2));
+    let state = d.state();
+    assert_net(
+        &state.target_actor,
+        TARGET_ACTOR_2,
+        "target actor after update 2",
+    );
+    assert_net(
+        &state.target_critic,
+        TARGET_CRITIC_2,
+        "target critic after update 2",
+    );
+    // The same step written out on the learner's own main networks.
+    for (target, before, main) in [
+        (&state.target_actor, TARGET_ACTOR_0, &state.actor),
+        (&state.target_critic, TARGET_CRITIC_0, &state.critic),
+    ] {
+        for (layer, ((w0, b0), m)) in target.iter().zip(before.iter().zip(main)) {
+            let was = w0.iter().chain(b0.iter()).map(|&v| v as f32 as f64);
+            let now = layer.weight.iter().chain(&layer.bias);
+            for ((&t, t0), &m) in now.zip(was).zip(m.weight.iter().chain(&m.bias)) {
+                let expect = 0.95 * t0 + 0.05 * m as f64;
+                assert!(
+                    (t as f64 - expect).abs() <= 1e-6 * expect.abs().max(1.0),
+                    "{t} is not 0.95·{t0} + 0.05·{m}"
+                );
+            }
+        }
+    }
 }
 
 /// Biases start at zero, as TensorFlow's dense layers in baselines; weights are
