@@ -59,7 +59,7 @@ done
 echo "== actor wheels into target/docker/wheels/"
 python=${PYTHON:-$(command -v python3.11 || command -v python3)}
 "$python" -m pip download --quiet --disable-pip-version-check --only-binary=:all: \
-  -r actor/requirements.txt -d target/docker/wheels
+  -r actor/requirements.txt -r actor/requirements-build.txt -d target/docker/wheels
 
 echo "== ker-server:$tag"
 docker build --quiet -t "ker-server:$tag" -f deploy/docker/server.Dockerfile . >/dev/null

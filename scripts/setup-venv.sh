@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Makes the repo's venv (.venv, or $KER_VENV) with the pinned dependencies of
-# actor/requirements-dev.txt (the actor's, plus test and plotting tools), installs the actor package into it, and generates the gRPC stubs
-# from proto/. Re-running it is cheap: it reinstalls only when the pins change.
+# actor/requirements-dev.txt (the actor's, its build tools, plus test and plotting tools),
+# generates the gRPC stubs from proto/ into actor/ker_actor/_proto (actor/build_proto.py,
+# what the package's own build runs) and installs the actor package into it, editable.
+# Re-running it is cheap: it reinstalls only when the pins change, and regenerates the
+# stubs only when a .proto file changed.
 # KER_MUJOCO=VERSION replaces the pinned mujoco with that release (give it its own KER_VENV):
 # for comparing physics versions, e.g. scripts/run.sh --mujoco 2.3.7.
 set -euo pipefail
@@ -14,16 +17,18 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 mujoco=${KER_MUJOCO:-}
-want=$( (cat "$root/actor/requirements.txt" "$root/actor/requirements-dev.txt" "$root/actor/pyproject.toml"; echo "mujoco override: $mujoco") | sha256sum | cut -d' ' -f1)
+want=$( (cat "$root"/actor/requirements*.txt "$root/actor/pyproject.toml" "$root/actor/setup.py"; echo "mujoco override: $mujoco") | sha256sum | cut -d' ' -f1)
 stamp="$venv/.ker-requirements"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "setup-venv: installing actor/requirements-dev.txt into $venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements-dev.txt"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps -e "$root/actor"
+  # The build tools are in the venv (requirements-build.txt): no isolated build env to fetch.
+  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e "$root/actor"
   if [ -n "$mujoco" ]; then
     echo "setup-venv: replacing the pinned mujoco with mujoco==$mujoco (pip warns that ker-actor asks for the pin: expected)"
     "$venv/bin/pip" install --quiet --disable-pip-version-check "mujoco==$mujoco"
   fi
   echo "$want" > "$stamp"
 fi
-"$venv/bin/python" -m ker_actor.wire
+# The editable package imports its stubs from the source tree: made here, not by pip.
+"$venv/bin/python" "$root/actor/build_proto.py"

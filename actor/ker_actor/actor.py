@@ -9,10 +9,10 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from .adder import EpisodeSink, to_proto
+from .adder import EpisodeSink
 from .config import ActorConfig
+from .episode import EpisodeArrays, to_proto
 from .policy import NumpyPolicy, explore
-from .rollout import EpisodeArrays
 from .variable_source import PolicySource
 
 

@@ -18,8 +18,11 @@ from typing import Protocol, runtime_checkable
 import grpc
 
 from .access import PLAIN, Access, AccessRefused
-from .rollout import EpisodeArrays
-from .wire import f32, replay_pb2, replay_pb2_grpc
+from .episode import to_proto
+from .wire import replay_pb2, replay_pb2_grpc
+
+# to_proto lives in .episode; imported from here by the actor, the tests and the benches.
+__all__ = ["EpisodeAdder", "EpisodeSink", "ReplayUnreachable", "to_proto", "wait_for_server"]
 
 log = logging.getLogger(__name__)
 
@@ -56,22 +59,6 @@ class EpisodeSink(Protocol):
     def close(self, timeout_s: float = 10.0) -> bool:
         """Flushes, then lets go of the transport; whether everything was acknowledged."""
         ...
-
-
-def to_proto(
-    env_id: str, ep: EpisodeArrays, actor_id: str, policy_version: int, eval: bool
-) -> replay_pb2.Episode:
-    return replay_pb2.Episode(
-        env_id=env_id,
-        observations=f32(ep.observations),
-        achieved_goals=f32(ep.achieved_goals),
-        desired_goal=f32(ep.desired_goal),
-        actions=f32(ep.actions),
-        successes=ep.successes.tolist(),
-        actor_id=actor_id,
-        policy_version=policy_version,
-        eval=eval,
-    )
 
 
 def wait_for_server(address: str, timeout_s: float, access: Access = PLAIN) -> None:

@@ -4,30 +4,20 @@ their episodes into the arrays the replay server stores."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
+
+from .episode import EpisodeArrays
+
+__all__ = ["EnvError", "EpisodeArrays", "Policy", "Rollout", "make_env"]
 
 gym.register_envs(gymnasium_robotics)
 
 
 class EnvError(ValueError):
     """The env id is unknown or the env is not goal-conditioned."""
-
-
-@dataclass
-class EpisodeArrays:
-    observations: np.ndarray  # (T+1, obs_dim)
-    achieved_goals: np.ndarray  # (T+1, goal_dim)
-    desired_goal: np.ndarray  # (goal_dim,)
-    actions: np.ndarray  # (T, action_dim)
-    successes: np.ndarray  # (T,) bool
-
-    @property
-    def steps(self) -> int:
-        return len(self.actions)
 
 
 def make_env(env_id: str) -> gym.Env:

@@ -7,21 +7,25 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends python3 \
  && rm -rf /var/lib/apt/lists/*
 
-# The venv and the gRPC stubs are made here; the wheels stay behind in this stage.
+# The venv and the gRPC stubs are made here; the wheels, and the build tools' venv that
+# generates the stubs (grpcio-tools, a build dependency only), stay behind in this stage.
 FROM runtime AS build
 RUN apt-get update \
  && apt-get install -y --no-install-recommends python3-venv \
  && rm -rf /var/lib/apt/lists/*
 ARG OFFLINE=0
-COPY actor/requirements.txt /app/actor/requirements.txt
+COPY actor/requirements.txt actor/requirements-build.txt /app/actor/
 COPY target/docker/wheels/ /tmp/wheels/
 RUN python3 -m venv /opt/ker \
+ && python3 -m venv /tmp/build \
  && if [ "$OFFLINE" = 1 ]; then index=--no-index; else index=; fi \
  && /opt/ker/bin/pip install --no-cache-dir --disable-pip-version-check $index --find-links /tmp/wheels -r /app/actor/requirements.txt \
+ && /tmp/build/bin/pip install --no-cache-dir --disable-pip-version-check $index --find-links /tmp/wheels -r /app/actor/requirements-build.txt \
  && /opt/ker/bin/python -m pip uninstall --yes --quiet pip
 COPY proto/ker /app/proto/ker
+COPY actor/build_proto.py /app/actor/build_proto.py
 COPY actor/ker_actor /app/actor/ker_actor
-RUN PYTHONPATH=/app/actor /opt/ker/bin/python -m ker_actor.wire
+RUN /tmp/build/bin/python /app/actor/build_proto.py
 
 FROM runtime
 COPY --from=build /opt/ker /opt/ker
