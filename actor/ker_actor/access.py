@@ -10,6 +10,12 @@ from pathlib import Path
 
 import grpc
 
+_TOKEN_RULE = "the token must be printable ASCII without spaces (it travels in a header)"
+
+
+def _printable(token: str) -> bool:
+    return all(33 <= ord(c) <= 126 for c in token)
+
 
 class AccessError(ValueError):
     """A token or CA file that cannot be used; the message names the flag."""
@@ -35,17 +41,27 @@ class Access:
                 raise AccessError(f"cannot read --token-file {token_file}: {e.strerror}") from None
             if not token:
                 raise AccessError(f"--token-file {token_file} is empty; put the shared token in it")
-            if not all(33 <= ord(c) <= 126 for c in token):
-                raise AccessError(
-                    f"--token-file {token_file}: the token must be printable ASCII without spaces "
-                    "(it travels in a header)"
-                )
+            if not _printable(token):
+                raise AccessError(f"--token-file {token_file}: {_TOKEN_RULE}")
         if tls_ca:
             try:
                 ca = Path(tls_ca).read_bytes()
             except OSError as e:
                 raise AccessError(f"cannot read --tls-ca {tls_ca}: {e.strerror}") from None
         return cls(token, ca)
+
+    @classmethod
+    def of(cls, token: str | None, tls_ca: str | Path | bytes | None) -> Access:
+        """From values in code (:class:`ker_actor.ReplayClient`): the token itself, and the
+        CA as PEM bytes or a file's path."""
+        if token is not None and not (token and _printable(token)):
+            raise AccessError(f"token: {_TOKEN_RULE}")
+        if isinstance(tls_ca, (str, Path)):
+            try:
+                tls_ca = Path(tls_ca).read_bytes()
+            except OSError as e:
+                raise AccessError(f"tls_ca: cannot read {tls_ca}: {e.strerror}") from None
+        return cls(token, tls_ca)
 
     def channel(self, address: str) -> grpc.Channel:
         if self.ca is not None:

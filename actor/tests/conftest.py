@@ -93,6 +93,14 @@ class ReplayProcess:
         raise AssertionError(f"no table {env_id} in {self.stats()}")
 
 
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "package_build: builds the actor's sdist and wheel and installs the wheel into a fresh "
+        "venv (pip fetches from PyPI, or its cache); deselect with -m 'not package_build'",
+    )
+
+
 @pytest.fixture
 def replay_server(tmp_path):
     """Starts replay servers (``start(*extra_args, port=None, rate_limited=False,

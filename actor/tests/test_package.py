@@ -1,0 +1,117 @@
+"""ker-actor as a package: the repository's stubs are current against proto/, importing it
+loads neither gymnasium nor MuJoCo, and the wheel that ``python -m build actor`` makes
+installs into a fresh venv outside the repository and works there."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+import textwrap
+from importlib.metadata import version
+from pathlib import Path
+
+import pytest
+from conftest import ROOT
+
+ACTOR = ROOT / "actor"
+
+
+def build_proto():
+    spec = importlib.util.spec_from_file_location("build_proto", ACTOR / "build_proto.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_stubs_are_current_against_proto():
+    from ker_actor import wire
+
+    stubs = ACTOR / "ker_actor" / "_proto"
+    assert Path(wire.replay_pb2.__file__).parent == stubs
+    stamp = (stubs / "STAMP").read_text().strip()
+    assert stamp == build_proto().digest(ROOT / "proto"), (
+        "actor/ker_actor/_proto is stale against proto/: run scripts/setup-venv.sh "
+        "(or `python actor/build_proto.py`)"
+    )
+    # The stubs import each other relatively: no top-level `ker` package.
+    assert "ker" not in sys.modules and "ker.v1" not in sys.modules
+
+
+def test_importing_the_package_loads_no_simulator():
+    code = (
+        "import sys, ker_actor; "
+        "print(sorted(m for m in ('gymnasium', 'mujoco', 'gymnasium_robotics', 'iceoryx2') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+ROUND_TRIP = textwrap.dedent(
+    """
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+    import ker_actor
+    from ker_actor import ReplayClient
+    from ker_actor.synthetic import push_episode
+
+    # The installed package, not the repository's, and no top-level stub package.
+    assert Path(ker_actor.__file__).is_relative_to(sys.prefix), ker_actor.__file__
+    assert "ker" not in sys.modules
+    with ReplayClient(sys.argv[1]) as client:
+        rng = np.random.default_rng(0)
+        acks = client.insert_many([push_episode(rng, "fresh-venv") for _ in range(2)])
+        assert all(a.ok for a in acks), acks
+        batch = client.sample("FetchPush-v4", batch_size=8, seed=1)
+        assert batch.obs.shape == (8, 25) and batch.goals.shape == (8 * batch.goal_copies, 3)
+        table = client.stats().tables[0]
+        print("round trip:", table.env_id, table.inserted_real_episodes, table.sampled_batches)
+    """
+)
+
+
+def run(*args, **kwargs) -> subprocess.CompletedProcess:
+    r = subprocess.run(args, capture_output=True, text=True, **kwargs)
+    assert r.returncode == 0, f"{args}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    return r
+
+
+@pytest.mark.package_build
+def test_the_wheel_installs_into_a_fresh_venv_and_works_outside_the_repo(replay_server, tmp_path):
+    """Builds the sdist and the wheel from it (``python -m build``, whose isolated build
+    envs fetch setuptools and grpcio-tools from PyPI, or pip's cache), installs the wheel
+    into a new venv under tmp_path, with only the run-time deps that --help and the client
+    need (numpy, grpcio, protobuf: the repo venv's versions, so pip's cache serves them),
+    then from tmp_path runs ``ker-actor --help`` and a client round trip against a real
+    server."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    dist = tmp_path / "dist"
+    run(sys.executable, "-m", "build", "--outdir", str(dist), str(ACTOR), env=env, timeout=300)
+    (wheel,) = dist.glob("ker_actor-*.whl")
+    assert len(list(dist.glob("ker_actor-*.tar.gz"))) == 1
+
+    # A venv without pip of its own (faster to make); this venv's pip installs into it.
+    venv = tmp_path / "venv"
+    run(sys.executable, "-m", "venv", "--without-pip", str(venv), timeout=120)
+    pip = [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install"]
+    pip += ["--quiet", "--disable-pip-version-check"]
+    run(
+        *pip, *(f"{d}=={version(d)}" for d in ("numpy", "grpcio", "protobuf")), env=env, timeout=300
+    )
+    run(*pip, "--no-deps", str(wheel), env=env, timeout=120)
+
+    out = tmp_path / "elsewhere"
+    out.mkdir()
+    r = run(str(venv / "bin" / "ker-actor"), "--help", cwd=out, env=env, timeout=60)
+    assert r.stdout.startswith("usage: ker-actor")
+    server = replay_server()
+    r = run(
+        str(venv / "bin" / "python"), "-c", ROUND_TRIP, server.address, cwd=out, env=env, timeout=60
+    )
+    assert "round trip: FetchPush-v4 2 1" in r.stdout
