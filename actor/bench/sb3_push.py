@@ -1,0 +1,239 @@
+"""SB3's SAC on FetchPush-v4 with this replay server as its buffer (KER + HER + GER,
+``ker_actor.sb3.KerReplayBuffer``) against SB3's own ``HerReplayBuffer``: the same
+hyper-parameters, one seed each, a deterministic eval every ``--eval-every`` env steps.
+
+    .venv/bin/python actor/bench/sb3_push.py --run-dir runs/sb3-push
+
+writes, per method (``ker``, then ``her``), ``RUN_DIR/METHOD/eval.csv`` (env_steps,
+success_rate, eval_episodes, wall_s, env_steps_per_s), ``replay.log`` beside it (the
+server's log, ``ker`` only), with ``--save-models`` ``model.zip`` and ``vecnormalize.pkl``
+at every eval, and ``RUN_DIR/command.txt``. A method whose eval.csv already reaches
+``--steps`` is skipped, so an interrupted run goes on with the method it was in, from the
+start (its CSV is rewritten). Progress goes to stdout at every eval.
+
+The hyper-parameters are rl-baselines3-zoo's for FetchPush (its TQC/SAC + HER entry:
+gamma 0.95, learning rate 1e-3, tau 0.05, 3 hidden layers, HER future with 4 sampled
+goals), with a smaller batch and network by default for a 2-core CPU (``--batch-size``,
+``--net``; the zoo's are 2048 and 512), and the observations normalised by SB3's
+``VecNormalize`` for both buffers (``--no-normalize`` turns it off; rewards stay -1/0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV_ID = "FetchPush-v4"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--run-dir", type=Path, default=ROOT / "runs" / "sb3-push")
+    p.add_argument("--methods", default="ker,her", help="comma-separated: ker, her")
+    p.add_argument("--env", default=ENV_ID)
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--eval-every", type=int, default=5_000)
+    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--batch-size", type=int, default=512)
+    p.add_argument("--net", default="256,256,256", help="hidden layer widths")
+    p.add_argument("--learning-starts", type=int, default=1_000)
+    p.add_argument("--gamma", type=float, default=0.95)
+    p.add_argument("--learning-rate", type=float, default=1e-3)
+    p.add_argument("--tau", type=float, default=0.05)
+    p.add_argument("--n-sampled-goal", type=int, default=4, help="HerReplayBuffer's")
+    p.add_argument("--threads", type=int, default=1, help="torch's intra-op threads")
+    p.add_argument("--no-normalize", action="store_true", help="no VecNormalize")
+    p.add_argument("--save-models", action="store_true", help="the model at every eval")
+    p.add_argument(
+        "--replay-bin",
+        type=Path,
+        default=Path(os.environ.get("KER_REPLAY_BIN", ROOT / "target" / "release" / "replay")),
+    )
+    p.add_argument(
+        "--replay-arg",
+        action="append",
+        default=[],
+        help="extra `replay serve` argument (repeat it), e.g. --replay-arg=--ker-n=8",
+    )
+    return p.parse_args(argv)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_replay(args, log_path: Path) -> tuple[subprocess.Popen, str]:
+    import grpc
+
+    if not args.replay_bin.exists():
+        sys.exit(f"{args.replay_bin} is missing: cargo build --release -p replay")
+    address = f"127.0.0.1:{free_port()}"
+    cmd = [str(args.replay_bin), "serve", "--listen", address]
+    # SB3 sets the ratio of gradient steps to env steps: no rate limiter on the server.
+    cmd += ["--samples-per-insert", "0", "--min-size", "1", *args.replay_arg]
+    log = open(log_path, "ab")
+    log.write(f"$ {shlex.join(cmd)}\n".encode())
+    log.flush()
+    proc = subprocess.Popen(cmd, stdout=log, stderr=log)
+    with grpc.insecure_channel(address) as channel:
+        try:
+            grpc.channel_ready_future(channel).result(timeout=30)
+        except grpc.FutureTimeoutError:
+            proc.kill()
+            sys.exit(f"replay did not start: see {log_path}")
+    return proc, address
+
+
+def done_steps(csv_path: Path) -> int:
+    if not csv_path.exists():
+        return 0
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    return int(rows[-1]["env_steps"]) if rows else 0
+
+
+def run_method(method: str, args) -> None:
+    import gymnasium as gym
+    import gymnasium_robotics
+    import torch
+    from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    gym.register_envs(gymnasium_robotics)
+    out = args.run_dir / method
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "eval.csv"
+    if done_steps(csv_path) >= args.steps:
+        print(f"[{method}] done already ({csv_path}): skipped", flush=True)
+        return
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+
+    server = None
+    if method == "ker":
+        from ker_actor.sb3 import KerReplayBuffer
+
+        server, address = start_replay(args, out / "replay.log")
+        buffer_class = KerReplayBuffer
+        buffer_kwargs = dict(address=address, env_id=args.env, seed=args.seed)
+    elif method == "her":
+        buffer_class = HerReplayBuffer
+        buffer_kwargs = dict(n_sampled_goal=args.n_sampled_goal, goal_selection_strategy="future")
+    else:
+        sys.exit(f"unknown method {method!r}: ker or her")
+
+    env = DummyVecEnv([lambda: gym.make(args.env)])
+    if not args.no_normalize:
+        env = VecNormalize(env, norm_reward=False)
+    eval_env = gym.make(args.env)
+
+    def normalize(obs):
+        return obs if args.no_normalize else env.normalize_obs(obs)
+
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=buffer_class,
+        replay_buffer_kwargs=buffer_kwargs,
+        buffer_size=1_000_000,
+        learning_starts=args.learning_starts,
+        batch_size=args.batch_size,
+        gamma=args.gamma,
+        learning_rate=args.learning_rate,
+        tau=args.tau,
+        policy_kwargs=dict(net_arch=[int(w) for w in args.net.split(",")]),
+        seed=args.seed,
+        device="cpu",
+    )
+    started = time.monotonic()
+    fields = ["env_steps", "success_rate", "eval_episodes", "wall_s", "env_steps_per_s"]
+    with open(csv_path, "w", newline="") as f:
+        csv.writer(f).writerow(fields)
+
+    class Eval(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.last = (0, started)
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps % args.eval_every == 0:
+                self.evaluate()
+            return True
+
+        def evaluate(self) -> None:
+            now = time.monotonic()
+            rate = (self.num_timesteps - self.last[0]) / max(now - self.last[1], 1e-9)
+            wins = 0
+            for e in range(args.eval_episodes):
+                obs, _ = eval_env.reset(seed=1_000_000 + self.num_timesteps + e)
+                done = False
+                while not done:
+                    action, _ = self.model.predict(normalize(obs), deterministic=True)
+                    obs, _, terminated, truncated, info = eval_env.step(action)
+                    done = terminated or truncated
+                wins += bool(info["is_success"])
+            success = wins / args.eval_episodes
+            wall = time.monotonic() - started
+            with open(csv_path, "a", newline="") as f:
+                csv.writer(f).writerow(
+                    [self.num_timesteps, success, args.eval_episodes, f"{wall:.1f}", f"{rate:.1f}"]
+                )
+            if args.save_models:
+                self.model.save(out / "model.zip")
+                if not args.no_normalize:
+                    env.save(str(out / "vecnormalize.pkl"))
+            print(
+                f"[{method}] {self.num_timesteps:>7} steps  success {success:.2f}  "
+                f"{wall / 60:6.1f} min  {rate:5.1f} env steps/s",
+                flush=True,
+            )
+            self.last = (self.num_timesteps, time.monotonic())
+
+    try:
+        model.learn(args.steps, callback=Eval())
+    finally:
+        if method == "ker":
+            model.replay_buffer.close()
+        env.close()
+        eval_env.close()
+        if server is not None:
+            server.send_signal(signal.SIGTERM)
+            try:
+                server.wait(30)
+            except subprocess.TimeoutExpired:
+                server.kill()
+    print(f"[{method}] {args.steps} steps in {(time.monotonic() - started) / 60:.1f} min")
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    args.run_dir.mkdir(parents=True, exist_ok=True)
+    with open(args.run_dir / "command.txt", "a") as f:
+        commit = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+        f.write(
+            f"{time.strftime('%Y-%m-%d %H:%M:%S')} commit {commit}: "
+            f"{shlex.join([sys.executable, *sys.argv])}\n"
+        )
+    for method in args.methods.split(","):
+        run_method(method.strip(), args)
+
+
+if __name__ == "__main__":
+    main()
