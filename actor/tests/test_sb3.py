@@ -179,8 +179,10 @@ def _success_rate(model: SAC, venv: VecNormalize, episodes: int, seed: int) -> f
     return wins / episodes
 
 
-# The shortest run that passed on three seeds: SAC with rl-baselines3-zoo's FetchReach
-# settings (gamma 0.95, lr 1e-3, 64x64 nets, observations normalised by VecNormalize).
+# SAC with rl-baselines3-zoo's FetchReach settings (gamma 0.95, lr 1e-3, 64x64 nets,
+# observations normalised by VecNormalize). Seeds 1, 2 and 3 each first reached 1.0 on 10
+# eval episodes at 1,750 steps (evals every 250) and pass at 2,000; without VecNormalize
+# none passed 0.0 in 4,000.
 STEPS = int(os.environ.get("KER_SB3_REACH_STEPS", 2000))
 
 
