@@ -34,7 +34,7 @@ fuzz_target!(|data: &[u8]| {
     FILLED.call_once(|| {
         let mut rng = rand::rngs::SmallRng::seed_from_u64(7);
         for env_id in ["FetchPush-v4", "FetchReach-v4"] {
-            let task = replay::task::find(env_id).unwrap();
+            let task = replay::task::TaskTable::builtin().find(env_id).unwrap();
             for _ in 0..4 {
                 common::block_on(
                     common::replay().insert(replay::synthetic::episode(task, 50, &mut rng)),

@@ -38,6 +38,7 @@ fn batch(rows: usize, rng: &mut SmallRng) -> TrainBatch {
         goals: f(rows * DIMS.goal),
         actions: f(rows * DIMS.action),
         rewards: (0..rows).map(|i| -((i % 2) as f32)).collect(),
+        positive_rewards: false,
     }
 }
 

@@ -12,6 +12,9 @@ pub struct TrainBatch {
     pub goals: Vec<f32>,
     pub actions: Vec<f32>,
     pub rewards: Vec<f32>,
+    /// The task pays 0/1 rather than −1/0: the critic's targets are clipped to
+    /// [0, clip_return] rather than [−clip_return, 0].
+    pub positive_rewards: bool,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -59,6 +62,7 @@ impl TrainBatch {
             goals,
             actions: repeat(actions),
             rewards,
+            positive_rewards: b.reward_convention() == pb::RewardConvention::ZeroOne,
         })
     }
 }

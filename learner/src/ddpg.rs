@@ -137,7 +137,8 @@ impl Ddpg {
         let x = Tensor::<2>::from_data(TensorData::new(x, [n, width]), &self.device);
 
         let critic_step = || {
-            // y = clip(r + γ·Q'(o', g, μ'(o', g)), −clip_return, 0), without gradients.
+            // y = clip(r + γ·Q'(o', g, μ'(o', g)), −clip_return, 0), without gradients (for
+            // 0/1 rewards the range is [0, clip_return]).
             let plain = self.device.clone().inner();
             let x2 = Tensor::<2>::from_data(TensorData::new(x2, [n, width]), &plain);
             let a2 = self
@@ -146,7 +147,12 @@ impl Ddpg {
                 .div_scalar(c.max_u);
             let q2 = self.target_critic.forward(Tensor::cat(vec![x2, a2], 1));
             let r = Tensor::<2>::from_data(TensorData::new(batch.rewards.clone(), [n, 1]), &plain);
-            let y = (r + q2.mul_scalar(c.gamma)).clamp(-c.clip_return, 0.0);
+            let (lo, hi) = if batch.positive_rewards {
+                (0.0, c.clip_return)
+            } else {
+                (-c.clip_return, 0.0)
+            };
+            let y = (r + q2.mul_scalar(c.gamma)).clamp(lo, hi);
             let y = Tensor::<2>::from_data(y.into_data(), &self.device);
 
             let u: Vec<f32> = batch.actions.iter().map(|a| a / c.max_u).collect();

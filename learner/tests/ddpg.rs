@@ -49,6 +49,7 @@ fn batch(rng: &mut SmallRng, n: usize) -> TrainBatch {
         goals,
         actions,
         rewards,
+        positive_rewards: false,
     }
 }
 
@@ -83,6 +84,45 @@ fn the_critic_fits_a_fixed_batch() {
     }
     assert!(last < first * 0.5, "critic loss {first} -> {last}");
     assert_eq!(d.updates, 151);
+}
+
+#[test]
+fn zero_one_rewards_clip_the_targets_to_the_positive_range() {
+    // Every step pays 1 (a 0/1 task at its goal): Q climbs toward 1 / (1 − γ) only when the
+    // batch says its rewards are 0/1; clipped to [−50, 0] it could not rise above 0.
+    let q_after = |positive_rewards: bool| {
+        let mut rng = SmallRng::seed_from_u64(4);
+        let b = TrainBatch {
+            rewards: vec![1.0; 64],
+            positive_rewards,
+            ..batch(&mut rng, 64)
+        };
+        let mut d = Ddpg::new(small(), DIMS, &Device::flex());
+        (0..200).map(|_| d.update(&b).q_mean).last().unwrap()
+    };
+    let (positive, negative) = (q_after(true), q_after(false));
+    assert!(positive > 1.5, "0/1 rewards: Q {positive}");
+    assert!(negative < 0.5, "−1/0 clipping: Q {negative}");
+    let wire = pb::Batch {
+        size: 1,
+        goal_copies: 1,
+        obs_dim: 1,
+        goal_dim: 1,
+        action_dim: 1,
+        observations: to_bytes(vec![0.0]),
+        next_observations: to_bytes(vec![0.0]),
+        actions: to_bytes(vec![0.0]),
+        goals: to_bytes(vec![0.0]),
+        rewards: to_bytes(vec![1.0]),
+        reward_convention: pb::RewardConvention::ZeroOne as i32,
+        ..Default::default()
+    };
+    assert!(TrainBatch::from_proto(&wire).unwrap().positive_rewards);
+    let fetch = pb::Batch {
+        reward_convention: pb::RewardConvention::MinusOneZero as i32,
+        ..wire
+    };
+    assert!(!TrainBatch::from_proto(&fetch).unwrap().positive_rewards);
 }
 
 #[test]
@@ -216,6 +256,7 @@ fn a_wire_batch_trains_through_the_same_path() {
         goals: vec![0.3; 6],
         actions: vec![0.5; 8],
         rewards: vec![-1.0, 0.0],
+        positive_rewards: false,
     };
     let mut d = Ddpg::new(small(), DIMS, &Device::flex());
     let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
@@ -430,6 +471,7 @@ fn reference_batch(b: &RefBatch) -> TrainBatch {
         actions: f(2),
         next_observations: f(3),
         rewards: f(4),
+        positive_rewards: false,
     }
 }
 

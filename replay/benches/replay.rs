@@ -18,8 +18,9 @@ use replay::kaleidoscope::KerConfig;
 use replay::rate_limiter::RateLimiterConfig;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
+use replay::synthetic;
+use replay::task::TaskTable;
 use replay::wal::{SyncPolicy, Wal};
-use replay::{synthetic, task};
 use tokio::runtime::Runtime;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -48,7 +49,7 @@ fn config() -> ReplayConfig {
 }
 
 fn episodes(n: usize) -> Vec<pb::Episode> {
-    let task = task::find(ENV).unwrap();
+    let task = TaskTable::builtin().find(ENV).unwrap();
     let mut rng = SmallRng::seed_from_u64(2);
     (0..n)
         .map(|_| synthetic::episode(task, 50, &mut rng))
@@ -207,12 +208,15 @@ fn sample(c: &mut Criterion) {
             async move { replay.sample(&request).await.unwrap() }
         })
     });
-    let env = task::find(ENV).unwrap();
-    let table = replay::table::Table::new(1_000_000, env.obs_dim, 1000, Default::default());
+    let env = TaskTable::builtin().find(ENV).unwrap();
+    let table = replay::table::Table::new(1_000_000, env, 1000, Default::default());
     let mut rng = SmallRng::seed_from_u64(3);
     for e in episodes(1000) {
-        let data = replay::episode::validate(e, 1000).unwrap().data;
-        let copies = replay::kaleidoscope::augment(env, &config().ker, &data, &mut rng).copies;
+        let data = replay::episode::validate(e, TaskTable::builtin(), 1000)
+            .unwrap()
+            .data;
+        let copies =
+            replay::kaleidoscope::augment(env.ker.as_ref(), &config().ker, &data, &mut rng).copies;
         table.insert(data, copies);
     }
     g.bench_function("draw_and_build", |b| {

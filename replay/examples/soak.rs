@@ -17,7 +17,8 @@ use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
-use replay::{synthetic, task};
+use replay::synthetic;
+use replay::task::TaskTable;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
@@ -81,7 +82,9 @@ async fn actor(
     stop: Arc<AtomicBool>,
 ) -> Result<()> {
     let mut client = ReplayServiceClient::connect(addr).await?;
-    let push = task::find("FetchPush-v4").expect("a known task");
+    let push = TaskTable::builtin()
+        .find("FetchPush-v4")
+        .expect("a known task");
     let mut rng = SmallRng::seed_from_u64(id as u64);
     let pool: Vec<pb::Episode> = (0..8)
         .map(|_| pb::Episode {

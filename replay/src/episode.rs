@@ -5,17 +5,18 @@ use ker_proto::floats::{from_bytes, to_bytes};
 use ker_proto::v1 as pb;
 
 use crate::error::EpisodeError;
-use crate::task::{self, ACTION_DIM, GOAL_DIM, Task};
+use crate::task::{Task, TaskTable};
 
 /// One trajectory of `steps` transitions, arrays row-major (structure of arrays).
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeData {
     /// (steps + 1) × obs_dim.
     pub observations: Vec<f32>,
-    /// (steps + 1) × 3.
+    /// (steps + 1) × goal_dim.
     pub achieved_goals: Vec<f32>,
-    pub desired_goal: [f32; GOAL_DIM],
-    /// steps × 4.
+    /// goal_dim.
+    pub desired_goal: Vec<f32>,
+    /// steps × action_dim.
     pub actions: Vec<f32>,
     /// steps: the env's success flag after each step.
     pub successes: Vec<bool>,
@@ -27,7 +28,8 @@ impl EpisodeData {
     }
 
     pub fn achieved_goal(&self, t: usize) -> &[f32] {
-        &self.achieved_goals[t * GOAL_DIM..(t + 1) * GOAL_DIM]
+        let g = self.desired_goal.len();
+        &self.achieved_goals[t * g..(t + 1) * g]
     }
 
     pub fn into_proto(self, env_id: &str) -> pb::Episode {
@@ -35,7 +37,7 @@ impl EpisodeData {
             env_id: env_id.to_owned(),
             observations: to_bytes(self.observations),
             achieved_goals: to_bytes(self.achieved_goals),
-            desired_goal: to_bytes(self.desired_goal.to_vec()),
+            desired_goal: to_bytes(self.desired_goal),
             actions: to_bytes(self.actions),
             successes: self.successes,
             ..Default::default()
@@ -53,23 +55,36 @@ pub struct ValidEpisode {
     pub eval: bool,
 }
 
-/// No Fetch quantity (metres, metres per step, radians, actions in [-1, 1]) comes near this;
-/// a larger value is a broken actor, and its KER reflection could overflow f32 to infinity.
+/// No physical quantity of a goal task (metres, metres per step, radians, actions in
+/// [-1, 1]) comes near this; a larger value is a broken actor, and its KER reflection could
+/// overflow f32 to infinity.
 pub const MAX_ABS_VALUE: f32 = 1e6;
 
 /// Checks every field of a wire episode against the task table; the float arrays are
 /// copied once, out of the message's bytes.
-pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, EpisodeError> {
-    let task = task::find(&ep.env_id).ok_or_else(|| EpisodeError::UnknownEnv {
-        env_id: ep.env_id.clone(),
-        known: task::known_ids(),
-    })?;
+pub fn validate(
+    ep: pb::Episode,
+    tasks: &'static TaskTable,
+    max_steps: usize,
+) -> Result<ValidEpisode, EpisodeError> {
+    let task = tasks
+        .find(&ep.env_id)
+        .ok_or_else(|| EpisodeError::UnknownEnv {
+            env_id: ep.env_id.clone(),
+            known: tasks.known_ids(),
+        })?;
+    let (goal_dim, action_dim) = (task.goal_dim, task.action_dim);
     let actions = from_bytes("actions", &ep.actions)?;
     if actions.is_empty() {
         return Err(EpisodeError::Empty);
     }
-    let steps = actions.len() / ACTION_DIM;
-    check_len("actions", actions.len(), steps * ACTION_DIM, "T x 4")?;
+    let steps = actions.len() / action_dim;
+    check_len(
+        "actions",
+        actions.len(),
+        steps * action_dim,
+        "T x action_dim",
+    )?;
     if steps > max_steps {
         return Err(EpisodeError::TooLong {
             steps,
@@ -88,21 +103,19 @@ pub fn validate(ep: pb::Episode, max_steps: usize) -> Result<ValidEpisode, Episo
     check_len(
         "achieved_goals",
         achieved_goals.len(),
-        (steps + 1) * GOAL_DIM,
-        "(T+1) x 3",
+        (steps + 1) * goal_dim,
+        "(T+1) x goal_dim",
     )?;
-    let desired = from_bytes("desired_goal", &ep.desired_goal)?;
-    check_len("desired_goal", desired.len(), GOAL_DIM, "3")?;
+    let desired_goal = from_bytes("desired_goal", &ep.desired_goal)?;
+    check_len("desired_goal", desired_goal.len(), goal_dim, "goal_dim")?;
     for (field, values) in [
         ("observations", &observations),
         ("achieved_goals", &achieved_goals),
-        ("desired_goal", &desired),
+        ("desired_goal", &desired_goal),
         ("actions", &actions),
     ] {
         check_values(field, values)?;
     }
-    let mut desired_goal = [0.0; GOAL_DIM];
-    desired_goal.copy_from_slice(&desired);
     Ok(ValidEpisode {
         task,
         data: EpisodeData {

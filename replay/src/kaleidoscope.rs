@@ -5,7 +5,7 @@ use rand::Rng;
 
 use crate::episode::EpisodeData;
 use crate::reflection::{Isometry, Transform};
-use crate::task::{GOAL_DIM, Task};
+use crate::task::Symmetry;
 
 /// The set of copies made of every real episode.
 ///
@@ -41,9 +41,9 @@ impl KerConfig {
     }
 
     /// The transforms of the copies (not the identity), drawn fresh for each episode.
-    pub fn draw(&self, task: &Task, rng: &mut impl Rng) -> Vec<Transform> {
+    pub fn draw(&self, symmetry: &Symmetry, rng: &mut impl Rng) -> Vec<Transform> {
         let mut out: Vec<Transform> = (0..self.reflections)
-            .map(|_| Transform::Reflection(rng.random::<f64>() * task.theta_max))
+            .map(|_| Transform::Reflection(rng.random::<f64>() * symmetry.theta_max))
             .collect();
         if self.mirror {
             let mirrors: Vec<Transform> = std::iter::once(Transform::Identity)
@@ -71,17 +71,21 @@ pub struct Augmented {
     pub rejected: usize,
 }
 
-/// Makes the copies of `real`; runs without any lock held.
+/// Makes the copies of `real`; runs without any lock held. A task without a symmetry
+/// gets none.
 pub fn augment(
-    task: &Task,
+    symmetry: Option<&Symmetry>,
     config: &KerConfig,
     real: &EpisodeData,
     rng: &mut impl Rng,
 ) -> Augmented {
     let mut result = Augmented::default();
-    for transform in config.draw(task, rng) {
-        let data = Isometry::new(transform, task.pivot).episode(task, real);
-        if config.workspace_check && leaves_workspace(task, real, &data) {
+    let Some(symmetry) = symmetry else {
+        return result;
+    };
+    for transform in config.draw(symmetry, rng) {
+        let data = Isometry::new(transform, symmetry).episode(symmetry, real);
+        if config.workspace_check && leaves_workspace(symmetry, real, &data) {
             result.rejected += 1;
         } else {
             result.copies.push(KerCopy { transform, data });
@@ -93,11 +97,11 @@ pub fn augment(
 /// True when some goal point (achieved or desired) is over the table in the real episode
 /// but not in the copy. Achieved goals are the object (the gripper for Reach), so this
 /// checks that the object stays on the table wherever it was on it.
-pub fn leaves_workspace(task: &Task, real: &EpisodeData, copy: &EpisodeData) -> bool {
-    let inside = |p: &[f32]| task.workspace.contains(p[0] as f64, p[1] as f64);
+pub fn leaves_workspace(symmetry: &Symmetry, real: &EpisodeData, copy: &EpisodeData) -> bool {
+    let inside = |p: &[f32]| symmetry.workspace.contains(p[0] as f64, p[1] as f64);
     fn points(e: &EpisodeData) -> impl Iterator<Item = &[f32]> {
         e.achieved_goals
-            .chunks_exact(GOAL_DIM)
+            .chunks_exact(3)
             .chain(std::iter::once(&e.desired_goal[..]))
     }
     points(real)

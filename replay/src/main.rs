@@ -18,6 +18,7 @@ use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
 use replay::shm::{ShmConfig, ShmListener};
 use replay::shm_payload::EpisodeHeader;
+use replay::task::TaskTable;
 use replay::wal::SyncPolicy;
 use tokio_util::sync::CancellationToken;
 
@@ -44,6 +45,15 @@ enum Command {
     /// Ask a gRPC server (this one, or the learner) for its health; exit 0 only when SERVING.
     /// The probe containers' health checks run.
     Health(HealthArgs),
+    /// Check a task file and list its tasks, or print the built-in table (the four Fetch-v4
+    /// tasks) as a starting point for one.
+    Tasks(TasksArgs),
+}
+
+#[derive(Args)]
+struct TasksArgs {
+    /// The task file to check (default: print the built-in table's TOML).
+    file: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -54,6 +64,10 @@ struct ServeArgs {
     listen: SocketAddr,
     #[command(flatten)]
     access: ServerArgs,
+    /// The task table, a TOML file: which env ids episodes may be of, their dims, reward,
+    /// GER and KER layout (`replay tasks` prints the built-in one, the four Fetch-v4 tasks).
+    #[arg(long, env = "REPLAY_TASKS")]
+    tasks: Option<PathBuf>,
     /// Transitions each task's table holds, KER copies included (DDPG+HER's buffer: 1e6).
     #[arg(long, default_value_t = 1_000_000)]
     capacity: u64,
@@ -81,9 +95,10 @@ struct ServeArgs {
     /// GER: jittered goals added per sampled transition (0 = GER off; never for FetchReach).
     #[arg(long, default_value_t = 4)]
     ger_copies: usize,
-    /// GER: radius of the ball the goal offsets are drawn from, metres.
-    #[arg(long, default_value_t = 0.05)]
-    ger_radius: f64,
+    /// GER: radius of the ball the goal offsets are drawn from, for every task (default:
+    /// each task's own, its success threshold unless the task table says otherwise).
+    #[arg(long)]
+    ger_radius: Option<f64>,
     /// Rate limiter: real transitions stored before the first sample.
     #[arg(long, default_value_t = 100)]
     min_size: u64,
@@ -167,8 +182,12 @@ struct HealthArgs {
 }
 
 impl ServeArgs {
-    fn config(&self) -> ReplayConfig {
-        ReplayConfig {
+    fn config(&self) -> Result<ReplayConfig> {
+        let tasks = match &self.tasks {
+            Some(path) => TaskTable::load(path)?.leak(),
+            None => TaskTable::builtin(),
+        };
+        Ok(ReplayConfig {
             capacity: self.capacity,
             max_episode_steps: self.max_episode_steps,
             max_batch_size: self.max_batch_size,
@@ -190,7 +209,8 @@ impl ServeArgs {
             },
             sample_timeout: Duration::from_millis(self.sample_timeout_ms),
             seed: self.seed,
-        }
+            tasks,
+        })
     }
 
     fn shm_config(&self) -> ShmConfig {
@@ -217,7 +237,31 @@ async fn main() -> Result<()> {
             Ok(())
         }
         Command::Health(args) => check_health(args).await,
+        Command::Tasks(args) => list_tasks(args),
     }
+}
+
+fn list_tasks(args: TasksArgs) -> Result<()> {
+    let Some(path) = args.file else {
+        print!("{}", TaskTable::builtin_toml());
+        return Ok(());
+    };
+    let table = TaskTable::load(&path)?;
+    for t in table.iter() {
+        println!(
+            "{}: obs {}, goal {}, action {}, success within {}, rewards {:?}, GER {:?} (radius {}), KER {}",
+            t.env_id,
+            t.obs_dim,
+            t.goal_dim,
+            t.action_dim,
+            t.distance_threshold,
+            t.reward,
+            t.goal_augment,
+            t.ger_radius,
+            if t.ker.is_some() { "on" } else { "none" }
+        );
+    }
+    Ok(())
 }
 
 async fn run_server(args: ServeArgs) -> Result<()> {
@@ -231,7 +275,7 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     );
     // Before anything is bound or restored: a remote address without protection is refused.
     let access = args.access.resolve(args.listen)?;
-    let replay = Arc::new(Replay::new(args.config())?);
+    let replay = Arc::new(Replay::new(args.config()?)?);
     let shutdown = CancellationToken::new();
     if let Some(dir) = &args.data_dir {
         let (restored, wal) = persistence::open(&replay, dir, args.wal_sync)?;
@@ -463,7 +507,7 @@ mod tests {
         let Command::Serve(args) = cli.command else {
             panic!("parsed the wrong subcommand")
         };
-        assert_eq!(args.config(), ReplayConfig::default());
+        assert_eq!(args.config().unwrap(), ReplayConfig::default());
     }
 
     #[test]

@@ -97,7 +97,7 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
     };
     for env in replay.tables_now() {
         summary.bytes += record(
-            Record::Table(env.limiter.checkpoint_record(env.task.env_id)),
+            Record::Table(env.limiter.checkpoint_record(&env.task.env_id)),
             &mut out,
         )?;
         summary.tables += 1;
@@ -114,7 +114,7 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
                 if meta.source_id == meta.id {
                     source = Some(meta.id);
                 }
-                let mut stored = meta.to_stored(data, env.task.env_id);
+                let mut stored = meta.to_stored(data, &env.task.env_id);
                 if rebuilt_on_restore {
                     stored.episode = None;
                 }
@@ -185,12 +185,16 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
             .episode
             .clone()
             .ok_or_else(|| PersistError::corrupt(dir, &format!("episode {id}: no data")))?;
-        let valid = validate(episode, replay.config().max_episode_steps)
-            .map_err(|e| PersistError::corrupt(dir, &format!("episode {id}: {e}")))?;
+        let valid = validate(
+            episode,
+            replay.config().tasks,
+            replay.config().max_episode_steps,
+        )
+        .map_err(|e| PersistError::corrupt(dir, &format!("episode {id}: {e}")))?;
         let env = replay
-            .resolve(valid.task.env_id)
+            .resolve(&valid.task.env_id)
             .map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
-        let count = counts.entry(valid.task.env_id.to_owned()).or_default();
+        let count = counts.entry(valid.task.env_id.clone()).or_default();
         count.0 = count.0.max(record.inserted_transitions);
         count.1 = count.1.max(record.sampled_transitions);
         env.restore_logged(id, valid.data, &record.copies)
@@ -300,8 +304,13 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
                 let env = table.as_ref().ok_or_else(|| {
                     PersistError::corrupt(&file_path, "an episode before any table")
                 })?;
-                env.restore_record(stored, replay.config().max_episode_steps, &mut source)
-                    .map_err(|e| PersistError::corrupt(&file_path, &e))?;
+                env.restore_record(
+                    stored,
+                    replay.config().tasks,
+                    replay.config().max_episode_steps,
+                    &mut source,
+                )
+                .map_err(|e| PersistError::corrupt(&file_path, &e))?;
                 summary.episodes += 1;
             }
             Some(Record::End(end)) => {

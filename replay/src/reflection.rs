@@ -15,7 +15,7 @@
 use ker_proto::v1 as pb;
 
 use crate::episode::EpisodeData;
-use crate::task::{GOAL_DIM, SlotKind, Task};
+use crate::task::{SlotKind, Symmetry};
 
 pub type Mat3 = [[f64; 3]; 3];
 
@@ -97,10 +97,10 @@ pub struct Isometry {
 }
 
 impl Isometry {
-    pub fn new(transform: Transform, pivot: [f64; 3]) -> Self {
+    pub fn new(transform: Transform, symmetry: &Symmetry) -> Self {
         Self {
             linear: transform.matrix(),
-            pivot,
+            pivot: symmetry.pivot,
             mirror: transform.is_mirror(),
         }
     }
@@ -140,10 +140,11 @@ impl Isometry {
     }
 
     /// One observation row, slot by slot as the task's layout says.
-    pub fn observation(&self, task: &Task, row: &[f32], out: &mut [f32]) {
-        for slot in task.layout {
+    pub fn observation(&self, symmetry: &Symmetry, row: &[f32], out: &mut [f32]) {
+        for slot in &symmetry.layout {
             let s = slot.start;
             match slot.kind {
+                SlotKind::Scalar => out[s] = row[s],
                 SlotKind::FingerPair => {
                     let (a, b) = (row[s], row[s + 1]);
                     (out[s], out[s + 1]) = if self.mirror { (b, a) } else { (a, b) };
@@ -155,7 +156,7 @@ impl Isometry {
                         SlotKind::Vector => self.vector(v),
                         SlotKind::Pseudovector => self.pseudovector(v),
                         SlotKind::Orientation => self.orientation(v),
-                        SlotKind::FingerPair => unreachable!("handled above"),
+                        SlotKind::FingerPair | SlotKind::Scalar => unreachable!("handled above"),
                     };
                     write3(t, &mut out[s..s + 3]);
                 }
@@ -163,32 +164,36 @@ impl Isometry {
         }
     }
 
-    /// The whole episode: observations, achieved and desired goals (points), and actions
-    /// (the mocap displacement is a free vector; the gripper command is unchanged).
-    pub fn episode(&self, task: &Task, ep: &EpisodeData) -> EpisodeData {
-        let d = task.obs_dim;
+    /// The whole episode: observations, achieved and desired goals (points: the task
+    /// table refuses KER for goals that are not 3 wide), and actions (the mocap
+    /// displacement is a free vector; the gripper command is unchanged).
+    pub fn episode(&self, symmetry: &Symmetry, ep: &EpisodeData) -> EpisodeData {
+        let d = ep.observations.len() / (ep.steps() + 1);
+        let a = ep.actions.len() / ep.steps().max(1);
         let mut out = ep.clone();
         for (src, dst) in ep
             .observations
             .chunks_exact(d)
             .zip(out.observations.chunks_exact_mut(d))
         {
-            self.observation(task, src, dst);
+            self.observation(symmetry, src, dst);
         }
         for (src, dst) in ep
             .achieved_goals
-            .chunks_exact(GOAL_DIM)
-            .zip(out.achieved_goals.chunks_exact_mut(GOAL_DIM))
+            .chunks_exact(3)
+            .zip(out.achieved_goals.chunks_exact_mut(3))
         {
             write3(self.point(read3(src)), dst);
         }
         write3(self.point(read3(&ep.desired_goal)), &mut out.desired_goal);
         for (src, dst) in ep
             .actions
-            .chunks_exact(4)
-            .zip(out.actions.chunks_exact_mut(4))
+            .chunks_exact(a)
+            .zip(out.actions.chunks_exact_mut(a))
         {
-            write3(self.vector(read3(&src[..3])), &mut dst[..3]);
+            for &v in &symmetry.action_vectors {
+                write3(self.vector(read3(&src[v..v + 3])), &mut dst[v..v + 3]);
+            }
         }
         out
     }

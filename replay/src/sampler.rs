@@ -5,18 +5,19 @@ use ker_proto::v1 as pb;
 use rand::Rng;
 
 use crate::table::Table;
-use crate::task::{ACTION_DIM, GOAL_DIM, GoalAugment, Task};
+use crate::task::{GoalAugment, RewardConvention, Task};
 
-/// Relabelling settings. Defaults are the authors' (replay_k = 4, n_GER = 4, radius equal
-/// to the success threshold).
+/// Relabelling settings. Defaults are the authors' (replay_k = 4, n_GER = 4, and the task's
+/// GER radius, which is its success threshold unless its entry says otherwise).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SamplerConfig {
     /// Probability that HER replaces a transition's goal by a later achieved goal.
     pub future_p: f64,
     /// GER goals added per transition (none for tasks without GER).
     pub ger_copies: usize,
-    /// GER offsets are uniform in the ball of this radius (metres).
-    pub ger_radius: f64,
+    /// GER offsets are uniform in the ball of this radius for every task; None: each task's
+    /// own radius.
+    pub ger_radius: Option<f64>,
 }
 
 impl Default for SamplerConfig {
@@ -24,7 +25,7 @@ impl Default for SamplerConfig {
         Self {
             future_p: 0.8,
             ger_copies: 4,
-            ger_radius: 0.05,
+            ger_radius: None,
         }
     }
 }
@@ -37,6 +38,11 @@ impl SamplerConfig {
             _ => 1 + self.ger_copies,
         }
     }
+
+    /// The GER radius for a task.
+    pub fn ger_radius(&self, task: &Task) -> f64 {
+        self.ger_radius.unwrap_or(task.ger_radius)
+    }
 }
 
 /// The sparse reward of reaching `goal` when the achieved goal is `achieved`.
@@ -46,20 +52,20 @@ pub fn reward(task: &Task, achieved: &[f32], goal: &[f32]) -> f32 {
         .zip(goal)
         .map(|(a, g)| (a - g) * (a - g))
         .sum();
-    if d2.sqrt() > task.distance_threshold {
-        -1.0
-    } else {
-        0.0
-    }
+    task.reward.reward(d2.sqrt() <= task.distance_threshold)
 }
 
-/// A point uniform in the ball of radius `r` (rejection from the cube: the same law as
-/// `r·U^(1/3)` along a uniform direction).
-pub fn ball_offset(r: f64, rng: &mut impl Rng) -> [f64; 3] {
+/// A point uniform in the `out.len()`-dimensional ball of radius `r`, written into `out`
+/// (rejection from the cube: for 3 dimensions the same law as `r·U^(1/3)` along a uniform
+/// direction). Goals are a few floats wide, where rejection accepts often enough.
+pub fn ball_offset(r: f64, out: &mut [f64], rng: &mut impl Rng) {
     loop {
-        let v: [f64; 3] = [0; 3].map(|_| rng.random::<f64>() * 2.0 - 1.0);
-        if v.iter().map(|c| c * c).sum::<f64>() <= 1.0 {
-            return v.map(|c| c * r);
+        for c in out.iter_mut() {
+            *c = rng.random::<f64>() * 2.0 - 1.0;
+        }
+        if out.iter().map(|c| c * c).sum::<f64>() <= 1.0 {
+            out.iter_mut().for_each(|c| *c *= r);
+            return;
         }
     }
 }
@@ -80,13 +86,14 @@ pub fn build_batch(
     size: usize,
     rng: &mut impl Rng,
 ) -> Option<pb::Batch> {
-    let d = task.obs_dim;
+    let (d, g, a) = (task.obs_dim, task.goal_dim, task.action_dim);
     let copies = config.goal_copies(task);
     let mut observations = Vec::with_capacity(size * d);
     let mut next_observations = Vec::with_capacity(size * d);
-    let mut next_achieved = Vec::with_capacity(size * GOAL_DIM);
-    let mut actions = Vec::with_capacity(size * ACTION_DIM);
-    let mut goals = vec![0.0f32; copies * size * GOAL_DIM];
+    let mut achieved = Vec::with_capacity(size * g);
+    let mut next_achieved = Vec::with_capacity(size * g);
+    let mut actions = Vec::with_capacity(size * a);
+    let mut goals = vec![0.0f32; copies * size * g];
     let mut her_relabelled = Vec::with_capacity(size);
     let mut episode_ids = Vec::with_capacity(size);
     let mut steps = Vec::with_capacity(size);
@@ -100,45 +107,53 @@ pub fn build_batch(
             let (ep, t) = view.draw(rng);
             observations.extend_from_slice(view.observation(&ep, t));
             next_observations.extend_from_slice(view.observation(&ep, t + 1));
+            achieved.extend_from_slice(view.achieved_goal(&ep, t));
             next_achieved.extend_from_slice(view.achieved_goal(&ep, t + 1));
             actions.extend_from_slice(view.action(&ep, t));
             let relabel = rng.random::<f64>() < config.future_p;
             let goal = if relabel {
                 view.achieved_goal(&ep, rng.random_range(t + 1..=ep.steps))
             } else {
-                &ep.desired_goal
+                ep.desired_goal.as_slice()
             };
-            goals[i * GOAL_DIM..(i + 1) * GOAL_DIM].copy_from_slice(goal);
+            goals[i * g..(i + 1) * g].copy_from_slice(goal);
             her_relabelled.push(relabel);
             episode_ids.push(ep.id);
             steps.push(t as u32);
         }
     }
-    let (her_goals, ger_goals) = goals.split_at_mut(size * GOAL_DIM);
-    for copy in ger_goals.chunks_exact_mut(size * GOAL_DIM) {
+    let (her_goals, ger_goals) = goals.split_at_mut(size * g);
+    let radius = config.ger_radius(task);
+    let mut offset = vec![0.0; g];
+    for copy in ger_goals.chunks_exact_mut(size * g) {
         copy.copy_from_slice(her_goals);
-        for goal in copy.chunks_exact_mut(GOAL_DIM) {
-            jitter(task, config.ger_radius, goal, rng);
+        for goal in copy.chunks_exact_mut(g) {
+            jitter(task, radius, goal, &mut offset, rng);
         }
     }
     let rewards: Vec<f32> = goals
-        .chunks_exact(GOAL_DIM)
+        .chunks_exact(g)
         .enumerate()
         .map(|(row, goal)| {
             reward(
                 task,
-                &next_achieved[(row % size) * GOAL_DIM..(row % size + 1) * GOAL_DIM],
+                &next_achieved[(row % size) * g..(row % size + 1) * g],
                 goal,
             )
         })
         .collect();
     Some(pb::Batch {
-        env_id: task.env_id.to_owned(),
+        env_id: task.env_id.clone(),
         size: size as u32,
         goal_copies: copies as u32,
         obs_dim: d as u32,
-        goal_dim: GOAL_DIM as u32,
-        action_dim: ACTION_DIM as u32,
+        goal_dim: g as u32,
+        action_dim: a as u32,
+        achieved_goals: to_bytes(achieved),
+        reward_convention: match task.reward {
+            RewardConvention::MinusOneZero => pb::RewardConvention::MinusOneZero,
+            RewardConvention::ZeroOne => pb::RewardConvention::ZeroOne,
+        } as i32,
         observations: to_bytes(observations),
         next_observations: to_bytes(next_observations),
         next_achieved_goals: to_bytes(next_achieved),
@@ -151,14 +166,15 @@ pub fn build_batch(
     })
 }
 
-/// Moves a goal by a GER offset, as the task's mode says.
-fn jitter(task: &Task, radius: f64, goal: &mut [f32], rng: &mut impl Rng) {
-    let offset = ball_offset(radius, rng);
+/// Moves a goal by a GER offset (drawn into `offset`, the goal's width), as the task's mode
+/// says.
+fn jitter(task: &Task, radius: f64, goal: &mut [f32], offset: &mut [f64], rng: &mut impl Rng) {
+    ball_offset(radius, offset, rng);
     match task.goal_augment {
         GoalAugment::None => {}
         GoalAugment::Ball => {
-            for (g, o) in goal.iter_mut().zip(offset) {
-                *g += o as f32;
+            for (g, o) in goal.iter_mut().zip(offset.iter()) {
+                *g += *o as f32;
             }
         }
         GoalAugment::Planar { x, y } => {

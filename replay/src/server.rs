@@ -20,7 +20,7 @@ use crate::reflection::{Isometry, Transform};
 use crate::sampler::{SamplerConfig, build_batch};
 use crate::stats::{ShmCounters, TableStats};
 use crate::table::{EpisodeIds, Table};
-use crate::task::{self, Task};
+use crate::task::{Task, TaskTable};
 use crate::wal::{SyncPolicy, Wal};
 
 /// Everything the server is configured with; the binary's flags map onto it one to one.
@@ -39,6 +39,8 @@ pub struct ReplayConfig {
     pub sample_timeout: Duration,
     /// Seeds augmentation and unseeded sampling, for reproducible runs; None: from entropy.
     pub seed: Option<u64>,
+    /// The tasks episodes may be of (`--tasks FILE`; the built-in Fetch-v4 table).
+    pub tasks: &'static TaskTable,
 }
 
 impl Default for ReplayConfig {
@@ -52,6 +54,7 @@ impl Default for ReplayConfig {
             rate_limit: RateLimiterConfig::default(),
             sample_timeout: Duration::from_secs(30),
             seed: None,
+            tasks: TaskTable::builtin(),
         }
     }
 }
@@ -96,8 +99,10 @@ impl ReplayConfig {
         if !(0.0..=1.0).contains(&self.sampler.future_p) {
             return Err(ConfigError::FutureP(self.sampler.future_p));
         }
-        if !(self.sampler.ger_radius.is_finite() && self.sampler.ger_radius >= 0.0) {
-            return Err(ConfigError::GerRadius(self.sampler.ger_radius));
+        if let Some(r) = self.sampler.ger_radius
+            && !(r.is_finite() && r >= 0.0)
+        {
+            return Err(ConfigError::GerRadius(r));
         }
         if self.rate_limit.samples_per_insert > 0.0
             && self.rate_limit.tolerance.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
@@ -124,6 +129,7 @@ impl EnvTable {
     pub fn restore_record(
         &self,
         stored: pb::StoredEpisode,
+        tasks: &'static TaskTable,
         max_steps: usize,
         last_real: &mut Option<(u64, EpisodeData)>,
     ) -> Result<(), String> {
@@ -132,8 +138,8 @@ impl EnvTable {
             .ok_or_else(|| format!("episode {id}: unknown transform"))?;
         let data = match stored.episode {
             Some(episode) => {
-                let valid =
-                    validate(episode, max_steps).map_err(|e| format!("episode {id}: {e}"))?;
+                let valid = validate(episode, tasks, max_steps)
+                    .map_err(|e| format!("episode {id}: {e}"))?;
                 if stored.source_id == id {
                     *last_real = Some((id, valid.data.clone()));
                 }
@@ -143,7 +149,7 @@ impl EnvTable {
                 Some((real_id, real))
                     if *real_id == stored.source_id && transform != Transform::Identity =>
                 {
-                    Isometry::new(transform, self.task.pivot).episode(self.task, real)
+                    self.rebuild(id, transform, real)?
                 }
                 _ => {
                     return Err(format!(
@@ -170,8 +176,7 @@ impl EnvTable {
             .map(|c| {
                 let transform = Transform::from_proto(c.transform, c.angle)
                     .ok_or_else(|| format!("episode {id}: unknown transform"))?;
-                let data = Isometry::new(transform, self.task.pivot).episode(self.task, &real);
-                Ok((transform, data))
+                Ok((transform, self.rebuild(id, transform, &real)?))
             })
             .collect::<Result<Vec<_>, String>>()?;
         self.table.restore(id, id, Transform::Identity, real);
@@ -181,12 +186,28 @@ impl EnvTable {
         Ok(())
     }
 
+    /// A KER copy made again from its real episode by the transform that made it.
+    fn rebuild(
+        &self,
+        id: u64,
+        transform: Transform,
+        real: &EpisodeData,
+    ) -> Result<EpisodeData, String> {
+        let symmetry = self.task.ker.as_ref().ok_or_else(|| {
+            format!(
+                "episode {id}: a KER copy, but {} has no symmetry in this server's task table",
+                self.task.env_id
+            )
+        })?;
+        Ok(Isometry::new(transform, symmetry).episode(symmetry, real))
+    }
+
     fn stats_message(&self) -> pb::TableStats {
         let occ = self.table.occupancy();
         let lim = self.limiter.state();
         let cfg = self.limiter.config();
         let mut out = pb::TableStats {
-            env_id: self.task.env_id.to_owned(),
+            env_id: self.task.env_id.clone(),
             capacity_transitions: self.table.capacity(),
             real_episodes: occ.real_episodes,
             real_transitions: occ.real_transitions,
@@ -270,7 +291,7 @@ impl Replay {
     /// bad episode is answered by an ack that carries the error.
     pub async fn insert(&self, episode: pb::Episode) -> pb::InsertAck {
         let sequence = episode.sequence;
-        let valid = match validate(episode, self.config.max_episode_steps) {
+        let valid = match validate(episode, self.config.tasks, self.config.max_episode_steps) {
             Ok(v) => v,
             Err(e) => {
                 return self.refuse(sequence, e.to_string());
@@ -302,7 +323,7 @@ impl Replay {
         }
         env.limiter.insert(steps as u64).await;
         let augmented = augment(
-            valid.task,
+            valid.task.ker.as_ref(),
             &self.config.ker,
             &valid.data,
             &mut self.rng(None),
@@ -340,7 +361,7 @@ impl Replay {
             let counts = env.limiter.state();
             let record = pb::WalRecord {
                 episode_id: inserted.id,
-                episode: Some(data.into_proto(env.task.env_id)),
+                episode: Some(data.into_proto(&env.task.env_id)),
                 copies,
                 sampled_transitions: counts.sampled,
                 inserted_transitions: counts.inserted,
@@ -442,7 +463,7 @@ impl Replay {
             .table
             .read(request.after_id, limit, request.real_only)
             .into_iter()
-            .map(|(meta, data)| meta.to_stored(data, env.task.env_id))
+            .map(|(meta, data)| meta.to_stored(data, &env.task.env_id))
             .collect())
     }
 
@@ -458,15 +479,16 @@ impl Replay {
                     tables: n,
                     ids: tables
                         .iter()
-                        .map(|t| t.task.env_id)
+                        .map(|t| t.task.env_id.as_str())
                         .collect::<Vec<_>>()
                         .join(", "),
                 }),
             };
         }
-        let task = task::find(env_id).ok_or_else(|| RequestError::UnknownEnv {
+        let tasks = self.config.tasks;
+        let task = tasks.find(env_id).ok_or_else(|| RequestError::UnknownEnv {
             env_id: env_id.to_owned(),
-            known: task::known_ids(),
+            known: tasks.known_ids(),
         })?;
         Ok(self.table(task))
     }
@@ -476,18 +498,18 @@ impl Replay {
             .tables
             .read()
             .unwrap_or_else(|e| e.into_inner())
-            .get(task.env_id)
+            .get(task.env_id.as_str())
         {
             return Arc::clone(t);
         }
         let mut tables = self.tables.write().unwrap_or_else(|e| e.into_inner());
-        let entry = tables.entry(task.env_id).or_insert_with(|| {
+        let entry = tables.entry(&task.env_id).or_insert_with(|| {
             tracing::info!(env_id = task.env_id, "new table");
             Arc::new(EnvTable {
                 task,
                 table: Table::new(
                     self.config.capacity,
-                    task.obs_dim,
+                    task,
                     self.config.max_episode_steps,
                     Arc::clone(&self.ids),
                 ),

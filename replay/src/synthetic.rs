@@ -1,11 +1,12 @@
-//! Fetch-shaped synthetic episodes: consistent layouts and goals without MuJoCo, for tests,
-//! benchmarks and load scripts of the replay server.
+//! Synthetic episodes without a simulator, for tests, benchmarks and load scripts of the
+//! replay server: Fetch-shaped ones with consistent layouts and goals for tasks with a
+//! symmetry, and random walks in goal space for the rest.
 
 use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;
 use rand::Rng;
 
-use crate::task::{GOAL_DIM, SlotKind, Task};
+use crate::task::{SlotKind, Symmetry, Task};
 
 /// An episode of `steps` random steps on `task`: the gripper drifts, the object (for
 /// object tasks) is pushed along with it when close, everything stays over the table's
@@ -23,20 +24,89 @@ pub fn carried_episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Epi
 }
 
 fn build(task: &Task, steps: usize, carried: bool, rng: &mut impl Rng) -> pb::Episode {
-    let ws = task.workspace;
+    let Some(symmetry) = &task.ker else {
+        return walk(task, steps, rng);
+    };
+    fetch(task, symmetry, steps, carried, rng)
+}
+
+/// A task without a symmetry: the achieved goal (the first goal_dim floats of the
+/// observation, the rest noise) walks from the origin by steps of the action's size.
+fn walk(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
+    let (d, g, a) = (task.obs_dim, task.goal_dim, task.action_dim);
+    let goal: Vec<f32> = (0..g).map(|_| rng.random::<f32>() - 0.5).collect();
+    let mut at = vec![0f32; g];
+    let (mut observations, mut achieved_goals, mut actions) = (vec![], vec![], vec![]);
+    let mut successes = vec![];
+    for t in 0..=steps {
+        observations.extend((0..d).map(|k| if k < g { at[k] } else { rng.random() }));
+        achieved_goals.extend_from_slice(&at);
+        if t > 0 {
+            successes.push(distance(&at, &goal) <= task.distance_threshold);
+        }
+        if t < steps {
+            let action: Vec<f32> = (0..a).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+            for (k, x) in at.iter_mut().enumerate() {
+                *x += 0.05 * action[k % a];
+            }
+            actions.extend(action);
+        }
+    }
+    message(task, observations, achieved_goals, goal, actions, successes)
+}
+
+fn distance(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f32>()
+        .sqrt()
+}
+
+fn message(
+    task: &Task,
+    observations: Vec<f32>,
+    achieved_goals: Vec<f32>,
+    goal: Vec<f32>,
+    actions: Vec<f32>,
+    successes: Vec<bool>,
+) -> pb::Episode {
+    pb::Episode {
+        env_id: task.env_id.clone(),
+        observations: to_bytes(observations),
+        achieved_goals: to_bytes(achieved_goals),
+        desired_goal: to_bytes(goal),
+        actions: to_bytes(actions),
+        successes,
+        actor_id: "synthetic".into(),
+        ..Default::default()
+    }
+}
+
+fn fetch(
+    task: &Task,
+    symmetry: &Symmetry,
+    steps: usize,
+    carried: bool,
+    rng: &mut impl Rng,
+) -> pb::Episode {
+    let ws = symmetry.workspace;
     let mid = |(lo, hi): (f64, f64), r: &mut dyn FnMut() -> f64| lo + (hi - lo) * (0.3 + 0.4 * r());
     let mut u = || rng.random::<f64>();
     let mut grip = [mid(ws.x, &mut u), mid(ws.y, &mut u), 0.5];
     let mut object = [mid(ws.x, &mut u), mid(ws.y, &mut u), 0.425];
     let goal = [mid(ws.x, &mut u) as f32, mid(ws.y, &mut u) as f32, 0.425];
-    let has_object = task.layout.iter().any(|s| s.kind == SlotKind::Orientation);
+    let has_object = symmetry
+        .layout
+        .iter()
+        .any(|s| s.kind == SlotKind::Orientation);
     let (mut observations, mut achieved_goals, mut actions) = (vec![], vec![], vec![]);
     let mut successes = vec![];
     for t in 0..=steps {
         let action: [f64; 4] = [0; 4].map(|_| u() * 2.0 - 1.0);
         let velp = [action[0] * 0.01, action[1] * 0.01, action[2] * 0.005];
         let mut obs = vec![0f32; task.obs_dim];
-        for slot in task.layout {
+        for slot in &symmetry.layout {
             let s = slot.start;
             let values: Vec<f64> = match (slot.kind, s) {
                 (SlotKind::Point, 0) => grip.to_vec(),
@@ -49,6 +119,7 @@ fn build(task: &Task, steps: usize, carried: bool, rng: &mut impl Rng) -> pb::Ep
                     let left = 0.02 + 0.01 * u();
                     vec![left, left + 0.015]
                 }
+                (SlotKind::Scalar, _) => vec![u()],
             };
             for (o, v) in obs[s..s + slot.width()].iter_mut().zip(values) {
                 *o = v as f32;
@@ -58,11 +129,8 @@ fn build(task: &Task, steps: usize, carried: bool, rng: &mut impl Rng) -> pb::Ep
         let achieved = if has_object { object } else { grip };
         achieved_goals.extend(achieved.map(|v| v as f32));
         if t > 0 {
-            let d: f32 = (0..GOAL_DIM)
-                .map(|k| (achieved[k] as f32 - goal[k]).powi(2))
-                .sum::<f32>()
-                .sqrt();
-            successes.push(d <= task.distance_threshold);
+            let here = achieved.map(|v| v as f32);
+            successes.push(distance(&here, &goal) <= task.distance_threshold);
         }
         if t < steps {
             actions.extend(action.map(|v| v as f32));
@@ -76,14 +144,12 @@ fn build(task: &Task, steps: usize, carried: bool, rng: &mut impl Rng) -> pb::Ep
             }
         }
     }
-    pb::Episode {
-        env_id: task.env_id.to_owned(),
-        observations: to_bytes(observations),
-        achieved_goals: to_bytes(achieved_goals),
-        desired_goal: to_bytes(goal.to_vec()),
-        actions: to_bytes(actions),
+    message(
+        task,
+        observations,
+        achieved_goals,
+        goal.to_vec(),
+        actions,
         successes,
-        actor_id: "synthetic".into(),
-        ..Default::default()
-    }
+    )
 }

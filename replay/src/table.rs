@@ -20,7 +20,7 @@ use rand::Rng;
 use crate::episode::EpisodeData;
 use crate::kaleidoscope::KerCopy;
 use crate::reflection::Transform;
-use crate::task::{ACTION_DIM, GOAL_DIM};
+use crate::task::{MAX_GOAL_DIM, Task};
 
 /// Where one stored trajectory lives and what it is.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,7 +32,31 @@ pub struct EpisodeMeta {
     /// First row.
     pub start: usize,
     pub steps: usize,
-    pub desired_goal: [f32; GOAL_DIM],
+    pub desired_goal: Goal,
+}
+
+/// A desired goal kept inline in its episode's metadata, so that the metadata stays `Copy`
+/// and drawing a transition allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Goal {
+    len: usize,
+    values: [f32; MAX_GOAL_DIM],
+}
+
+impl Goal {
+    /// `values` is at most [`MAX_GOAL_DIM`] wide (the task table's check).
+    pub fn new(values: &[f32]) -> Self {
+        let mut out = [0.0; MAX_GOAL_DIM];
+        out[..values.len()].copy_from_slice(values);
+        Self {
+            len: values.len(),
+            values: out,
+        }
+    }
+
+    pub fn as_slice(&self) -> &[f32] {
+        &self.values[..self.len]
+    }
 }
 
 impl EpisodeMeta {
@@ -113,7 +137,7 @@ struct Inner {
 #[derive(Debug)]
 pub struct Table {
     capacity: u64,
-    obs_dim: usize,
+    dims: Dims,
     /// Rows of the ring: the capacity plus one row per 50-step episode plus one longest
     /// episode of slack for the wrap. Shorter episodes use more rows per transition and
     /// are evicted by rows before the transition capacity is reached.
@@ -122,6 +146,14 @@ pub struct Table {
     /// under this table's write lock so that ids ascend in storage order.
     ids: Arc<EpisodeIds>,
     inner: RwLock<Inner>,
+}
+
+/// The widths of a row's fields: the task's observation, goal and action.
+#[derive(Debug, Clone, Copy)]
+struct Dims {
+    obs: usize,
+    goal: usize,
+    action: usize,
 }
 
 /// The source of episode ids; the first is 1, since 0 means "not stored" on the wire.
@@ -162,7 +194,7 @@ pub struct Inserted {
 /// A read-locked view of a table, for gathering transitions.
 pub struct View<'a> {
     inner: RwLockReadGuard<'a, Inner>,
-    obs_dim: usize,
+    dims: Dims,
 }
 
 impl View<'_> {
@@ -187,44 +219,52 @@ impl View<'_> {
     /// Observation `t` of an episode, for t in 0..=steps.
     pub fn observation(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
         let row = ep.start + t;
-        &self.inner.observations[row * self.obs_dim..(row + 1) * self.obs_dim]
+        let d = self.dims.obs;
+        &self.inner.observations[row * d..(row + 1) * d]
     }
 
     pub fn achieved_goal(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
         let row = ep.start + t;
-        &self.inner.achieved_goals[row * GOAL_DIM..(row + 1) * GOAL_DIM]
+        &self.inner.achieved_goals[row * self.dims.goal..(row + 1) * self.dims.goal]
     }
 
     /// Action `t`, for t in 0..steps.
     pub fn action(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
         let row = ep.start + t;
-        &self.inner.actions[row * ACTION_DIM..(row + 1) * ACTION_DIM]
+        &self.inner.actions[row * self.dims.action..(row + 1) * self.dims.action]
     }
 
     /// The whole trajectory, copied out.
     pub fn episode(&self, ep: &EpisodeMeta) -> EpisodeData {
         let rows = ep.start..ep.start + ep.rows();
-        let d = self.obs_dim;
+        let Dims {
+            obs: d,
+            goal: g,
+            action: a,
+        } = self.dims;
         EpisodeData {
             observations: self.inner.observations[rows.start * d..rows.end * d].to_vec(),
-            achieved_goals: self.inner.achieved_goals[rows.start * GOAL_DIM..rows.end * GOAL_DIM]
-                .to_vec(),
-            desired_goal: ep.desired_goal,
-            actions: self.inner.actions[rows.start * ACTION_DIM..(rows.end - 1) * ACTION_DIM]
-                .to_vec(),
+            achieved_goals: self.inner.achieved_goals[rows.start * g..rows.end * g].to_vec(),
+            desired_goal: ep.desired_goal.as_slice().to_vec(),
+            actions: self.inner.actions[rows.start * a..(rows.end - 1) * a].to_vec(),
             successes: self.inner.successes[rows.start + 1..rows.end].to_vec(),
         }
     }
 }
 
 impl Table {
-    /// `max_steps` bounds the episodes it will be given (the server's limit).
-    pub fn new(capacity: u64, obs_dim: usize, max_steps: usize, ids: Arc<EpisodeIds>) -> Self {
+    /// A table for `task`'s episodes; `max_steps` bounds the episodes it will be given (the
+    /// server's limit).
+    pub fn new(capacity: u64, task: &Task, max_steps: usize, ids: Arc<EpisodeIds>) -> Self {
         let capacity_rows = capacity as usize;
         let ring_rows = capacity_rows + capacity_rows.div_ceil(50) + max_steps + 1;
         Self {
             capacity,
-            obs_dim,
+            dims: Dims {
+                obs: task.obs_dim,
+                goal: task.goal_dim,
+                action: task.action_dim,
+            },
             ring_rows,
             ids,
             inner: RwLock::default(),
@@ -250,7 +290,7 @@ impl Table {
                 transform,
                 start: 0,
                 steps: data.steps(),
-                desired_goal: data.desired_goal,
+                desired_goal: Goal::new(&data.desired_goal),
             };
             evicted += self.append(&mut inner, meta, &data);
         }
@@ -267,7 +307,7 @@ impl Table {
             transform,
             start: 0,
             steps: data.steps(),
-            desired_goal: data.desired_goal,
+            desired_goal: Goal::new(&data.desired_goal),
         };
         self.append(&mut inner, meta, &data);
     }
@@ -291,14 +331,18 @@ impl Table {
             inner.occupancy.count(&front, false);
             evicted += 1;
         }
-        let d = self.obs_dim;
+        let Dims {
+            obs: d,
+            goal: g,
+            action: a,
+        } = self.dims;
         let end = start + rows;
         if inner.successes.len() < end {
             // Grow geometrically, but never past the ring's size.
             let rows = end.max(2 * inner.successes.len()).min(self.ring_rows);
             grow(&mut inner.observations, rows * d, end * d);
-            grow(&mut inner.achieved_goals, rows * GOAL_DIM, end * GOAL_DIM);
-            grow(&mut inner.actions, rows * ACTION_DIM, end * ACTION_DIM);
+            grow(&mut inner.achieved_goals, rows * g, end * g);
+            grow(&mut inner.actions, rows * a, end * a);
             grow(&mut inner.successes, rows, end);
             inner.occupancy.bytes = (4
                 * (inner.observations.capacity()
@@ -307,9 +351,8 @@ impl Table {
                 + inner.successes.capacity()) as u64;
         }
         inner.observations[start * d..end * d].copy_from_slice(&data.observations);
-        inner.achieved_goals[start * GOAL_DIM..end * GOAL_DIM]
-            .copy_from_slice(&data.achieved_goals);
-        inner.actions[start * ACTION_DIM..(end - 1) * ACTION_DIM].copy_from_slice(&data.actions);
+        inner.achieved_goals[start * g..end * g].copy_from_slice(&data.achieved_goals);
+        inner.actions[start * a..(end - 1) * a].copy_from_slice(&data.actions);
         inner.successes[start] = false;
         inner.successes[start + 1..end].copy_from_slice(&data.successes);
         meta.start = start;
@@ -324,7 +367,7 @@ impl Table {
     pub fn view(&self) -> View<'_> {
         View {
             inner: self.shared(),
-            obs_dim: self.obs_dim,
+            dims: self.dims,
         }
     }
 

@@ -14,7 +14,7 @@ use replay::rate_limiter::RateLimiterConfig;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
 use replay::synthetic;
-use replay::task;
+use replay::task::TaskTable;
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 use tokio_stream::wrappers::ReceiverStream;
@@ -81,7 +81,7 @@ fn free_config() -> ReplayConfig {
 
 fn push_episode(seed: u64) -> pb::Episode {
     let mut e = synthetic::episode(
-        task::find("FetchPush-v4").unwrap(),
+        TaskTable::builtin().find("FetchPush-v4").unwrap(),
         50,
         &mut SmallRng::seed_from_u64(seed),
     );
@@ -278,8 +278,8 @@ async fn batch_rows_are_steps_t_and_t_plus_one_of_stored_episodes() {
     let server = TestServer::start(free_config()).await;
     let mut client = server.client().await;
     let floats = |b: &[u8]| from_bytes("test", b).unwrap();
-    for task in task::TASKS {
-        let env = task.env_id;
+    for task in TaskTable::builtin().iter() {
+        let env = task.env_id.as_str();
         let mut rng = SmallRng::seed_from_u64(31);
         // Achieved goals that move at every step, so a row of the wrong step shows.
         let sent = (0..4)
@@ -467,7 +467,7 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     cases.push((e, "desired_goal: 4 values, expected 3"));
     cases.push((
         synthetic::episode(
-            task::find("FetchPush-v4").unwrap(),
+            TaskTable::builtin().find("FetchPush-v4").unwrap(),
             1001,
             &mut SmallRng::seed_from_u64(9),
         ),

@@ -35,7 +35,9 @@ async fn filled(episodes: usize) -> Replay {
 }
 
 async fn insert(replay: &Replay, episodes: usize, seed: u64) {
-    let task = replay::task::find("FetchPush-v4").unwrap();
+    let task = replay::task::TaskTable::builtin()
+        .find("FetchPush-v4")
+        .unwrap();
     let mut rng = SmallRng::seed_from_u64(seed);
     for _ in 0..episodes {
         let ack = replay
@@ -133,7 +135,9 @@ async fn a_restored_store_is_the_one_checkpointed() {
         replay.sample(&request(7)).await.unwrap()
     );
     // New episodes get ids after every restored one.
-    let task = replay::task::find("FetchPush-v4").unwrap();
+    let task = replay::task::TaskTable::builtin()
+        .find("FetchPush-v4")
+        .unwrap();
     let ack = restored
         .insert(replay::synthetic::episode(
             task,
@@ -336,7 +340,9 @@ async fn a_checkpoint_truncates_the_log_and_a_restore_joins_both() {
     assert_eq!(limiter_counts(&after), limiter_counts(&before));
     let next = after
         .insert(replay::synthetic::episode(
-            replay::task::find("FetchPush-v4").unwrap(),
+            replay::task::TaskTable::builtin()
+                .find("FetchPush-v4")
+                .unwrap(),
             50,
             &mut SmallRng::seed_from_u64(1),
         ))

@@ -16,7 +16,35 @@ use replay::episode::validate;
 use replay::kaleidoscope::{KerConfig, augment};
 use replay::sampler::{SamplerConfig, build_batch};
 use replay::table::{EpisodeIds, Table};
-use replay::task::{ACTION_DIM, GOAL_DIM, TASKS};
+use replay::task::{Task, TaskTable};
+
+/// The built-in Fetch tasks and one without a symmetry (2-wide goals and actions, 0/1
+/// rewards), so that both paths of the pipeline are generated.
+fn tasks() -> &'static TaskTable {
+    static TABLE: std::sync::LazyLock<&'static TaskTable> = std::sync::LazyLock::new(|| {
+        let maze = r#"
+[[task]]
+env_id = "PointMaze_UMaze-v3"
+obs_dim = 4
+goal_dim = 2
+action_dim = 2
+distance_threshold = 0.45
+reward = "zero_one"
+ger = { mode = "ball" }
+"#;
+        TaskTable::parse(
+            &format!("{}{maze}", TaskTable::builtin_toml()),
+            "properties",
+        )
+        .expect("a good table")
+        .leak()
+    });
+    *TABLE
+}
+
+fn task_list() -> Vec<&'static Task> {
+    tasks().iter().collect()
+}
 
 const MAX_STEPS: usize = 12;
 
@@ -76,15 +104,23 @@ fn array(e: &mut pb::Episode, i: usize) -> &mut Bytes {
 
 /// A well-formed episode of a random task with positions near the table, then damaged.
 fn episode() -> impl Strategy<Value = pb::Episode> {
-    (0..TASKS.len(), 1..=MAX_STEPS + 2, any::<bool>(), damage()).prop_flat_map(
-        |(task, steps, eval, damage)| {
-            let task = &TASKS[task];
+    (
+        0..task_list().len(),
+        1..=MAX_STEPS + 2,
+        any::<bool>(),
+        damage(),
+    )
+        .prop_flat_map(|(task, steps, eval, damage)| {
+            let task = task_list()[task];
             let near = |n: usize| prop::collection::vec(-2.0f32..2.0, n..=n);
             (
                 near((steps + 1) * task.obs_dim),
-                near((steps + 1) * GOAL_DIM),
-                near(GOAL_DIM),
-                prop::collection::vec(-1.0f32..1.0, steps * ACTION_DIM..=steps * ACTION_DIM),
+                near((steps + 1) * task.goal_dim),
+                near(task.goal_dim),
+                prop::collection::vec(
+                    -1.0f32..1.0,
+                    steps * task.action_dim..=steps * task.action_dim,
+                ),
                 prop::collection::vec(any::<bool>(), steps..=steps),
             )
                 .prop_map(
@@ -126,8 +162,7 @@ fn episode() -> impl Strategy<Value = pb::Episode> {
                         e
                     },
                 )
-        },
-    )
+        })
 }
 
 fn all_finite(values: &[f32]) -> bool {
@@ -143,7 +178,14 @@ fn most_generated_episodes_are_accepted_so_the_pipeline_is_exercised() {
     let mut runner = proptest::test_runner::TestRunner::deterministic();
     let strategy = episode();
     let accepted = (0..400)
-        .filter(|_| validate(strategy.new_tree(&mut runner).unwrap().current(), MAX_STEPS).is_ok())
+        .filter(|_| {
+            validate(
+                strategy.new_tree(&mut runner).unwrap().current(),
+                tasks(),
+                MAX_STEPS,
+            )
+            .is_ok()
+        })
         .count();
     assert!(
         (150..=390).contains(&accepted),
@@ -158,9 +200,9 @@ proptest! {
     fn accepted_episodes_augment_store_and_sample_cleanly(episodes in prop::collection::vec(episode(), 1..6), seed in any::<u64>()) {
         let mut rng = SmallRng::seed_from_u64(seed);
         let ids = Arc::new(EpisodeIds::default());
-        let mut tables: Vec<Option<Table>> = TASKS.iter().map(|_| None).collect();
+        let mut tables: Vec<Option<Table>> = task_list().iter().map(|_| None).collect();
         for ep in episodes {
-            let valid = match validate(ep, MAX_STEPS) {
+            let valid = match validate(ep, tasks(), MAX_STEPS) {
                 Ok(v) => v,
                 Err(e) => {
                     let message = e.to_string();
@@ -169,8 +211,9 @@ proptest! {
                 }
             };
             let task = valid.task;
-            let augmented = augment(task, &KerConfig::default(), &valid.data, &mut rng);
-            prop_assert_eq!(augmented.copies.len() + augmented.rejected, KerConfig::default().trajectories() - 1);
+            let augmented = augment(task.ker.as_ref(), &KerConfig::default(), &valid.data, &mut rng);
+            let copies = if task.ker.is_some() { KerConfig::default().trajectories() - 1 } else { 0 };
+            prop_assert_eq!(augmented.copies.len() + augmented.rejected, copies);
             for copy in &augmented.copies {
                 prop_assert_eq!(copy.data.steps(), valid.data.steps());
                 prop_assert_eq!(copy.data.observations.len(), valid.data.observations.len());
@@ -178,16 +221,18 @@ proptest! {
                     && all_finite(&copy.data.desired_goal) && all_finite(&copy.data.actions),
                     "a KER copy of a finite episode is finite ({:?})", copy.transform);
             }
-            let slot = TASKS.iter().position(|t| t.env_id == task.env_id).unwrap();
-            let table = tables[slot].get_or_insert_with(|| Table::new(2_000, task.obs_dim, MAX_STEPS, ids.clone()));
+            let slot = task_list().iter().position(|t| t.env_id == task.env_id).unwrap();
+            let table = tables[slot].get_or_insert_with(|| Table::new(2_000, task, MAX_STEPS, ids.clone()));
             table.insert(valid.data, augmented.copies);
             let batch = build_batch(task, &SamplerConfig::default(), table, 32, &mut rng).expect("a table with an episode samples");
             let rows = (batch.goal_copies * batch.size) as usize;
             prop_assert_eq!(floats(&batch.observations).len(), 32 * task.obs_dim);
-            prop_assert_eq!(floats(&batch.goals).len(), rows * GOAL_DIM);
+            prop_assert_eq!(floats(&batch.goals).len(), rows * task.goal_dim);
+            prop_assert_eq!(floats(&batch.achieved_goals).len(), 32 * task.goal_dim);
             let rewards = floats(&batch.rewards);
             prop_assert_eq!(rewards.len(), rows);
-            prop_assert!(rewards.iter().all(|&r| r == 0.0 || r == -1.0), "rewards are 0 or -1");
+            let (hit, miss) = (task.reward.reward(true), task.reward.reward(false));
+            prop_assert!(rewards.iter().all(|&r| r == hit || r == miss), "rewards are {hit} or {miss}");
             prop_assert!(all_finite(&floats(&batch.goals)), "GER goals of finite goals are finite");
         }
     }

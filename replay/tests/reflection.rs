@@ -7,13 +7,22 @@ use replay::kaleidoscope::{KerConfig, augment, leaves_workspace};
 use replay::reflection::{Isometry, Transform, det, euler_to_mat, mat_mul, mat_to_euler};
 use replay::sampler::reward;
 use replay::synthetic;
-use replay::task::{self, SlotKind, TASKS, Task};
+use replay::task::{SlotKind, Symmetry, Task, TaskTable};
+
+/// The task's KER symmetry (every built-in task has one).
+fn sym(task: &Task) -> &Symmetry {
+    task.ker.as_ref().expect("a built-in task")
+}
 
 fn episode(task: &Task, seed: u64) -> EpisodeData {
     let mut rng = SmallRng::seed_from_u64(seed);
-    validate(synthetic::episode(task, 50, &mut rng), 1000)
-        .unwrap()
-        .data
+    validate(
+        synthetic::episode(task, 50, &mut rng),
+        TaskTable::builtin(),
+        1000,
+    )
+    .unwrap()
+    .data
 }
 
 fn close(a: &[f32], b: &[f32], tol: f32) -> bool {
@@ -36,7 +45,7 @@ fn assert_same_episode(task: &Task, a: &EpisodeData, b: &EpisodeData) {
         .chunks(task.obs_dim)
         .zip(b.observations.chunks(task.obs_dim))
     {
-        for slot in task.layout {
+        for slot in &sym(task).layout {
             let r = slot.start..slot.start + slot.width();
             if slot.kind == SlotKind::Orientation {
                 assert!(
@@ -57,42 +66,42 @@ fn assert_same_episode(task: &Task, a: &EpisodeData, b: &EpisodeData) {
 
 #[test]
 fn every_reflection_is_an_involution() {
-    for task in TASKS {
+    for task in TaskTable::builtin().iter() {
         let ep = episode(task, 1);
-        for theta in [0.0, 0.05, task.theta_max, -0.3] {
-            let s = Isometry::new(Transform::Reflection(theta), task.pivot);
-            let once = s.episode(task, &ep);
+        for theta in [0.0, 0.05, sym(task).theta_max, -0.3] {
+            let s = Isometry::new(Transform::Reflection(theta), sym(task));
+            let once = s.episode(sym(task), &ep);
             assert_ne!(
                 once.observations, ep.observations,
                 "{}: θ={theta} changed nothing",
                 task.env_id
             );
-            assert_same_episode(task, &s.episode(task, &once), &ep);
+            assert_same_episode(task, &s.episode(sym(task), &once), &ep);
         }
     }
 }
 
 #[test]
 fn rotations_are_undone_by_the_opposite_rotation() {
-    for task in TASKS {
+    for task in TaskTable::builtin().iter() {
         let ep = episode(task, 2);
-        let there = Isometry::new(Transform::Rotation(0.2), task.pivot).episode(task, &ep);
-        let back = Isometry::new(Transform::Rotation(-0.2), task.pivot).episode(task, &there);
+        let there = Isometry::new(Transform::Rotation(0.2), sym(task)).episode(sym(task), &ep);
+        let back = Isometry::new(Transform::Rotation(-0.2), sym(task)).episode(sym(task), &there);
         assert_same_episode(task, &back, &ep);
     }
 }
 
 #[test]
 fn points_keep_their_distance_to_the_plane_on_the_other_side() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let theta: f64 = 0.12;
     let normal = [-theta.sin(), theta.cos(), 0.0];
     let signed = |p: [f64; 3]| {
         (0..3)
-            .map(|k| (p[k] - task.pivot[k]) * normal[k])
+            .map(|k| (p[k] - sym(task).pivot[k]) * normal[k])
             .sum::<f64>()
     };
-    let s = Isometry::new(Transform::Reflection(theta), task.pivot);
+    let s = Isometry::new(Transform::Reflection(theta), sym(task));
     for p in [[1.3, 0.9, 0.42], [1.1, 0.5, 0.6], [0.695, 0.75, 0.1]] {
         let q = s.point(p);
         assert!((signed(q) + signed(p)).abs() < 1e-12, "{p:?} -> {q:?}");
@@ -104,8 +113,8 @@ fn points_keep_their_distance_to_the_plane_on_the_other_side() {
 
 #[test]
 fn the_zero_mirror_maps_y_to_one_and_a_half_minus_y() {
-    for task in TASKS {
-        let s = Isometry::new(Transform::Reflection(0.0), task.pivot);
+    for task in TaskTable::builtin().iter() {
+        let s = Isometry::new(Transform::Reflection(0.0), sym(task));
         let q = s.point([1.3, 0.62, 0.42]);
         assert!(
             (q[0] - 1.3).abs() < 1e-12
@@ -118,10 +127,10 @@ fn the_zero_mirror_maps_y_to_one_and_a_half_minus_y() {
 #[test]
 fn a_reflected_goal_is_achieved_exactly_when_the_original_was() {
     let mut agreed_successes = 0;
-    for task in TASKS {
+    for task in TaskTable::builtin().iter() {
         for seed in 0..20 {
             let ep = episode(task, seed);
-            let copy = Isometry::new(Transform::Reflection(0.1), task.pivot).episode(task, &ep);
+            let copy = Isometry::new(Transform::Reflection(0.1), sym(task)).episode(sym(task), &ep);
             for t in 0..=ep.steps() {
                 let r = reward(task, ep.achieved_goal(t), &ep.desired_goal);
                 assert_eq!(
@@ -142,10 +151,10 @@ fn a_reflected_goal_is_achieved_exactly_when_the_original_was() {
 
 #[test]
 fn orientations_go_through_rotation_matrices_and_stay_proper() {
-    let task = task::find("FetchPickAndPlace-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPickAndPlace-v4").unwrap();
     // A cube flat on the table with yaw ψ reflected at θ has yaw 2θ − ψ.
     let (theta, psi) = (0.1, 0.7);
-    let s = Isometry::new(Transform::Reflection(theta), task.pivot);
+    let s = Isometry::new(Transform::Reflection(theta), sym(task));
     let e = s.orientation([0.0, 0.0, psi]);
     assert!(
         e[0].abs() < 1e-12 && e[1].abs() < 1e-12 && (e[2] - (2.0 * theta - psi)).abs() < 1e-12,
@@ -189,19 +198,19 @@ fn euler_convention_matches_gymnasium_robotics() {
 
 #[test]
 fn spin_flips_under_a_mirror_and_fingers_swap() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let mut row = vec![0f32; 25];
     row[17..20].copy_from_slice(&[0.0, 0.0, 0.3]);
     row[9] = 0.01;
     row[10] = 0.02;
     let mut out = vec![0f32; 25];
-    Isometry::new(Transform::Reflection(0.1), task.pivot).observation(task, &row, &mut out);
+    Isometry::new(Transform::Reflection(0.1), sym(task)).observation(sym(task), &row, &mut out);
     assert!(
         (out[19] + 0.3).abs() < 1e-7,
         "a mirrored spin turns the other way: {out:?}"
     );
     assert_eq!((out[9], out[10]), (0.02, 0.01));
-    Isometry::new(Transform::Rotation(0.1), task.pivot).observation(task, &row, &mut out);
+    Isometry::new(Transform::Rotation(0.1), sym(task)).observation(sym(task), &row, &mut out);
     assert!((out[19] - 0.3).abs() < 1e-7, "a rotation keeps the spin");
     assert_eq!((out[9], out[10]), (0.01, 0.02));
 }
@@ -210,10 +219,10 @@ fn spin_flips_under_a_mirror_and_fingers_swap() {
 /// left and right finger joints and their velocities, the rotations keep them in place.
 #[test]
 fn ker_copies_swap_the_fingers_exactly_when_they_mirror() {
-    for task in TASKS {
+    for task in TaskTable::builtin().iter() {
         let ep = episode(task, 9);
         let d = task.obs_dim;
-        let fingers: Vec<usize> = task
+        let fingers: Vec<usize> = sym(task)
             .layout
             .iter()
             .filter(|s| s.kind == SlotKind::FingerPair)
@@ -234,7 +243,13 @@ fn ker_copies_swap_the_fingers_exactly_when_they_mirror() {
             workspace_check: false,
             ..KerConfig::default()
         };
-        let copies = augment(task, &all, &ep, &mut SmallRng::seed_from_u64(10)).copies;
+        let copies = augment(
+            task.ker.as_ref(),
+            &all,
+            &ep,
+            &mut SmallRng::seed_from_u64(10),
+        )
+        .copies;
         assert_eq!(copies.len(), 15);
         assert_eq!(copies.iter().filter(|c| c.transform.is_mirror()).count(), 8);
         for copy in &copies {
@@ -266,19 +281,19 @@ fn ker_copies_swap_the_fingers_exactly_when_they_mirror() {
 
 #[test]
 fn the_gripper_command_is_unchanged_and_the_displacement_is_reflected() {
-    let task = task::find("FetchSlide-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchSlide-v4").unwrap();
     let mut ep = episode(task, 3);
     ep.actions[..4].copy_from_slice(&[0.5, 0.2, -0.1, 0.9]);
-    let copy = Isometry::new(Transform::Reflection(0.0), task.pivot).episode(task, &ep);
+    let copy = Isometry::new(Transform::Reflection(0.0), sym(task)).episode(sym(task), &ep);
     assert_eq!(&copy.actions[..4], &[0.5, -0.2, -0.1, 0.9]);
 }
 
 #[test]
 fn default_ker_makes_sixteen_trajectories_with_mirrors() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let config = KerConfig::default();
     assert_eq!(config.trajectories(), 16);
-    let transforms = config.draw(task, &mut SmallRng::seed_from_u64(4));
+    let transforms = config.draw(sym(task), &mut SmallRng::seed_from_u64(4));
     assert_eq!(transforms.len(), 15);
     let reflections: Vec<f64> = transforms
         .iter()
@@ -291,7 +306,7 @@ fn default_ker_makes_sixteen_trajectories_with_mirrors() {
     assert!(
         reflections
             .iter()
-            .all(|a| (0.0..=task.theta_max).contains(a))
+            .all(|a| (0.0..=sym(task).theta_max).contains(a))
     );
     assert!(reflections.contains(&0.0));
     assert_eq!(
@@ -306,30 +321,33 @@ fn default_ker_makes_sixteen_trajectories_with_mirrors() {
         mirror: false,
         workspace_check: true,
     };
-    assert_eq!(plain.draw(task, &mut SmallRng::seed_from_u64(4)).len(), 3);
+    assert_eq!(
+        plain.draw(sym(task), &mut SmallRng::seed_from_u64(4)).len(),
+        3
+    );
     assert_eq!(plain.trajectories(), 4);
 }
 
 #[test]
 fn copies_that_leave_the_table_are_refused_and_counted() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let mut ep = episode(task, 5);
     // Put the object and goal at the table's far corner, 0.02 m inside its edges.
     for t in 0..=ep.steps() {
         ep.achieved_goals[t * 3] = 1.53;
         ep.achieved_goals[t * 3 + 1] = 1.08;
     }
-    let rotated =
-        Isometry::new(Transform::Reflection(task.theta_max), task.pivot).episode(task, &ep);
-    assert!(leaves_workspace(task, &ep, &rotated));
-    let mirrored = Isometry::new(Transform::Reflection(0.0), task.pivot).episode(task, &ep);
+    let rotated = Isometry::new(Transform::Reflection(sym(task).theta_max), sym(task))
+        .episode(sym(task), &ep);
+    assert!(leaves_workspace(sym(task), &ep, &rotated));
+    let mirrored = Isometry::new(Transform::Reflection(0.0), sym(task)).episode(sym(task), &ep);
     assert!(
-        !leaves_workspace(task, &ep, &mirrored),
+        !leaves_workspace(sym(task), &ep, &mirrored),
         "the table is symmetric about y = 0.75"
     );
 
     let out = augment(
-        task,
+        task.ker.as_ref(),
         &KerConfig::default(),
         &ep,
         &mut SmallRng::seed_from_u64(6),
@@ -337,31 +355,36 @@ fn copies_that_leave_the_table_are_refused_and_counted() {
     assert!(out.rejected > 0);
     assert_eq!(out.rejected + out.copies.len(), 15);
     for c in &out.copies {
-        assert!(!leaves_workspace(task, &ep, &c.data));
+        assert!(!leaves_workspace(sym(task), &ep, &c.data));
     }
     let unchecked = KerConfig {
         workspace_check: false,
         ..KerConfig::default()
     };
     assert_eq!(
-        augment(task, &unchecked, &ep, &mut SmallRng::seed_from_u64(6))
-            .copies
-            .len(),
+        augment(
+            task.ker.as_ref(),
+            &unchecked,
+            &ep,
+            &mut SmallRng::seed_from_u64(6)
+        )
+        .copies
+        .len(),
         15
     );
 }
 
 #[test]
 fn a_central_episode_keeps_all_its_copies() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let mut ep = episode(task, 7);
     for t in 0..=ep.steps() {
         ep.achieved_goals[t * 3] = 1.3;
         ep.achieved_goals[t * 3 + 1] = 0.75;
     }
-    ep.desired_goal = [1.3, 0.75, 0.42];
+    ep.desired_goal = vec![1.3, 0.75, 0.42];
     let out = augment(
-        task,
+        task.ker.as_ref(),
         &KerConfig::default(),
         &ep,
         &mut SmallRng::seed_from_u64(8),

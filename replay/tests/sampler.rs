@@ -10,17 +10,21 @@ use replay::episode::{EpisodeData, validate};
 use replay::sampler::{SamplerConfig, ball_offset, build_batch, reward};
 use replay::synthetic;
 use replay::table::Table;
-use replay::task::{self, GoalAugment, TASKS, Task};
+use replay::task::{GoalAugment, Task, TaskTable};
 
 /// A table of episodes of `task` with the given lengths, nothing augmented.
 fn table_of(task: &Task, lengths: &[usize]) -> Table {
-    let table = Table::new(1_000_000, task.obs_dim, 1000, Default::default());
+    let table = Table::new(1_000_000, task, 1000, Default::default());
     let mut rng = SmallRng::seed_from_u64(11);
     for &steps in lengths {
         table.insert(
-            validate(synthetic::episode(task, steps, &mut rng), 1000)
-                .unwrap()
-                .data,
+            validate(
+                synthetic::episode(task, steps, &mut rng),
+                TaskTable::builtin(),
+                1000,
+            )
+            .unwrap()
+            .data,
             vec![],
         );
     }
@@ -34,11 +38,14 @@ fn table(task: &Task, n: usize) -> Table {
 /// A table of `n` 50-step episodes whose achieved goal differs at every step, so that a
 /// HER goal names the one step it was taken from.
 fn carried_table(task: &Task, n: usize) -> Table {
-    let table = Table::new(1_000_000, task.obs_dim, 1000, Default::default());
+    let table = Table::new(1_000_000, task, 1000, Default::default());
     let mut rng = SmallRng::seed_from_u64(12);
     for _ in 0..n {
         let ep = synthetic::carried_episode(task, 50, &mut rng);
-        table.insert(validate(ep, 1000).unwrap().data, vec![]);
+        table.insert(
+            validate(ep, TaskTable::builtin(), 1000).unwrap().data,
+            vec![],
+        );
     }
     table
 }
@@ -61,7 +68,7 @@ fn stored(table: &Table) -> HashMap<u64, EpisodeData> {
 
 #[test]
 fn her_relabels_the_configured_fraction_with_future_achieved_goals() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let t = table(task, 40);
     let episodes = stored(&t);
     let config = SamplerConfig::default();
@@ -113,7 +120,7 @@ fn her_relabels_the_configured_fraction_with_future_achieved_goals() {
 /// after the transition or a later one; never that of step t or before.
 #[test]
 fn her_goals_come_from_a_step_uniform_in_t_plus_one_to_the_end() {
-    for task in TASKS {
+    for task in TaskTable::builtin().iter() {
         let t = carried_table(task, 40);
         let episodes = stored(&t);
         for ep in episodes.values() {
@@ -183,7 +190,7 @@ fn her_goals_come_from_a_step_uniform_in_t_plus_one_to_the_end() {
 
 #[test]
 fn ger_offsets_fill_the_success_ball_uniformly() {
-    let task = task::find("FetchPickAndPlace-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPickAndPlace-v4").unwrap();
     let t = table(task, 40);
     let batch = sample(task, &SamplerConfig::default(), &t, 10_000, 4);
     assert_eq!(batch.goal_copies, 5);
@@ -223,12 +230,10 @@ fn ball_offset_radius_follows_the_cube_root_law() {
     let mut rng = SmallRng::seed_from_u64(6);
     let n = 50_000;
     let mut below = [0usize; 4];
+    let mut v = [0.0; 3];
     for _ in 0..n {
-        let r = ball_offset(1.0, &mut rng)
-            .iter()
-            .map(|x| x * x)
-            .sum::<f64>()
-            .sqrt();
+        ball_offset(1.0, &mut v, &mut rng);
+        let r = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         for (q, slot) in below.iter_mut().enumerate() {
             *slot += (r < (q as f64 + 1.0) / 4.0) as usize;
         }
@@ -245,7 +250,7 @@ fn ball_offset_radius_follows_the_cube_root_law() {
 
 #[test]
 fn rewards_agree_with_the_relabelled_goals() {
-    for task in replay::task::TASKS {
+    for task in replay::task::TaskTable::builtin().iter() {
         let t = table(task, 20);
         let batch = sample(task, &SamplerConfig::default(), &t, 2000, 7);
         let (next_ag, goals, rewards) = (
@@ -276,7 +281,7 @@ fn rewards_agree_with_the_relabelled_goals() {
 
 #[test]
 fn slide_jitters_in_the_plane_and_clips_to_the_table() {
-    let task = task::find("FetchSlide-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchSlide-v4").unwrap();
     let GoalAugment::Planar { x, y } = task.goal_augment else {
         panic!("Slide is planar")
     };
@@ -284,7 +289,7 @@ fn slide_jitters_in_the_plane_and_clips_to_the_table() {
     let batch = sample(
         task,
         &SamplerConfig {
-            ger_radius: 0.5,
+            ger_radius: Some(0.5),
             ..Default::default()
         },
         &t,
@@ -311,7 +316,7 @@ fn slide_jitters_in_the_plane_and_clips_to_the_table() {
 
 #[test]
 fn reach_has_no_ger() {
-    let task = task::find("FetchReach-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchReach-v4").unwrap();
     let t = table(task, 5);
     let batch = sample(task, &SamplerConfig::default(), &t, 256, 11);
     assert_eq!(
@@ -322,7 +327,7 @@ fn reach_has_no_ger() {
 
 #[test]
 fn seeded_batches_are_reproducible() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let t = table(task, 10);
     let make = |seed| sample(task, &SamplerConfig::default(), &t, 256, seed);
     assert_eq!(make(13), make(13));
@@ -331,7 +336,7 @@ fn seeded_batches_are_reproducible() {
 
 #[test]
 fn draws_are_uniform_over_transitions_not_episodes() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let t = table_of(task, &[10, 90]);
     let batch = sample(task, &SamplerConfig::default(), &t, 20_000, 15);
     let long_id = t.read(0, 2, false)[1].0.id;
@@ -346,7 +351,7 @@ fn draws_are_uniform_over_transitions_not_episodes() {
 
 #[test]
 fn an_empty_table_gives_no_batch() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     assert!(
         build_batch(
             task,

@@ -5,21 +5,25 @@ use rand::rngs::SmallRng;
 use replay::episode::validate;
 use replay::kaleidoscope::{KerConfig, augment};
 use replay::table::Table;
-use replay::task;
+use replay::task::TaskTable;
 
 #[test]
 fn evicts_whole_episodes_oldest_first_within_capacity() {
-    let task = task::find("FetchPush-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let mut rng = SmallRng::seed_from_u64(1);
-    let table = Table::new(2_000, task.obs_dim, 1000, Default::default());
+    let table = Table::new(2_000, task, 1000, Default::default());
     let mut evicted = 0;
     let mut ids = vec![];
     for _ in 0..10 {
-        let real = validate(replay::synthetic::episode(task, 50, &mut rng), 1000)
-            .unwrap()
-            .data;
+        let real = validate(
+            replay::synthetic::episode(task, 50, &mut rng),
+            TaskTable::builtin(),
+            1000,
+        )
+        .unwrap()
+        .data;
         let copies = augment(
-            task,
+            task.ker.as_ref(),
             &KerConfig {
                 workspace_check: false,
                 ..KerConfig::default()
@@ -70,14 +74,15 @@ fn evicts_whole_episodes_oldest_first_within_capacity() {
 
 #[test]
 fn the_ring_wraps_and_read_back_matches_what_was_stored() {
-    let task = task::find("FetchReach-v4").unwrap();
+    let task = TaskTable::builtin().find("FetchReach-v4").unwrap();
     let mut rng = SmallRng::seed_from_u64(2);
     // Episodes of varied length force wraps at uneven places.
-    let table = Table::new(500, task.obs_dim, 60, Default::default());
+    let table = Table::new(500, task, 60, Default::default());
     let mut sent = std::collections::VecDeque::new();
     for i in 0..200 {
         let data = validate(
             replay::synthetic::episode(task, 5 + (i * 7) % 55, &mut rng),
+            TaskTable::builtin(),
             1000,
         )
         .unwrap()
