@@ -92,6 +92,11 @@ struct Cli {
     /// Eval episodes an eval success rate is averaged over (baselines: 10 test rollouts).
     #[arg(long, default_value_t = 10)]
     min_eval_episodes: u64,
+    /// Seeds the networks' initialisation and the replay server's draws for this learner
+    /// (default: from the OS). The interleaving of actors and learner is not seeded, so
+    /// two runs with one seed start alike and then drift apart.
+    #[arg(long)]
+    seed: Option<u64>,
 }
 
 fn device(kind: DeviceKind) -> Result<Device> {
@@ -206,6 +211,19 @@ impl Resumed {
     }
 }
 
+/// Writes the hyper-parameters this run trains with, every default resolved, to
+/// RUN/config/learner.toml: a `--config` file that repeats the run.
+fn write_resolved(run_dir: &Path, config: &DdpgConfig) -> Result<()> {
+    let dir = run_dir.join("config");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let text = format!(
+        "# The learner's resolved hyper-parameters (learner --config accepts this file).\n{}",
+        toml::to_string(config).context("the hyper-parameters as TOML")?
+    );
+    let path = dir.join("learner.toml");
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Starts the policy service, the signal handler and the prefetch task, waits for the first
 /// batch (the task's dimensions) and builds the trainer; None if stopped before that batch.
 fn start(cli: &Cli, rt: &Runtime) -> Result<Option<Started>> {
@@ -217,6 +235,7 @@ fn start(cli: &Cli, rt: &Runtime) -> Result<Option<Started>> {
         .context("--threads")?;
     std::fs::create_dir_all(&cli.run_dir)
         .with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
+    write_resolved(&cli.run_dir, &config)?;
     let checkpoint_dir = cli.run_dir.join("checkpoints");
     let resumed = Resumed::load(cli, &checkpoint_dir)?;
     let access = cli.access.resolve(cli.listen)?;
@@ -250,8 +269,11 @@ fn start(cli: &Cli, rt: &Runtime) -> Result<Option<Started>> {
     let mut batches = prefetch::spawn(
         replay.clone(),
         cli.replay.clone(),
-        cli.env.clone(),
-        config.batch_size,
+        prefetch::Sampling {
+            env_id: cli.env.clone(),
+            batch_size: config.batch_size,
+            seed: cli.seed,
+        },
         cli.prefetch,
         shutdown.clone(),
     );
@@ -266,6 +288,9 @@ fn start(cli: &Cli, rt: &Runtime) -> Result<Option<Started>> {
         goal: first.goals.len() / first.rows,
         action: first.actions.len() / first.rows,
     };
+    if let Some(seed) = cli.seed {
+        device.seed(seed);
+    }
     let (ddpg, version, elapsed_before) = resumed.into_ddpg(config, dims, &device)?;
     let csv =
         CsvLog::open(&cli.run_dir.join("progress.csv")).context("cannot open progress.csv")?;

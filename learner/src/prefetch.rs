@@ -17,13 +17,23 @@ use crate::batch::TrainBatch;
 /// asked again (waiting is normal: the learner is ahead of the actors).
 const SAMPLE_TIMEOUT_MS: u32 = 5_000;
 
+/// What the prefetch task asks the replay server for.
+#[derive(Debug, Clone)]
+pub struct Sampling {
+    pub env_id: String,
+    pub batch_size: u32,
+    /// Seeds the server's draws. The server seeds batch i of a stream with seed + i, so
+    /// stream k (one per reconnect) starts far from the others, at seed + k·φ·2⁶⁴. None:
+    /// the server's own randomness.
+    pub seed: Option<u64>,
+}
+
 /// Starts the prefetch task on `client` (`addr` names it in logs); batches arrive on the
 /// returned channel, `depth` at most queued.
 pub fn spawn(
     client: ReplayServiceClient<Authed>,
     addr: String,
-    env_id: String,
-    batch_size: u32,
+    sampling: Sampling,
     depth: usize,
     shutdown: CancellationToken,
 ) -> mpsc::Receiver<TrainBatch> {
@@ -31,8 +41,7 @@ pub fn spawn(
     tokio::spawn(run(
         client.max_decoding_message_size(256 << 20),
         addr,
-        env_id,
-        batch_size,
+        sampling,
         tx,
         shutdown,
     ));
@@ -42,20 +51,26 @@ pub fn spawn(
 async fn run(
     client: ReplayServiceClient<Authed>,
     addr: String,
-    env_id: String,
-    batch_size: u32,
+    sampling: Sampling,
     tx: mpsc::Sender<TrainBatch>,
     shutdown: CancellationToken,
 ) {
-    let request = pb::SampleRequest {
-        env_id,
-        batch_size,
+    let mut request = pb::SampleRequest {
+        env_id: sampling.env_id,
+        batch_size: sampling.batch_size,
         seed: 0,
         timeout_ms: SAMPLE_TIMEOUT_MS,
     };
+    let mut streams = 0u64;
     let mut backoff = Duration::from_millis(200);
     let mut warned = false;
     while !shutdown.is_cancelled() {
+        // 0 asks the server for an unseeded stream, so a seeded one never uses it.
+        request.seed = sampling.seed.map_or(0, |s| {
+            s.wrapping_add(streams.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+                .max(1)
+        });
+        streams += 1;
         let stream = async {
             let req = pb::SampleStreamRequest {
                 request: Some(request.clone()),
