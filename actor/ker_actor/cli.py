@@ -17,7 +17,7 @@ from enum import IntEnum
 from importlib.metadata import version
 from typing import TYPE_CHECKING
 
-from .config import ActorConfig, ConfigError, add_arguments, from_args
+from .config import ActorConfig, ConfigError, add_arguments, from_args, stream_seed
 
 if TYPE_CHECKING:
     from .access import Access
@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> None:
         if stopping.is_set():
             break
         child_config = dataclasses.replace(
-            config, seed=config.seed + 1000 * i, actor_id=f"{config.actor_id}-{i}"
+            config, seed=stream_seed(config.seed, i), actor_id=f"{config.actor_id}-{i}"
         )
         proc = ctx.Process(target=_child, args=(child_config,), name=f"ker-actor-{i}")
         proc.start()

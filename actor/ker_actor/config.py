@@ -30,6 +30,15 @@ def seed_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer or 'random', got {text!r}") from None
 
 
+def stream_seed(seed: int, *stream: int) -> int:
+    """The seed of one stream of ``seed`` (process i, env j): numpy's SeedSequence, whose
+    streams are independent, where ``seed + i`` would make stream i + 1 of one seed the
+    stream i of the next."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, *stream]).generate_state(1)[0])
+
+
 def learner_arg(text: str) -> str | None:
     """An address, or ``none`` (or empty): no learner."""
     return None if text in ("", "none") else text
@@ -102,7 +111,8 @@ class ActorConfig:
         0,
         "--seed",
         "base seed, or 'random' (drawn from the OS and printed; for replicas started from one "
-        "command line, e.g. compose's --scale); process i uses seed + 1000 * i",
+        "command line, e.g. compose's --scale); process i and each of its envs get their own "
+        "stream of it",
         type=seed_arg,
     )
     episodes: int = setting(0, "--episodes", "episodes per process, 0 = until stopped")

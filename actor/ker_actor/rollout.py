@@ -9,6 +9,7 @@ import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
 
+from .config import stream_seed
 from .episode import EpisodeArrays
 
 __all__ = ["EnvError", "EpisodeArrays", "Policy", "Rollout", "make_env"]
@@ -39,6 +40,11 @@ def make_env(env_id: str) -> gym.Env:
     return env
 
 
+def succeeded(info: dict) -> bool:
+    """The env's success flag after a step: Fetch's ``is_success``, the mazes' ``success``."""
+    return bool(info.get("is_success", info.get("success", False)))
+
+
 # A policy maps (obs (M, d), goal (M, g)) to actions (M, a).
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -50,7 +56,20 @@ class Rollout:
         self.envs = [make_env(env_id) for _ in range(n_envs)]
         self.action_space = self.envs[0].action_space
         self.episodes_started = 0
-        self.seed = seed
+        # Env j's first reset is seeded from its own stream of `seed`; later resets go on
+        # from the env's generator, so no two envs or processes ever replay one another's
+        # initial states and goals, however many episodes they run.
+        self._first_seeds: list[int | None] = [stream_seed(seed, j) for j in range(n_envs)]
+
+    def reset_all(self) -> list[dict]:
+        """Starts the next episode of every env; their first observations."""
+        out = []
+        for j, env in enumerate(self.envs):
+            o, _ = env.reset(seed=self._first_seeds[j])
+            self._first_seeds[j] = None
+            self.episodes_started += 1
+            out.append(o)
+        return out
 
     def close(self) -> None:
         for e in self.envs:
@@ -60,11 +79,7 @@ class Rollout:
         self, policy: Policy, should_stop: Callable[[], bool] = lambda: False
     ) -> list[EpisodeArrays]:
         """One episode from each env; [] when stopped part-way (partial episodes are dropped)."""
-        current = []
-        for env in self.envs:
-            o, _ = env.reset(seed=self.seed + self.episodes_started)
-            self.episodes_started += 1
-            current.append(o)
+        current = self.reset_all()
         m = len(self.envs)
         obs = [[o["observation"]] for o in current]
         ag = [[o["achieved_goal"]] for o in current]
@@ -85,7 +100,7 @@ class Rollout:
                 obs[i].append(o["observation"])
                 ag[i].append(o["achieved_goal"])
                 actions[i].append(a)
-                successes[i].append(bool(info.get("is_success", False)))
+                successes[i].append(succeeded(info))
                 if not (terminated or truncated):
                     still.append(i)
             running = still

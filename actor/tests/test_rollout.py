@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from ker_actor.config import stream_seed
 from ker_actor.rollout import EnvError, Rollout, make_env
 
 
@@ -51,3 +52,23 @@ def test_unknown_or_unsuitable_envs_are_refused_clearly():
         make_env("FetchNope-v1")
     with pytest.raises(EnvError, match="not goal-conditioned"):
         make_env("CartPole-v1")
+
+
+def test_no_two_processes_or_envs_replay_each_others_episodes():
+    """Process i used to start at seed + 1000 i and add the episode count at each reset, so
+    after 1,000 episodes process 0 replayed process 1's goals. Now every (process, env) has
+    its own stream: none of the first goals of process 1 turns up in 1,001 resets of
+    process 0's two envs."""
+    seed = 7
+    p0 = Rollout("FetchReach-v4", 2, stream_seed(seed, 0))
+    p1 = Rollout("FetchReach-v4", 2, stream_seed(seed, 1))
+    try:
+        first = [o["desired_goal"] for o in p1.reset_all()]
+        seen = np.array([o["desired_goal"] for _ in range(1001) for o in p0.reset_all()])
+    finally:
+        p0.close()
+        p1.close()
+    assert len(np.unique(seen.round(6), axis=0)) > 1900, "resets go on drawing new goals"
+    for goal in first:
+        assert not np.any(np.all(np.isclose(seen, goal, atol=1e-9), axis=1))
+    assert not np.allclose(first[0], first[1]), "the envs of one process differ"
