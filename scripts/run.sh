@@ -2,7 +2,8 @@
 # The main job: the whole system on one machine, no Docker. Builds what it needs (release
 # binaries, the venv), starts the replay server, the learner, P training actors and one eval
 # actor, shows the learner's progress, and leaves progress.csv, curve.png, checkpoints and
-# every log in the run folder. Ctrl-C stops everything cleanly.
+# every log in the run folder, with the resolved configuration of every process in
+# RUN/config/. Ctrl-C stops everything cleanly.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -11,7 +12,10 @@ usage() {
   cat <<EOF
 usage: scripts/run.sh [options] [-- learner options]
 
-  --env ID                 task (default FetchPush-v4)
+  --env ID                 task (default FetchPush-v4); any env id of the replay server's
+                           task table (--tasks)
+  --tasks FILE             the replay server's task table (default: the built-in Fetch-v4
+                           one; e.g. replay/tasks/point-maze.toml)
   --actors P               training actor processes (default: cores - 1, at least 1)
   --envs M                 envs per actor process (default 2)
   --max-env-steps N        stop after N real env steps (default 100000; 0 = until Ctrl-C)
@@ -25,7 +29,12 @@ usage: scripts/run.sh [options] [-- learner options]
   --resume                 continue the learner from the run folder's checkpoint
   --replay-port N          replay server port (default 50051)
   --learner-port N         learner's policy port (default 50052)
-  --seed N                 actors' base seed (default 0)
+  --seed N                 seeds every process: the replay server, the learner, the training
+                           actors (one stream per process and env) and the eval actor
+                           (default 0)
+  --replay-arg ARG         one more word for \`replay serve\` (repeatable), e.g.
+                           --replay-arg=--ker-reflections=3 --replay-arg=--ger-radius=0.1
+                           --replay-arg=--her-future-p=0.5 (see target/release/replay serve --help)
   --transport grpc|shm     how actors hand episodes to the replay server (default grpc;
                            shm: iceoryx2 shared memory, service ker/run-REPLAYPORT)
   --mujoco VERSION         actors simulate with this MuJoCo release instead of the pinned
@@ -50,7 +59,10 @@ learner_port=50052
 seed=0
 transport=grpc
 mujoco=""
+tasks=""
+replay_extra=()
 learner_extra=()
+command_line=("$0" "$@")
 while [ $# -gt 0 ]; do
   case "$1" in
     --env) env_id=$2; shift 2 ;;
@@ -67,6 +79,9 @@ while [ $# -gt 0 ]; do
     --replay-port) replay_port=$2; shift 2 ;;
     --learner-port) learner_port=$2; shift 2 ;;
     --seed) seed=$2; shift 2 ;;
+    --tasks) tasks=$2; shift 2 ;;
+    --replay-arg) replay_extra+=("$2"); shift 2 ;;
+    --replay-arg=*) replay_extra+=("${1#--replay-arg=}"); shift ;;
     --transport) transport=$2; shift 2 ;;
     --mujoco) mujoco=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
@@ -74,6 +89,12 @@ while [ $# -gt 0 ]; do
     *) echo "run.sh: unknown option $1" >&2; usage >&2; exit 2 ;;
   esac
 done
+if ! [[ "$seed" =~ ^[0-9]+$ ]]; then
+  echo "run.sh: --seed takes a non-negative integer, not $seed" >&2; exit 2
+fi
+if [ -n "$tasks" ] && [ ! -f "$tasks" ]; then
+  echo "run.sh: --tasks $tasks: no such file (replay/tasks/ has examples)" >&2; exit 2
+fi
 case "$transport" in
   grpc|shm) ;;
   *) echo "run.sh: --transport must be grpc or shm, not $transport" >&2; exit 2 ;;
@@ -97,7 +118,8 @@ scripts/setup-venv.sh
 
 # The store lives in the run folder (checkpoint + write-ahead log), so --resume finds the
 # episodes and the rate limiter's counts where the run left them.
-replay_args=(--data-dir "$run_dir/replay")
+replay_args=(--data-dir "$run_dir/replay" --seed "$seed")
+[ -n "$tasks" ] && replay_args+=(--tasks "$tasks")
 actor_transport=(--transport "$transport")
 if [ "$transport" = shm ]; then
   replay_args+=(--shm --shm-service "ker/run-$replay_port")
@@ -109,6 +131,8 @@ fi
 if [ "$ger" = 0 ]; then
   replay_args+=(--ger-copies 0)
 fi
+# Last, so that they override the switches above.
+replay_args+=(${replay_extra[@]+"${replay_extra[@]}"})
 # Stops processes in order (actors, so they flush to a live server; then the learner,
 # which writes its checkpoint; then the replay server), each with SIGTERM and up to 15 s.
 stop_in_order() {
@@ -166,29 +190,47 @@ wait_listening() {
 
 replay_addr=127.0.0.1:$replay_port
 learner_addr=127.0.0.1:$learner_port
+replay_cmd=(target/release/replay serve --listen "$replay_addr" "${replay_args[@]}")
+learner_cmd=(target/release/learner --replay "http://$replay_addr" --listen "$learner_addr" --env "$env_id" --run-dir "$run_dir"
+  --max-env-steps "$max_env_steps" --seed "$seed" ${resume[@]+"${resume[@]}"})
+[ -n "$stop_at" ] && learner_cmd+=(--stop-at-eval-success "$stop_at")
+learner_cmd+=(${learner_extra[@]+"${learner_extra[@]}"})
+actor_cmd=("$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs"
+  --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30)
+eval_pacing=(--pause 5)
+[ "$eval_every" != 0 ] && eval_pacing=(--eval-every "$eval_every")
+eval_cmd=("$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 "${eval_pacing[@]}"
+  --eval-log "$run_dir/eval.csv" --seed $((seed + 100000)) "${actor_transport[@]}" --actor-id eval --progress-interval 60)
+
+# The resolved configuration: every process's command line (runnable as it stands), the
+# task table and the learner's hyper-parameters (which the learner writes itself).
+mkdir -p "$run_dir/config"
+{
+  echo "# $(date -u +%FT%TZ) $(git rev-parse --short HEAD 2>/dev/null || echo unknown)$(git diff --quiet HEAD 2>/dev/null || echo ' (uncommitted changes)')"
+  printf '# run.sh:'; printf ' %q' "${command_line[@]}"; echo
+  for cmd in replay_cmd learner_cmd actor_cmd eval_cmd; do
+    declare -n words=$cmd
+    printf '%q ' "${words[@]}"; echo
+  done
+} >"$run_dir/config/commands.sh"
+if [ -n "$tasks" ]; then cp "$tasks" "$run_dir/config/tasks.toml"; else target/release/replay tasks >"$run_dir/config/tasks.toml"; fi
+
 echo "== replay server on $replay_addr"
-target/release/replay serve --listen "$replay_addr" "${replay_args[@]}" >>"$run_dir/replay.log" 2>&1 &
+"${replay_cmd[@]}" >>"$run_dir/replay.log" 2>&1 &
 replay_pid=$!
 wait_listening "replay server" "$replay_pid" "$replay_port" "$run_dir/replay.log"
 echo "== learner on $learner_addr"
-learner_args=(--replay "http://$replay_addr" --listen "$learner_addr" --env "$env_id" --run-dir "$run_dir" --max-env-steps "$max_env_steps" "${resume[@]}")
-[ -n "$stop_at" ] && learner_args+=(--stop-at-eval-success "$stop_at")
 touch "$run_dir/learner.out"  # before tail -f follows it, which the learner's redirection may not have made yet
 shown=$(stat -c %s "$run_dir/learner.out")
-target/release/learner "${learner_args[@]}" "${learner_extra[@]}" >>"$run_dir/learner.out" 2>>"$run_dir/learner.log" &
+"${learner_cmd[@]}" >>"$run_dir/learner.out" 2>>"$run_dir/learner.log" &
 learner_pid=$!
 tail -c +$((shown + 1)) -f --pid="$learner_pid" "$run_dir/learner.out" &
 tail_pid=$!
 wait_listening learner "$learner_pid" "$learner_port" "$run_dir/learner.log"
 echo "== $actors actor process(es) x $envs envs, and one eval actor"
-"$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs" \
-  --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30 >>"$run_dir/actors.log" 2>&1 &
+"${actor_cmd[@]}" >>"$run_dir/actors.log" 2>&1 &
 actor_pids+=($!)
-eval_pacing=(--pause 5)
-[ "$eval_every" != 0 ] && eval_pacing=(--eval-every "$eval_every")
-"$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 "${eval_pacing[@]}" \
-  --eval-log "$run_dir/eval.csv" --seed $((seed + 100000)) "${actor_transport[@]}" --actor-id eval --progress-interval 60 \
-  >>"$run_dir/eval.log" 2>&1 &
+"${eval_cmd[@]}" >>"$run_dir/eval.log" 2>&1 &
 actor_pids+=($!)
 
 status=0

@@ -8,6 +8,7 @@ import csv
 import subprocess
 from pathlib import Path
 
+import tomllib
 from support import ROOT, free_port, listening
 
 
@@ -45,7 +46,21 @@ def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -
 def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     run_dir = tmp_path / "reach"
     replay_port, learner_port = free_port(), free_port()
-    run_reach(run_dir, replay_port, learner_port)
+    run_reach(run_dir, replay_port, learner_port, "--seed", "3", "--replay-arg=--her-future-p=0.7")
+    # The resolved configuration: every process's command line with the one seed, the
+    # replay flag passed through (and taken: the server logs its configuration), the task
+    # table and the learner's hyper-parameters.
+    commands = (run_dir / "config" / "commands.sh").read_text().splitlines()
+    processes = [line for line in commands if not line.startswith("#")]
+    assert len(processes) == 4, commands
+    assert all("--seed" in line for line in processes), processes
+    assert (
+        "--her-future-p=0.7" in processes[0]
+        and "future_p: 0.7" in (run_dir / "replay.log").read_text()
+    )
+    assert 'env_id = "FetchReach-v4"' in (run_dir / "config" / "tasks.toml").read_text()
+    learner = tomllib.loads((run_dir / "config" / "learner.toml").read_text())
+    assert abs(learner["gamma"] - 0.98) < 1e-6 and learner["batch_size"] == 256
     rows = list(csv.DictReader(open(run_dir / "progress.csv")))
     evals = [float(row["eval_success"]) for row in rows if row["eval_success"]]
     assert evals and max(evals) >= 0.95, rows
