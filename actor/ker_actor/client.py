@@ -89,6 +89,12 @@ class InsertResult:
         )
 
 
+_REWARD_CONVENTIONS = {
+    replay_pb2.REWARD_CONVENTION_MINUS_ONE_ZERO: "minus_one_zero",
+    replay_pb2.REWARD_CONVENTION_ZERO_ONE: "zero_one",
+}
+
+
 @dataclass(frozen=True)
 class Batch:
     """B transitions sampled with HER and GER, each with ``goal_copies`` goals. Goal copy 0
@@ -98,14 +104,15 @@ class Batch:
     Shapes (float32 unless said; B = ``size``, G = ``goal_copies``):
 
     - ``obs``, ``next_obs``: (B, obs_dim), the observation before and after the step;
-    - ``next_achieved_goals``: (B, goal_dim), the achieved goal after the step, from which
-      the rewards were computed;
+    - ``achieved_goals``, ``next_achieved_goals``: (B, goal_dim), the achieved goal before
+      and after the step (the rewards are computed from the one after);
     - ``actions``: (B, action_dim);
     - ``goals``: (G·B, goal_dim) and ``rewards``: (G·B,), copy-major: row ``c·B + i`` is
       goal copy c of transition i, so ``goals[:B]`` are the HER goals and
       ``goals.reshape(G, B, goal_dim)[c]`` copy c of every transition. A learner trains on
-      G·B rows: :meth:`tiled` repeats a (B, ...) array to match. Rewards are -1 or 0 (or
-      the task's convention), recomputed from the relabelled goal;
+      G·B rows: :meth:`tiled` repeats a (B, ...) array to match. Rewards are recomputed
+      from the relabelled goal in the task's convention, ``reward_convention``:
+      ``"minus_one_zero"`` (-1, then 0 on success: Fetch) or ``"zero_one"`` (the mazes);
     - ``her_relabelled``: (B,) bool, whether HER replaced the episode's goal;
     - ``episode_ids`` (uint64), ``steps`` (uint32): (B,), the stored episode (see
       :meth:`ReplayClient.read_episodes`) and step t of each transition, t -> t+1.
@@ -117,8 +124,10 @@ class Batch:
     env_id: str
     size: int
     goal_copies: int
+    reward_convention: str
     obs: np.ndarray
     next_obs: np.ndarray
+    achieved_goals: np.ndarray
     next_achieved_goals: np.ndarray
     actions: np.ndarray
     goals: np.ndarray
@@ -134,8 +143,10 @@ class Batch:
             env_id=b.env_id,
             size=n,
             goal_copies=b.goal_copies,
+            reward_convention=_REWARD_CONVENTIONS[b.reward_convention],
             obs=from_f32(b.observations).reshape(n, b.obs_dim),
             next_obs=from_f32(b.next_observations).reshape(n, b.obs_dim),
+            achieved_goals=from_f32(b.achieved_goals).reshape(n, b.goal_dim),
             next_achieved_goals=from_f32(b.next_achieved_goals).reshape(n, b.goal_dim),
             actions=from_f32(b.actions).reshape(n, b.action_dim),
             goals=from_f32(b.goals).reshape(rows, b.goal_dim),

@@ -30,13 +30,8 @@ What the buffer does:
   i is a row with the transition's observations and action, goal copy c as
   ``desired_goal`` of both observations, and copy c's reward (computed by the server in
   the task's convention, -1/0 for Fetch); the rows are cut to ``batch_size``.
-- The wire batch carries the achieved goal after the step but not the one before it.
-  ``achieved_goal`` of ``next_observations`` is the served ``next_achieved_goals``; that of
-  ``observations`` is read from the observation: the buffer finds, in the first episode,
-  the observation entries that equal the achieved goal at every step (Fetch's gripper or
-  object position) and checks every served batch against ``next_achieved_goals``. Where
-  no such entries exist (``achieved_goal_source="next"``, or found none), the achieved
-  goal after the step stands in for the one before it, with a warning.
+- ``achieved_goal`` of both observations is the served achieved goal before and after the
+  step (``Batch.achieved_goals``, ``next_achieved_goals``).
 - Actions: SB3 stores actions scaled to [-1, 1] and the server's KER reflects the stored
   actions as the env's own, so the action space must be a Box in [-1, 1] (the Fetch
   tasks' is); other bounds are refused.
@@ -51,7 +46,6 @@ from __future__ import annotations
 
 import logging
 import math
-import warnings
 from typing import Any
 
 import numpy as np
@@ -108,21 +102,6 @@ class _EpisodeInProgress:
         )
 
 
-def achieved_goal_columns(observations: np.ndarray, achieved_goals: np.ndarray) -> list | None:
-    """For each achieved-goal entry, the first observation column equal to it (within 1e-5)
-    at every step of an episode (the achieved goal is then a part of the observation); None
-    where some entry has no such column."""
-    columns = []
-    for k in range(achieved_goals.shape[1]):
-        # Not exact: VecNormalize hands SB3 the last observation normalised and back.
-        close = np.isclose(observations, achieved_goals[:, k : k + 1], rtol=0, atol=1e-5)
-        same = np.flatnonzero(np.all(close, axis=0))
-        if len(same) == 0:
-            return None
-        columns.append(int(same[0]))
-    return columns
-
-
 class KerReplayBuffer(DictReplayBuffer):
     """A replay buffer for SB3 off-policy algorithms that lives in a KER/GER replay server.
 
@@ -136,10 +115,6 @@ class KerReplayBuffer(DictReplayBuffer):
         (one SampleStream call); 0 asks with one Sample call each instead.
     :param seed: makes the server's draws a function of it and the stored data.
     :param sample_timeout_ms: how long one Sample call waits on the server's rate limiter.
-    :param achieved_goal_source: ``"auto"`` (the observation entries that equal the
-        achieved goal, else the next achieved goal with a warning), ``"observation"`` (those
-        entries, an error if there are none), or ``"next"`` (the achieved goal after the step
-        stands in for the one before it).
     :param handle_timeout_termination: only True (every episode end is a time limit).
     """
 
@@ -160,7 +135,6 @@ class KerReplayBuffer(DictReplayBuffer):
         prefetch: int = 4,
         seed: int | None = None,
         sample_timeout_ms: int | None = 60_000,
-        achieved_goal_source: str = "auto",
     ):
         if not (
             isinstance(observation_space, spaces.Dict)
@@ -197,11 +171,6 @@ class KerReplayBuffer(DictReplayBuffer):
                 "KerReplayBuffer treats every episode end as a time limit "
                 "(handle_timeout_termination=True)"
             )
-        if achieved_goal_source not in ("auto", "observation", "next"):
-            raise ValueError(
-                "achieved_goal_source: 'auto', 'observation' or 'next', "
-                f"not {achieved_goal_source!r}"
-            )
         # Not DictReplayBuffer's own __init__: it would allocate buffer_size transitions.
         BaseBuffer.__init__(
             self, buffer_size, observation_space, action_space, device, n_envs=n_envs
@@ -213,13 +182,9 @@ class KerReplayBuffer(DictReplayBuffer):
         self.prefetch = prefetch
         self.seed = seed
         self.sample_timeout_ms = sample_timeout_ms
-        self.achieved_goal_source = achieved_goal_source
         self.client = ReplayClient(address, token=token, tls_ca=tls_ca, actor_id="sb3")
         self._address, self._token, self._tls_ca = address, token, tls_ca
         self._episodes: list[_EpisodeInProgress | None] = [None] * n_envs
-        # Observation columns that hold the achieved goal (found in the first episode).
-        self._goal_columns: list[int] | None = None
-        self._checked_columns = False
         self._goal_copies: int | None = None
         self._stream: BatchStream | None = None
         self._stream_size = 0
@@ -276,23 +241,6 @@ class KerReplayBuffer(DictReplayBuffer):
             self._insert(finished)
 
     def _insert(self, episodes: list[EpisodeArrays]) -> None:
-        if self._goal_columns is None and self.achieved_goal_source != "next":
-            self._goal_columns = achieved_goal_columns(
-                episodes[0].observations, episodes[0].achieved_goals
-            )
-            if self._goal_columns is None:
-                if self.achieved_goal_source == "observation":
-                    raise ValueError(
-                        "achieved_goal_source='observation': no observation entries equal the "
-                        "achieved goal at every step; use 'next'"
-                    )
-                warnings.warn(
-                    "KerReplayBuffer: the achieved goal is not a part of the observation, and "
-                    "the server's batches carry only the achieved goal after each step: it "
-                    "stands in for the one before it (achieved_goal_source='next')",
-                    stacklevel=3,
-                )
-                self.achieved_goal_source = "next"
         for ep, result in zip(
             episodes, self.client.insert_many(episodes, self.env_id), strict=True
         ):
@@ -351,18 +299,7 @@ class KerReplayBuffer(DictReplayBuffer):
         """The goal copies of ``b`` as rows (copy-major, as served), cut to ``rows``."""
         self._goal_copies = b.goal_copies
         c = b.goal_copies
-        obs, next_obs = b.obs, b.next_obs
-        if self.achieved_goal_source == "next":
-            achieved = b.next_achieved_goals
-        else:
-            achieved = obs[:, self._goal_columns]
-            served = next_obs[:, self._goal_columns]
-            if not np.allclose(served, b.next_achieved_goals, atol=1e-5):
-                raise AssertionError(
-                    f"KerReplayBuffer: observation entries {self._goal_columns} held the achieved "
-                    "goal in the first episode but not in a served batch: pass "
-                    "achieved_goal_source='next'"
-                )
+        obs, next_obs, achieved = b.obs, b.next_obs, b.achieved_goals
 
         def tile(a: np.ndarray) -> np.ndarray:
             return np.tile(a, (c, 1))[:rows]

@@ -67,7 +67,6 @@ def test_rows_are_the_goal_copies_of_the_served_transitions(replay_server):
     assert buf.episodes_inserted == 4
     assert server.table(PUSH).inserted_real_episodes == 4
     assert buf.copies_stored > 4, "the server stored KER copies"
-    assert buf._goal_columns == [3, 4, 5], "FetchPush's achieved goal is the object, obs[3:6]"
 
     s = buf.sample(256)
     c = buf._goal_copies
