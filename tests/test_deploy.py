@@ -103,6 +103,16 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
                 if "$(" in arg:
                     key = arg.split("$(", 1)[1].split(")", 1)[0]
                     assert key in config["data"], f"{name}: {arg} names no ConfigMap key"
+    # A server listening beyond loopback starts only with TLS and a token or with the
+    # explicit waiver (the GPU overlay's patch once replaced the args and dropped it).
+    for kind, name in docs:
+        if kind in ("StatefulSet", "Deployment"):
+            args = container(kind, name)["args"]
+            if any(a.startswith("--listen=0.0.0.0") for a in args):
+                protected = any(a.startswith("--tls-cert") for a in args) and any(
+                    a.startswith("--token-file") for a in args
+                )
+                assert protected or "--insecure-remote" in args, f"{name} would refuse: {args}"
     learner = container("Deployment", "ker-learner")
     if kustomization == "overlays/gpu":
         assert (

@@ -12,6 +12,9 @@ spec:
             - learner
             - --replay=http://replay:50051
             - --listen=0.0.0.0:50052
+            # A strategic merge replaces the whole list: every flag of the base is repeated
+            # here, the plain-text guard's waiver too (reached only through its Service).
+            - --insecure-remote
             - --env=$(KER_ENV)
             - --run-dir=/var/lib/ker/runs/default
             - --resume
