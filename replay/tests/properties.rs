@@ -18,22 +18,16 @@ use replay::sampler::{SamplerConfig, build_batch};
 use replay::table::{EpisodeIds, Table};
 use replay::task::{Task, TaskTable};
 
-/// The built-in Fetch tasks and one without a symmetry (2-wide goals and actions, 0/1
-/// rewards), so that both paths of the pipeline are generated.
+/// The built-in Fetch tasks and the point mazes of `replay/tasks/point-maze.toml` (no
+/// symmetry, 2-wide goals and actions, 0/1 rewards), so that both paths are generated.
 fn tasks() -> &'static TaskTable {
     static TABLE: std::sync::LazyLock<&'static TaskTable> = std::sync::LazyLock::new(|| {
-        let maze = r#"
-[[task]]
-env_id = "PointMaze_UMaze-v3"
-obs_dim = 4
-goal_dim = 2
-action_dim = 2
-distance_threshold = 0.45
-reward = "zero_one"
-ger = { mode = "ball" }
-"#;
         TaskTable::parse(
-            &format!("{}{maze}", TaskTable::builtin_toml()),
+            &format!(
+                "{}{}",
+                TaskTable::builtin_toml(),
+                include_str!("../tasks/point-maze.toml")
+            ),
             "properties",
         )
         .expect("a good table")
