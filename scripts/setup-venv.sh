@@ -6,7 +6,7 @@
 # Re-running it is cheap: it reinstalls only when the pins change, and regenerates the
 # stubs only when a .proto file changed.
 # It also installs actor/requirements-sb3.txt (Stable-Baselines3 and torch, for ker_actor.sb3
-# and its test: 2.8 GB to download, since PyPI's Linux torch is a CUDA build whose nvidia-*
+# and its test: several GB to download (docs/testing.md), since PyPI's Linux torch is a CUDA build whose nvidia-*
 # libraries `import torch` needs even on a CPU); KER_NO_SB3=1 leaves it out, and the SB3
 # tests are then skipped.
 # KER_MUJOCO=VERSION replaces the pinned mujoco with that release (give it its own KER_VENV):
@@ -28,7 +28,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "setup-venv: installing actor/requirements-dev.txt into $venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements-dev.txt"
   if [ -z "$no_sb3" ]; then
-    echo "setup-venv: installing actor/requirements-sb3.txt (torch: 2.8 GB with its CUDA libraries; KER_NO_SB3=1 skips it)"
+    echo "setup-venv: installing actor/requirements-sb3.txt (torch with its CUDA libraries: several GB; KER_NO_SB3=1 skips it)"
     "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements-sb3.txt"
   fi
   # The build tools are in the venv (requirements-build.txt): no isolated build env to fetch.
