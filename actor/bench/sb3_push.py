@@ -4,12 +4,16 @@ hyper-parameters, one seed each, a deterministic eval every ``--eval-every`` env
 
     .venv/bin/python actor/bench/sb3_push.py --run-dir runs/sb3-push
 
-writes, per method (``ker``, then ``her``), ``RUN_DIR/METHOD/eval.csv`` (env_steps,
-success_rate, eval_episodes, wall_s, env_steps_per_s), ``replay.log`` beside it (the
-server's log, ``ker`` only), with ``--save-models`` ``model.zip`` and ``vecnormalize.pkl``
-at every eval, and ``RUN_DIR/command.txt``. A method whose eval.csv already reaches
-``--steps`` is skipped, so an interrupted run goes on with the method it was in, from the
-start (its CSV is rewritten). Progress goes to stdout at every eval.
+writes, per method (``ker``, then ``her``; ``--methods her`` in a second process runs them
+side by side, one core each), ``RUN_DIR/METHOD/eval.csv`` (env_steps, success_rate,
+eval_episodes, wall_s, env_steps_per_s), ``replay.log`` beside it (the server's log,
+``ker`` only), and ``RUN_DIR/command.txt``. Progress goes to stdout at every eval.
+
+Resumable: at every eval the method's state goes to ``RUN_DIR/METHOD/state/`` (the model,
+the VecNormalize statistics, SB3's buffer for ``her``; ``ker``'s store is the server's
+``--data-dir`` there). Run the same command again and a stopped method goes on from its
+last eval (the random streams start afresh, so a resumed run is not bit-identical); a
+finished one is skipped.
 
 The hyper-parameters are rl-baselines3-zoo's for FetchPush (its TQC/SAC + HER entry:
 gamma 0.95, learning rate 1e-3, tau 0.05, 3 hidden layers, HER future with 4 sampled
@@ -24,6 +28,7 @@ import argparse
 import csv
 import os
 import shlex
+import shutil
 import signal
 import socket
 import subprocess
@@ -53,7 +58,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--n-sampled-goal", type=int, default=4, help="HerReplayBuffer's")
     p.add_argument("--threads", type=int, default=1, help="torch's intra-op threads")
     p.add_argument("--no-normalize", action="store_true", help="no VecNormalize")
-    p.add_argument("--save-models", action="store_true", help="the model at every eval")
     p.add_argument(
         "--replay-bin",
         type=Path,
@@ -74,13 +78,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_replay(args, log_path: Path) -> tuple[subprocess.Popen, str]:
+def start_replay(args, log_path: Path, data_dir: Path) -> tuple[subprocess.Popen, str]:
     import grpc
 
     if not args.replay_bin.exists():
         sys.exit(f"{args.replay_bin} is missing: cargo build --release -p replay")
     address = f"127.0.0.1:{free_port()}"
-    cmd = [str(args.replay_bin), "serve", "--listen", address]
+    cmd = [str(args.replay_bin), "serve", "--listen", address, "--data-dir", str(data_dir)]
     # SB3 sets the ratio of gradient steps to env steps: no rate limiter on the server.
     cmd += ["--samples-per-insert", "0", "--min-size", "1", *args.replay_arg]
     log = open(log_path, "ab")
@@ -96,12 +100,12 @@ def start_replay(args, log_path: Path) -> tuple[subprocess.Popen, str]:
     return proc, address
 
 
-def done_steps(csv_path: Path) -> int:
+def last_row(csv_path: Path) -> dict | None:
     if not csv_path.exists():
-        return 0
+        return None
     with open(csv_path) as f:
         rows = list(csv.DictReader(f))
-    return int(rows[-1]["env_steps"]) if rows else 0
+    return rows[-1] if rows else None
 
 
 def run_method(method: str, args) -> None:
@@ -116,9 +120,15 @@ def run_method(method: str, args) -> None:
     out = args.run_dir / method
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "eval.csv"
-    if done_steps(csv_path) >= args.steps:
+    state = out / "state"
+    last = last_row(csv_path)
+    if last and int(last["env_steps"]) >= args.steps:
         print(f"[{method}] done already ({csv_path}): skipped", flush=True)
         return
+    resume = last is not None and (state / "model.zip").exists()
+    if not resume:
+        shutil.rmtree(state, ignore_errors=True)
+    state.mkdir(exist_ok=True)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
 
@@ -126,7 +136,7 @@ def run_method(method: str, args) -> None:
     if method == "ker":
         from ker_actor.sb3 import KerReplayBuffer
 
-        server, address = start_replay(args, out / "replay.log")
+        server, address = start_replay(args, out / "replay.log", state / "replay-data")
         buffer_class = KerReplayBuffer
         buffer_kwargs = dict(address=address, env_id=args.env, seed=args.seed)
     elif method == "her":
@@ -137,36 +147,56 @@ def run_method(method: str, args) -> None:
 
     env = DummyVecEnv([lambda: gym.make(args.env)])
     if not args.no_normalize:
-        env = VecNormalize(env, norm_reward=False)
+        env = (
+            VecNormalize.load(str(state / "vecnormalize.pkl"), env)
+            if resume
+            else VecNormalize(env, norm_reward=False)
+        )
     eval_env = gym.make(args.env)
 
     def normalize(obs):
         return obs if args.no_normalize else env.normalize_obs(obs)
 
-    model = SAC(
-        "MultiInputPolicy",
-        env,
-        replay_buffer_class=buffer_class,
-        replay_buffer_kwargs=buffer_kwargs,
-        buffer_size=1_000_000,
-        learning_starts=args.learning_starts,
-        batch_size=args.batch_size,
-        gamma=args.gamma,
-        learning_rate=args.learning_rate,
-        tau=args.tau,
-        policy_kwargs=dict(net_arch=[int(w) for w in args.net.split(",")]),
-        seed=args.seed,
-        device="cpu",
-    )
-    started = time.monotonic()
-    fields = ["env_steps", "success_rate", "eval_episodes", "wall_s", "env_steps_per_s"]
-    with open(csv_path, "w", newline="") as f:
-        csv.writer(f).writerow(fields)
+    if resume:
+        model = SAC.load(
+            state / "model.zip",
+            env=env,
+            device="cpu",
+            custom_objects=dict(replay_buffer_kwargs=buffer_kwargs),
+        )
+        if method == "her":
+            model.load_replay_buffer(state / "replay_buffer.pkl")
+        print(f"[{method}] resumed at {model.num_timesteps} env steps", flush=True)
+    else:
+        model = SAC(
+            "MultiInputPolicy",
+            env,
+            replay_buffer_class=buffer_class,
+            replay_buffer_kwargs=buffer_kwargs,
+            buffer_size=args.steps,  # never wraps: as 1e6 would, but a 10x smaller saved state
+            learning_starts=args.learning_starts,
+            batch_size=args.batch_size,
+            gamma=args.gamma,
+            learning_rate=args.learning_rate,
+            tau=args.tau,
+            policy_kwargs=dict(net_arch=[int(w) for w in args.net.split(",")]),
+            seed=args.seed,
+            device="cpu",
+        )
+    # wall_s goes on from the last eval's on a resumed run.
+    started = time.monotonic() - (float(last["wall_s"]) if resume else 0.0)
+    if not resume:
+        fields = ["env_steps", "success_rate", "eval_episodes", "wall_s", "env_steps_per_s"]
+        with open(csv_path, "w", newline="") as f:
+            csv.writer(f).writerow(fields)
 
     class Eval(BaseCallback):
         def __init__(self):
             super().__init__()
             self.last = (0, started)
+
+        def _on_training_start(self) -> None:
+            self.last = (self.num_timesteps, time.monotonic())
 
         def _on_step(self) -> bool:
             if self.num_timesteps % args.eval_every == 0:
@@ -187,14 +217,11 @@ def run_method(method: str, args) -> None:
                 wins += bool(info["is_success"])
             success = wins / args.eval_episodes
             wall = time.monotonic() - started
+            self.save_state()
             with open(csv_path, "a", newline="") as f:
                 csv.writer(f).writerow(
                     [self.num_timesteps, success, args.eval_episodes, f"{wall:.1f}", f"{rate:.1f}"]
                 )
-            if args.save_models:
-                self.model.save(out / "model.zip")
-                if not args.no_normalize:
-                    env.save(str(out / "vecnormalize.pkl"))
             print(
                 f"[{method}] {self.num_timesteps:>7} steps  success {success:.2f}  "
                 f"{wall / 60:6.1f} min  {rate:5.1f} env steps/s",
@@ -202,8 +229,16 @@ def run_method(method: str, args) -> None:
             )
             self.last = (self.num_timesteps, time.monotonic())
 
+        def save_state(self) -> None:
+            """Written before the eval's row, so that a row always has its state."""
+            if not args.no_normalize:
+                env.save(str(state / "vecnormalize.pkl"))
+            if method == "her":
+                self.model.save_replay_buffer(state / "replay_buffer.pkl")
+            self.model.save(state / "model.zip")
+
     try:
-        model.learn(args.steps, callback=Eval())
+        model.learn(args.steps - model.num_timesteps, callback=Eval(), reset_num_timesteps=False)
     finally:
         if method == "ker":
             model.replay_buffer.close()

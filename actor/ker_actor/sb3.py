@@ -283,7 +283,7 @@ class KerReplayBuffer(DictReplayBuffer):
             raise TypeError(
                 f"sample(env=...) takes a VecNormalize (or None), not {type(env).__name__}"
             )
-        if self.episodes_inserted == 0:
+        if self.episodes_inserted == 0 and self._stored_episodes() == 0:
             raise RuntimeError(
                 "KerReplayBuffer: nothing to sample before the first episode ends; set "
                 "learning_starts to at least the env's episode length"
@@ -294,6 +294,12 @@ class KerReplayBuffer(DictReplayBuffer):
             self._goal_copies = b.goal_copies
         b = self._draw(math.ceil(batch_size / self._goal_copies))
         return self._flatten(b, batch_size, env)
+
+    def _stored_episodes(self) -> int:
+        """Real episodes the server holds for this env: a restored store (a resumed run) or
+        another writer may have filled it before this buffer inserted anything."""
+        tables = [t for t in self.client.stats().tables if t.env_id == self.env_id]
+        return tables[0].real_episodes if tables else 0
 
     def _flatten(self, b: Batch, rows: int, env=None) -> DictReplayBufferSamples:
         """The goal copies of ``b`` as rows (copy-major, as served), cut to ``rows``."""

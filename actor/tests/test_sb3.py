@@ -130,6 +130,11 @@ def test_the_buffer_refuses_what_it_cannot_serve(replay_server):
     _fill(buf, env, episodes=1, seed=0)
     with pytest.raises(TypeError, match="VecNormalize"):
         buf.sample(16, env=DummyVecEnv([lambda: gym.make(REACH)]))
+    # A buffer on a server that holds episodes already (a restored store, a resumed run)
+    # samples before inserting any of its own.
+    again = _buffer(env, server.address, env_id=REACH)
+    assert again.sample(16).actions.shape == (16, 4)
+    again.close()
     buf.close()
     env.close()
 
