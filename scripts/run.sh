@@ -25,6 +25,9 @@ usage: scripts/run.sh [options] [-- learner options]
   --plain-her              turn KER and GER off (the baseline)
   --no-ker                 turn KER off only (GER alone)
   --no-ger                 turn GER off only (KER alone)
+  --final-eval N           when the learner stops by itself, N deterministic episodes of the
+                           final policy (RUN/policy.safetensors) by \`ker-actor evaluate\`,
+                           into RUN/final-eval.csv (default 100; 0: none)
   --run-dir DIR            run folder (default runs/ENV-DATE)
   --resume                 continue the learner from the run folder's checkpoint
   --replay-port N          replay server port (default 50051)
@@ -50,6 +53,7 @@ envs=2
 max_env_steps=100000
 stop_at=""
 eval_every=0
+final_eval=100
 ker=1
 ger=1
 run_dir=""
@@ -71,6 +75,7 @@ while [ $# -gt 0 ]; do
     --max-env-steps) max_env_steps=$2; shift 2 ;;
     --stop-at-eval-success) stop_at=$2; shift 2 ;;
     --eval-every) eval_every=$2; shift 2 ;;
+    --final-eval) final_eval=$2; shift 2 ;;
     --plain-her) ker=0; ger=0; shift ;;
     --no-ker) ker=0; shift ;;
     --no-ger) ger=0; shift ;;
@@ -91,6 +96,9 @@ while [ $# -gt 0 ]; do
 done
 if ! [[ "$seed" =~ ^[0-9]+$ ]]; then
   echo "run.sh: --seed takes a non-negative integer, not $seed" >&2; exit 2
+fi
+if ! [[ "$final_eval" =~ ^[0-9]+$ ]]; then
+  echo "run.sh: --final-eval takes a number of episodes (0: none), not $final_eval" >&2; exit 2
 fi
 if [ -n "$tasks" ] && [ ! -f "$tasks" ]; then
   echo "run.sh: --tasks $tasks: no such file (replay/tasks/ has examples)" >&2; exit 2
@@ -149,16 +157,20 @@ stop_in_order() {
 # finds them (empty until their process starts) under set -u.
 replay_pid=""
 learner_pid=""
-tail_pid=""
+progress_pid=""
 actor_pids=()
 stop_all() {
   trap - INT TERM EXIT
+  # The progress view first, so that it ends its line before anything else is printed.
+  if [ -n "$progress_pid" ]; then
+    kill "$progress_pid" 2>/dev/null || true
+    wait "$progress_pid" 2>/dev/null || true
+  fi
   echo "== stopping"
   # ${a[@]+...}: bash before 4.4 calls an empty array unbound.
   [ ${#actor_pids[@]} -gt 0 ] && stop_in_order ${actor_pids[@]+"${actor_pids[@]}"}
   [ -n "$learner_pid" ] && stop_in_order "$learner_pid"
   [ -n "$replay_pid" ] && stop_in_order "$replay_pid"
-  [ -n "$tail_pid" ] && { kill "$tail_pid" 2>/dev/null || true; }
   # A signal between a `cmd &` and the `pid=$!` after it leaves that job unrecorded.
   local left
   left=$(jobs -p)
@@ -167,7 +179,7 @@ stop_all() {
   if [ -s "$run_dir/eval.csv" ]; then
     "$venv"/bin/python scripts/plot.py "$run_dir/eval.csv" -o "$run_dir/curve.png" --label "$env_id" || true
   fi
-  echo "== run folder: $run_dir (progress.csv, eval.csv, curve.png, checkpoints/, replay/, *.log)"
+  echo "== run folder: $run_dir (progress.csv, eval.csv, curve.png, policy.safetensors, checkpoints/, replay/, *.log)"
 }
 # A signal stops everything and ends the script at once (not at the eval wait below).
 trap 'stop_all; exit 130' INT
@@ -196,7 +208,7 @@ learner_cmd=(target/release/learner --replay "http://$replay_addr" --listen "$le
 [ -n "$stop_at" ] && learner_cmd+=(--stop-at-eval-success "$stop_at")
 learner_cmd+=(${learner_extra[@]+"${learner_extra[@]}"})
 actor_cmd=("$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --processes "$actors" --envs "$envs"
-  --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30)
+  --seed "$seed" "${actor_transport[@]}" --actor-id train --progress-interval 30 --tensorboard "$run_dir/tensorboard")
 eval_pacing=(--pause 5)
 [ "$eval_every" != 0 ] && eval_pacing=(--eval-every "$eval_every")
 eval_cmd=("$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learner "$learner_addr" --eval --envs 10 "${eval_pacing[@]}"
@@ -220,12 +232,12 @@ echo "== replay server on $replay_addr"
 replay_pid=$!
 wait_listening "replay server" "$replay_pid" "$replay_port" "$run_dir/replay.log"
 echo "== learner on $learner_addr"
-touch "$run_dir/learner.out"  # before tail -f follows it, which the learner's redirection may not have made yet
-shown=$(stat -c %s "$run_dir/learner.out")
 "${learner_cmd[@]}" >>"$run_dir/learner.out" 2>>"$run_dir/learner.log" &
 learner_pid=$!
-tail -c +$((shown + 1)) -f --pid="$learner_pid" "$run_dir/learner.out" &
-tail_pid=$!
+# The learner's full progress lines go to learner.out; the terminal gets a bar toward the
+# budget with an ETA (plain lines when stdout is not a terminal).
+"$venv"/bin/python scripts/progress.py "$run_dir/progress.csv" --max-env-steps "$max_env_steps" --until-pid "$learner_pid" &
+progress_pid=$!
 wait_listening learner "$learner_pid" "$learner_port" "$run_dir/learner.log"
 echo "== $actors actor process(es) x $envs envs, and one eval actor"
 "${actor_cmd[@]}" >>"$run_dir/actors.log" 2>&1 &
@@ -242,5 +254,13 @@ if [ "$status" = 0 ] && [ "$eval_every" != 0 ] && [ "$max_env_steps" != 0 ]; the
     awk -F, -v m="$max_env_steps" 'NR > 1 && $2 >= m { f = 1 } END { exit !f }' "$run_dir/eval.csv" 2>/dev/null && break
     sleep 1
   done
+fi
+# The learner stopped by itself, at a limit: score the policy it exported last, with every
+# other process stopped first so that the evaluation has the cores.
+if [ "$status" = 0 ] && [ "$final_eval" != 0 ] && [ -s "$run_dir/policy.safetensors" ]; then
+  stop_all
+  echo "== final evaluation: $final_eval episodes of $run_dir/policy.safetensors"
+  "$venv"/bin/ker-actor evaluate --policy "$run_dir/policy.safetensors" --env "$env_id" \
+    --episodes "$final_eval" --seed $((seed + 200000)) --csv "$run_dir/final-eval.csv" || status=$?
 fi
 exit "$status"

@@ -25,19 +25,36 @@ no_sb3=${KER_NO_SB3:-}
 want=$( (cat "$root"/actor/requirements*.txt "$root/actor/pyproject.toml" "$root/actor/setup.py"; echo "mujoco override: $mujoco"; echo "no sb3: $no_sb3") | sha256sum | cut -d' ' -f1)
 stamp="$venv/.ker-requirements"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "setup-venv: installing actor/requirements-dev.txt into $venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements-dev.txt"
+  # uv installs the pins: it downloads in parallel, which pip does not, and torch's CUDA
+  # libraries are many large wheels. Pinned; it installs into this venv only.
+  "$venv/bin/pip" install --quiet --disable-pip-version-check uv==0.13.15
+  install=("$venv/bin/uv" pip install --quiet --python "$venv/bin/python")
+  requirements=(-r "$root/actor/requirements-dev.txt")
   if [ -z "$no_sb3" ]; then
-    echo "setup-venv: installing actor/requirements-sb3.txt (torch with its CUDA libraries: several GB; KER_NO_SB3=1 skips it)"
-    "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$root/actor/requirements-sb3.txt"
+    echo "setup-venv: installing actor/requirements-dev.txt and -sb3.txt into $venv (torch with its CUDA libraries: several GB; KER_NO_SB3=1 skips them)"
+    requirements+=(-r "$root/actor/requirements-sb3.txt")
+  else
+    echo "setup-venv: installing actor/requirements-dev.txt into $venv"
   fi
+  "${install[@]}" "${requirements[@]}"
   # The build tools are in the venv (requirements-build.txt): no isolated build env to fetch.
-  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e "$root/actor"
+  "${install[@]}" --no-deps --no-build-isolation -e "$root/actor"
   if [ -n "$mujoco" ]; then
-    echo "setup-venv: replacing the pinned mujoco with mujoco==$mujoco (pip warns that ker-actor asks for the pin: expected)"
-    "$venv/bin/pip" install --quiet --disable-pip-version-check "mujoco==$mujoco"
+    echo "setup-venv: replacing the pinned mujoco with mujoco==$mujoco"
+    "${install[@]}" "mujoco==$mujoco"
   fi
   echo "$want" > "$stamp"
+fi
+# ker-actor evaluate --video renders headless through EGL (or OSMesa): Debian's Mesa
+# libraries, installed here where they are missing and this runs as root.
+if ! ldconfig -p 2>/dev/null | grep -qE 'libEGL\.so\.1|libOSMesa\.so'; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "setup-venv: installing Mesa's EGL (libegl1 libgl1-mesa-dri) for headless video"
+    apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri >/dev/null 2>&1 \
+      || { apt-get update >/dev/null && apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri >/dev/null; }
+  else
+    echo "setup-venv: no EGL or OSMesa library: ker-actor evaluate --video needs one (sudo apt-get install libegl1 libgl1-mesa-dri)" >&2
+  fi
 fi
 # The editable package imports its stubs from the source tree: made here, not by pip.
 "$venv/bin/python" "$root/actor/build_proto.py"

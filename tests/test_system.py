@@ -5,11 +5,16 @@ shutdown leaves no process behind; then it resumes, over the shared-memory trans
 from __future__ import annotations
 
 import csv
+import importlib.util
 import subprocess
 from pathlib import Path
 
 import tomllib
+from safetensors.numpy import load_file
 from support import ROOT, free_port, listening
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+LEARNER_BIN = ROOT / "target" / "release" / "learner"
 
 
 def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -> None:
@@ -46,7 +51,16 @@ def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -
 def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     run_dir = tmp_path / "reach"
     replay_port, learner_port = free_port(), free_port()
-    run_reach(run_dir, replay_port, learner_port, "--seed", "3", "--replay-arg=--her-future-p=0.7")
+    run_reach(
+        run_dir,
+        replay_port,
+        learner_port,
+        "--seed",
+        "3",
+        "--replay-arg=--her-future-p=0.7",
+        "--final-eval",
+        "20",
+    )
     # The resolved configuration: every process's command line with the one seed, the
     # replay flag passed through (and taken: the server logs its configuration), the task
     # table and the learner's hyper-parameters.
@@ -67,6 +81,41 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     assert int(rows[-1]["env_steps"]) <= 40000 and int(rows[-1]["updates"]) > 0
     assert (run_dir / "curve.png").stat().st_size > 1000
     assert (run_dir / "checkpoints" / "LATEST").exists()
+    # The policy leaves the system: exported at the last checkpoint, scored by ker-actor
+    # evaluate alone, and `learner export` writes the same tensors from the checkpoint.
+    final = list(csv.DictReader(open(run_dir / "final-eval.csv")))
+    assert len(final) == 1 and final[0]["episodes"] == "20", final
+    assert float(final[0]["success_rate"]) >= 0.8, final
+    exported = tmp_path / "exported.safetensors"
+    subprocess.run(
+        [str(LEARNER_BIN), "export", "--checkpoint", str(run_dir), "--out", str(exported)],
+        check=True,
+        capture_output=True,
+    )
+    ours, theirs = load_file(run_dir / "policy.safetensors"), load_file(exported)
+    assert ours.keys() == theirs.keys() and "layers.3.weight" in ours
+    assert all((ours[k] == theirs[k]).all() for k in ours)
+    assert ours["layers.0.weight"].shape == (10 + 3, 256)
+    # TensorBoard: the learner's losses and diagnostics, the actors' episode statistics.
+    learner_events = EventAccumulator(str(run_dir / "tensorboard" / "learner"))
+    learner_events.Reload()
+    tags = set(learner_events.Tags()["scalars"])
+    assert {
+        "loss/critic", "loss/actor", "q/mean", "q/target_mean", "grad_norm/critic",
+        "grad_norm/actor", "learner/updates_per_s", "replay/samples_per_insert",
+        "success/eval", "success/train",
+    } <= tags, tags  # fmt: skip
+    assert max(e.value for e in learner_events.Scalars("success/eval")) >= 0.95
+    assert all(e.value > 0 for e in learner_events.Scalars("grad_norm/critic"))
+    actor_events = EventAccumulator(str(run_dir / "tensorboard" / "train"))  # --actors 1
+    actor_events.Reload()
+    assert {"actor/success", "actor/return", "actor/policy_lag"} <= set(
+        actor_events.Tags()["scalars"]
+    )
+    if importlib.util.find_spec("torch"):  # KER_NO_SB3=1 leaves torch out
+        from safetensors.torch import load_file as load_torch
+
+        assert tuple(load_torch(exported)["layers.0.weight"].shape) == (10 + 3, 256)
     assert not listening(replay_port) and not listening(learner_port), "every service stopped"
     leftover = subprocess.run(
         ["pgrep", "-f", f"127.0.0.1:{replay_port}"], capture_output=True, text=True
@@ -75,7 +124,9 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
 
     # The learner continues from its checkpoint: same curve file, clock and versions go on;
     # this time the actors hand their episodes over iceoryx2 shared memory.
-    run_reach(run_dir, replay_port, learner_port, "--resume", "--transport", "shm")
+    run_reach(
+        run_dir, replay_port, learner_port, "--resume", "--transport", "shm", "--final-eval", "0"
+    )
     assert "shared-memory listener ready" in (run_dir / "replay.log").read_text()
     assert "resumed from checkpoint" in (run_dir / "learner.log").read_text()
     more = list(csv.DictReader(open(run_dir / "progress.csv")))

@@ -15,6 +15,8 @@ Modules, in the order data flows (Acme's actor / adder / variable-source split):
 - ``rollout``: steps M envs together with batched inference and cuts episodes;
 - ``adder``: streams episodes to the replay server, resending what was not acknowledged;
 - ``evaluation``: when an eval actor runs its rounds (every N real env steps), and their log;
+- ``policy_file``: a policy exported by the learner (safetensors), as the numpy forward pass;
+- ``evaluate``: ``ker-actor evaluate``, deterministic episodes of an exported policy (video);
 - ``cli``: ``ker-actor``, which runs P processes of the above.
 """
 

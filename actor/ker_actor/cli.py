@@ -52,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="ker-actor",
         description=(
             "Collect episodes of a goal-conditioned gymnasium env (MuJoCo Fetch) and stream them "
-            "to the KER/GER replay server."
+            "to the KER/GER replay server. `ker-actor evaluate --help`: score an exported "
+            "policy instead."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -144,6 +145,7 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
     except AccessRefused as e:
         refused = e
     finally:
+        loop.close()
         flushed = sink.close(timeout_s=10.0)
         if schedule:
             schedule.close()
@@ -180,6 +182,11 @@ def _child(config: ActorConfig) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["evaluate"]:
+        from .evaluate import main as evaluate
+
+        sys.exit(evaluate(argv[1:]))
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )

@@ -177,6 +177,13 @@ class ActorConfig:
     progress_interval_s: float = setting(
         5.0, "--progress-interval", "seconds between progress lines, 0 = none"
     )
+    # One sub-folder per actor id, beside the learner's tensorboard/learner/.
+    tensorboard: str | None = setting(
+        None,
+        "--tensorboard",
+        "folder for TensorBoard event files: at each progress line, this process's success "
+        "rate, mean return and policy lag, in DIR/ACTOR_ID/ (default: none)",
+    )
     # Sent as `authorization: Bearer`.
     token_file: str | None = setting(
         None,

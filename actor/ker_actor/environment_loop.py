@@ -11,6 +11,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -18,6 +19,7 @@ from .actor import Actor
 from .config import ActorConfig
 from .evaluation import EvalRow, EvalSchedule
 from .rollout import Rollout
+from .tensorboard import EventWriter
 from .variable_source import PolicySource
 
 
@@ -49,6 +51,10 @@ class Counts:
     steps: int = 0
     # Whether each of the newest episodes ended in success, for the progress line.
     recent: deque[bool] = field(default_factory=lambda: deque(maxlen=100))
+    # Their env returns, and how many policy versions behind the newest one the actor held
+    # when each was handed over the policy that collected it was.
+    returns: deque[float] = field(default_factory=lambda: deque(maxlen=100))
+    lags: deque[int] = field(default_factory=lambda: deque(maxlen=100))
 
 
 class EnvironmentLoop:
@@ -71,6 +77,32 @@ class EnvironmentLoop:
         # Sleeps between rounds (--pause); a signal should cut it short.
         self.pause = pause or threading.Event().wait
         self.counts = Counts()
+        self.events = (
+            EventWriter(Path(config.tensorboard) / config.actor_id) if config.tensorboard else None
+        )
+        # Episodes counted when the last event was written; when run() started.
+        self._events_at = 0
+        self._started = time.monotonic()
+
+    def close(self) -> None:
+        """Writes the episodes since the last progress line to TensorBoard, and closes it."""
+        if self.events is not None:
+            if self.counts.episodes > self._events_at:
+                self._write_events(time.monotonic())
+            self.events.close()
+
+    def _write_events(self, now: float) -> None:
+        counts = self.counts
+        self.events.scalars(
+            counts.steps,
+            {
+                "actor/success": float(np.mean(counts.recent)),
+                "actor/return": float(np.mean(counts.returns)),
+                "actor/policy_lag": float(np.mean(counts.lags)),
+                "actor/steps_per_s": counts.steps / max(now - self._started, 1e-9),
+            },
+        )
+        self._events_at = counts.episodes
 
     def should_stop(self) -> bool:
         """A signal, or the learner gone: also what ends a wait for the schedule or for room
@@ -83,7 +115,7 @@ class EnvironmentLoop:
 
     def run(self) -> None:
         c, counts = self.config, self.counts
-        started = last_print = time.monotonic()
+        started = last_print = self._started = time.monotonic()
         while not self.should_stop() and self.budget_left():
             due = None
             if self.schedule:
@@ -91,7 +123,9 @@ class EnvironmentLoop:
                 if due is None:
                     break
             self.actor.begin_round()
+            acted_with = self.actor.version
             batch = self.rollout.run(self.actor.select_action, self.stop)
+            returns = self.rollout.last_returns
             if c.episodes:
                 batch = batch[: c.episodes - counts.episodes]
             if due and len(batch) == c.envs:
@@ -99,17 +133,21 @@ class EnvironmentLoop:
                 self.schedule.record(
                     EvalRow(due[0], due[1], self.actor.version, len(batch), successes)
                 )
-            for ep in batch:
+            for ep, ret in zip(batch, returns, strict=False):
                 self.actor.observe(ep, self.should_stop)
                 counts.episodes += 1
                 counts.steps += ep.steps
                 counts.recent.append(bool(ep.successes[-1]))
+                counts.returns.append(ret)
+                counts.lags.append(self.actor.policies.version - acted_with)
             if c.pause_s and batch:
                 self.pause(c.pause_s)
             now = time.monotonic()
             if c.progress_interval_s and now - last_print >= c.progress_interval_s:
                 last_print = now
                 recent = counts.recent
+                if self.events is not None and recent:
+                    self._write_events(now)
                 print(
                     f"[{c.actor_id}] {counts.episodes} episodes, "
                     f"{counts.steps / (now - started):.0f} steps/s, "

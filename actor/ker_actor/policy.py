@@ -13,10 +13,16 @@ import numpy as np
 
 from .wire import policy_pb2
 
+# By name as an exported policy file names them (policy_file.py), and by wire enum.
+ACTIVATIONS_BY_NAME = {
+    "identity": lambda x: x,
+    "relu": lambda x: np.maximum(x, 0.0, out=x),
+    "tanh": np.tanh,
+}
 _ACTIVATIONS = {
-    policy_pb2.ACTIVATION_IDENTITY: lambda x: x,
-    policy_pb2.ACTIVATION_RELU: lambda x: np.maximum(x, 0.0, out=x),
-    policy_pb2.ACTIVATION_TANH: np.tanh,
+    policy_pb2.ACTIVATION_IDENTITY: ACTIVATIONS_BY_NAME["identity"],
+    policy_pb2.ACTIVATION_RELU: ACTIVATIONS_BY_NAME["relu"],
+    policy_pb2.ACTIVATION_TANH: ACTIVATIONS_BY_NAME["tanh"],
 }
 
 

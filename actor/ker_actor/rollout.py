@@ -21,9 +21,9 @@ class EnvError(ValueError):
     """The env id is unknown or the env is not goal-conditioned."""
 
 
-def make_env(env_id: str) -> gym.Env:
+def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     try:
-        env = gym.make(env_id)
+        env = gym.make(env_id, render_mode=render_mode)
     except gym.error.Error as e:
         fetch = ", ".join(f"Fetch{t}-v4" for t in ("Reach", "Push", "Slide", "PickAndPlace"))
         raise EnvError(f"unknown env {env_id!r} ({e}); try one of {fetch}") from None
@@ -60,6 +60,8 @@ class Rollout:
         # from the env's generator, so no two envs or processes ever replay one another's
         # initial states and goals, however many episodes they run.
         self._first_seeds: list[int | None] = [stream_seed(seed, j) for j in range(n_envs)]
+        # The env's own return of each episode of the last run, in the order run returns them.
+        self.last_returns: list[float] = []
 
     def reset_all(self) -> list[dict]:
         """Starts the next episode of every env; their first observations."""
@@ -86,6 +88,7 @@ class Rollout:
         goals = [o["desired_goal"].copy() for o in current]
         actions = [[] for _ in range(m)]
         successes = [[] for _ in range(m)]
+        returns = [0.0] * m
         running = list(range(m))
         while running:
             if should_stop():
@@ -96,7 +99,8 @@ class Rollout:
             still = []
             for k, i in enumerate(running):
                 a = np.clip(u[k], self.action_space.low, self.action_space.high)
-                o, _, terminated, truncated, info = self.envs[i].step(a)
+                o, reward, terminated, truncated, info = self.envs[i].step(a)
+                returns[i] += float(reward)
                 obs[i].append(o["observation"])
                 ag[i].append(o["achieved_goal"])
                 actions[i].append(a)
@@ -104,6 +108,7 @@ class Rollout:
                 if not (terminated or truncated):
                     still.append(i)
             running = still
+        self.last_returns = returns
         return [
             EpisodeArrays(
                 observations=np.asarray(obs[i], dtype=np.float32),

@@ -2,17 +2,16 @@
 # the repo root. deploy/build-images.sh downloads the wheels on the host into
 # target/docker/wheels/ and passes OFFLINE=1 (containers here cannot reach PyPI); with
 # OFFLINE=0 and an empty wheels folder, pip installs from PyPI.
+# python3-venv is in the runtime stage too, so that both stages share one apt-get layer
+# (one package-list download on a cold cache), at the cost of a few MB in the image.
 FROM debian:bookworm-slim AS runtime
 RUN apt-get update \
- && apt-get install -y --no-install-recommends python3 \
+ && apt-get install -y --no-install-recommends python3 python3-venv \
  && rm -rf /var/lib/apt/lists/*
 
 # The venv and the gRPC stubs are made here; the wheels, and the build tools' venv that
 # generates the stubs (grpcio-tools, a build dependency only), stay behind in this stage.
 FROM runtime AS build
-RUN apt-get update \
- && apt-get install -y --no-install-recommends python3-venv \
- && rm -rf /var/lib/apt/lists/*
 ARG OFFLINE=0
 COPY actor/requirements.txt actor/requirements-build.txt /app/actor/
 COPY target/docker/wheels/ /tmp/wheels/

@@ -20,12 +20,17 @@ pub struct Dims {
     pub action: usize,
 }
 
-/// Losses of one update, for progress output.
+/// Losses and diagnostics of one update, for progress output and TensorBoard.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct UpdateStats {
     pub critic_loss: f32,
     pub actor_loss: f32,
     pub q_mean: f32,
+    /// Mean of the clipped targets y the critic regresses on.
+    pub target_q_mean: f32,
+    /// L2 norms of each network's gradients over all its parameters, before Adam.
+    pub critic_grad_norm: f32,
+    pub actor_grad_norm: f32,
 }
 
 pub struct Ddpg {
@@ -153,6 +158,7 @@ impl Ddpg {
                 (-c.clip_return, 0.0)
             };
             let y = (r + q2.mul_scalar(c.gamma)).clamp(lo, hi);
+            let target_q_mean = scalar(y.clone().mean());
             let y = Tensor::<2>::from_data(y.into_data(), &self.device);
 
             let u: Vec<f32> = batch.actions.iter().map(|a| a / c.max_u).collect();
@@ -161,11 +167,9 @@ impl Ddpg {
             let q_mean = scalar(q.clone().mean());
             let loss = (q - y).square().mean();
             let value = scalar(loss.clone());
-            (
-                GradientsParams::from_grads(loss.backward(), &self.critic),
-                value,
-                q_mean,
-            )
+            let grads = GradientsParams::from_grads(loss.backward(), &self.critic);
+            let norm = self.critic.grad_norm(&grads);
+            (grads, [value, q_mean, target_q_mean, norm])
         };
         let actor_step = || {
             // The critic's weights are constants here: only the path to the actor's weights
@@ -178,13 +182,14 @@ impl Ddpg {
                 .forward(Tensor::cat(vec![x.clone(), pi.clone()], 1));
             let loss = q_pi.mean().neg() + pi.square().mean().mul_scalar(c.action_l2);
             let value = scalar(loss.clone());
-            (
-                GradientsParams::from_grads(loss.backward(), &self.actor),
-                value,
-            )
+            let grads = GradientsParams::from_grads(loss.backward(), &self.actor);
+            let norm = self.actor.grad_norm(&grads);
+            (grads, [value, norm])
         };
-        let ((critic_grads, critic_loss, q_mean), (actor_grads, actor_loss)) =
-            rayon::join(critic_step, actor_step);
+        let (
+            (critic_grads, [critic_loss, q_mean, target_q_mean, critic_grad_norm]),
+            (actor_grads, [actor_loss, actor_grad_norm]),
+        ) = rayon::join(critic_step, actor_step);
         let Self {
             critic,
             actor,
@@ -209,6 +214,9 @@ impl Ddpg {
             critic_loss,
             actor_loss,
             q_mean,
+            target_q_mean,
+            critic_grad_norm,
+            actor_grad_norm,
         }
     }
 
@@ -298,6 +306,6 @@ impl Ddpg {
     }
 }
 
-fn scalar(t: Tensor<1>) -> f32 {
+pub(crate) fn scalar(t: Tensor<1>) -> f32 {
     t.into_data().try_to_vec::<f32>().expect("f32 scalar")[0]
 }

@@ -10,16 +10,20 @@
 //! - [`ddpg`]: the training step;
 //! - [`policy_service`]: serves the newest policy to the actors over gRPC;
 //! - [`checkpoint`]: weights, optimisers and normalisers on disk, written atomically;
+//! - [`export`]: the policy as one safetensors file, for use outside the system;
 //! - [`progress`]: eval success against env steps, as CSV and a live line;
+//! - [`tensorboard`]: the same rows, with losses and diagnostics, as TensorBoard events;
 //! - [`trainer`]: the loop: a step, a checkpoint and a progress row when due, a stop reason.
 
 pub mod batch;
 pub mod checkpoint;
 pub mod config;
 pub mod ddpg;
+pub mod export;
 pub mod networks;
 pub mod normalizer;
 pub mod policy_service;
 pub mod prefetch;
 pub mod progress;
+pub mod tensorboard;
 pub mod trainer;

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use burn::prelude::Device;
-use clap::{Parser, ValueEnum};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use ker_proto::access::{ServeError, ServerArgs};
 use ker_proto::v1::replay_service_client::ReplayServiceClient;
 use learner::checkpoint::{self, Checkpoint};
@@ -14,7 +14,8 @@ use learner::config::DdpgConfig;
 use learner::ddpg::{Ddpg, Dims};
 use learner::policy_service::{Publisher, serve};
 use learner::prefetch;
-use learner::progress::{CsvLog, EvalWindow};
+use learner::progress::{CsvLog, EvalWindow, ProgressSink};
+use learner::tensorboard::EventWriter;
 use learner::trainer::{Limits, Schedule, Trainer, Wiring};
 use tokio::runtime::Runtime;
 use tokio::task::JoinHandle;
@@ -35,9 +36,38 @@ enum DeviceKind {
 #[derive(Parser)]
 #[command(
     version,
-    about = "DDPG + HER learner: trains on HER + GER batches from the replay server and serves policy weights to the actors"
+    about = "DDPG + HER learner: trains on HER + GER batches from the replay server and serves policy weights to the actors",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// Without a subcommand: train.
+    #[command(flatten)]
+    train: Train,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Write the latest checkpoint's policy as one safetensors file, for numpy, torch or
+    /// `ker-actor evaluate` (its layout: learner/src/export.rs, docs/operations.md).
+    Export(Export),
+}
+
+#[derive(Args)]
+struct Export {
+    /// The run's checkpoints folder (RUN/checkpoints, the one holding LATEST), or the run
+    /// folder itself.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// The file to write (replaced whole).
+    #[arg(long, default_value = "policy.safetensors")]
+    out: PathBuf,
+}
+
+/// The training run's flags.
+#[derive(Args)]
+struct Train {
     /// Replay server to sample from.
     #[arg(long, env = "LEARNER_REPLAY", default_value = "http://127.0.0.1:50051")]
     replay: String,
@@ -74,6 +104,10 @@ struct Cli {
     /// Seconds between progress rows (CSV and terminal).
     #[arg(long, default_value_t = 10.0)]
     log_interval_s: f64,
+    /// No TensorBoard event files (by default each progress row also goes to
+    /// RUN/tensorboard/learner/, for `tensorboard --logdir runs/`).
+    #[arg(long)]
+    no_tensorboard: bool,
     /// Seconds between checkpoints (one is also written on exit).
     #[arg(long, default_value_t = 300.0)]
     checkpoint_interval_s: f64,
@@ -111,7 +145,7 @@ fn device(kind: DeviceKind) -> Result<Device> {
     }
 }
 
-fn ddpg_config(cli: &Cli) -> Result<DdpgConfig> {
+fn ddpg_config(cli: &Train) -> Result<DdpgConfig> {
     let mut c = match &cli.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -131,7 +165,13 @@ fn ddpg_config(cli: &Cli) -> Result<DdpgConfig> {
 
 fn main() -> Result<()> {
     ker_proto::process::init_tracing();
-    let cli = Cli::parse();
+    let cli = match Cli::parse() {
+        Cli {
+            command: Some(Command::Export(e)),
+            ..
+        } => return export(&e),
+        Cli { train, .. } => train,
+    };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -151,6 +191,18 @@ fn main() -> Result<()> {
     Ok(())
 }
 
+fn export(e: &Export) -> Result<()> {
+    let policy = learner::export::from_checkpoint(&e.checkpoint, &e.out)?;
+    println!(
+        "{}: the {} policy of version {} ({} updates)",
+        e.out.display(),
+        policy.env_id,
+        policy.version,
+        policy.updates
+    );
+    Ok(())
+}
+
 /// The trainer, and the policy service it publishes to, stopped through `shutdown`.
 struct Started {
     trainer: Trainer,
@@ -164,7 +216,7 @@ struct Resumed {
 }
 
 impl Resumed {
-    fn load(cli: &Cli, dir: &Path) -> Result<Self> {
+    fn load(cli: &Train, dir: &Path) -> Result<Self> {
         let checkpoint = if cli.resume {
             checkpoint::load_latest(dir)?
         } else {
@@ -226,7 +278,7 @@ fn write_resolved(run_dir: &Path, config: &DdpgConfig) -> Result<()> {
 
 /// Starts the policy service, the signal handler and the prefetch task, waits for the first
 /// batch (the task's dimensions) and builds the trainer; None if stopped before that batch.
-fn start(cli: &Cli, rt: &Runtime) -> Result<Option<Started>> {
+fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
     let config = ddpg_config(cli)?;
     let device = device(cli.device)?;
     rayon::ThreadPoolBuilder::new()
@@ -294,14 +346,23 @@ fn start(cli: &Cli, rt: &Runtime) -> Result<Option<Started>> {
     let (ddpg, version, elapsed_before) = resumed.into_ddpg(config, dims, &device)?;
     let csv =
         CsvLog::open(&cli.run_dir.join("progress.csv")).context("cannot open progress.csv")?;
+    let mut sinks: Vec<Box<dyn ProgressSink>> = vec![Box::new(csv)];
+    if !cli.no_tensorboard {
+        let dir = cli.run_dir.join("tensorboard").join("learner");
+        let events = EventWriter::create(&dir)
+            .with_context(|| format!("cannot create an event file in {}", dir.display()))?;
+        tracing::info!(path = %events.path().display(), "TensorBoard events");
+        sinks.push(Box::new(events));
+    }
     let wiring = Wiring {
         rt: rt.handle().clone(),
         batches,
         stats: replay,
         publisher,
         shutdown: shutdown.clone(),
-        csv,
+        sinks,
         checkpoint_dir,
+        export: cli.run_dir.join("policy.safetensors"),
     };
     let trainer = Trainer::new(
         ddpg,
@@ -333,10 +394,24 @@ mod tests {
     use super::*;
 
     #[test]
+    fn export_is_a_subcommand_and_training_flags_do_not_mix_with_it() {
+        let cli = Cli::try_parse_from(["learner", "export", "--checkpoint", "runs/x"]).unwrap();
+        assert!(
+            matches!(cli.command, Some(Command::Export(ref e)) if e.out == Path::new("policy.safetensors"))
+        );
+        assert!(Cli::try_parse_from(["learner", "--env", "FetchReach-v4", "export"]).is_err());
+        assert!(
+            Cli::try_parse_from(["learner", "export"]).is_err(),
+            "--checkpoint is required"
+        );
+    }
+
+    #[test]
     fn defaults_parse_and_overrides_apply() {
         let cli =
             Cli::try_parse_from(["learner", "--set", "batch_size=1280", "--set", "gamma=0.9"])
-                .unwrap();
+                .unwrap()
+                .train;
         let c = ddpg_config(&cli).unwrap();
         assert_eq!((c.batch_size, c.gamma, c.polyak), (1280, 0.9, 0.95));
         assert_eq!(cli.env, "FetchPush-v4");
@@ -344,14 +419,18 @@ mod tests {
 
     #[test]
     fn bad_settings_are_refused_with_the_fix() {
-        let cli = Cli::try_parse_from(["learner", "--set", "batch_size=0"]).unwrap();
+        let cli = Cli::try_parse_from(["learner", "--set", "batch_size=0"])
+            .unwrap()
+            .train;
         assert!(
             ddpg_config(&cli)
                 .unwrap_err()
                 .to_string()
                 .contains("must be positive")
         );
-        let cli = Cli::try_parse_from(["learner", "--set", "lr=0.1"]).unwrap();
+        let cli = Cli::try_parse_from(["learner", "--set", "lr=0.1"])
+            .unwrap()
+            .train;
         let err = format!("{:#}", ddpg_config(&cli).unwrap_err());
         assert!(err.contains("actor_lr"), "{err}");
         #[cfg(not(feature = "cuda"))]

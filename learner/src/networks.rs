@@ -3,6 +3,7 @@
 
 use burn::module::{Param, ParamId};
 use burn::nn::{Initializer, Linear, LinearConfig};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::activation::{relu, tanh};
 use ker_proto::v1 as pb;
@@ -102,6 +103,23 @@ impl Mlp {
                 }
             })
             .collect()
+    }
+
+    /// The L2 norm of this network's gradients in `grads`, over every weight and bias;
+    /// summed on the device, read back once.
+    pub fn grad_norm(&self, grads: &GradientsParams) -> f32 {
+        let squares = self.layers.iter().flat_map(|l| {
+            let w = grads.get::<2>(l.weight.id).map(|g| g.square().sum());
+            let b = l
+                .bias
+                .as_ref()
+                .and_then(|b| grads.get::<1>(b.id))
+                .map(|g| g.square().sum());
+            [w, b].into_iter().flatten()
+        });
+        squares
+            .reduce(|a, b| a + b)
+            .map_or(0.0, |total| crate::ddpg::scalar(total).sqrt())
     }
 
     /// Every parameter with its id (the optimiser's state is keyed by it), for checkpoints.

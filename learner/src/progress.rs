@@ -1,5 +1,6 @@
 //! Progress: eval success (from the eval actors' episodes, as the replay server counts
-//! them) against real env steps, updates and wall time, appended to a CSV file.
+//! them) against real env steps, updates and wall time, handed to each sink: the CSV
+//! file here, TensorBoard's event files in [`crate::tensorboard`].
 
 use std::fmt;
 use std::fs::{File, OpenOptions};
@@ -117,6 +118,11 @@ impl EvalWindow {
     }
 }
 
+/// Where progress rows go (Acme's loggers): progress.csv, TensorBoard's event files.
+pub trait ProgressSink {
+    fn write(&mut self, progress: &Progress) -> io::Result<()>;
+}
+
 /// Appends rows to `path`, writing the header when the file is new.
 pub struct CsvLog {
     file: File,
@@ -135,6 +141,12 @@ impl CsvLog {
     pub fn append(&mut self, row: &Row) -> io::Result<()> {
         writeln!(self.file, "{}", row.csv())?;
         self.file.flush()
+    }
+}
+
+impl ProgressSink for CsvLog {
+    fn write(&mut self, progress: &Progress) -> io::Result<()> {
+        self.append(&progress.row)
     }
 }
 

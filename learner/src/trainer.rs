@@ -19,8 +19,9 @@ use tokio_util::sync::CancellationToken;
 use crate::batch::TrainBatch;
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::ddpg::{Ddpg, UpdateStats};
+use crate::export::{self, ExportError};
 use crate::policy_service::Publisher;
-use crate::progress::{CsvLog, EvalWindow, Progress, Row};
+use crate::progress::{EvalWindow, Progress, ProgressSink, Row};
 
 /// Why training ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,9 +76,11 @@ pub struct Schedule {
 pub enum TrainError {
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    #[error("cannot export the policy: {0}")]
+    Export(#[from] ExportError),
     #[error("cannot serialise the optimiser state: {0}")]
     Optimizer(String),
-    #[error("cannot append to progress.csv: {0}")]
+    #[error("cannot write a progress row (progress.csv, tensorboard/): {0}")]
     Progress(#[source] std::io::Error),
 }
 
@@ -89,8 +92,11 @@ pub struct Wiring {
     pub stats: ReplayServiceClient<Authed>,
     pub publisher: Publisher,
     pub shutdown: CancellationToken,
-    pub csv: CsvLog,
+    /// Each progress row goes to every sink, in order.
+    pub sinks: Vec<Box<dyn ProgressSink>>,
     pub checkpoint_dir: PathBuf,
+    /// Where each checkpoint's policy is also exported (RUN/policy.safetensors).
+    pub export: PathBuf,
 }
 
 /// Time and work since the last progress row.
@@ -171,7 +177,7 @@ impl Trainer {
     }
 
     /// One update, then whatever is due. `on_progress` sees each progress row (already in
-    /// the CSV). Returns the reason to stop, if one came up.
+    /// the sinks). Returns the reason to stop, if one came up.
     pub fn step(
         &mut self,
         on_progress: &mut dyn FnMut(&Progress),
@@ -203,10 +209,9 @@ impl Trainer {
         }
         if self.window.since.elapsed() >= self.schedule.progress_every {
             let progress = self.progress();
-            self.io
-                .csv
-                .append(&progress.row)
-                .map_err(TrainError::Progress)?;
+            for sink in &mut self.io.sinks {
+                sink.write(&progress).map_err(TrainError::Progress)?;
+            }
             on_progress(&progress);
             self.window = Window::new(self.ddpg.updates);
             return Ok(self.limits.reached_by(&progress.row));
@@ -228,7 +233,8 @@ impl Trainer {
         Ok(reason)
     }
 
-    /// Writes a checkpoint of everything a resume needs; returns its folder.
+    /// Writes a checkpoint of everything a resume needs, and the policy's export beside it;
+    /// returns the checkpoint's folder.
     pub fn checkpoint(&self) -> Result<PathBuf, TrainError> {
         let (actor_optim, critic_optim) =
             self.ddpg.optimizer_bytes().map_err(TrainError::Optimizer)?;
@@ -242,6 +248,8 @@ impl Trainer {
             critic_optim,
         };
         let path = checkpoint::save(&self.io.checkpoint_dir, &ck)?;
+        let policy = self.ddpg.policy(self.version, &self.env_id);
+        export::write(&self.io.export, &policy, self.ddpg.dims)?;
         tracing::info!(path = %path.display(), updates = self.ddpg.updates, "checkpoint written");
         Ok(path)
     }

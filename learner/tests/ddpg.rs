@@ -317,6 +317,7 @@ const BATCH_2: RefBatch = [
 // the actor loss -0.40532 without the L2 term;
 // the smallest non-zero gradient is 0.0278.
 const STATS_1: [f64; 3] = [1299.8417, -0.27526749, 0.476907786];
+const DIAG_1: [f64; 3] = [-28.0940959, 82.2930471, 0.738999784];
 const ACTOR_1: Net = &[
     (
         &[
@@ -357,6 +358,7 @@ const CRITIC_1: Net = &[
 // the actor loss -0.213506324 without the L2 term;
 // the smallest non-zero gradient is 0.00274.
 const STATS_2: [f64; 3] = [1393.59013, -0.131763178, 0.280309162];
+const DIAG_2: [f64; 3] = [-32.8031879, 89.0856499, 0.588009809];
 const ACTOR_2: Net = &[
     (
         &[
@@ -479,13 +481,30 @@ fn assert_stats(got: UpdateStats, expect: [f64; 3], update: usize, which: &[usiz
     let got = [got.critic_loss, got.actor_loss, got.q_mean];
     for &k in which {
         let name = ["critic loss", "actor loss", "mean Q"][k];
-        assert!(
-            (got[k] as f64 - expect[k]).abs() <= 1e-5 * expect[k].abs().max(1.0),
-            "update {update}: {name} {} where the reference has {}",
-            got[k],
-            expect[k]
-        );
+        assert_close(got[k], expect[k], update, name);
     }
+}
+
+/// The diagnostics TensorBoard shows: mean target, and both gradient norms.
+fn assert_diagnostics(got: UpdateStats, expect: [f64; 3], update: usize) {
+    let got = [got.target_q_mean, got.critic_grad_norm, got.actor_grad_norm];
+    for (k, name) in [
+        "mean target Q",
+        "critic gradient norm",
+        "actor gradient norm",
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        assert_close(got[k], expect[k], update, name);
+    }
+}
+
+fn assert_close(got: f32, expect: f64, update: usize, name: &str) {
+    assert!(
+        (got as f64 - expect).abs() <= 1e-5 * expect.abs().max(1.0),
+        "update {update}: {name} {got} where the reference has {expect}",
+    );
 }
 
 fn assert_net(got: &[LayerParams], expect: Net, what: &str) {
@@ -514,6 +533,18 @@ fn the_critic_target_is_clipped_to_minus_fifty_and_zero() {
     assert_stats(s, STATS_1, 1, &[0, 2]);
     let s = d.update(&reference_batch(&BATCH_2));
     assert_stats(s, STATS_2, 2, &[0, 2]);
+}
+
+/// The diagnostics of each update: the mean of the clipped targets, and the L2 norm of each
+/// network's gradients over all its weights and biases (before Adam), as the reference
+/// computes them.
+#[test]
+fn the_update_reports_its_mean_target_and_gradient_norms() {
+    let mut d = reference_learner();
+    let s = d.update(&reference_batch(&BATCH_1));
+    assert_diagnostics(s, DIAG_1, 1);
+    let s = d.update(&reference_batch(&BATCH_2));
+    assert_diagnostics(s, DIAG_2, 2);
 }
 
 /// The actor's loss is −mean Q(x, π(x)) + action_l2·mean(π²) with action_l2 = 1, the mean

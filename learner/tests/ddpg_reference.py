@@ -139,6 +139,11 @@ def smallest_gradient(grads):
     return values[values > 0].min()
 
 
+def grad_norm(grads):
+    """The L2 norm over every weight and bias gradient of one network."""
+    return np.sqrt(sum(float((g**2).sum()) for pair in grads for g in pair))
+
+
 def main():
     actor, critic = net(ACTOR), net(CRITIC)
     target_actor, target_critic = net(TARGET_ACTOR), net(TARGET_CRITIC)
@@ -182,6 +187,9 @@ def main():
                 actor_loss=actor_loss,
                 actor_loss_without_l2=-q_pi.mean(),
                 q_mean=q.mean(),
+                target_q_mean=y.mean(),
+                critic_grad_norm=grad_norm(critic_grads),
+                actor_grad_norm=grad_norm(actor_grads),
                 targets=unclipped.ravel(),
                 smallest_gradient=min(map(smallest_gradient, (critic_grads, actor_grads))),
                 actor=actor,
@@ -221,6 +229,10 @@ def main():
         print(
             f"const STATS_{t}: [f64; 3] = "
             f"[{res['critic_loss']:.9}, {res['actor_loss']:.9}, {res['q_mean']:.9}];"
+        )
+        print(
+            f"const DIAG_{t}: [f64; 3] = [{res['target_q_mean']:.9}, "
+            f"{res['critic_grad_norm']:.9}, {res['actor_grad_norm']:.9}];"
         )
         moved = ("target_actor", "target_critic") if t % 2 == 0 else ()
         for name in ("actor", "critic", *moved):

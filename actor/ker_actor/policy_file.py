@@ -1,0 +1,118 @@
+"""A policy exported by ``learner export`` (or written at each of the learner's
+checkpoints as ``RUN/policy.safetensors``), loaded as the numpy forward pass the actors
+use.
+
+The layout is ``ker-policy/1`` (``learner/src/export.rs`` writes it; docs/operations.md
+documents it): tensors ``obs.mean``, ``obs.std``, ``goal.mean``, ``goal.std`` and
+``layers.{i}.weight`` ``[inputs, outputs]``, ``layers.{i}.bias``; metadata ``format``,
+``env_id``, the dims, ``activations``, ``obs_clip``, ``goal_clip``, ``max_action``,
+``policy_version`` and ``updates``. Any safetensors reader opens it:
+``safetensors.numpy.load_file(path)`` or ``safetensors.torch.load_file(path)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .policy import ACTIVATIONS_BY_NAME, Normalizer, NumpyPolicy
+
+FORMAT = "ker-policy/1"
+
+
+class PolicyFileError(ValueError):
+    """The file is not a ``ker-policy/1`` safetensors file, or does not fit together."""
+
+
+@dataclass(frozen=True)
+class PolicyFile:
+    policy: NumpyPolicy
+    env_id: str
+    obs_dim: int
+    goal_dim: int
+    action_dim: int
+    # Learner updates done when the policy was published.
+    updates: int
+
+
+def load(path: str | Path) -> PolicyFile:
+    """Reads and checks a policy file; errors name the file and the part that is wrong."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    try:
+        with safe_open(str(path), framework="np") as f:
+            meta = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except FileNotFoundError:
+        raise PolicyFileError(f"{path}: no such file (learner export writes one)") from None
+    except (SafetensorError, OSError) as e:
+        raise PolicyFileError(f"{path}: not a safetensors file ({e})") from None
+
+    def field(key: str) -> str:
+        if key not in meta:
+            raise PolicyFileError(f"{path}: metadata has no {key!r}")
+        return meta[key]
+
+    if field("format") != FORMAT:
+        raise PolicyFileError(f"{path}: format {meta['format']!r}, this reader reads {FORMAT!r}")
+    try:
+        obs_dim, goal_dim, action_dim = (
+            int(field(k)) for k in ("obs_dim", "goal_dim", "action_dim")
+        )
+        clips = {k: float(field(k)) for k in ("obs_clip", "goal_clip", "max_action")}
+        version, updates = int(field("policy_version")), int(field("updates"))
+    except ValueError as e:
+        raise PolicyFileError(f"{path}: a metadata number does not parse ({e})") from None
+
+    def tensor(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        if name not in tensors:
+            raise PolicyFileError(f"{path}: no tensor {name!r}")
+        t = tensors[name]
+        if t.shape != shape or t.dtype != np.float32:
+            raise PolicyFileError(
+                f"{path}: {name} is {t.dtype}{list(t.shape)}, expected float32{list(shape)}"
+            )
+        return t
+
+    names = field("activations").split(",")
+    layers = []
+    inputs = obs_dim + goal_dim
+    for i, name in enumerate(names):
+        if name not in ACTIVATIONS_BY_NAME:
+            raise PolicyFileError(
+                f"{path}: activations[{i}] {name!r} is not one of relu, tanh, identity"
+            )
+        w = tensors.get(f"layers.{i}.weight")
+        if w is None or w.ndim != 2:
+            raise PolicyFileError(f"{path}: layers.{i}.weight is missing or not 2-D")
+        outputs = w.shape[1]
+        layers.append(
+            (
+                tensor(f"layers.{i}.weight", (inputs, outputs)),
+                tensor(f"layers.{i}.bias", (outputs,)),
+                ACTIVATIONS_BY_NAME[name],
+            )
+        )
+        inputs = outputs
+    if inputs != action_dim:
+        raise PolicyFileError(
+            f"{path}: the last layer has {inputs} outputs, action_dim is {action_dim}"
+        )
+
+    def normalizer(part: str, dim: int, clip: float) -> Normalizer:
+        std = tensor(f"{part}.std", (dim,))
+        if not np.all(std > 0):
+            raise PolicyFileError(f"{path}: {part}.std has a value that is not positive")
+        return Normalizer(tensor(f"{part}.mean", (dim,)), std, clip)
+
+    policy = NumpyPolicy(
+        version=version,
+        obs=normalizer("obs", obs_dim, clips["obs_clip"]),
+        goal=normalizer("goal", goal_dim, clips["goal_clip"]),
+        layers=tuple(layers),
+        max_action=clips["max_action"],
+    )
+    return PolicyFile(policy, field("env_id"), obs_dim, goal_dim, action_dim, updates)
