@@ -255,6 +255,8 @@ if [ "$status" = 0 ] && [ "$eval_every" != 0 ] && [ "$max_env_steps" != 0 ]; the
     sleep 1
   done
 fi
+# The learner has exited: the progress view shows its last rows and ends by itself.
+[ -n "$progress_pid" ] && { wait "$progress_pid" 2>/dev/null || true; progress_pid=""; }
 # The learner stopped by itself, at a limit: score the policy it exported last, with every
 # other process stopped first so that the evaluation has the cores.
 if [ "$status" = 0 ] && [ "$final_eval" != 0 ] && [ -s "$run_dir/policy.safetensors" ]; then

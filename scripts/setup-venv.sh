@@ -26,7 +26,8 @@ want=$( (cat "$root"/actor/requirements*.txt "$root/actor/pyproject.toml" "$root
 stamp="$venv/.ker-requirements"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   # uv installs the pins: it downloads in parallel, which pip does not, and torch's CUDA
-  # libraries are many large wheels. Pinned; it installs into this venv only.
+  # libraries are many large wheels. Pinned; it installs into this venv only. It reads
+  # UV_INDEX_URL / UV_FIND_LINKS, not pip's PIP_* settings or pip.conf.
   "$venv/bin/pip" install --quiet --disable-pip-version-check uv==0.13.15
   install=("$venv/bin/uv" pip install --quiet --python "$venv/bin/python")
   requirements=(-r "$root/actor/requirements-dev.txt")
@@ -47,11 +48,15 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
 fi
 # ker-actor evaluate --video renders headless through EGL (or OSMesa): Debian's Mesa
 # libraries, installed here where they are missing and this runs as root.
-if ! ldconfig -p 2>/dev/null | grep -qE 'libEGL\.so\.1|libOSMesa\.so'; then
+# The library list is read whole first: grep -q stopping early would end ldconfig with
+# SIGPIPE, which pipefail reports as no match.
+libs=$(ldconfig -p 2>/dev/null || /sbin/ldconfig -p 2>/dev/null || true)
+if ! grep -E 'libEGL\.so\.1|libOSMesa\.so' <<<"$libs" >/dev/null; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     echo "setup-venv: installing Mesa's EGL (libegl1 libgl1-mesa-dri) for headless video"
     apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri >/dev/null 2>&1 \
-      || { apt-get update >/dev/null && apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri >/dev/null; }
+      || { apt-get update >/dev/null && apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri >/dev/null; } \
+      || echo "setup-venv: could not install libegl1 libgl1-mesa-dri: ker-actor evaluate --video will not work" >&2
   else
     echo "setup-venv: no EGL or OSMesa library: ker-actor evaluate --video needs one (sudo apt-get install libegl1 libgl1-mesa-dri)" >&2
   fi

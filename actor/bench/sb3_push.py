@@ -10,10 +10,11 @@ eval_episodes, wall_s, env_steps_per_s), ``replay.log`` beside it (the server's 
 ``ker`` only), and ``RUN_DIR/command.txt``. Progress goes to stdout at every eval.
 
 Resumable: at every eval the method's state goes to ``RUN_DIR/METHOD/state/`` (the model,
-the VecNormalize statistics, SB3's buffer for ``her``; ``ker``'s store is the server's
-``--data-dir`` there). Run the same command again and a stopped method goes on from its
-last eval (the random streams start afresh, so a resumed run is not bit-identical); a
-finished one is skipped.
+the VecNormalize statistics, SB3's buffer for ``her``, swapped in whole; ``ker``'s store is
+the server's ``--data-dir`` there). Run the same command again and a stopped method goes
+on from its last eval; a finished one is skipped. A resumed run is not bit-identical: the
+random streams start afresh, and ``ker``'s store keeps the episodes stored after the last
+eval (up to ``--eval-every`` steps that ``her``'s saved buffer drops).
 
 The hyper-parameters are rl-baselines3-zoo's for FetchPush (its TQC/SAC + HER entry:
 gamma 0.95, learning rate 1e-3, tau 0.05, 3 hidden layers, HER future with 4 sampled
@@ -112,9 +113,7 @@ def run_method(method: str, args) -> None:
     import gymnasium as gym
     import gymnasium_robotics
     import torch
-    from stable_baselines3 import SAC, HerReplayBuffer
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3 import HerReplayBuffer
 
     gym.register_envs(gymnasium_robotics)
     out = args.run_dir / method
@@ -125,30 +124,56 @@ def run_method(method: str, args) -> None:
     if last and int(last["env_steps"]) >= args.steps:
         print(f"[{method}] done already ({csv_path}): skipped", flush=True)
         return
-    resume = last is not None and (state / "model.zip").exists()
+    # The model, statistics and (her) buffer of the last eval, swapped in whole (saved).
+    saved = state / "model"
+    if not saved.exists() and saved.with_name("model.old").exists():
+        # A crash between save_state's two renames: the last whole state, the CSV's last row.
+        saved.with_name("model.old").rename(saved)
+    resume = last is not None and (saved / "model.zip").exists()
     if not resume:
         shutil.rmtree(state, ignore_errors=True)
-    state.mkdir(exist_ok=True)
+    saved.mkdir(parents=True, exist_ok=True)
+    if method not in ("ker", "her"):
+        sys.exit(f"unknown method {method!r}: ker or her")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
 
     server = None
-    if method == "ker":
-        from ker_actor.sb3 import KerReplayBuffer
+    try:
+        if method == "ker":
+            from ker_actor.sb3 import KerReplayBuffer
 
-        server, address = start_replay(args, out / "replay.log", state / "replay-data")
-        buffer_class = KerReplayBuffer
-        buffer_kwargs = dict(address=address, env_id=args.env, seed=args.seed)
-    elif method == "her":
-        buffer_class = HerReplayBuffer
-        buffer_kwargs = dict(n_sampled_goal=args.n_sampled_goal, goal_selection_strategy="future")
-    else:
-        sys.exit(f"unknown method {method!r}: ker or her")
+            server, address = start_replay(args, out / "replay.log", state / "replay-data")
+            buffer_class = KerReplayBuffer
+            buffer_kwargs = dict(address=address, env_id=args.env, seed=args.seed)
+        else:
+            buffer_class = HerReplayBuffer
+            buffer_kwargs = dict(
+                n_sampled_goal=args.n_sampled_goal, goal_selection_strategy="future"
+            )
+        train(method, args, out, last if resume else None, buffer_class, buffer_kwargs)
+    finally:
+        if server is not None:
+            server.send_signal(signal.SIGTERM)
+            try:
+                server.wait(30)
+            except subprocess.TimeoutExpired:
+                server.kill()
 
+
+def train(method: str, args, out: Path, last: dict | None, buffer_class, buffer_kwargs) -> None:
+    """SAC from scratch, or from the saved state of the eval that ``last`` (a CSV row) logged."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    csv_path, saved = out / "eval.csv", out / "state" / "model"
+    resume = last is not None
     env = DummyVecEnv([lambda: gym.make(args.env)])
     if not args.no_normalize:
         env = (
-            VecNormalize.load(str(state / "vecnormalize.pkl"), env)
+            VecNormalize.load(str(saved / "vecnormalize.pkl"), env)
             if resume
             else VecNormalize(env, norm_reward=False)
         )
@@ -159,14 +184,17 @@ def run_method(method: str, args) -> None:
 
     if resume:
         model = SAC.load(
-            state / "model.zip",
+            saved / "model.zip",
             env=env,
             device="cpu",
             custom_objects=dict(replay_buffer_kwargs=buffer_kwargs),
         )
         if method == "her":
-            model.load_replay_buffer(state / "replay_buffer.pkl")
+            model.load_replay_buffer(saved / "replay_buffer.pkl")
         print(f"[{method}] resumed at {model.num_timesteps} env steps", flush=True)
+        if model.num_timesteps >= args.steps:
+            print(f"[{method}] the saved state has all {args.steps} steps: done", flush=True)
+            return
     else:
         model = SAC(
             "MultiInputPolicy",
@@ -230,12 +258,20 @@ def run_method(method: str, args) -> None:
             self.last = (self.num_timesteps, time.monotonic())
 
         def save_state(self) -> None:
-            """Written before the eval's row, so that a row always has its state."""
+            """Written before the eval's row, so that a row always has its state: into a
+            fresh folder, then swapped for the last one, so a crash leaves one whole state."""
+            tmp, old = saved.with_name("model.tmp"), saved.with_name("model.old")
+            shutil.rmtree(tmp, ignore_errors=True)
+            tmp.mkdir()
             if not args.no_normalize:
-                env.save(str(state / "vecnormalize.pkl"))
+                env.save(str(tmp / "vecnormalize.pkl"))
             if method == "her":
-                self.model.save_replay_buffer(state / "replay_buffer.pkl")
-            self.model.save(state / "model.zip")
+                self.model.save_replay_buffer(tmp / "replay_buffer.pkl")
+            self.model.save(tmp / "model.zip")
+            shutil.rmtree(old, ignore_errors=True)
+            saved.rename(old)
+            tmp.rename(saved)
+            shutil.rmtree(old)
 
     try:
         model.learn(args.steps - model.num_timesteps, callback=Eval(), reset_num_timesteps=False)
@@ -244,12 +280,6 @@ def run_method(method: str, args) -> None:
             model.replay_buffer.close()
         env.close()
         eval_env.close()
-        if server is not None:
-            server.send_signal(signal.SIGTERM)
-            try:
-                server.wait(30)
-            except subprocess.TimeoutExpired:
-                server.kill()
     print(f"[{method}] {args.steps} steps in {(time.monotonic() - started) / 60:.1f} min")
 
 

@@ -113,6 +113,8 @@ def run_episodes(env, policy, episodes: int, seed: int, progress=None) -> Result
         done, total, info = False, 0.0, {}
         while not done:
             action = policy(obs["observation"][None], obs["desired_goal"][None])[0]
+            # Clipped to the env's bounds, as the actors' Rollout clips.
+            action = np.clip(action, env.action_space.low, env.action_space.high)
             obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
             done = terminated or truncated

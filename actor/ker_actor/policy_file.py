@@ -78,6 +78,20 @@ def load(path: str | Path) -> PolicyFile:
         return t
 
     names = field("activations").split(",")
+    try:
+        count = int(field("layers"))
+    except ValueError:
+        raise PolicyFileError(f"{path}: a metadata number does not parse (layers)") from None
+    if count != len(names):
+        raise PolicyFileError(
+            f"{path}: layers is {count} but activations names {len(names)}: {field('activations')}"
+        )
+    expected = {f"{part}.{kind}" for part in ("obs", "goal") for kind in ("mean", "std")}
+    expected |= {f"layers.{i}.{kind}" for i in range(count) for kind in ("weight", "bias")}
+    if set(tensors) - expected:
+        raise PolicyFileError(
+            f"{path}: tensors this layout has no place for: {sorted(set(tensors) - expected)}"
+        )
     layers = []
     inputs = obs_dim + goal_dim
     for i, name in enumerate(names):

@@ -12,7 +12,8 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 from ker_actor.evaluate import wilson_interval
-from safetensors.numpy import save_file
+from safetensors import safe_open
+from safetensors.numpy import load_file, save_file
 
 # FetchReach-v4: observation 10, goal 3, action 4.
 DIMS = (10, 3, 4)
@@ -111,6 +112,7 @@ def test_a_deterministic_policy_scores_the_same_twice(tmp_path):
         ({"activations": "relu,swish,tanh"}, "activations[1]"),
         ({"action_dim": "5"}, "action_dim"),
         ({"obs_dim": "ten"}, "does not parse"),
+        ({"layers": "2"}, "layers is 2"),
     ],
 )
 def test_a_bad_policy_file_is_refused_naming_the_part(tmp_path, meta, message):
@@ -118,6 +120,17 @@ def test_a_bad_policy_file_is_refused_naming_the_part(tmp_path, meta, message):
     r = evaluate("--policy", policy, "--episodes", "1")
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert not (tmp_path / "evaluation.csv").exists()
+
+
+def test_a_tensor_the_layout_has_no_place_for_is_refused(tmp_path):
+    path = write_policy(tmp_path / "extra.safetensors")
+    tensors = load_file(str(path))
+    tensors["layers.3.weight"] = np.zeros((4, 4), np.float32)
+    with safe_open(str(path), "np") as f:
+        meta = f.metadata()
+    save_file(tensors, str(path), metadata=meta)
+    r = evaluate("--policy", path, "--episodes", "1")
+    assert r.returncode == 2 and "layers.3.weight" in r.stderr, r.stderr
 
 
 def test_the_wrong_env_or_file_is_refused_with_the_fix(tmp_path):
