@@ -59,8 +59,8 @@ def load(path: str | Path) -> PolicyFile:
     if field("format") != FORMAT:
         raise PolicyFileError(f"{path}: format {meta['format']!r}, this reader reads {FORMAT!r}")
     try:
-        obs_dim, goal_dim, action_dim = (
-            int(field(k)) for k in ("obs_dim", "goal_dim", "action_dim")
+        obs_dim, goal_dim, action_dim, count = (
+            int(field(k)) for k in ("obs_dim", "goal_dim", "action_dim", "layers")
         )
         clips = {k: float(field(k)) for k in ("obs_clip", "goal_clip", "max_action")}
         version, updates = int(field("policy_version")), int(field("updates"))
@@ -78,10 +78,6 @@ def load(path: str | Path) -> PolicyFile:
         return t
 
     names = field("activations").split(",")
-    try:
-        count = int(field("layers"))
-    except ValueError:
-        raise PolicyFileError(f"{path}: a metadata number does not parse (layers)") from None
     if count != len(names):
         raise PolicyFileError(
             f"{path}: layers is {count} but activations names {len(names)}: {field('activations')}"
