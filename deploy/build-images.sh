@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
-# Builds the two images, ker-server (replay + learner) and ker-actor, tagged $KER_TAG
-# (default latest), from the standard Dockerfiles in deploy/docker/. What this needs and a
-# registry would normally give, it makes here:
+# Builds the three images, ker-server (replay + learner), ker-actor and ker-prometheus,
+# tagged $KER_TAG (default latest), from the standard Dockerfiles in deploy/docker/. What
+# this needs and a registry would normally give, it makes here:
 #  - the base image debian:bookworm-slim: pulled if a registry answers, else a Debian
 #    bookworm minbase root file system from debootstrap, turned into that tag with
 #    `docker import`;
 #  - the Rust binaries: `cargo build --release` on the host (KER_SKIP_BUILD=1 skips it),
 #    copied without debug info into target/docker/bin/;
 #  - the actor's wheels: downloaded on the host into target/docker/wheels/, installed in
-#    the image without an index (containers here cannot reach PyPI through the host's proxy).
+#    the image without an index (containers here cannot reach PyPI through the host's proxy);
+#  - Debian's prometheus package: `apt-get download` on the host into target/docker/debs/
+#    (a Debian or Ubuntu host; elsewhere put bookworm's .deb there as prometheus.deb).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -61,8 +63,24 @@ python=${PYTHON:-$(command -v python3.11 || command -v python3)}
 "$python" -m pip download --quiet --disable-pip-version-check --only-binary=:all: \
   -r actor/requirements.txt -r actor/requirements-build.txt -d target/docker/wheels
 
+echo "== Debian's prometheus package into target/docker/debs/"
+mkdir -p target/docker/debs
+if [ ! -s target/docker/debs/prometheus.deb ]; then
+  command -v apt-get >/dev/null || { echo "build-images: apt-get is missing: put Debian bookworm's prometheus .deb at target/docker/debs/prometheus.deb" >&2; exit 1; }
+  debs=$(mktemp -d)
+  download() { (cd "$debs" && apt-get download prometheus >/dev/null 2>&1); }
+  if ! download; then
+    [ "$(id -u)" = 0 ] || { echo "build-images: apt-get download prometheus failed; run apt-get update (as root) and try again" >&2; exit 1; }
+    apt-get update >/dev/null && download || { echo "build-images: apt-get download prometheus failed" >&2; exit 1; }
+  fi
+  mv "$debs"/prometheus_*.deb target/docker/debs/prometheus.deb
+  rm -rf "$debs"
+fi
+
 echo "== ker-server:$tag"
 docker build --quiet -t "ker-server:$tag" -f deploy/docker/server.Dockerfile . >/dev/null
 echo "== ker-actor:$tag"
 docker build --quiet -t "ker-actor:$tag" --build-arg OFFLINE=1 -f deploy/docker/actor.Dockerfile . >/dev/null
-docker image ls --format '{{.Repository}}:{{.Tag}}  {{.Size}}' | grep -E "^(ker-server|ker-actor):$tag "
+echo "== ker-prometheus:$tag"
+docker build --quiet -t "ker-prometheus:$tag" -f deploy/docker/prometheus.Dockerfile . >/dev/null
+docker image ls --format '{{.Repository}}:{{.Tag}}  {{.Size}}' | grep -E "^(ker-server|ker-actor|ker-prometheus):$tag "

@@ -3,6 +3,7 @@
 #   deploy/build-images.sh                                  # ker-server, ker-actor images
 #   docker-compose -f deploy/compose.yaml -p ker up -d --scale actor=4
 #   target/release/replay stats --addr http://127.0.0.1:50051
+#   curl -s http://127.0.0.1:9090/api/v1/targets              # Prometheus, scraping both
 #   docker-compose -f deploy/compose.yaml -p ker down       # add -v to drop the volumes
 #
 # Written for the Compose Specification without a `version:` key, which docker-compose
@@ -39,6 +40,8 @@ services:
       # The store survives restarts: checkpointed here on an interval and at shutdown.
       - --data-dir=/var/lib/ker/replay
       - --checkpoint-interval-s=${KER_REPLAY_CHECKPOINT_INTERVAL_S:-300}
+      # Scraped by the prometheus service over the compose network (not published).
+      - --metrics-listen=0.0.0.0:9091
     environment:
       RUST_LOG: ${KER_LOG:-info}
     # iceoryx2 keeps segments in /dev/shm and bookkeeping in /tmp/iceoryx2: both are
@@ -72,6 +75,7 @@ services:
       - --resume
       - --max-env-steps=${KER_MAX_ENV_STEPS:-0}
       - --checkpoint-interval-s=${KER_CHECKPOINT_INTERVAL_S:-300}
+      - --metrics-listen=0.0.0.0:9092
     environment:
       RUST_LOG: ${KER_LOG:-info}
     volumes:
@@ -133,9 +137,24 @@ services:
       - --actor-id=eval
       - --connect-timeout=120
 
+  # Scrapes the replay server and the learner (deploy/prometheus/prometheus.yml); its UI
+  # and HTTP API on the host's loopback, e.g. /api/v1/targets, /api/v1/query.
+  prometheus:
+    image: ker-prometheus:${KER_TAG:-latest}
+    volumes:
+      - prometheus-data:/prometheus
+    ports:
+      - ${KER_BIND:-127.0.0.1}:${KER_PROMETHEUS_PORT:-9090}:9090
+    depends_on:
+      - replay
+      - learner
+    restart: on-failure
+    init: true
+
 volumes:
   replay-data:
   learner-runs:
+  prometheus-data:
   iceoryx2:
   # A tmpfs of its own (not the host's /dev/shm), sized by KER_SHM_SIZE.
   iceoryx2-shm:

@@ -1,16 +1,22 @@
 """What the Python tests of actor/tests and tests/ share, written once: a free loopback port,
-and a wait for a condition. tests/ is on the path of tests/*.py (pytest's rootdir-less
-import), and actor/tests/conftest.py puts it on the actor tests' path."""
+a wait for a condition, a graceful stop of a process, whether a Docker engine answers, and
+the images built for the container tests. tests/ is on the path of
+tests/*.py (pytest's rootdir-less import), and actor/tests/conftest.py puts it on the actor
+tests' path."""
 
 from __future__ import annotations
 
+import shutil
+import signal
 import socket
+import subprocess
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TypeVar
 
 import grpc
+from ker_actor import ReplayError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,7 +44,8 @@ def wait_for(
     logs: Iterable[Path] = (),
 ) -> T:
     """Polls ``check()`` until it returns something true, and returns that. A gRPC error
-    counts as not yet (a server still starting or restarting). On timeout it raises
+    (or the replay client's ReplayError) counts as not yet (a server still starting or
+    restarting). On timeout it raises
     AssertionError naming ``what``, the last value or error, and the tail of each log."""
     deadline = time.monotonic() + timeout_s
     last: object = None
@@ -47,6 +54,8 @@ def wait_for(
             last = check()
             if last:
                 return last
+        except ReplayError as e:
+            last = e.code
         except grpc.RpcError as e:
             last = e.code() if hasattr(e, "code") else e
         if time.monotonic() >= deadline:
@@ -56,3 +65,33 @@ def wait_for(
     raise AssertionError(
         f"timed out after {timeout_s:g} s waiting for {what} (last: {last!r}){tails}"
     )
+
+
+def docker_answers() -> str | None:
+    """None when a Docker engine and docker-compose answer, else why not."""
+    if shutil.which("docker") is None or shutil.which("docker-compose") is None:
+        return "docker or docker-compose is not installed"
+    r = subprocess.run(["docker", "info"], capture_output=True, text=True, timeout=60)
+    return None if r.returncode == 0 else f"no Docker engine answers: {r.stderr.strip()[:200]}"
+
+
+def stop_process(proc: subprocess.Popen, grace_s: float = 30) -> None:
+    """SIGTERM, then SIGKILL if it has not exited within ``grace_s``."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def build_images(env: dict[str, str]) -> None:
+    """deploy/build-images.sh with ``env`` (its KER_TAG), as a user would run it."""
+    build = subprocess.run(
+        [str(ROOT / "deploy" / "build-images.sh")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]

@@ -1,22 +1,26 @@
 """Deployment: the Kubernetes base and its GPU overlay render and pass the Kubernetes schema;
-the compose file, with images built here, runs the whole system, scales its actors (gRPC
-ones, then a shared-memory one in another container), keeps the replay store across a
-restart of its container, and `down` leaves nothing behind. The compose test needs a Docker
+the compose file, with images built here, runs the whole system, its Prometheus scrapes
+both servers, it scales its actors (gRPC ones, then a shared-memory one in another
+container), keeps the replay store across a restart of its container, and `down` leaves
+nothing behind. The compose test needs a Docker
 engine and skips, saying so, when none answers."""
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import shutil
 import subprocess
 import sys
+import urllib.request
 from pathlib import Path
 
 import grpc
 import pytest
 import yaml
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
-from support import free_port, wait_for
+from support import build_images, docker_answers, free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "deploy" / "compose.yaml"
@@ -103,16 +107,22 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
                 if "$(" in arg:
                     key = arg.split("$(", 1)[1].split(")", 1)[0]
                     assert key in config["data"], f"{name}: {arg} names no ConfigMap key"
-    # A server listening beyond loopback starts only with TLS and a token or with the
-    # explicit waiver (the GPU overlay's patch once replaced the args and dropped it).
+    # Every container's command passes its own binary's --check-config, which parses the
+    # flags and reads the files as a start would (a learner on 0.0.0.0 without TLS, a
+    # token or --insecure-remote is refused there: the GPU overlay's patch once dropped it).
     for kind, name in docs:
         if kind in ("StatefulSet", "Deployment"):
-            args = container(kind, name)["args"]
-            if any(a.startswith("--listen=0.0.0.0") for a in args):
-                protected = any(a.startswith("--tls-cert") for a in args) and any(
-                    a.startswith("--token-file") for a in args
-                )
-                assert protected or "--insecure-remote" in args, f"{name} would refuse: {args}"
+            c = container(kind, name)
+            check = subprocess.run(
+                check_config_argv(c, config["data"], kustomization),
+                capture_output=True,
+                text=True,
+                timeout=120,
+                cwd=tmp_path,
+                env={k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIXES)},
+            )
+            assert check.returncode == 0, f"{name} would not start: {check.stderr[:2000]}"
+            assert "the configuration would start" in check.stdout, check.stdout
     learner = container("Deployment", "ker-learner")
     if kustomization == "overlays/gpu":
         assert (
@@ -123,12 +133,52 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
         assert "nvidia.com/gpu" not in learner["resources"].get("limits", {})
 
 
-def docker_answers() -> str | None:
-    """None when a Docker engine and docker-compose answer, else why not."""
-    if shutil.which("docker") is None or shutil.which("docker-compose") is None:
-        return "docker or docker-compose is not installed"
-    r = subprocess.run(["docker", "info"], capture_output=True, text=True, timeout=60)
-    return None if r.returncode == 0 else f"no Docker engine answers: {r.stderr.strip()[:200]}"
+@pytest.mark.parametrize(
+    "argv, names",
+    [
+        (["learner", "--listen=0.0.0.0:50052"], "--insecure-remote"),
+        (["learner", "--log-interval-s=-1"], "--log-interval-s"),
+        (["learner", "--set", "gamma=x"], "--set"),
+        (["replay", "serve", "--tasks=/nonexistent.toml"], "/nonexistent.toml"),
+        (["replay", "serve", "--listen=0.0.0.0:50051"], "--insecure-remote"),
+        (["replay", "serve", "--ger-radius=-1"], "--ger-radius"),
+        (["ker-actor", "--token-file=/nonexistent-token"], "/nonexistent-token"),
+        (["ker-actor", "--env=NoSuchEnv-v0"], "NoSuchEnv-v0"),
+    ],
+)
+def test_check_config_refuses_what_a_start_would(argv, names, tmp_path):
+    binary = (
+        VENV_BIN / "ker-actor" if argv[0] == "ker-actor" else ROOT / "target" / "release" / argv[0]
+    )
+    r = subprocess.run(
+        [str(binary), *argv[1:], "--check-config"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env={k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIXES)},
+    )
+    assert r.returncode != 0 and names in r.stderr, r.stdout + r.stderr
+    assert "would start" not in r.stdout
+    assert not list(tmp_path.iterdir()), "--check-config wrote files"
+
+
+# Environment variables the binaries read as flags: the host's must not stand in for the pod's.
+ENV_PREFIXES = ("KER_", "REPLAY_", "LEARNER_")
+
+
+def check_config_argv(container: dict, config: dict[str, str], kustomization: str) -> list[str]:
+    """The container's command, $(VAR)s expanded from the ConfigMap as Kubernetes does, run
+    through this checkout's binary of its image with --check-config."""
+    args = [re.sub(r"\$\((\w+)\)", lambda m: config[m.group(1)], a) for a in container["args"]]
+    if container["image"].startswith("ker-actor"):
+        return [str(VENV_BIN / "ker-actor"), *args, "--check-config"]
+    assert container["image"].startswith("ker-server"), container["image"]
+    if kustomization == "overlays/gpu":
+        # This checkout's learner is the CPU build (a CUDA build needs a download): every
+        # other flag of the GPU learner is checked.
+        args = ["--device=flex" if a == "--device=cuda" else a for a in args]
+    return [str(ROOT / "target" / "release" / args[0]), *args[1:], "--check-config"]
 
 
 def training_actors(stub) -> set[str]:
@@ -136,25 +186,30 @@ def training_actors(stub) -> set[str]:
     return {a.actor_id for t in stats.tables for a in t.actors if a.episodes > 0}
 
 
+def scrape_health(port: int) -> dict[str, str]:
+    """Prometheus's targets API: each scrape job's health (up, down, unknown)."""
+    url = f"http://127.0.0.1:{port}/api/v1/targets"
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            active = json.load(r)["data"]["activeTargets"]
+    except OSError:
+        return {}
+    return {t["labels"]["job"]: t["health"] for t in active}
+
+
 @pytest.mark.skipif(docker_answers() is not None, reason=str(docker_answers()))
 def test_compose_runs_scales_and_leaves_nothing():
     project = f"kertest{os.getpid()}"
-    replay_port, learner_port = free_port(), free_port()
+    replay_port, learner_port, prometheus_port = free_port(), free_port(), free_port()
     env = dict(
         os.environ,
         KER_ENV="FetchReach-v4",
         KER_REPLAY_PORT=str(replay_port),
         KER_LEARNER_PORT=str(learner_port),
+        KER_PROMETHEUS_PORT=str(prometheus_port),
         KER_TAG="test",
     )
-    build = subprocess.run(
-        [str(ROOT / "deploy" / "build-images.sh")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=1200,
-    )
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    build_images(env)
     compose = ["docker-compose", "-f", str(COMPOSE), "-p", project, "--profile", "shm"]
 
     def run(*args: str) -> subprocess.CompletedProcess:
@@ -184,6 +239,17 @@ def test_compose_runs_scales_and_leaves_nothing():
             300,
             interval_s=2,
         )
+        # Prometheus scrapes both servers' /metrics over the compose network.
+        targets = wait_for(
+            "Prometheus reporting both targets up",
+            lambda: (
+                scrape_health(prometheus_port) == {"replay": "up", "learner": "up"}
+                and scrape_health(prometheus_port)
+            ),
+            120,
+            interval_s=2,
+        )
+        assert targets == {"replay": "up", "learner": "up"}, targets
 
         up = run("up", "-d", "--scale", "actor=3", "--scale", "actor-shm=0", "--no-recreate")
         assert up.returncode == 0, up.stderr

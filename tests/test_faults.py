@@ -15,7 +15,7 @@ from pathlib import Path
 import grpc
 import pytest
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
-from support import ROOT, free_port, wait_for
+from support import ROOT, free_port, stop_process, wait_for
 
 BIN = ROOT / "target" / "release"
 ENV = "FetchReach-v4"
@@ -120,12 +120,7 @@ class Services:
 
     def stop_all(self) -> None:
         for proc in reversed(list(self.procs.values())):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+            stop_process(proc)
 
     def stats(self) -> replay_pb2.TableStats | None:
         with grpc.insecure_channel(self.replay_addr) as ch:

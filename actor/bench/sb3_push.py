@@ -11,10 +11,13 @@ eval_episodes, wall_s, env_steps_per_s), ``replay.log`` beside it (the server's 
 
 Resumable: at every eval the method's state goes to ``RUN_DIR/METHOD/state/`` (the model,
 the VecNormalize statistics, SB3's buffer for ``her``, swapped in whole; ``ker``'s store is
-the server's ``--data-dir`` there). Run the same command again and a stopped method goes
-on from its last eval; a finished one is skipped. A resumed run is not bit-identical: the
-random streams start afresh, and ``ker``'s store keeps the episodes stored after the last
-eval (up to ``--eval-every`` steps that ``her``'s saved buffer drops).
+the server's ``--data-dir`` there), and is packed into ``RUN_DIR/METHOD/state.tar.gz``
+(replaced whole), which git keeps while the method is unfinished: a fresh clone, another
+machine or a later session unpacks it and goes on. Run the same command again and a
+stopped method goes on from its last eval; a finished one is skipped and its pack removed.
+A resumed run is not bit-identical: the random streams start afresh, and ``ker``'s store
+keeps the episodes stored after the last eval (up to ``--eval-every`` steps that ``her``'s
+saved buffer drops).
 
 The hyper-parameters are rl-baselines3-zoo's for FetchPush (its TQC/SAC + HER entry:
 gamma 0.95, learning rate 1e-3, tau 0.05, 3 hidden layers, HER future with 4 sampled
@@ -34,6 +37,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tarfile
 import time
 from pathlib import Path
 
@@ -109,6 +113,37 @@ def last_row(csv_path: Path) -> dict | None:
     return rows[-1] if rows else None
 
 
+def pack(out: Path) -> None:
+    """``out/state/`` into ``out/state.tar.gz``, replaced whole (a live server's log may
+    end in a record cut short, which its recovery skips)."""
+    tmp = out / "state.tar.gz.tmp"
+    with tarfile.open(tmp, "w:gz", compresslevel=6) as tar:
+        tar.add(out / "state", arcname="state")
+    tmp.replace(out / "state.tar.gz")
+
+
+def unpack(out: Path) -> None:
+    """The pack of an unfinished method, where this machine has no state of its own."""
+    packed = out / "state.tar.gz"
+    if packed.exists() and not (out / "state").exists():
+        with tarfile.open(packed) as tar:
+            tar.extractall(out, filter="data")
+        print(f"[{out.name}] unpacked {packed} to resume from it", flush=True)
+
+
+def trim(csv_path: Path, steps: int) -> dict:
+    """Drops the rows past the saved state's env steps (a CSV newer than the pack it
+    resumes from) and returns the last row kept."""
+    with open(csv_path) as f:
+        reader = csv.DictReader(f)
+        fields, rows = reader.fieldnames, [r for r in reader if int(r["env_steps"]) <= steps]
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fields)
+        w.writeheader()
+        w.writerows(rows)
+    return rows[-1]
+
+
 def run_method(method: str, args) -> None:
     import gymnasium as gym
     import gymnasium_robotics
@@ -122,14 +157,18 @@ def run_method(method: str, args) -> None:
     state = out / "state"
     last = last_row(csv_path)
     if last and int(last["env_steps"]) >= args.steps:
+        (out / "state.tar.gz").unlink(missing_ok=True)
         print(f"[{method}] done already ({csv_path}): skipped", flush=True)
         return
+    unpack(out)
     # The model, statistics and (her) buffer of the last eval, swapped in whole (saved).
     saved = state / "model"
     if not saved.exists() and saved.with_name("model.old").exists():
         # A crash between save_state's two renames: the last whole state, the CSV's last row.
         saved.with_name("model.old").rename(saved)
     resume = last is not None and (saved / "model.zip").exists()
+    if resume:
+        last = trim(csv_path, int((saved / "env_steps").read_text()))
     if not resume:
         shutil.rmtree(state, ignore_errors=True)
     saved.mkdir(parents=True, exist_ok=True)
@@ -250,6 +289,10 @@ def train(method: str, args, out: Path, last: dict | None, buffer_class, buffer_
                 csv.writer(f).writerow(
                     [self.num_timesteps, success, args.eval_episodes, f"{wall:.1f}", f"{rate:.1f}"]
                 )
+            if self.num_timesteps < args.steps:
+                pack(out)
+            else:
+                (out / "state.tar.gz").unlink(missing_ok=True)
             print(
                 f"[{method}] {self.num_timesteps:>7} steps  success {success:.2f}  "
                 f"{wall / 60:6.1f} min  {rate:5.1f} env steps/s",
@@ -263,6 +306,7 @@ def train(method: str, args, out: Path, last: dict | None, buffer_class, buffer_
             tmp, old = saved.with_name("model.tmp"), saved.with_name("model.old")
             shutil.rmtree(tmp, ignore_errors=True)
             tmp.mkdir()
+            (tmp / "env_steps").write_text(str(self.num_timesteps))
             if not args.no_normalize:
                 env.save(str(tmp / "vecnormalize.pkl"))
             if method == "her":

@@ -61,10 +61,27 @@ class EpisodeSink(Protocol):
         ...
 
 
-def wait_for_server(address: str, timeout_s: float, access: Access = PLAIN) -> None:
+def wait_for_server(
+    address: str,
+    timeout_s: float,
+    access: Access = PLAIN,
+    tick: Callable[[], object] | None = None,
+) -> None:
+    """Returns once the server at ``address`` answers; ReplayUnreachable after
+    ``timeout_s``. ``tick`` is called about every second while it waits (the heartbeat)."""
     channel = access.channel(address)
+    ready = grpc.channel_ready_future(channel)
+    deadline = time.monotonic() + timeout_s
     try:
-        grpc.channel_ready_future(channel).result(timeout=timeout_s)
+        while True:
+            if tick is not None:
+                tick()
+            try:
+                ready.result(timeout=max(0.0, min(1.0, deadline - time.monotonic())))
+                return
+            except grpc.FutureTimeoutError:
+                if time.monotonic() >= deadline:
+                    raise
     except grpc.FutureTimeoutError:
         raise ReplayUnreachable(
             f"cannot reach the replay server at {address} within {timeout_s:g} s: "

@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING
 from .config import ActorConfig, ConfigError, add_arguments, from_args, stream_seed
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from .access import Access
     from .adder import EpisodeSink
 
@@ -53,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Collect episodes of a goal-conditioned gymnasium env (MuJoCo Fetch) and stream them "
             "to the KER/GER replay server. `ker-actor evaluate --help`: score an exported "
-            "policy instead."
+            "policy instead; `ker-actor health --help`: a container health check."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -64,11 +66,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="actor processes, one per core is a good start",
     )
+    p.add_argument(
+        "--check-config",
+        action="store_true",
+        help="check the flags, the env and the TLS and token files as a start would, "
+        "connect to nothing, and exit 0 if a start would get past them",
+    )
     return p
 
 
-def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
-    """The config of each actor process, and the number of processes."""
+def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int, bool]:
+    """The config of each actor process, the number of processes, and --check-config."""
     p = build_parser()
     a = p.parse_args(argv)
     if a.processes < 1:
@@ -77,7 +85,23 @@ def parse_args(argv: list[str] | None = None) -> tuple[ActorConfig, int]:
         config = from_args(a)
     except ConfigError as e:
         p.error(str(e))
-    return config, a.processes
+    return config, a.processes, a.check_config
+
+
+def check_config(config: ActorConfig) -> ExitCode:
+    """--check-config: what run_actor reads and refuses before it connects."""
+    from .access import Access, AccessError
+    from .rollout import EnvError, Rollout
+
+    try:
+        Access.from_files(config.token_file, config.tls_ca)
+        Rollout(config.env_id, 1, config.seed).close()
+    except (AccessError, EnvError) as e:
+        print(f"ker-actor: {e}", file=sys.stderr)
+        return ExitCode.USAGE
+    where = config.shm_service if config.transport == "shm" else config.replay
+    print(f"ker-actor: the configuration would start ({config.env_id}, episodes to {where})")
+    return ExitCode.OK
 
 
 class Stop:
@@ -92,14 +116,17 @@ class Stop:
         return self.event.is_set()
 
 
-def open_sink(config: ActorConfig, access: Access) -> EpisodeSink:
-    """The transport's adder, once its server answers; ReplayUnreachable if it does not."""
+def open_sink(
+    config: ActorConfig, access: Access, tick: Callable[[], object] | None = None
+) -> EpisodeSink:
+    """The transport's adder, once its server answers; ReplayUnreachable if it does not.
+    ``tick`` is called while it waits (the heartbeat)."""
     from .adder import EpisodeAdder, wait_for_server
     from .shm import ShmEpisodeAdder
 
     if config.transport == "shm":
         return ShmEpisodeAdder(config.shm_service, config.max_in_flight, config.connect_timeout_s)
-    wait_for_server(config.replay, config.connect_timeout_s, access)
+    wait_for_server(config.replay, config.connect_timeout_s, access, tick)
     return EpisodeAdder(config.replay, max_in_flight=config.max_in_flight, access=access)
 
 
@@ -110,10 +137,13 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
     from .adder import ReplayUnreachable
     from .environment_loop import EnvironmentLoop, LearnerWatch
     from .evaluation import EvalSchedule
+    from .heartbeat import Heartbeat
     from .rollout import EnvError, Rollout
     from .variable_source import PolicySource
 
     stop = stop or Stop()
+    # Beats from here on, so the wait for the replay server counts as alive too.
+    heartbeat = Heartbeat(config.heartbeat) if config.heartbeat else None
     try:
         access = Access.from_files(config.token_file, config.tls_ca)
         rollout = Rollout(config.env_id, config.envs, config.seed)
@@ -121,7 +151,7 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
         print(f"ker-actor: {e}", file=sys.stderr)
         return ExitCode.USAGE
     try:
-        sink = open_sink(config, access)
+        sink = open_sink(config, access, heartbeat.beat if heartbeat else None)
     except ReplayUnreachable as e:
         print(f"ker-actor: {e}", file=sys.stderr)
         rollout.close()
@@ -138,7 +168,9 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
         )
     learner = LearnerWatch(config.learner, config.learner_grace_s, policies)
     actor = Actor(config, policies, sink, rollout.action_space)
-    loop = EnvironmentLoop(config, rollout, actor, stop, learner, schedule, stop.event.wait)
+    loop = EnvironmentLoop(
+        config, rollout, actor, stop, learner, schedule, stop.event.wait, heartbeat
+    )
     refused = None
     try:
         loop.run()
@@ -165,7 +197,8 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
     if not flushed:
         where = config.shm_service if config.transport == "shm" else config.replay
         print(
-            f"ker-actor: {sink.unacked} episodes were not acknowledged by {where}",
+            f"ker-actor: {sink.unacked} episodes were not acknowledged by {where} "
+            f"({sink.acked} acknowledged)",
             file=sys.stderr,
         )
         return ExitCode.NOT_ACKNOWLEDGED
@@ -187,10 +220,16 @@ def main(argv: list[str] | None = None) -> None:
         from .evaluate import main as evaluate
 
         sys.exit(evaluate(argv[1:]))
+    if argv[:1] == ["health"]:
+        from .heartbeat import main as health
+
+        sys.exit(health(argv[1:]))
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    config, processes = parse_args(argv)
+    config, processes, check = parse_args(argv)
+    if check:
+        sys.exit(check_config(config))
     # The MuJoCo release is named because physics differ between releases (run.sh --mujoco).
     log.info(
         "actor %s on %s (MuJoCo %s): seed %d, %d process(es) x %d envs",
@@ -222,7 +261,10 @@ def main(argv: list[str] | None = None) -> None:
         if stopping.is_set():
             break
         child_config = dataclasses.replace(
-            config, seed=stream_seed(config.seed, i), actor_id=f"{config.actor_id}-{i}"
+            config,
+            seed=stream_seed(config.seed, i),
+            actor_id=f"{config.actor_id}-{i}",
+            heartbeat=f"{config.heartbeat}.{i}" if config.heartbeat else None,
         )
         proc = ctx.Process(target=_child, args=(child_config,), name=f"ker-actor-{i}")
         proc.start()

@@ -184,6 +184,12 @@ class ActorConfig:
         "folder for TensorBoard event files: at each progress line, this process's success "
         "rate, mean return and policy lag, in DIR/ACTOR_ID/ (default: none)",
     )
+    heartbeat: str | None = setting(
+        None,
+        "--heartbeat",
+        "touch this file at least every few seconds while the loop runs or waits, for a "
+        "container health check (`ker-actor health --heartbeat FILE`; default: none)",
+    )
     # Sent as `authorization: Bearer`.
     token_file: str | None = setting(
         None,

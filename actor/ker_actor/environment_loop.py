@@ -18,6 +18,7 @@ import numpy as np
 from .actor import Actor
 from .config import ActorConfig
 from .evaluation import EvalRow, EvalSchedule
+from .heartbeat import Heartbeat
 from .rollout import Rollout
 from .tensorboard import EventWriter
 from .variable_source import PolicySource
@@ -67,6 +68,7 @@ class EnvironmentLoop:
         learner: LearnerWatch,
         schedule: EvalSchedule | None = None,
         pause: Callable[[float], object] | None = None,
+        heartbeat: Heartbeat | None = None,
     ):
         self.config = config
         self.rollout = rollout
@@ -74,6 +76,7 @@ class EnvironmentLoop:
         self.stop = stop
         self.learner = learner
         self.schedule = schedule
+        self.heartbeat = heartbeat
         # Sleeps between rounds (--pause); a signal should cut it short.
         self.pause = pause or threading.Event().wait
         self.counts = Counts()
@@ -107,7 +110,9 @@ class EnvironmentLoop:
     def should_stop(self) -> bool:
         """A signal, or the learner gone: also what ends a wait for the schedule or for room
         in the sink (a rate limiter waiting for a learner that is gone would hold an add
-        forever)."""
+        forever). Every wait asks it, so it is where the heartbeat beats."""
+        if self.heartbeat is not None:
+            self.heartbeat.beat()
         return self.stop() or self.learner()
 
     def budget_left(self) -> bool:

@@ -46,9 +46,10 @@ def test_every_field_has_its_flag_with_the_help_and_default_the_dataclass_gives(
     assert set(by_dest) - {f.name for f in dataclasses.fields(ActorConfig)} == {
         "help",
         "processes",
+        "check_config",
     }
-    config, processes = parse_args([])
-    assert processes == 1
+    config, processes, check = parse_args([])
+    assert processes == 1 and not check
     for f in dataclasses.fields(ActorConfig):
         if f.name not in CLI_DEFAULTS:
             assert getattr(config, f.name) == f.default, f.name

@@ -13,6 +13,7 @@
 //! - [`export`]: the policy as one safetensors file, for use outside the system;
 //! - [`progress`]: eval success against env steps, as CSV and a live line;
 //! - [`tensorboard`]: the same rows, with losses and diagnostics, as TensorBoard events;
+//! - [`metrics`]: per-update and per-row figures for Prometheus (`--metrics-listen`);
 //! - [`trainer`]: the loop: a step, a checkpoint and a progress row when due, a stop reason.
 
 pub mod batch;
@@ -20,6 +21,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod ddpg;
 pub mod export;
+pub mod metrics;
 pub mod networks;
 pub mod normalizer;
 pub mod policy_service;

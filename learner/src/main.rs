@@ -8,10 +8,12 @@ use anyhow::{Context, Result, bail};
 use burn::prelude::Device;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use ker_proto::access::{ServeError, ServerArgs};
+use ker_proto::metrics::MetricsArgs;
 use ker_proto::v1::replay_service_client::ReplayServiceClient;
 use learner::checkpoint::{self, Checkpoint};
 use learner::config::DdpgConfig;
 use learner::ddpg::{Ddpg, Dims};
+use learner::metrics::MetricsSink;
 use learner::policy_service::{Publisher, serve};
 use learner::prefetch;
 use learner::progress::{CsvLog, EvalWindow, ProgressSink};
@@ -78,6 +80,8 @@ struct Train {
     listen: SocketAddr,
     #[command(flatten)]
     access: ServerArgs,
+    #[command(flatten)]
+    metrics: MetricsArgs,
     /// Task to train on (the replay table's env id).
     #[arg(long, default_value = "FetchPush-v4")]
     env: String,
@@ -126,6 +130,11 @@ struct Train {
     /// Eval episodes an eval success rate is averaged over (baselines: 10 test rollouts).
     #[arg(long, default_value_t = 10)]
     min_eval_episodes: u64,
+    /// Parse and check every flag, file and environment variable as a start would (the
+    /// hyper-parameters, the device, TLS files and token, the checkpoint to resume), bind
+    /// and write nothing, and exit 0 if a start would get past them.
+    #[arg(long)]
+    check_config: bool,
     /// Seeds the networks' initialisation and the replay server's draws for this learner
     /// (default: from the OS). The interleaving of actors and learner is not seeded, so
     /// two runs with one seed start alike and then drift apart.
@@ -163,6 +172,40 @@ fn ddpg_config(cli: &Train) -> Result<DdpgConfig> {
     Ok(c)
 }
 
+/// How often progress rows and checkpoints are due; refuses what `Duration` cannot hold.
+fn schedule(cli: &Train) -> Result<Schedule> {
+    let seconds = |flag: &str, s: f64| {
+        anyhow::ensure!(
+            s.is_finite() && s > 0.0,
+            "{flag} must be a positive number of seconds, not {s}"
+        );
+        Ok(Duration::from_secs_f64(s))
+    };
+    Ok(Schedule {
+        progress_every: seconds("--log-interval-s", cli.log_interval_s)?,
+        checkpoint_every: seconds("--checkpoint-interval-s", cli.checkpoint_interval_s)?,
+    })
+}
+
+/// `--check-config`: what [`start`] reads and refuses, without binding or writing.
+fn check_config(cli: &Train, rt: &Runtime) -> Result<()> {
+    ddpg_config(cli)?;
+    device(cli.device)?;
+    schedule(cli)?;
+    cli.access.resolve(cli.listen)?;
+    let _guard = rt.enter();
+    cli.access
+        .client
+        .connect_lazy(&cli.replay)
+        .context("--replay")?;
+    Resumed::load(cli, &cli.run_dir.join("checkpoints"))?;
+    println!(
+        "learner: the configuration would start (--env {}, --listen {}, --replay {})",
+        cli.env, cli.listen, cli.replay
+    );
+    Ok(())
+}
+
 fn main() -> Result<()> {
     ker_proto::process::init_tracing();
     let cli = match Cli::parse() {
@@ -176,6 +219,9 @@ fn main() -> Result<()> {
         .worker_threads(2)
         .enable_all()
         .build()?;
+    if cli.check_config {
+        return check_config(&cli, &rt);
+    }
     let Some(Started {
         mut trainer,
         server,
@@ -281,6 +327,7 @@ fn write_resolved(run_dir: &Path, config: &DdpgConfig) -> Result<()> {
 fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
     let config = ddpg_config(cli)?;
     let device = device(cli.device)?;
+    let schedule = schedule(cli)?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads)
         .build_global()
@@ -292,6 +339,9 @@ fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
     let resumed = Resumed::load(cli, &checkpoint_dir)?;
     let access = cli.access.resolve(cli.listen)?;
     let _guard = rt.enter();
+    if let Some(addr) = cli.metrics.metrics_listen {
+        ker_proto::metrics::install(addr)?;
+    }
     let (channel, token) = cli
         .access
         .client
@@ -354,6 +404,9 @@ fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
         tracing::info!(path = %events.path().display(), "TensorBoard events");
         sinks.push(Box::new(events));
     }
+    if cli.metrics.metrics_listen.is_some() {
+        sinks.push(Box::new(MetricsSink));
+    }
     let wiring = Wiring {
         rt: rt.handle().clone(),
         batches,
@@ -377,10 +430,7 @@ fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
             max_env_steps: cli.max_env_steps,
             stop_at_eval_success: cli.stop_at_eval_success,
         },
-        Schedule {
-            progress_every: Duration::from_secs_f64(cli.log_interval_s),
-            checkpoint_every: Duration::from_secs_f64(cli.checkpoint_interval_s),
-        },
+        schedule,
     );
     Ok(Some(Started {
         trainer,

@@ -20,6 +20,7 @@ use crate::batch::TrainBatch;
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::ddpg::{Ddpg, UpdateStats};
 use crate::export::{self, ExportError};
+use crate::metrics::UpdateMetrics;
 use crate::policy_service::Publisher;
 use crate::progress::{EvalWindow, Progress, ProgressSink, Row};
 
@@ -134,6 +135,7 @@ pub struct Trainer {
     last_checkpoint: Instant,
     window: Window,
     last_losses: UpdateStats,
+    metrics: UpdateMetrics,
 }
 
 impl Trainer {
@@ -169,6 +171,7 @@ impl Trainer {
             last_checkpoint: Instant::now(),
             window,
             last_losses: UpdateStats::default(),
+            metrics: UpdateMetrics::new(),
         }
     }
 
@@ -188,8 +191,9 @@ impl Trainer {
         };
         let t1 = Instant::now();
         self.last_losses = self.ddpg.update(&batch);
-        self.window.wait += t1 - t0;
-        self.window.compute += t1.elapsed();
+        let (wait, compute) = (t1 - t0, t1.elapsed());
+        self.window.wait += wait;
+        self.window.compute += compute;
         if self
             .ddpg
             .updates
@@ -200,6 +204,8 @@ impl Trainer {
                 .publisher
                 .publish(self.ddpg.policy(self.version, &self.env_id));
         }
+        self.metrics
+            .record(wait, compute, &self.last_losses, self.version);
         if self.limits.max_updates > 0 && self.ddpg.updates >= self.limits.max_updates {
             return Ok(Some(StopReason::MaxUpdates));
         }

@@ -13,5 +13,6 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("ker_
 
 pub mod access;
 pub mod floats;
+pub mod metrics;
 pub mod process;
 pub mod transport;

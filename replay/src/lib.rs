@@ -11,6 +11,7 @@
 //! - [`rate_limiter`]: the samples-per-insert limiter between actors and the learner;
 //! - [`sampler`]: HER + GER relabelling of a minibatch;
 //! - [`stats`]: counters, rates and success rates;
+//! - [`metrics`]: the same figures and a few timings for Prometheus (`--metrics-listen`);
 //! - [`server`]: the transport-independent core tying these together per task;
 //! - [`persistence`]: checkpoints of the whole store, written atomically, restored at start;
 //! - [`framing`]: the length-delimited records both on-disk formats use;
@@ -24,6 +25,7 @@ pub mod episode;
 pub mod error;
 pub mod framing;
 pub mod kaleidoscope;
+pub mod metrics;
 pub mod persistence;
 pub mod rate_limiter;
 pub mod reflection;

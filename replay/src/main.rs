@@ -8,6 +8,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use ker_proto::access::{ClientArgs, ServerArgs};
+use ker_proto::metrics::MetricsArgs;
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use replay::kaleidoscope::KerConfig;
@@ -64,6 +65,8 @@ struct ServeArgs {
     listen: SocketAddr,
     #[command(flatten)]
     access: ServerArgs,
+    #[command(flatten)]
+    metrics: MetricsArgs,
     /// The task table, a TOML file: which env ids episodes may be of, their dims, reward,
     /// GER and KER layout (`replay tasks` prints the built-in one, the four Fetch-v4 tasks).
     #[arg(long, env = "REPLAY_TASKS")]
@@ -137,6 +140,11 @@ struct ServeArgs {
     /// Also take episodes from actors on this host over iceoryx2 shared memory (`ker-actor --transport shm`).
     #[arg(long)]
     shm: bool,
+    /// Parse and check every flag, file and environment variable as a start would (the
+    /// task file, TLS files and token, the limits), bind, restore and write nothing, and
+    /// exit 0 if a start would get past them.
+    #[arg(long)]
+    check_config: bool,
     /// Shared memory: the iceoryx2 service name actors use (the event service adds /ready).
     #[arg(long, default_value = "ker/v1/episodes")]
     shm_service: String,
@@ -275,8 +283,23 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     );
     // Before anything is bound or restored: a remote address without protection is refused.
     let access = args.access.resolve(args.listen)?;
+    if args.check_config {
+        Replay::new(args.config()?)?;
+        println!(
+            "replay: the configuration would start (--listen {})",
+            args.listen
+        );
+        return Ok(());
+    }
+    // Before the tables exist: they take their metric handles when made.
+    if let Some(addr) = args.metrics.metrics_listen {
+        ker_proto::metrics::install(addr)?;
+    }
     let replay = Arc::new(Replay::new(args.config()?)?);
     let shutdown = CancellationToken::new();
+    if args.metrics.metrics_listen.is_some() {
+        replay::metrics::spawn_refresh(replay.clone(), shutdown.clone());
+    }
     if let Some(dir) = &args.data_dir {
         let (restored, wal) = persistence::open(&replay, dir, args.wal_sync)?;
         if args.wal_sync == SyncPolicy::Interval {

@@ -59,6 +59,13 @@ pub struct RateLimiterState {
     pub samples_waiting: u32,
 }
 
+/// Whether an admission had to wait (what the wait-time metrics record).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Waited {
+    No,
+    Yes,
+}
+
 /// Why a wait ended without admission.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{0}")]
@@ -153,14 +160,15 @@ impl RateLimiter {
 
     /// Waits (without a deadline) until `transitions` real transitions may be inserted,
     /// and counts them.
-    pub async fn insert(&self, transitions: u64) {
+    pub async fn insert(&self, transitions: u64) -> Waited {
         let admitted = self.acquire(Side::Insert, transitions, None).await;
         debug_assert!(admitted.is_ok(), "inserts have no deadline");
+        admitted.unwrap_or(Waited::Yes)
     }
 
     /// Waits until a batch of `transitions` may be sampled, at most until `deadline`, and
     /// counts it.
-    pub async fn sample(&self, transitions: u64, deadline: Instant) -> Result<(), Blocked> {
+    pub async fn sample(&self, transitions: u64, deadline: Instant) -> Result<Waited, Blocked> {
         self.acquire(Side::Sample, transitions, Some(deadline))
             .await
     }
@@ -196,7 +204,12 @@ impl RateLimiter {
         Ok(())
     }
 
-    async fn acquire(&self, side: Side, n: u64, deadline: Option<Instant>) -> Result<(), Blocked> {
+    async fn acquire(
+        &self,
+        side: Side,
+        n: u64,
+        deadline: Option<Instant>,
+    ) -> Result<Waited, Blocked> {
         let mut waiting: Option<Waiting<'_>> = None;
         loop {
             let notified = self.changed.notified();
@@ -217,7 +230,11 @@ impl RateLimiter {
                         }
                         drop(s);
                         self.changed.notify_waiters();
-                        return Ok(());
+                        return Ok(if waiting.is_some() {
+                            Waited::Yes
+                        } else {
+                            Waited::No
+                        });
                     }
                     Err(reason) => {
                         if waiting.is_none() {

@@ -15,7 +15,8 @@ use tonic::Code;
 use crate::episode::{EpisodeData, validate};
 use crate::error::RequestError;
 use crate::kaleidoscope::{KerConfig, augment};
-use crate::rate_limiter::{RateLimiter, RateLimiterConfig};
+use crate::metrics::{self, TableMetrics};
+use crate::rate_limiter::{RateLimiter, RateLimiterConfig, Waited};
 use crate::reflection::{Isometry, Transform};
 use crate::sampler::{SamplerConfig, build_batch};
 use crate::stats::{ShmCounters, TableStats};
@@ -120,6 +121,7 @@ pub struct EnvTable {
     pub table: Table,
     pub limiter: RateLimiter,
     pub stats: TableStats,
+    pub metrics: TableMetrics,
 }
 
 impl EnvTable {
@@ -282,7 +284,24 @@ impl Replay {
     /// Refuses and counts an episode found bad before [`Replay::insert`] could look at it
     /// (over shared memory: one larger than the limit, in a request with good ones).
     pub(crate) fn refuse(&self, sequence: u64, error: String) -> pb::InsertAck {
+        self.refuse_counted(metrics::UNKNOWN_TABLE, 0, sequence, error)
+    }
+
+    /// Refuses an episode that claimed `env_id` and `transitions` steps, counted under
+    /// that table when it is one of the server's tasks.
+    fn refuse_counted(
+        &self,
+        env_id: &str,
+        transitions: u64,
+        sequence: u64,
+        error: String,
+    ) -> pb::InsertAck {
         self.invalid_episodes.fetch_add(1, Ordering::Relaxed);
+        let table = match self.config.tasks.find(env_id) {
+            Some(t) => t.env_id.as_str(),
+            None => metrics::UNKNOWN_TABLE,
+        };
+        metrics::refused(table, transitions);
         tracing::debug!(%error, sequence, "episode refused");
         refusal(sequence, error)
     }
@@ -291,10 +310,11 @@ impl Replay {
     /// bad episode is answered by an ack that carries the error.
     pub async fn insert(&self, episode: pb::Episode) -> pb::InsertAck {
         let sequence = episode.sequence;
+        let claimed = (episode.env_id.clone(), episode.successes.len() as u64);
         let valid = match validate(episode, self.config.tasks, self.config.max_episode_steps) {
             Ok(v) => v,
             Err(e) => {
-                return self.refuse(sequence, e.to_string());
+                return self.refuse_counted(&claimed.0, claimed.1, sequence, e.to_string());
             }
         };
         let env = self.table(valid.task);
@@ -321,7 +341,10 @@ impl Replay {
                 ..Default::default()
             };
         }
-        env.limiter.insert(steps as u64).await;
+        let asked = Instant::now();
+        if env.limiter.insert(steps as u64).await == Waited::Yes {
+            env.metrics.insert_wait.record(asked.elapsed());
+        }
         let augmented = augment(
             valid.task.ker.as_ref(),
             &self.config.ker,
@@ -344,6 +367,7 @@ impl Replay {
             )
         });
         let inserted = env.table.insert(valid.data, augmented.copies);
+        env.metrics.copies_stored.increment(stored as u64 - 1);
         let c = &env.stats.counters;
         c.inserted_episodes.fetch_add(1, Ordering::Relaxed);
         c.copies_rejected
@@ -408,15 +432,16 @@ impl Replay {
     /// One HER + GER batch, after the rate limiter admits it.
     pub async fn sample(&self, request: &pb::SampleRequest) -> Result<pb::Batch, RequestError> {
         let (env, batch, timeout) = self.plan(request)?;
-        let deadline = tokio::time::Instant::now() + timeout;
-        env.limiter
-            .sample(batch as u64, deadline)
-            .await
-            .map_err(|b| RequestError::Timeout {
-                batch: batch as u64,
-                waited_ms: timeout.as_millis() as u64,
-                reason: b.0,
-            })?;
+        let asked = tokio::time::Instant::now();
+        let admitted = env.limiter.sample(batch as u64, asked + timeout).await;
+        if !matches!(admitted, Ok(Waited::No)) {
+            env.metrics.sample_wait.record(asked.elapsed());
+        }
+        admitted.map_err(|b| RequestError::Timeout {
+            batch: batch as u64,
+            waited_ms: timeout.as_millis() as u64,
+            reason: b.0,
+        })?;
         let mut rng = self.rng(Some(request.seed).filter(|&s| s != 0));
         let out = build_batch(
             env.task,
@@ -515,6 +540,7 @@ impl Replay {
                 ),
                 limiter: RateLimiter::new(self.config.rate_limit),
                 stats: TableStats::new(),
+                metrics: TableMetrics::new(&task.env_id),
             })
         });
         Arc::clone(entry)

@@ -241,6 +241,7 @@ impl Wal {
             ));
         }
         segment.bytes += frame.len() as u64;
+        crate::metrics::wal_appended(frame.len() as u64);
         segment.written += 1;
         Ok(Ticket(segment.written))
     }
@@ -268,7 +269,7 @@ impl Wal {
         if *synced >= upto {
             return Ok(());
         }
-        file.sync_data()
+        timed_sync(&file)
             .map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, number), e))?;
         *synced = upto;
         Ok(())
@@ -287,8 +288,7 @@ impl Wal {
             segment.bytes = HEADER as u64;
             (std::mem::replace(&mut segment.file, file), segment.written)
         };
-        old_file
-            .sync_data()
+        timed_sync(&old_file)
             .map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, next - 1), e))?;
         *synced = (*synced).max(written);
         Ok(next - 1)
@@ -348,4 +348,12 @@ fn create_segment(dir: &Path, number: u64) -> Result<File, PersistError> {
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// `sync_data`, its latency recorded for the metrics.
+fn timed_sync(file: &File) -> std::io::Result<()> {
+    let start = std::time::Instant::now();
+    let synced = file.sync_data();
+    crate::metrics::wal_synced(start.elapsed());
+    synced
 }

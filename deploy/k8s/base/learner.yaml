@@ -34,6 +34,8 @@ spec:
   template:
     metadata:
       labels: {app.kubernetes.io/name: ker, app.kubernetes.io/component: learner}
+      # /metrics for a Prometheus that discovers pods by these annotations.
+      annotations: {prometheus.io/scrape: "true", prometheus.io/port: "9092"}
     spec:
       securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001, fsGroup: 10001}
       # The learner writes its checkpoint on SIGTERM.
@@ -51,10 +53,12 @@ spec:
             - --run-dir=/var/lib/ker/runs/default
             - --resume
             - --max-env-steps=$(KER_MAX_ENV_STEPS)
+            - --metrics-listen=0.0.0.0:9092
           envFrom:
             - configMapRef: {name: ker-config}
           ports:
             - {name: grpc, containerPort: 50052}
+            - {name: metrics, containerPort: 9092}
           readinessProbe:
             grpc: {port: 50052}
             periodSeconds: 5

@@ -23,6 +23,8 @@ spec:
   template:
     metadata:
       labels: {app.kubernetes.io/name: ker, app.kubernetes.io/component: replay}
+      # /metrics for a Prometheus that discovers pods by these annotations.
+      annotations: {prometheus.io/scrape: "true", prometheus.io/port: "9091"}
     spec:
       securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001, fsGroup: 10001}
       # The last checkpoint is written on SIGTERM.
@@ -43,10 +45,12 @@ spec:
             - --samples-per-insert=$(KER_SAMPLES_PER_INSERT)
             - --data-dir=/var/lib/ker/replay
             - --checkpoint-interval-s=$(KER_REPLAY_CHECKPOINT_INTERVAL_S)
+            - --metrics-listen=0.0.0.0:9091
           envFrom:
             - configMapRef: {name: ker-config}
           ports:
             - {name: grpc, containerPort: 50051}
+            - {name: metrics, containerPort: 9091}
           readinessProbe:
             grpc: {port: 50051}
             periodSeconds: 5

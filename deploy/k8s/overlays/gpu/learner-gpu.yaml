@@ -19,6 +19,7 @@ spec:
             - --run-dir=/var/lib/ker/runs/default
             - --resume
             - --max-env-steps=$(KER_MAX_ENV_STEPS)
+            - --metrics-listen=0.0.0.0:9092
             - --device=cuda
           resources:
             limits: {nvidia.com/gpu: 1, memory: 8Gi}
