@@ -1,6 +1,6 @@
 """What the Python tests of actor/tests and tests/ share, written once: a free loopback port,
-a wait for a condition, a graceful stop of a process, whether a Docker engine answers, and
-the images built for the container tests. tests/ is on the path of
+a wait for a condition, a graceful stop of a process, test certificates, whether a Docker
+engine answers, and the images built for the container tests. tests/ is on the path of
 tests/*.py (pytest's rootdir-less import), and actor/tests/conftest.py puts it on the actor
 tests' path."""
 
@@ -95,3 +95,58 @@ def build_images(env: dict[str, str]) -> None:
         timeout=1200,
     )
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+
+
+def certificates(folder: Path, ip: str = "127.0.0.1") -> tuple[Path, Path, Path]:
+    """A CA and a certificate for ``ip`` signed by it (openssl): ca.pem, server.pem,
+    server.key in ``folder``."""
+
+    def run(*args):
+        subprocess.run(["openssl", *args], cwd=folder, check=True, capture_output=True)
+
+    run(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "1",
+        "-subj",
+        "/CN=ker test CA",
+    )
+    run(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "server.key",
+        "-out",
+        "server.csr",
+        "-subj",
+        f"/CN={ip}",
+    )
+    (folder / "ext.cnf").write_text(f"subjectAltName=IP:{ip}\nbasicConstraints=CA:FALSE\n")
+    run(
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "1",
+        "-extfile",
+        "ext.cnf",
+    )
+    return folder / "ca.pem", folder / "server.pem", folder / "server.key"

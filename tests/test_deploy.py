@@ -20,7 +20,7 @@ import grpc
 import pytest
 import yaml
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
-from support import build_images, docker_answers, free_port, wait_for
+from support import build_images, certificates, docker_answers, free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "deploy" / "compose.yaml"
@@ -48,7 +48,7 @@ def kubectl() -> str:
     return found
 
 
-@pytest.mark.parametrize("kustomization", ["base", "overlays/gpu"])
+@pytest.mark.parametrize("kustomization", ["base", "overlays/gpu", "overlays/tls"])
 def test_k8s_renders_and_validates(kustomization, tmp_path):
     r = subprocess.run(
         [kubectl(), "kustomize", str(K8S / kustomization)],
@@ -93,10 +93,15 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
         ("Deployment", "ker-learner", 50052),
     ]:
         c = container(kind, name)
-        assert (
-            c["readinessProbe"]["grpc"]["port"] == port
-            and c["livenessProbe"]["grpc"]["port"] == port
-        )
+        for probe in (c["readinessProbe"], c["livenessProbe"]):
+            if kustomization == "overlays/tls":
+                # gRPC probes cannot speak TLS: `replay health` with the CA instead.
+                assert "grpc" not in probe, probe
+                assert probe["exec"]["command"][:2] == ["replay", "health"]
+                assert f"--addr=https://localhost:{port}" in probe["exec"]["command"]
+                assert any(a.startswith("--tls-ca=") for a in probe["exec"]["command"])
+            else:
+                assert probe["grpc"]["port"] == port
     # Every $(VAR) in an argument is a key of the generated ConfigMap the pod reads.
     config = next(d for (k, _), d in docs.items() if k == "ConfigMap")
     for kind, name in docs:
@@ -110,11 +115,28 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
     # Every container's command passes its own binary's --check-config, which parses the
     # flags and reads the files as a start would (a learner on 0.0.0.0 without TLS, a
     # token or --insecure-remote is refused there: the GPU overlay's patch once dropped it).
+    # Files under a mounted Secret are stood in for by this test's certificates and token.
+    secrets = tmp_path / "secrets"
+    secrets.mkdir()
+    certificates(secrets)
+    (secrets / "token").write_text("k8s-test-token\n")
     for kind, name in docs:
         if kind in ("StatefulSet", "Deployment"):
             c = container(kind, name)
+            pod = docs[(kind, name)]["spec"]["template"]["spec"]
+            mounts = {
+                m["mountPath"]: m["name"]
+                for m in c.get("volumeMounts", [])
+                if any(v["name"] == m["name"] and "secret" in v for v in pod.get("volumes", []))
+            }
+            argv = check_config_argv(c, config["data"], kustomization)
+            for i, arg in enumerate(argv):
+                for path in mounts:
+                    if f"={path}/" in arg:
+                        argv[i] = arg.replace(f"={path}/", f"={secrets}/")
+            assert not any("/run/secrets/" in a for a in argv), f"{name}: a file no Secret mounts"
             check = subprocess.run(
-                check_config_argv(c, config["data"], kustomization),
+                argv,
                 capture_output=True,
                 text=True,
                 timeout=120,

@@ -5,6 +5,7 @@ code 6 and a message that names the flag."""
 import subprocess
 
 from conftest import REPLAY_BIN, run_actor_cli
+from support import certificates
 
 EPISODES = (
     "--env",
@@ -18,60 +19,6 @@ EPISODES = (
     "--actor-id",
     "a",
 )
-
-
-def certificates(folder):
-    """A CA and a certificate for 127.0.0.1 signed by it."""
-
-    def run(*args):
-        subprocess.run(["openssl", *args], cwd=folder, check=True, capture_output=True)
-
-    run(
-        "req",
-        "-x509",
-        "-newkey",
-        "rsa:2048",
-        "-nodes",
-        "-keyout",
-        "ca.key",
-        "-out",
-        "ca.pem",
-        "-days",
-        "1",
-        "-subj",
-        "/CN=ker test CA",
-    )
-    run(
-        "req",
-        "-newkey",
-        "rsa:2048",
-        "-nodes",
-        "-keyout",
-        "server.key",
-        "-out",
-        "server.csr",
-        "-subj",
-        "/CN=127.0.0.1",
-    )
-    (folder / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1\nbasicConstraints=CA:FALSE\n")
-    run(
-        "x509",
-        "-req",
-        "-in",
-        "server.csr",
-        "-CA",
-        "ca.pem",
-        "-CAkey",
-        "ca.key",
-        "-CAcreateserial",
-        "-out",
-        "server.pem",
-        "-days",
-        "1",
-        "-extfile",
-        "ext.cnf",
-    )
-    return folder / "ca.pem", folder / "server.pem", folder / "server.key"
 
 
 def test_token_required_by_the_server_is_sent_by_actors_and_the_cli(replay_server, tmp_path):

@@ -10,6 +10,7 @@
 #
 #   deploy/swarm/secrets.sh [--prefix ker] [--out ./ker-swarm-secrets] [--name HOST]...
 #   deploy/swarm/secrets.sh --rm [--prefix ker]      # remove the four secrets
+#   deploy/swarm/secrets.sh --files-only --out DIR   # only the files (e.g. for Kubernetes)
 #
 # Run it on a manager node, before `docker stack deploy` (docs/operations.md, "Docker Swarm").
 set -euo pipefail
@@ -17,19 +18,21 @@ prefix=${KER_SECRET_PREFIX:-ker}
 out=./ker-swarm-secrets
 names=(replay learner localhost)
 remove=0
+files_only=0
 while [ $# -gt 0 ]; do
   case $1 in
     --prefix) prefix=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
     --name) names+=("$2"); shift 2 ;;
     --rm) remove=1; shift ;;
-    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --files-only) files_only=1; shift ;;
+    -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "secrets.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
 secrets=("${prefix}_tls_ca" "${prefix}_tls_cert" "${prefix}_tls_key" "${prefix}_token")
 
-if ! docker info --format '{{.Swarm.ControlAvailable}}' 2>/dev/null | grep -qx true; then
+if [ "$files_only" = 0 ] && ! docker info --format '{{.Swarm.ControlAvailable}}' 2>/dev/null | grep -qx true; then
   echo "secrets.sh: this Docker engine is not a swarm manager: run docker swarm init (or run this on a manager)" >&2
   exit 1
 fi
@@ -40,7 +43,7 @@ if [ "$remove" = 1 ]; then
   exit 0
 fi
 for s in "${secrets[@]}"; do
-  if docker secret inspect "$s" >/dev/null 2>&1; then
+  if [ "$files_only" = 0 ] && docker secret inspect "$s" >/dev/null 2>&1; then
     echo "secrets.sh: secret $s exists already: remove the set with --rm, or pick another --prefix" >&2
     exit 1
   fi
@@ -60,6 +63,10 @@ quiet openssl x509 -req -in server.csr -CA ca.pem -CAkey ca.key -CAcreateserial 
 rm -f server.csr server.ext ca.srl
 openssl rand -hex 32 >token
 chmod 600 ca.key server.key token
+if [ "$files_only" = 1 ]; then
+  echo "the files are in $(pwd) (certificate for: $san)"
+  exit 0
+fi
 
 docker secret create "${prefix}_tls_ca" ca.pem >/dev/null
 docker secret create "${prefix}_tls_cert" server.pem >/dev/null
