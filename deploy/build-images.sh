@@ -10,7 +10,8 @@
 #  - the actor's wheels: downloaded on the host into target/docker/wheels/, installed in
 #    the image without an index (containers here cannot reach PyPI through the host's proxy);
 #  - Debian's prometheus package: `apt-get download` on the host into target/docker/debs/
-#    (a Debian or Ubuntu host; elsewhere put bookworm's .deb there as prometheus.deb).
+#    (the host's own release's package, which is bookworm's on a bookworm host; on another
+#    host put bookworm's .deb there as prometheus.deb).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -67,7 +68,8 @@ echo "== Debian's prometheus package into target/docker/debs/"
 mkdir -p target/docker/debs
 if [ ! -s target/docker/debs/prometheus.deb ]; then
   command -v apt-get >/dev/null || { echo "build-images: apt-get is missing: put Debian bookworm's prometheus .deb at target/docker/debs/prometheus.deb" >&2; exit 1; }
-  debs=$(mktemp -d)
+  debs=target/docker/debs/download
+  rm -rf "$debs" && mkdir -p "$debs"
   download() { (cd "$debs" && apt-get download prometheus >/dev/null 2>&1); }
   if ! download; then
     [ "$(id -u)" = 0 ] || { echo "build-images: apt-get download prometheus failed; run apt-get update (as root) and try again" >&2; exit 1; }

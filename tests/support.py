@@ -83,6 +83,7 @@ def stop_process(proc: subprocess.Popen, grace_s: float = 30) -> None:
             proc.wait(grace_s)
         except subprocess.TimeoutExpired:
             proc.kill()
+            proc.wait(10)
 
 
 def build_images(env: dict[str, str]) -> None:

@@ -63,9 +63,21 @@ def hosts():
             ip("netns", "add", ns)
             made.append(ns)
             ip("-n", ns, "link", "set", "lo", "up")
-        ip("link", "add", link_s, "type", "veth", "peer", "name", link_a)
-        ip("link", "set", link_s, "netns", server)
-        ip("link", "set", link_a, "netns", actors)
+        # Made inside the namespaces, so that nothing of it is ever on the host.
+        ip(
+            "link",
+            "add",
+            link_s,
+            "netns",
+            server,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            link_a,
+            "netns",
+            actors,
+        )
         ip("-n", server, "addr", "add", f"{net}.1/30", "dev", link_s)
         ip("-n", actors, "addr", "add", f"{net}.2/30", "dev", link_a)
         ip("-n", server, "link", "set", link_s, "up")

@@ -55,14 +55,15 @@ def swarm():
             pytest.skip(f"docker swarm init failed: {r.stderr.strip()[:300]}")
     elif state != "active":
         pytest.skip(f"this engine's swarm state is {state!r}, neither inactive nor active")
-    if docker("info", "--format", "{{.Swarm.ControlAvailable}}") != "true":
-        pytest.skip("this engine is a swarm worker, not a manager")
-    node = docker("info", "--format", "{{.Swarm.NodeID}}")
-    labels = json.loads(docker("node", "inspect", node, "--format", "{{json .Spec.Labels}}"))
-    labelled = LABEL not in labels
-    if labelled:
-        docker("node", "update", "--label-add", f"{LABEL}=true", node)
+    node, labelled = None, False
     try:
+        if docker("info", "--format", "{{.Swarm.ControlAvailable}}") != "true":
+            pytest.skip("this engine is a swarm worker, not a manager")
+        node = docker("info", "--format", "{{.Swarm.NodeID}}")
+        labels = json.loads(docker("node", "inspect", node, "--format", "{{json .Spec.Labels}}"))
+        labelled = LABEL not in labels
+        if labelled:
+            docker("node", "update", "--label-add", f"{LABEL}=true", node)
         yield node
     finally:
         if made:
@@ -115,17 +116,18 @@ def test_stack_deploys_scales_restarts_updates_and_leaves_nothing(swarm, tmp_pat
     )
     build_images(env)
     secrets = tmp_path / "secrets"
-    made = subprocess.run(
-        [str(ROOT / "deploy" / "swarm" / "secrets.sh"), "--prefix", stack, "--out", str(secrets)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert made.returncode == 0, made.stderr
-    token = (secrets / "token").read_text().strip()
-    ca = secrets / "ca.pem"
     try:
+        made = subprocess.run(
+            [str(ROOT / "deploy" / "swarm" / "secrets.sh"), "--prefix", stack]
+            + ["--out", str(secrets)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert made.returncode == 0, made.stderr
+        token = (secrets / "token").read_text().strip()
+        ca = secrets / "ca.pem"
         deploy = subprocess.run(
             ["docker", "stack", "deploy", "--detach=true", "-c", str(STACK_FILE), stack],
             env=env,
@@ -233,12 +235,17 @@ def test_stack_deploys_scales_restarts_updates_and_leaves_nothing(swarm, tmp_pat
     finally:
         docker("stack", "rm", stack, check=False)
         # Task containers stop after `stack rm` returns; the volumes go once they are gone.
-        wait_for(
-            "the stack's containers to stop",
-            lambda: not docker("ps", "-aq", "--filter", f"label={NAMESPACE}={stack}"),
-            180,
-            interval_s=2,
-        )
+        # A timeout here must not hide the test's own error, nor skip the removals below:
+        # what is left is then reported by the checks after this block.
+        try:
+            wait_for(
+                "the stack's containers to stop",
+                lambda: not docker("ps", "-aq", "--filter", f"label={NAMESPACE}={stack}"),
+                180,
+                interval_s=2,
+            )
+        except AssertionError as e:
+            print(e)
         for volume in named("volume", stack):
             docker("volume", "rm", volume, check=False)
         subprocess.run(

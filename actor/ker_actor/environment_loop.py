@@ -115,6 +115,12 @@ class EnvironmentLoop:
             self.heartbeat.beat()
         return self.stop() or self.learner()
 
+    def _pause(self, seconds: float) -> None:
+        """--pause, a second at a time, so that a long pause keeps the heartbeat."""
+        end = time.monotonic() + seconds
+        while not self.should_stop() and (left := end - time.monotonic()) > 0:
+            self.pause(min(1.0, left))
+
     def budget_left(self) -> bool:
         return self.config.episodes == 0 or self.counts.episodes < self.config.episodes
 
@@ -146,7 +152,7 @@ class EnvironmentLoop:
                 counts.returns.append(ret)
                 counts.lags.append(self.actor.policies.version - acted_with)
             if c.pause_s and batch:
-                self.pause(c.pause_s)
+                self._pause(c.pause_s)
             now = time.monotonic()
             if c.progress_interval_s and now - last_print >= c.progress_interval_s:
                 last_print = now

@@ -2,9 +2,11 @@
 checks (`ker-actor --heartbeat FILE`, checked by `ker-actor health --heartbeat FILE`).
 
 The loop beats wherever it asks whether to stop: at every round and inside every wait (for
-room in the replay stream, for the eval schedule), so an actor that waits for a server it
-cannot reach stays healthy, and one stuck anywhere else goes stale. With --processes N,
-process i beats FILE.i and the check wants every one of them fresh."""
+the replay server at start, for room in the replay stream, for the eval schedule, each
+second of --pause), so an actor that waits for a server it cannot reach stays healthy, and
+one stuck anywhere else goes stale. A round of episodes runs without a beat: keep
+--max-age-s above the longest round (50 steps of every env, seconds on a slow machine).
+With --processes N, process i beats FILE.i and the check wants every one of them fresh."""
 
 from __future__ import annotations
 

@@ -26,7 +26,7 @@ while [ $# -gt 0 ]; do
     --name) names+=("$2"); shift 2 ;;
     --rm) remove=1; shift ;;
     --files-only) files_only=1; shift ;;
-    -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "secrets.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -50,11 +50,20 @@ for s in "${secrets[@]}"; do
 done
 command -v openssl >/dev/null || { echo "secrets.sh: openssl is missing (Debian: apt-get install openssl)" >&2; exit 1; }
 
+# A folder of its own: never made private or overwritten if it holds something already.
+if [ -e "$out" ] && [ -n "$(ls -A "$out" 2>/dev/null)" ]; then
+  echo "secrets.sh: --out $out exists and is not empty; pick a new folder" >&2
+  exit 1
+fi
+umask 077
 mkdir -p "$out"
 chmod 700 "$out"
 cd "$out"
 san="IP:127.0.0.1"
-for n in "${names[@]}"; do san="$san,DNS:$n"; done
+for n in "${names[@]}"; do
+  # An address goes in as an IP entry, which is what TLS clients match an address against.
+  if [[ $n =~ ^[0-9.]+$ || $n == *:* ]]; then san="$san,IP:$n"; else san="$san,DNS:$n"; fi
+done
 quiet() { "$@" >/dev/null 2>&1 || { echo "secrets.sh: failed: $*" >&2; exit 1; }; }
 quiet openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -days 825 -subj "/CN=${prefix} swarm CA"
 quiet openssl req -newkey rsa:2048 -nodes -keyout server.key -out server.csr -subj "/CN=replay"
@@ -62,7 +71,7 @@ printf 'subjectAltName=%s\nbasicConstraints=CA:FALSE\nextendedKeyUsage=serverAut
 quiet openssl x509 -req -in server.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out server.pem -days 825 -extfile server.ext
 rm -f server.csr server.ext ca.srl
 openssl rand -hex 32 >token
-chmod 600 ca.key server.key token
+chmod 644 ca.pem server.pem
 if [ "$files_only" = 1 ]; then
   echo "the files are in $(pwd) (certificate for: $san)"
   exit 0

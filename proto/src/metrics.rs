@@ -17,7 +17,7 @@ use metrics_exporter_prometheus::{Matcher, PrometheusBuilder};
 pub struct MetricsArgs {
     /// Serve Prometheus metrics at http://ADDR/metrics (plain HTTP, no token: loopback or a
     /// private network only), e.g. 127.0.0.1:9091; off when unset.
-    #[arg(long, env = "KER_METRICS_LISTEN", value_name = "ADDR")]
+    #[arg(long, value_name = "ADDR")]
     pub metrics_listen: Option<SocketAddr>,
 }
 

@@ -23,10 +23,14 @@ spec:
             - --metrics-listen=0.0.0.0:9092
           readinessProbe:
             grpc: null
+            # replay health waits up to 2 s; the default timeout is 1 s.
+            timeoutSeconds: 3
             exec:
               command: [replay, health, --addr=https://localhost:50052, --tls-ca=/run/secrets/ker/ca.pem]
           livenessProbe:
             grpc: null
+            # replay health waits up to 2 s; the default timeout is 1 s.
+            timeoutSeconds: 3
             exec:
               command: [replay, health, --addr=https://localhost:50052, --tls-ca=/run/secrets/ker/ca.pem]
           volumeMounts:

@@ -26,10 +26,14 @@ spec:
             - --metrics-listen=0.0.0.0:9091
           readinessProbe:
             grpc: null
+            # replay health waits up to 2 s; the default timeout is 1 s.
+            timeoutSeconds: 3
             exec:
               command: [replay, health, --addr=https://localhost:50051, --tls-ca=/run/secrets/ker/ca.pem]
           livenessProbe:
             grpc: null
+            # replay health waits up to 2 s; the default timeout is 1 s.
+            timeoutSeconds: 3
             exec:
               command: [replay, health, --addr=https://localhost:50051, --tls-ca=/run/secrets/ker/ca.pem]
           volumeMounts:
