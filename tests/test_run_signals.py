@@ -47,6 +47,10 @@ def group_members(pgid: int) -> list[str]:
     return found
 
 
+def default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def training_actors(replay_port: int) -> set[str]:
     with grpc.insecure_channel(f"127.0.0.1:{replay_port}") as channel:
         stats = replay_pb2_grpc.ReplayServiceStub(channel).Stats(
@@ -85,6 +89,9 @@ def test_sigint_at_each_stage_of_the_start_leaves_no_process(tmp_path, stage):
         text=True,
         start_new_session=True,
         env={**os.environ, "KER_SKIP_BUILD": "1"},
+        # As a terminal's Ctrl-C finds it: a test suite started in the background (`cmd &`
+        # in a script) has SIGINT ignored, which run.sh would inherit and could not trap.
+        preexec_fn=default_sigint,
     )
     lines: queue.Queue[str | None] = queue.Queue()
     output: list[str] = []
