@@ -4,9 +4,11 @@ process; and a real actor beats while it runs."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 
-from conftest import run_actor_cli
+from conftest import ROOT, run_actor_cli
 from ker_actor.heartbeat import Heartbeat, stale
 
 
@@ -36,20 +38,23 @@ def test_health_exit_codes_and_a_real_actor_beats(replay_server, tmp_path):
     missing = run_actor_cli("health", "--heartbeat", str(beat))
     assert missing.returncode == 1 and "no heartbeat file" in missing.stderr
     server = replay_server()
-    started = time.time()
-    run = run_actor_cli(
-        "--env=FetchReach-v4",
-        f"--replay={server.address}",
-        "--learner=none",
-        "--episodes=150",
-        "--envs=1",
-        f"--heartbeat={beat}",
+    actor = subprocess.Popen(
+        [sys.executable, "-m", "ker_actor.cli", "--env=FetchReach-v4"]
+        + [f"--replay={server.address}", "--learner=none", "--episodes=150", "--envs=1"]
+        + [f"--heartbeat={beat}"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=(tmp_path / "actor.log").open("w"),
     )
-    ended = time.time()
-    assert run.returncode == 0, run.stderr
-    # The loop kept beating to its end, not only when the actor started.
-    assert ended - started > 5, "the run is too short to tell"
-    assert ended - beat.stat().st_mtime < 2.5
+    # The beats the test sees while the actor runs: the loop keeps touching the file, not
+    # only once at start (mtimes, which the touches move at most once a second).
+    seen = set()
+    while actor.poll() is None:
+        if beat.exists():
+            seen.add(beat.stat().st_mtime_ns)
+        time.sleep(0.2)
+    assert actor.returncode == 0, (tmp_path / "actor.log").read_text()[-2000:]
+    assert len(seen) >= 3, f"only {len(seen)} distinct beats while the actor ran"
     ok = run_actor_cli("health", "--heartbeat", str(beat), "--max-age-s", "60")
     assert ok.returncode == 0, ok.stderr
     tight = run_actor_cli("health", "--heartbeat", str(beat), "--max-age-s", "0")
