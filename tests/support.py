@@ -6,11 +6,13 @@ tests' path."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import signal
 import socket
 import subprocess
 import time
+import urllib.request
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TypeVar
@@ -151,3 +153,15 @@ def certificates(folder: Path, ip: str = "127.0.0.1") -> tuple[Path, Path, Path]
         "ext.cnf",
     )
     return folder / "ca.pem", folder / "server.pem", folder / "server.key"
+
+
+def prometheus_targets(port: int) -> dict[str, str]:
+    """The Prometheus on 127.0.0.1:``port``: each scrape job's health (up, down, unknown),
+    from its targets API; empty while it does not answer."""
+    url = f"http://127.0.0.1:{port}/api/v1/targets"
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            active = json.load(r)["data"]["activeTargets"]
+    except OSError:
+        return {}
+    return {t["labels"]["job"]: t["health"] for t in active}

@@ -7,20 +7,25 @@ engine and skips, saying so, when none answers."""
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
 import subprocess
 import sys
-import urllib.request
 from pathlib import Path
 
 import grpc
 import pytest
 import yaml
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
-from support import build_images, certificates, docker_answers, free_port, wait_for
+from support import (
+    build_images,
+    certificates,
+    docker_answers,
+    free_port,
+    prometheus_targets,
+    wait_for,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "deploy" / "compose.yaml"
@@ -208,17 +213,6 @@ def training_actors(stub) -> set[str]:
     return {a.actor_id for t in stats.tables for a in t.actors if a.episodes > 0}
 
 
-def scrape_health(port: int) -> dict[str, str]:
-    """Prometheus's targets API: each scrape job's health (up, down, unknown)."""
-    url = f"http://127.0.0.1:{port}/api/v1/targets"
-    try:
-        with urllib.request.urlopen(url, timeout=5) as r:
-            active = json.load(r)["data"]["activeTargets"]
-    except OSError:
-        return {}
-    return {t["labels"]["job"]: t["health"] for t in active}
-
-
 @pytest.mark.skipif(docker_answers() is not None, reason=str(docker_answers()))
 def test_compose_runs_scales_and_leaves_nothing():
     project = f"kertest{os.getpid()}"
@@ -265,8 +259,8 @@ def test_compose_runs_scales_and_leaves_nothing():
         targets = wait_for(
             "Prometheus reporting both targets up",
             lambda: (
-                scrape_health(prometheus_port) == {"replay": "up", "learner": "up"}
-                and scrape_health(prometheus_port)
+                prometheus_targets(prometheus_port) == {"replay": "up", "learner": "up"}
+                and prometheus_targets(prometheus_port)
             ),
             120,
             interval_s=2,

@@ -13,14 +13,13 @@ import json
 import os
 import re
 import subprocess
-import urllib.request
 
 import grpc
 import pytest
 from ker_actor import ReplayClient, ReplayError
 from ker_actor.access import Access
 from ker_actor.wire import policy_pb2, policy_pb2_grpc
-from support import ROOT, build_images, docker_answers, free_port, wait_for
+from support import ROOT, build_images, docker_answers, free_port, prometheus_targets, wait_for
 
 STACK_FILE = ROOT / "deploy" / "swarm" / "stack.yaml"
 LABEL = "ker.replay"
@@ -211,17 +210,13 @@ def test_stack_deploys_scales_restarts_updates_and_leaves_nothing(swarm, tmp_pat
         assert stored >= acked, f"{stored} episodes restored, {acked} acknowledged"
 
         # Prometheus on the overlay scrapes both servers.
-        def health():
-            url = f"http://127.0.0.1:{ports['prometheus']}/api/v1/targets"
-            try:
-                with urllib.request.urlopen(url, timeout=5) as r:
-                    active = json.load(r)["data"]["activeTargets"]
-            except OSError:
-                return None
-            jobs = {t["labels"]["job"]: t["health"] for t in active}
-            return jobs if jobs == {"replay": "up", "learner": "up"} else None
-
-        wait_for("Prometheus with both targets up", health, 120, interval_s=3)
+        up = {"replay": "up", "learner": "up"}
+        wait_for(
+            "Prometheus with both targets up",
+            lambda: prometheus_targets(ports["prometheus"]) == up,
+            120,
+            interval_s=3,
+        )
         client.close()
     except AssertionError:
         for service in ("replay", "learner", "actor"):
