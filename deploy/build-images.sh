@@ -51,11 +51,11 @@ fi
 
 if [ "${KER_SKIP_BUILD:-0}" != 1 ]; then
   echo "== release binaries"
-  cargo build --release --locked -p replay -p learner
+  cargo build --release --locked --workspace --all-targets
 fi
 mkdir -p target/docker/bin target/docker/wheels
 for bin in replay learner; do
-  [ -x "target/release/$bin" ] || { echo "build-images: target/release/$bin is missing: run cargo build --release -p $bin" >&2; exit 1; }
+  [ -x "target/release/$bin" ] || { echo "build-images: target/release/$bin is missing: run cargo build --release --workspace --all-targets" >&2; exit 1; }
   objcopy --strip-debug "target/release/$bin" "target/docker/bin/$bin"
 done
 

@@ -115,7 +115,10 @@ mkdir -p "$run_dir"
 
 if [ "${KER_SKIP_BUILD:-0}" != 1 ]; then
   echo "== building release binaries (first time: several minutes)"
-  cargo build --release --locked -p replay -p learner
+  # The whole workspace with every target, as the tests and the benchmarks build it: cargo
+  # picks dependency features by what it builds, so a narrower build here would compile
+  # most of it a second time for them.
+  cargo build --release --locked --workspace --all-targets
 fi
 echo "== python venv"
 if [ -n "$mujoco" ]; then

@@ -154,7 +154,7 @@ def main() -> None:
     p.add_argument("--prefetch", type=int, default=4)
     a = p.parse_args()
     if not REPLAY_BIN.exists():
-        sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
+        sys.exit(f"{REPLAY_BIN} is missing: cargo build --release --workspace --all-targets")
 
     rng = np.random.default_rng(0)
     protos = [push_episode(rng, "bench") for _ in range(a.episodes)]

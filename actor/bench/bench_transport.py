@@ -227,7 +227,7 @@ def main() -> None:
         sender(args)
         return
     if not REPLAY_BIN.exists():
-        sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
+        sys.exit(f"{REPLAY_BIN} is missing: cargo build --release --workspace --all-targets")
     print(
         f"KER {'on' if args.ker else 'off'}; {args.episodes} episodes per throughput run, "
         f"{max(1, args.episodes // 4)} per latency run; {os.cpu_count()} cores\n"

@@ -146,7 +146,7 @@ def send_scripted(address: str, env_id: str, episodes: int, seed: int) -> None:
 def collect(env_id: str, episodes: int, seed: int) -> list[replay_pb2.StoredEpisode]:
     """Scripted episodes through a replay server of our own; everything it stored."""
     if not REPLAY_BIN.exists():
-        sys.exit(f"{REPLAY_BIN} is missing: cargo build --release -p replay")
+        sys.exit(f"{REPLAY_BIN} is missing: cargo build --release --workspace --all-targets")
     address = f"127.0.0.1:{free_port()}"
     server = subprocess.Popen(
         [str(REPLAY_BIN), "serve", "--listen", address, "--samples-per-insert", "0"],

@@ -87,7 +87,7 @@ def start_replay(args, log_path: Path, data_dir: Path) -> tuple[subprocess.Popen
     import grpc
 
     if not args.replay_bin.exists():
-        sys.exit(f"{args.replay_bin} is missing: cargo build --release -p replay")
+        sys.exit(f"{args.replay_bin} is missing: cargo build --release --workspace --all-targets")
     address = f"127.0.0.1:{free_port()}"
     cmd = [str(args.replay_bin), "serve", "--listen", address, "--data-dir", str(data_dir)]
     # SB3 sets the ratio of gradient steps to env steps: no rate limiter on the server.

@@ -36,8 +36,8 @@ class ReplayProcess:
     def start(self) -> ReplayProcess:
         if not REPLAY_BIN.exists():
             pytest.fail(
-                f"{REPLAY_BIN} is missing: build it with `cargo build --release -p replay` "
-                "(tests/run.sh does)"
+                f"{REPLAY_BIN} is missing: build it with "
+                "`cargo build --release --workspace --all-targets` (tests/run.sh does)"
             )
         log = open(self.log_path, "ab")
         self.proc = subprocess.Popen(

@@ -15,7 +15,9 @@ VECTOR = Path(__file__).resolve().parents[2] / "target" / "policy-parity.json"
 
 
 def test_numpy_policy_matches_burn():
-    assert VECTOR.exists(), f"{VECTOR} is missing: run `cargo test -p learner --test ddpg` first"
+    assert VECTOR.exists(), (
+        f"{VECTOR} is missing: run `cargo test --release --workspace --test ddpg` first"
+    )
     v = json.loads(VECTOR.read_text())
     msg = json_format.ParseDict(v["policy"], policy_pb2.Policy())
     assert msg.version == 9 and len(msg.layers) == 4

@@ -5,7 +5,7 @@ real episode, its transform and its angle. Prints the largest difference per cop
 field; exits 1 when one exceeds float32 rounding. actor/tests/test_reference_ker.py runs the
 same check.
 
-    cargo build --release -p replay
+    cargo build --release --workspace --all-targets
     .venv/bin/python learner/bench/check_reference_ker.py [--env FetchSlide-v4] [--episodes 4]
 """
 

@@ -8,10 +8,12 @@ venv=.bench-venv
 learner/bench/setup-bench-venv.sh
 out=$(mktemp)
 threads=$(nproc)
-cargo bench --locked -p learner --bench ddpg_update --no-run
+# --workspace: the same dependency features as scripts/run.sh and the tests, so this reuses
+# their build instead of compiling the workspace again.
+cargo bench --locked --workspace --bench ddpg_update --no-run
 # The same update on one thread each, then on every core each (burn: rayon's pool).
 for n in $(printf '%s\n' 1 "$threads" | sort -un); do
-  RAYON_NUM_THREADS=$n cargo bench --locked -p learner --bench ddpg_update 2>/dev/null | grep '^{' >>"$out"
+  RAYON_NUM_THREADS=$n cargo bench --locked --workspace --bench ddpg_update 2>/dev/null | grep '^{' >>"$out"
   "$venv/bin/python" learner/bench/torch_ddpg.py --threads "$n" >>"$out"
 done
 "$venv/bin/python" - "$out" <<'PY'

@@ -1,7 +1,7 @@
 //! DDPG updates per second of the learner's training step at batch 256 (HER) and 1,280
 //! (256 with 4 GER goals each), FetchPush dimensions, burn's flex CPU backend.
 //!
-//! `cargo bench -p learner --bench ddpg_update` prints one JSON line per batch size, on
+//! `cargo bench --workspace --bench ddpg_update` prints one JSON line per batch size, on
 //! rayon's pool (`RAYON_NUM_THREADS`, one thread per core by default);
 //! `learner/bench/compare_torch.sh` puts them beside the same update in PyTorch. Under
 //! `cargo test` it runs a few updates only, as a smoke test.

@@ -1,6 +1,6 @@
 //! Insert with KER and sample with HER + GER, in process and over loopback gRPC.
 //!
-//! `cargo bench -p replay --bench replay`. Throughput is reported in real transitions per
+//! `cargo bench --workspace --bench replay`. Throughput is reported in real transitions per
 //! second for inserts (each stored with 15 KER copies) and in 256-batches per second for
 //! samples (each with 4 GER goals per transition, 1,280 training rows). `insert_wal` is the
 //! cost of the write-ahead log under each `--wal-sync` policy, 16 inserts at a time (as from
@@ -14,8 +14,6 @@ use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
-use replay::kaleidoscope::KerConfig;
-use replay::rate_limiter::RateLimiterConfig;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
 use replay::synthetic;
@@ -33,19 +31,7 @@ const INSERT_CHUNK: usize = 64;
 const STREAM_CHUNK: u64 = 64;
 
 fn config() -> ReplayConfig {
-    ReplayConfig {
-        ker: KerConfig {
-            workspace_check: false,
-            ..KerConfig::default()
-        },
-        rate_limit: RateLimiterConfig {
-            min_size: 1,
-            samples_per_insert: 0.0,
-            ..Default::default()
-        },
-        seed: Some(1),
-        ..Default::default()
-    }
+    synthetic::bench_config()
 }
 
 fn episodes(n: usize) -> Vec<pb::Episode> {

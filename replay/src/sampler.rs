@@ -5,7 +5,7 @@ use ker_proto::v1 as pb;
 use rand::Rng;
 
 use crate::table::Table;
-use crate::task::{GoalAugment, RewardConvention, Task};
+use crate::task::{GoalAugment, MAX_GOAL_DIM, RewardConvention, Task};
 
 /// Relabelling settings. Defaults are the authors' (replay_k = 4, n_GER = 4, and the task's
 /// GER radius, which is its success threshold unless its entry says otherwise).
@@ -57,13 +57,24 @@ pub fn reward(task: &Task, achieved: &[f32], goal: &[f32]) -> f32 {
 
 /// A point uniform in the `out.len()`-dimensional ball of radius `r`, written into `out`
 /// (rejection from the cube: for 3 dimensions the same law as `r·U^(1/3)` along a uniform
-/// direction). Goals are a few floats wide, where rejection accepts often enough.
+/// direction). Goals are a few floats wide, where rejection accepts often enough. Each
+/// coordinate is one of 2^21 evenly spaced values, three from one 64-bit draw: a third
+/// of the generator's work of a full-precision float each, far finer than any goal.
 pub fn ball_offset(r: f64, out: &mut [f64], rng: &mut impl Rng) {
+    const BITS: u32 = 21;
+    const STEP: f64 = 2.0 / (1u64 << BITS) as f64;
     loop {
+        let (mut bits, mut left, mut norm) = (0u64, 0, 0.0);
         for c in out.iter_mut() {
-            *c = rng.random::<f64>() * 2.0 - 1.0;
+            if left == 0 {
+                (bits, left) = (rng.next_u64(), 64 / BITS);
+            }
+            // The midpoints of 2^21 equal cells of [-1, 1): symmetric about 0.
+            *c = (bits & ((1 << BITS) - 1)) as f64 * STEP - 1.0 + STEP / 2.0;
+            (bits, left) = (bits >> BITS, left - 1);
+            norm += *c * *c;
         }
-        if out.iter().map(|c| c * c).sum::<f64>() <= 1.0 {
+        if norm <= 1.0 {
             out.iter_mut().for_each(|c| *c *= r);
             return;
         }
@@ -74,11 +85,23 @@ pub fn ball_offset(r: f64, out: &mut [f64], rng: &mut impl Rng) {
 /// for a whole batch.
 const CHUNK: usize = 64;
 
+/// One drawn transition: the episode (an index into the view's), its step, and the step
+/// whose achieved goal HER puts in (None: the episode's own goal).
+#[derive(Clone, Copy)]
+struct Pick {
+    episode: usize,
+    t: usize,
+    future: Option<usize>,
+}
+
 /// Draws `size` transitions from `table` and relabels them; None when the table is empty.
 ///
-/// Under the read lock, a chunk at a time: the transition's rows and its HER goal (with
-/// probability `future_p` the achieved goal at a step t' uniform in t+1 ..= T, else the
-/// episode's goal). Without a lock: the GER goals and every reward.
+/// Under the read lock, a chunk at a time, in three passes so that the chunk's random
+/// reads of a table far larger than the caches are in flight together rather than one
+/// after another: draw candidates and prefetch their episodes' metadata; accept each (or
+/// redraw it), pick its HER goal (with probability `future_p` the achieved goal at a step
+/// t' uniform in t+1 ..= T, else the episode's goal) and prefetch its rows; copy the rows
+/// out. Without a lock: the GER goals and every reward.
 pub fn build_batch(
     task: &Task,
     config: &SamplerConfig,
@@ -93,43 +116,61 @@ pub fn build_batch(
     let mut achieved = Vec::with_capacity(size * g);
     let mut next_achieved = Vec::with_capacity(size * g);
     let mut actions = Vec::with_capacity(size * a);
-    let mut goals = vec![0.0f32; copies * size * g];
+    let mut goals = Vec::with_capacity(copies * size * g);
     let mut her_relabelled = Vec::with_capacity(size);
     let mut episode_ids = Vec::with_capacity(size);
     let mut steps = Vec::with_capacity(size);
+    let mut candidates = Vec::with_capacity(CHUNK.min(size));
+    let mut picks = Vec::with_capacity(CHUNK.min(size));
     while episode_ids.len() < size {
         let view = table.view();
         if view.is_empty() {
             return None;
         }
+        candidates.clear();
         for _ in 0..CHUNK.min(size - episode_ids.len()) {
-            let i = episode_ids.len();
-            let (ep, t) = view.draw(rng);
-            observations.extend_from_slice(view.observation(&ep, t));
-            next_observations.extend_from_slice(view.observation(&ep, t + 1));
-            achieved.extend_from_slice(view.achieved_goal(&ep, t));
-            next_achieved.extend_from_slice(view.achieved_goal(&ep, t + 1));
-            actions.extend_from_slice(view.action(&ep, t));
-            let relabel = rng.random::<f64>() < config.future_p;
-            let goal = if relabel {
-                view.achieved_goal(&ep, rng.random_range(t + 1..=ep.steps))
+            let (episode, t) = view.candidate(rng);
+            view.prefetch_meta(episode);
+            candidates.push((episode, t));
+        }
+        picks.clear();
+        for &(episode, t) in &candidates {
+            let (episode, t) = if view.accepts(episode, t) {
+                (episode, t)
             } else {
-                ep.desired_goal.as_slice()
+                view.draw(rng)
             };
-            goals[i * g..(i + 1) * g].copy_from_slice(goal);
-            her_relabelled.push(relabel);
+            let steps = view.meta(episode).steps;
+            let future =
+                (rng.random::<f64>() < config.future_p).then(|| rng.random_range(t + 1..=steps));
+            view.prefetch(episode, t, future);
+            picks.push(Pick { episode, t, future });
+        }
+        for p in &picks {
+            let ep = view.meta(p.episode);
+            let t = p.t;
+            observations.extend_from_slice(view.observation(ep, t));
+            next_observations.extend_from_slice(view.observation(ep, t + 1));
+            achieved.extend_from_slice(view.achieved_goal(ep, t));
+            next_achieved.extend_from_slice(view.achieved_goal(ep, t + 1));
+            actions.extend_from_slice(view.action(ep, t));
+            goals.extend_from_slice(match p.future {
+                Some(future) => view.achieved_goal(ep, future),
+                None => ep.desired_goal.as_slice(),
+            });
+            her_relabelled.push(p.future.is_some());
             episode_ids.push(ep.id);
             steps.push(t as u32);
         }
     }
-    let (her_goals, ger_goals) = goals.split_at_mut(size * g);
-    let radius = config.ger_radius(task);
-    let mut offset = vec![0.0; g];
-    for copy in ger_goals.chunks_exact_mut(size * g) {
-        copy.copy_from_slice(her_goals);
-        for goal in copy.chunks_exact_mut(g) {
-            jitter(task, radius, goal, &mut offset, rng);
-        }
+    for copy in 1..copies {
+        goals.extend_from_within(..size * g);
+        jitter_all(
+            task,
+            config.ger_radius(task),
+            &mut goals[copy * size * g..],
+            rng,
+        );
     }
     let rewards: Vec<f32> = goals
         .chunks_exact(g)
@@ -166,20 +207,24 @@ pub fn build_batch(
     })
 }
 
-/// Moves a goal by a GER offset (drawn into `offset`, the goal's width), as the task's mode
-/// says.
-fn jitter(task: &Task, radius: f64, goal: &mut [f32], offset: &mut [f64], rng: &mut impl Rng) {
-    ball_offset(radius, offset, rng);
-    match task.goal_augment {
-        GoalAugment::None => {}
-        GoalAugment::Ball => {
-            for (g, o) in goal.iter_mut().zip(offset.iter()) {
-                *g += *o as f32;
+/// Moves each goal of one GER copy (the batch's goals, `goal_dim` wide each) by an offset
+/// of its own, as the task's mode says.
+fn jitter_all(task: &Task, radius: f64, copy: &mut [f32], rng: &mut impl Rng) {
+    let mut offset = [0.0; MAX_GOAL_DIM];
+    let offset = &mut offset[..task.goal_dim];
+    for goal in copy.chunks_exact_mut(task.goal_dim) {
+        ball_offset(radius, offset, rng);
+        match task.goal_augment {
+            GoalAugment::None => {}
+            GoalAugment::Ball => {
+                for (g, o) in goal.iter_mut().zip(offset.iter()) {
+                    *g += *o as f32;
+                }
             }
-        }
-        GoalAugment::Planar { x, y } => {
-            goal[0] = (goal[0] + offset[0] as f32).clamp(x.0, x.1);
-            goal[1] = (goal[1] + offset[1] as f32).clamp(y.0, y.1);
+            GoalAugment::Planar { x, y } => {
+                goal[0] = (goal[0] + offset[0] as f32).clamp(x.0, x.1);
+                goal[1] = (goal[1] + offset[1] as f32).clamp(y.0, y.1);
+            }
         }
     }
 }

@@ -6,7 +6,29 @@ use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;
 use rand::Rng;
 
+use crate::kaleidoscope::KerConfig;
+use crate::rate_limiter::RateLimiterConfig;
+use crate::server::ReplayConfig;
 use crate::task::{SlotKind, Symmetry, Task};
+
+/// The server the benchmarks measure: the defaults, except that nothing ever waits (the
+/// rate limiter off: `samples_per_insert` 0, `min_size` 1), every synthetic KER copy is
+/// kept (the workspace check off) and the seed is fixed (1).
+pub fn bench_config() -> ReplayConfig {
+    ReplayConfig {
+        ker: KerConfig {
+            workspace_check: false,
+            ..KerConfig::default()
+        },
+        rate_limit: RateLimiterConfig {
+            min_size: 1,
+            samples_per_insert: 0.0,
+            ..Default::default()
+        },
+        seed: Some(1),
+        ..Default::default()
+    }
+}
 
 /// An episode of `steps` random steps on `task`: the gripper drifts, the object (for
 /// object tasks) is pushed along with it when close, everything stays over the table's

@@ -2,9 +2,11 @@
 //! transitions, evicting whole episodes oldest first.
 //!
 //! An episode of T steps takes T+1 consecutive rows: row t holds observation t, achieved
-//! goal t, action t and the success flag after step t (the last row has no action). Rows
-//! live in one flat array per field, so gathering a transition is a few independent reads
-//! at computed offsets, with no pointer chasing and no reference counting.
+//! goal t and action t side by side (the last row's action is zeros), and the success flag
+//! after step t in an array of its own. The rows live in one flat array, so a transition
+//! (rows t and t+1) is one contiguous read at a computed offset: for Fetch's 25 + 3 + 4
+//! floats, two rows are four cache lines, with no pointer chasing and no reference
+//! counting.
 //!
 //! Locking: an insert holds the write lock only to copy rows in and evict; augmentation
 //! happens before. A sampler holds the read lock for a chunk of draws at a time
@@ -120,9 +122,8 @@ impl Occupancy {
 
 #[derive(Debug, Default)]
 struct Inner {
-    observations: Vec<f32>,
-    achieved_goals: Vec<f32>,
-    actions: Vec<f32>,
+    /// Row r is `rows[r * width..(r + 1) * width]`: observation, achieved goal, action.
+    rows: Vec<f32>,
     successes: Vec<bool>,
     /// Oldest first; their rows follow each other around the ring.
     episodes: VecDeque<EpisodeMeta>,
@@ -154,6 +155,13 @@ struct Dims {
     obs: usize,
     goal: usize,
     action: usize,
+}
+
+impl Dims {
+    /// Floats in one row.
+    fn width(&self) -> usize {
+        self.obs + self.goal + self.action
+    }
 }
 
 /// The source of episode ids; the first is 1, since 0 means "not stored" on the wire.
@@ -202,53 +210,95 @@ impl View<'_> {
         self.inner.episodes.is_empty()
     }
 
-    /// A transition uniform over all stored transitions: an episode uniformly, accepted
-    /// with probability steps / longest, then a step uniformly in it. The view must not be
-    /// empty.
-    pub fn draw(&self, rng: &mut impl Rng) -> (EpisodeMeta, usize) {
-        let eps = &self.inner.episodes;
+    /// A candidate transition, as (episode index, step): an episode uniformly, then a step
+    /// uniformly below the longest episode's length. [`View::accepts`] keeps it or not, so
+    /// that accepted draws are uniform over all stored transitions; drawing touches no
+    /// stored data, so many can be drawn and their episodes prefetched before any is
+    /// checked. The view must not be empty.
+    pub fn candidate(&self, rng: &mut impl Rng) -> (usize, usize) {
+        (
+            rng.random_range(0..self.inner.episodes.len()),
+            rng.random_range(0..self.inner.longest),
+        )
+    }
+
+    /// Whether episode `index` has a step `t` (accepted with probability steps / longest).
+    pub fn accepts(&self, index: usize, t: usize) -> bool {
+        t < self.inner.episodes[index].steps
+    }
+
+    /// A transition uniform over all stored transitions, as (episode index, step). The
+    /// view must not be empty.
+    pub fn draw(&self, rng: &mut impl Rng) -> (usize, usize) {
         loop {
-            let ep = eps[rng.random_range(0..eps.len())];
-            let t = rng.random_range(0..self.inner.longest);
-            if t < ep.steps {
-                return (ep, t);
+            let (i, t) = self.candidate(rng);
+            if self.accepts(i, t) {
+                return (i, t);
             }
+        }
+    }
+
+    /// The episode at an index [`View::draw`] gave.
+    pub fn meta(&self, index: usize) -> &EpisodeMeta {
+        &self.inner.episodes[index]
+    }
+
+    /// Asks the CPU to start loading episode `index`'s metadata. Only a hint, as
+    /// [`View::prefetch`].
+    pub fn prefetch_meta(&self, index: usize) {
+        prefetch(std::slice::from_ref(&self.inner.episodes[index]));
+    }
+
+    /// Asks the CPU to start loading rows t and t+1 of an episode (and the achieved goal of
+    /// step `future`), so that reading them later finds them cached. Only a hint: it reads
+    /// nothing and changes nothing.
+    pub fn prefetch(&self, index: usize, t: usize, future: Option<usize>) {
+        let ep = &self.inner.episodes[index];
+        let row = ep.start + t;
+        let w = self.dims.width();
+        prefetch(&self.inner.rows[row * w..(row + 2) * w]);
+        if let Some(f) = future {
+            let goal = (ep.start + f) * w + self.dims.obs;
+            prefetch(&self.inner.rows[goal..goal + self.dims.goal]);
         }
     }
 
     /// Observation `t` of an episode, for t in 0..=steps.
     pub fn observation(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
-        let row = ep.start + t;
-        let d = self.dims.obs;
-        &self.inner.observations[row * d..(row + 1) * d]
+        let at = (ep.start + t) * self.dims.width();
+        &self.inner.rows[at..at + self.dims.obs]
     }
 
     pub fn achieved_goal(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
-        let row = ep.start + t;
-        &self.inner.achieved_goals[row * self.dims.goal..(row + 1) * self.dims.goal]
+        let at = (ep.start + t) * self.dims.width() + self.dims.obs;
+        &self.inner.rows[at..at + self.dims.goal]
     }
 
     /// Action `t`, for t in 0..steps.
     pub fn action(&self, ep: &EpisodeMeta, t: usize) -> &[f32] {
-        let row = ep.start + t;
-        &self.inner.actions[row * self.dims.action..(row + 1) * self.dims.action]
+        let at = (ep.start + t) * self.dims.width() + self.dims.obs + self.dims.goal;
+        &self.inner.rows[at..at + self.dims.action]
     }
 
     /// The whole trajectory, copied out.
     pub fn episode(&self, ep: &EpisodeMeta) -> EpisodeData {
-        let rows = ep.start..ep.start + ep.rows();
-        let Dims {
-            obs: d,
-            goal: g,
-            action: a,
-        } = self.dims;
-        EpisodeData {
-            observations: self.inner.observations[rows.start * d..rows.end * d].to_vec(),
-            achieved_goals: self.inner.achieved_goals[rows.start * g..rows.end * g].to_vec(),
+        let rows = ep.rows();
+        let mut data = EpisodeData {
+            observations: Vec::with_capacity(rows * self.dims.obs),
+            achieved_goals: Vec::with_capacity(rows * self.dims.goal),
             desired_goal: ep.desired_goal.as_slice().to_vec(),
-            actions: self.inner.actions[rows.start * a..(rows.end - 1) * a].to_vec(),
-            successes: self.inner.successes[rows.start + 1..rows.end].to_vec(),
+            actions: Vec::with_capacity(ep.steps * self.dims.action),
+            successes: self.inner.successes[ep.start + 1..ep.start + rows].to_vec(),
+        };
+        for t in 0..rows {
+            data.observations.extend_from_slice(self.observation(ep, t));
+            data.achieved_goals
+                .extend_from_slice(self.achieved_goal(ep, t));
+            if t < ep.steps {
+                data.actions.extend_from_slice(self.action(ep, t));
+            }
         }
+        data
     }
 }
 
@@ -336,23 +386,34 @@ impl Table {
             goal: g,
             action: a,
         } = self.dims;
+        let w = self.dims.width();
         let end = start + rows;
         if inner.successes.len() < end {
-            // Grow geometrically, but never past the ring's size.
-            let rows = end.max(2 * inner.successes.len()).min(self.ring_rows);
-            grow(&mut inner.observations, rows * d, end * d);
-            grow(&mut inner.achieved_goals, rows * g, end * g);
-            grow(&mut inner.actions, rows * a, end * a);
-            grow(&mut inner.successes, rows, end);
-            inner.occupancy.bytes = (4
-                * (inner.observations.capacity()
-                    + inner.achieved_goals.capacity()
-                    + inner.actions.capacity())
-                + inner.successes.capacity()) as u64;
+            // Room grows geometrically (doubling what is allocated, not what is used: a
+            // reallocation copies every row), but never past the ring's size.
+            let allocated = inner.successes.capacity();
+            let room = if allocated < end {
+                end.max(2 * allocated).min(self.ring_rows)
+            } else {
+                allocated
+            };
+            grow(&mut inner.rows, room * w, end * w);
+            grow(&mut inner.successes, room, end);
+            inner.occupancy.bytes = (4 * inner.rows.capacity() + inner.successes.capacity()) as u64;
         }
-        inner.observations[start * d..end * d].copy_from_slice(&data.observations);
-        inner.achieved_goals[start * g..end * g].copy_from_slice(&data.achieved_goals);
-        inner.actions[start * a..(end - 1) * a].copy_from_slice(&data.actions);
+        for (t, row) in inner.rows[start * w..end * w]
+            .chunks_exact_mut(w)
+            .enumerate()
+        {
+            let (obs, rest) = row.split_at_mut(d);
+            let (goal, action) = rest.split_at_mut(g);
+            obs.copy_from_slice(&data.observations[t * d..(t + 1) * d]);
+            goal.copy_from_slice(&data.achieved_goals[t * g..(t + 1) * g]);
+            match data.actions.get(t * a..(t + 1) * a) {
+                Some(taken) => action.copy_from_slice(taken),
+                None => action.fill(0.0),
+            }
+        }
         inner.successes[start] = false;
         inner.successes[start + 1..end].copy_from_slice(&data.successes);
         meta.start = start;
@@ -403,10 +464,61 @@ impl Table {
     }
 }
 
-/// Makes room for `capacity` values (exactly) and fills up to `len` with defaults.
+/// Makes room for `capacity` values (exactly) and fills up to `len` with defaults. The room
+/// is asked to be backed by huge pages where the kernel allows them: samples read rows at
+/// random across the whole ring, and with 4 KiB pages nearly every read would also miss
+/// the TLB.
 fn grow<T: Default + Clone>(v: &mut Vec<T>, capacity: usize, len: usize) {
     if v.capacity() < capacity {
         v.reserve_exact(capacity - v.len());
+        advise_huge_pages(v);
     }
     v.resize(len, T::default());
+}
+
+/// Only advice: where transparent huge pages are off, or the call fails, rows stay on
+/// ordinary pages and nothing else changes.
+fn advise_huge_pages<T>(v: &mut Vec<T>) {
+    #[cfg(target_os = "linux")]
+    {
+        const PAGE: usize = 4096;
+        let start = v.as_mut_ptr().cast::<u8>();
+        // From the page the allocation starts in: advice that covers the allocator's whole
+        // mapping leaves it one mapping, which a later reallocation can move (mremap)
+        // instead of copying.
+        let before = start as usize % PAGE;
+        let bytes = v.capacity() * std::mem::size_of::<T>();
+        // SAFETY: the range is the vector's allocation and the start of its first page;
+        // MADV_HUGEPAGE changes how the kernel backs memory, never its contents.
+        let _ = unsafe {
+            rustix::mm::madvise(
+                start.wrapping_sub(before).cast(),
+                bytes + before,
+                rustix::mm::Advice::LinuxHugepage,
+            )
+        };
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
+}
+
+/// Prefetches every cache line `values` touches into all cache levels.
+fn prefetch<T>(values: &[T]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        const LINE: usize = 64;
+        let start = values.as_ptr().cast::<i8>();
+        let misalign = start as usize % LINE;
+        let lines = (misalign + std::mem::size_of_val(values)).div_ceil(LINE);
+        for line in 0..lines {
+            // A prefetch is only a hint: it never faults, so an address in the same cache
+            // line as the slice but outside it is harmless.
+            let address = start.wrapping_sub(misalign).wrapping_add(line * LINE);
+            // SAFETY: prefetching reads no memory the program can observe.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(address) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = values;
 }

@@ -103,3 +103,34 @@ fn the_ring_wraps_and_read_back_matches_what_was_stored() {
     // Row limits may evict before the transition capacity; never by much.
     assert!(table.occupancy().transitions() > 500 - 2 * 60);
 }
+
+/// The row arrays double what they hold, so a table filled episode by episode reallocates
+/// a handful of times, not once per insert (each reallocation copies every row).
+#[test]
+fn the_rows_grow_geometrically() {
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
+    let mut rng = SmallRng::seed_from_u64(3);
+    let table = Table::new(1_000_000, task, 1000, Default::default());
+    let mut sizes = vec![table.occupancy().bytes];
+    for _ in 0..2_000 {
+        let data = validate(
+            replay::synthetic::episode(task, 50, &mut rng),
+            TaskTable::builtin(),
+            1000,
+        )
+        .unwrap()
+        .data;
+        table.insert(data, vec![]);
+        let bytes = table.occupancy().bytes;
+        if bytes != *sizes.last().unwrap() {
+            sizes.push(bytes);
+        }
+    }
+    // 102,000 rows from a first 51: 11 doublings.
+    assert!(
+        sizes.len() <= 13,
+        "{} reallocations: {sizes:?}",
+        sizes.len() - 1
+    );
+    assert!(sizes.windows(2).all(|w| w[1] >= 2 * w[0] || w[0] == 0));
+}
