@@ -11,6 +11,12 @@ eval success, wall time, the ratio held and the exact command, and the raw CSVs.
     .venv/bin/python scripts/matrix.py --list     # what is done, what is left
     .venv/bin/python scripts/matrix.py --report   # only rewrite the results page
     .venv/bin/python scripts/matrix.py --only fetchpush-her
+    .venv/bin/python scripts/matrix.py --only push-ker-ger --seeds 2   # its seeds 0 and 1
+
+Entries with several seeds (issue #23) run once per seed (run.sh --seed 0, 1, ...; seed k's
+run folder is NAME-seedK), and the page summarises them: the mean over seeds with a 95 %
+bootstrap band, the IQM, steps to 0.5 / 0.8 / 0.9 as the median over seeds with min-max,
+each seed's 100-episode final evaluation and wall time (scripts/seeds.py).
 
 Ctrl-C stops the running entry cleanly (its checkpoints are written); the next call goes on.
 Run folders live in --state-dir (runs/matrix, not in git); results in --results-dir
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import shutil
 import signal
 import subprocess
@@ -32,6 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import plot  # noqa: E402
+import seeds as stats  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 EPOCH = 5_000  # docs/DESIGN.md §6: 1 epoch = 5,000 env steps; 10 test rollouts per epoch (§5)
@@ -63,6 +71,19 @@ class Entry:
     note: str = ""
     # The MuJoCo release the actors simulate with, where not the pinned one (run.sh --mujoco).
     mujoco: str | None = None
+    # Runs of this entry, with run.sh --seed 0, 1, ...; seed 0's run folder is the entry's
+    # name, seed k's NAME-seedK (scripts/matrix.py --seeds overrides the count).
+    seeds: int = 1
+    # This run's seed (set by for_seed) and the entry its seeds are grouped under.
+    seed: int = 0
+    group: str = ""
+    # More run.sh flags, e.g. an ablation's --replay-arg=--ger-copies=1.
+    flags: tuple[str, ...] = ()
+
+    def for_seed(self, seed: int) -> Entry:
+        """The run of this entry with run.sh --seed `seed`."""
+        name = self.name if seed == 0 else f"{self.name}-seed{seed}"
+        return dataclasses.replace(self, name=name, seed=seed, group=self.name)
 
     @property
     def label(self) -> str:
@@ -86,12 +107,25 @@ class Entry:
         if ports != (50051, 50052):
             cmd += ["--replay-port", str(ports[0]), "--learner-port", str(ports[1])]
         cmd += METHODS[self.method][1]
+        cmd += self.flags
+        if self.seed:
+            cmd += ["--seed", str(self.seed)]
         if self.mujoco:
             cmd += ["--mujoco", self.mujoco]
         if resume:
             cmd.append("--resume")
         return cmd
 
+
+CURRENT = "current learner"
+# Trajectories stored per real episode and the run.sh flags that give them: the server keeps
+# 1 + --ker-reflections random reflections and, with --ker-mirror (on), the mirror of each.
+KER_TRAJECTORIES = {
+    1: ("--no-ker",),
+    2: ("--replay-arg=--ker-reflections=0",),
+    4: ("--replay-arg=--ker-reflections=1",),
+    8: ("--replay-arg=--ker-reflections=3",),
+}
 
 # The order issue #8 asks for: the headline first, then the other tasks, baselines where time
 # allows.
@@ -134,6 +168,38 @@ MATRIX = [
         note="MuJoCo 2.3.7",
         mujoco="2.3.7",
     ),
+    # Issue #23: several seeds each, all with the current learner.
+    Entry("push-ker-ger", "FetchPush-v4", "ker-ger", 100_000, 0.9, 100_000, seeds=5, note=CURRENT),
+    Entry("push-her", "FetchPush-v4", "her", 100_000, seeds=5, note=CURRENT),
+    Entry(
+        "pickandplace-ker-ger", "FetchPickAndPlace-v4", "ker-ger", 150_000, seeds=3, note=CURRENT
+    ),
+    # The paper's ablations on FetchPush to 60,000 steps: KER trajectories per real episode
+    # (16, the default, is push-ker-ger's seeds 0 and 1), and GER copies (4 is the default).
+    *(
+        Entry(
+            f"push-ker{n}",
+            "FetchPush-v4",
+            "ker-ger",
+            60_000,
+            seeds=2,
+            flags=f,
+            note=f"{n} KER trajectories",
+        )
+        for n, f in KER_TRAJECTORIES.items()
+    ),
+    *(
+        Entry(
+            f"push-ger{n}",
+            "FetchPush-v4",
+            "ker-ger",
+            60_000,
+            seeds=2,
+            flags=(f"--replay-arg=--ger-copies={n}",),
+            note=f"{n} GER copies",
+        )
+        for n in (0, 1, 2)
+    ),
 ]
 
 
@@ -147,6 +213,59 @@ ANCHORS = {
         "ITER 0.8 at ~275,000 steps and ~0.92 from ~350,000; plain HER ~0.6 at 1,000,000"
     ),
 }
+
+
+def expand(entries: list[Entry], seeds: int | None = None) -> list[Entry]:
+    """Each entry's runs: its own number of seeds, or `seeds` for every entry."""
+    return [e.for_seed(k) for e in entries for k in range(seeds or e.seeds)]
+
+
+def final_eval(folder: Path) -> float | None:
+    """The success rate of the run's final policy evaluation (run.sh --final-eval)."""
+    done_rows = rows(folder / "final-eval.csv")
+    if not done_rows:
+        return None
+    last = done_rows[-1]
+    return int(last["successes"]) / int(last["episodes"])
+
+
+def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
+    """The multi-seed summary of one entry: a table and a curve with the mean, its 95 %
+    bootstrap band over seeds, the IQM and each seed drawn faint."""
+    ran = [e for e in group if evals(state / e.name)]
+    if len(ran) < 2:
+        return []
+    curves = [plot.read(state / e.name / "eval.csv") for e in ran]
+    grid, table = stats.common_grid(curves)
+    head = ran[0]
+    lines = [
+        f"### {head.group}: {head.label}, {len(ran)} seeds",
+        "",
+        "| over seeds | " + " | ".join(f"{x:,}" for x in grid[-6:]) + " |",
+        "| --- |" + " --- |" * len(grid[-6:]),
+    ]
+    if len(grid):
+        lo, hi = stats.bootstrap_band(table)
+        mean, iqm = table.mean(axis=0), stats.iqm(table, axis=0)
+        cells = [f"{m:.2f} [{a:.2f}, {b:.2f}]" for m, a, b in zip(mean, lo, hi, strict=True)]
+        lines.append("| mean [95 % bootstrap] | " + " | ".join(cells[-6:]) + " |")
+        lines.append("| IQM | " + " | ".join(f"{v:.2f}" for v in iqm[-6:]) + " |")
+        png = results / f"{head.group}-seeds.png"
+        plot.draw_seeds(curves, grid, mean, lo, hi, png, f"{head.env}: {head.label}")
+        lines[2:2] = [f"![{head.group}]({png.name})", ""]
+    lines += [""]
+    for t in THRESHOLDS:
+        reach = stats.median_range([stats.steps_to(c, t) for c in curves])
+        lines.append(f"- steps to {t}: {reach} (median over seeds, min–max)")
+    finals = [final_eval(state / e.name) for e in ran]
+    shown = ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
+    lines.append(f"- final policy, 100 episodes, per seed: {shown}")
+    walls = [
+        float((rows(state / e.name / "progress.csv") or [{}])[-1].get("wall_s", 0) or 0)
+        for e in ran
+    ]
+    lines.append("- wall time per seed: " + ", ".join(f"{w / 60:.0f} min" for w in walls))
+    return lines + [""]
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -229,7 +348,7 @@ def fmt_steps(steps: int | None) -> str:
     return f"{steps:,}" if steps is not None else "not reached"
 
 
-def report(state: Path, results: Path) -> Path:
+def report(state: Path, results: Path, seeds: int | None = None) -> Path:
     """Copies each entry's CSVs into `results` and writes its README.md and one PNG per task."""
     results.mkdir(parents=True, exist_ok=True)
     lines = [
@@ -248,7 +367,7 @@ def report(state: Path, results: Path) -> Path:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     commands = []
-    for entry in MATRIX:
+    for entry in expand(MATRIX, seeds):
         folder = state / entry.name
         if not (folder / "eval.csv").exists():
             lines.append(
@@ -294,7 +413,11 @@ def report(state: Path, results: Path) -> Path:
     ]
     lines += commands + ["```", ""]
     for env in dict.fromkeys(e.env for e in MATRIX):
-        runs = [e for e in MATRIX if e.env == env and (state / e.name / "eval.csv").exists()]
+        runs = [
+            e
+            for e in expand(MATRIX, seeds)
+            if e.env == env and (state / e.name / "eval.csv").exists()
+        ]
         if not runs:
             continue
         png = results / f"{env.lower()}.png"
@@ -302,6 +425,8 @@ def report(state: Path, results: Path) -> Path:
         lines += [f"## {env}", "", f"![{env}]({png.name})", ""]
         if env in ANCHORS:
             lines += [f"The paper: {ANCHORS[env]}.", ""]
+        for entry in (e for e in MATRIX if e.env == env):
+            lines += seed_section(expand([entry], seeds), state, results)
         for e in runs:
             pts = evals(state / e.name)
             per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
@@ -354,6 +479,11 @@ def main() -> None:
         default=ROOT / "results" / "matrix",
         help="where the page, PNGs and CSVs go",
     )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        help="runs per entry, with run.sh --seed 0 .. S-1 (default: each entry's own count)",
+    )
     p.add_argument("--replay-port", type=int, default=50051, help="replay server port of the runs")
     p.add_argument(
         "--learner-port",
@@ -362,8 +492,10 @@ def main() -> None:
         help="learner's policy port of the runs",
     )
     a = p.parse_args()
-    entries = [e for e in MATRIX if not a.only or e.name in a.only]
-    for e in MATRIX:
+    if a.seeds is not None and a.seeds < 1:
+        p.error(f"--seeds takes a count of at least 1, not {a.seeds}")
+    entries = expand([e for e in MATRIX if not a.only or e.name in a.only], a.seeds)
+    for e in expand(MATRIX, a.seeds):
         unpack(e, a.state_dir, a.results_dir)
     if a.list:
         for e in entries:
@@ -374,7 +506,7 @@ def main() -> None:
                 if done(e, folder)
                 else (f"at {pts[-1][0]:,} steps, resumable" if pts else "not started")
             )
-            print(f"{e.name:28} {e.env:22} {e.label:10} {e.budget:>8,} steps  {state}")
+            print(f"{e.name:34} {e.env:22} {e.label:10} {e.budget:>8,} steps  {state}")
         return
     if not a.report:
         for i, e in enumerate(entries, 1):
@@ -386,16 +518,14 @@ def main() -> None:
                 code = run_entry(e, a.state_dir, (a.replay_port, a.learner_port))
             except KeyboardInterrupt:
                 pack(e, a.state_dir, a.results_dir)
-                print(
-                    f"== stopped; wrote {report(a.state_dir, a.results_dir)}; run again to resume",
-                    flush=True,
-                )
+                page = report(a.state_dir, a.results_dir, a.seeds)
+                print(f"== stopped; wrote {page}; run again to resume", flush=True)
                 sys.exit(130)
             pack(e, a.state_dir, a.results_dir)
-            report(a.state_dir, a.results_dir)
+            report(a.state_dir, a.results_dir, a.seeds)
             if code != 0:
                 sys.exit(f"matrix: {e.name} failed (exit {code}); see {a.state_dir / e.name}/*.log")
-    print(f"== wrote {report(a.state_dir, a.results_dir)}", flush=True)
+    print(f"== wrote {report(a.state_dir, a.results_dir, a.seeds)}", flush=True)
 
 
 if __name__ == "__main__":

@@ -51,6 +51,27 @@ def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: 
     plt.close(fig)
 
 
+def draw_seeds(curves, grid, mean, lo, hi, output: Path, title: str) -> None:
+    """Each seed's curve faint, and over the steps all seeds reached the mean with its
+    bootstrap band (scripts/seeds.py), into a PNG at `output`."""
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for steps, success in curves:
+        ax.plot(steps, success, color="tab:blue", alpha=0.25, linewidth=1)
+    ax.fill_between(grid, lo, hi, color="tab:blue", alpha=0.2, label="95 % bootstrap band")
+    ax.plot(
+        grid, mean, color="tab:blue", marker="o", markersize=3, label=f"mean of {len(curves)} seeds"
+    )
+    ax.set_xlabel("real env steps")
+    ax.set_ylabel("eval success (mean of 10 episodes)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(output)
+    plt.close(fig)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

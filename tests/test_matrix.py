@@ -118,3 +118,55 @@ def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
     for name, text in formats.items():
         (tmp_path / name).write_text(text)
         assert plot.read(tmp_path / name) == ([5000], [0.3]), name
+
+
+def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import matrix
+
+    entry = matrix.Entry(
+        "ab", "FetchPush-v4", "ker-ger", 10_000, seeds=3, flags=("--replay-arg=--ger-copies=1",)
+    )
+    runs = matrix.expand([entry])
+    assert [r.name for r in runs] == ["ab", "ab-seed1", "ab-seed2"]
+    assert [r.group for r in runs] == ["ab"] * 3
+    cmds = [r.command(tmp_path, resume=False) for r in runs]
+    assert "--seed" not in cmds[0], "seed 0 keeps the command the older runs had"
+    assert [c[c.index("--seed") + 1] for c in cmds[1:]] == ["1", "2"]
+    assert all("--replay-arg=--ger-copies=1" in c for c in cmds)
+    assert [r.name for r in matrix.expand([entry], seeds=2)] == ["ab", "ab-seed1"]
+
+    # Three seeds' eval rounds, one of them short: the summary covers the shared steps.
+    curves = {"ab": [0.1, 0.6, 0.9], "ab-seed1": [0.0, 0.5, 0.8], "ab-seed2": [0.2, 0.9]}
+    for name, successes in curves.items():
+        folder = tmp_path / "state" / name
+        folder.mkdir(parents=True)
+        lines = [
+            "env_steps,scheduled_steps,policy_version,episodes,successes,success_rate,unix_time"
+        ]
+        for i, v in enumerate(successes, 1):
+            lines.append(f"{i * 5000},{i * 5000},{i},10,{round(v * 10)},{v},0")
+        (folder / "eval.csv").write_text("\n".join(lines) + "\n")
+        (folder / "final-eval.csv").write_text(
+            "policy,env_id,policy_version,updates,episodes,successes\np,FetchPush-v4,3,9,100,71\n"
+        )
+    section = "\n".join(matrix.seed_section(runs, tmp_path / "state", tmp_path))
+    assert "ab: KER + GER, 3 seeds" in section, section
+    assert "| 5,000 | 10,000 |" in section and "15,000" not in section.split("\n- ")[0]
+    assert "| mean [95 % bootstrap] | 0.10 [0.00, 0.20] | 0.67 [0.50, 0.90] |" in section
+    assert "- steps to 0.5: 10,000 (10,000–10,000)" in section
+    assert "- steps to 0.9: 12,500 (10,000–15,000), 1 of 3 not" in section
+    assert "per seed: 0.71, 0.71, 0.71" in section
+    assert (tmp_path / "ab-seeds.png").stat().st_size > 1000
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import numpy as np
+    import seeds
+
+    assert seeds.iqm(np.array([1.0, 2.0, 3.0, 100.0])) == 2.5
+    # Five values: the middle 50 % is half of the 2nd, the 3rd, half of the 4th.
+    assert seeds.iqm(np.array([0.0, 1.0, 2.0, 3.0, 10.0])) == (0.5 + 2.0 + 1.5) / 2.0
+    lo, hi = seeds.bootstrap_band(np.array([[0.0, 1.0], [1.0, 1.0]]))
+    assert list(lo) == [0.0, 1.0] and list(hi) == [1.0, 1.0]
