@@ -35,11 +35,8 @@ def read(path: Path) -> tuple[list[int], list[float]]:
     return steps, success
 
 
-def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: str) -> None:
-    """One line per (steps, success, label), into a PNG at `output`."""
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
-    for steps, success, label in series:
-        ax.plot(steps, success, marker="o", markersize=3, label=label)
+def finish(fig, ax, output: Path, title: str) -> None:
+    """The axes every curve here shares, then the PNG."""
     ax.set_xlabel("real env steps")
     ax.set_ylabel("eval success (mean of 10 episodes)")
     ax.set_ylim(-0.02, 1.02)
@@ -49,6 +46,14 @@ def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: 
     fig.tight_layout()
     fig.savefig(output)
     plt.close(fig)
+
+
+def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: str) -> None:
+    """One line per (steps, success, label), into a PNG at `output`."""
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for steps, success, label in series:
+        ax.plot(steps, success, marker="o", markersize=3, label=label)
+    finish(fig, ax, output, title)
 
 
 def draw_seeds(curves, grid, mean, lo, hi, output: Path, title: str) -> None:
@@ -61,15 +66,7 @@ def draw_seeds(curves, grid, mean, lo, hi, output: Path, title: str) -> None:
     ax.plot(
         grid, mean, color="tab:blue", marker="o", markersize=3, label=f"mean of {len(curves)} seeds"
     )
-    ax.set_xlabel("real env steps")
-    ax.set_ylabel("eval success (mean of 10 episodes)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(output)
-    plt.close(fig)
+    finish(fig, ax, output, title)
 
 
 def main() -> None:
