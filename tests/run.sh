@@ -23,13 +23,13 @@ cargo fmt --all --check
 stage "rust tests"
 cargo test --locked --release --workspace --all-targets
 
-# Clippy over every target, with the CUDA learner's code in too: one check pass instead
-# of a clippy pass and a separate `cargo check --features cuda`. Building that feature
+# Clippy over every target, with both GPU learners' code in too: one check pass instead
+# of a clippy pass and a separate `cargo check` per GPU feature. Building the CUDA feature
 # downloads LLVM in tracel-llvm-bundler's build script, which DOCS_RS=1 skips (this
-# machine cannot reach it); there is no GPU here to run it on. --release shares the build
-# scripts and proc-macros of the build above.
-stage "clippy -D warnings (the learner with --features cuda too)"
-DOCS_RS=1 cargo clippy --locked --release --workspace --all-targets --features learner/cuda -- -D warnings
+# machine cannot reach it); the Vulkan one builds offline. There is no GPU here to run
+# either on. --release shares the build scripts and proc-macros of the build above.
+stage "clippy -D warnings (the learner with --features cuda,vulkan too)"
+DOCS_RS=1 cargo clippy --locked --release --workspace --all-targets --features learner/cuda,learner/vulkan -- -D warnings
 
 stage "python tests"
 KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider --durations=15

@@ -1,7 +1,7 @@
 """The learner's DDPG update (learner/src/ddpg.rs) in PyTorch, same networks, batch sizes
 and hyper-parameters, for a speed comparison. Prints one JSON line per batch size.
 
-    .bench-venv/bin/python learner/bench/torch_ddpg.py [--threads N]
+    .bench-venv/bin/python learner/bench/torch_ddpg.py [--threads N] [--device cuda]
 """
 
 from __future__ import annotations
@@ -31,15 +31,17 @@ def mlp(inputs: int, outputs: int) -> nn.Sequential:
 
 
 class Ddpg:
-    def __init__(self):
-        self.actor, self.critic = mlp(OBS + GOAL, ACT), mlp(OBS + GOAL + ACT, 1)
+    def __init__(self, device: str):
+        self.actor = mlp(OBS + GOAL, ACT).to(device)
+        self.critic = mlp(OBS + GOAL + ACT, 1).to(device)
         self.target_actor, self.target_critic = (
             copy.deepcopy(self.actor),
             copy.deepcopy(self.critic),
         )
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=LR, eps=1e-8)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=LR, eps=1e-8)
-        self.mean, self.std = torch.zeros(OBS + GOAL), torch.ones(OBS + GOAL)
+        self.mean = torch.zeros(OBS + GOAL, device=device)
+        self.std = torch.ones(OBS + GOAL, device=device)
         self.updates = 0
 
     def update(self, o, o2, g, u, r):
@@ -80,27 +82,32 @@ class Ddpg:
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--threads", type=int, default=torch.get_num_threads())
+    p.add_argument("--device", default="cpu", help="torch device: cpu, or cuda for the GPU")
     a = p.parse_args()
+    sync = torch.cuda.synchronize if a.device.startswith("cuda") else (lambda: None)
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     for rows in (256, 1280):
-        ddpg = Ddpg()
+        ddpg = Ddpg(a.device)
         batches = [
-            [torch.rand(rows, d) * 2 - 1 for d in (OBS, OBS, GOAL, ACT)]
-            + [-(torch.arange(rows) % 2).float()[:, None]]
+            [torch.rand(rows, d, device=a.device) * 2 - 1 for d in (OBS, OBS, GOAL, ACT)]
+            + [-(torch.arange(rows, device=a.device) % 2).float()[:, None]]
             for _ in range(4)
         ]
         measured = 400 if rows == 256 else 100
         for i in range(20):
             ddpg.update(*batches[i % 4])
+        sync()
         start = time.perf_counter()
         for i in range(measured):
             ddpg.update(*batches[i % 4])
+        sync()
         per_s = measured / (time.perf_counter() - start)
         print(
             json.dumps(
                 {
-                    "impl": f"torch-{torch.__version__}",
+                    "impl": f"torch-{torch.__version__}"
+                    + ("" if a.device == "cpu" else f"-{a.device}"),
                     "threads": a.threads,
                     "batch": rows,
                     "updates_per_s": round(per_s, 1),

@@ -4,7 +4,8 @@
 //! `cargo bench --workspace --bench ddpg_update` prints one JSON line per batch size, on
 //! rayon's pool (`RAYON_NUM_THREADS`, one thread per core by default);
 //! `learner/bench/compare_torch.sh` puts them beside the same update in PyTorch. Under
-//! `cargo test` it runs a few updates only, as a smoke test.
+//! `cargo test` it runs a few updates only, as a smoke test. `LEARNER_BENCH_DEVICE=vulkan`
+//! (a build with `--features learner/vulkan`) runs it on the GPU instead.
 
 use std::time::Instant;
 
@@ -42,11 +43,31 @@ fn batch(rows: usize, rng: &mut SmallRng) -> TrainBatch {
     }
 }
 
+/// The device and its name in the output, from LEARNER_BENCH_DEVICE (default flex).
+fn device() -> (Device, &'static str) {
+    match std::env::var("LEARNER_BENCH_DEVICE").as_deref() {
+        Ok("flex") | Err(_) => (Device::flex(), "burn-flex"),
+        #[cfg(feature = "vulkan")]
+        Ok("vulkan") => (
+            Device::vulkan(burn::tensor::DeviceKind::DefaultDevice),
+            "burn-vulkan",
+        ),
+        Ok(other) => {
+            eprintln!(
+                "ddpg_update: LEARNER_BENCH_DEVICE={other} is not one this build has \
+                 (flex; vulkan with --features learner/vulkan)"
+            );
+            std::process::exit(2)
+        }
+    }
+}
+
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
+    let (device, name) = device();
     let mut rng = SmallRng::seed_from_u64(1);
     for rows in [256, 1280] {
-        let mut ddpg = Ddpg::new(DdpgConfig::default(), DIMS, &Device::flex());
+        let mut ddpg = Ddpg::new(DdpgConfig::default(), DIMS, &device);
         let batches: Vec<TrainBatch> = (0..4).map(|_| batch(rows, &mut rng)).collect();
         let (warmup, measured) = if full {
             (20, if rows == 256 { 400 } else { 100 })
@@ -63,7 +84,7 @@ fn main() {
         let per_s = measured as f64 / start.elapsed().as_secs_f64();
         let threads = rayon::current_num_threads();
         println!(
-            "{{\"impl\": \"burn-flex\", \"threads\": {threads}, \"batch\": {rows}, \"updates_per_s\": {per_s:.1}}}"
+            "{{\"impl\": \"{name}\", \"threads\": {threads}, \"batch\": {rows}, \"updates_per_s\": {per_s:.1}}}"
         );
     }
 }

@@ -33,6 +33,8 @@ enum DeviceKind {
     Flex,
     /// burn's CUDA backend (needs a build with `--features cuda`).
     Cuda,
+    /// burn's Vulkan backend on the first GPU (needs a build with `--features vulkan`).
+    Vulkan,
 }
 
 #[derive(Parser)]
@@ -151,6 +153,36 @@ fn device(kind: DeviceKind) -> Result<Device> {
         DeviceKind::Cuda => bail!(
             "this learner was built without CUDA: rebuild with `cargo build --release -p learner --features cuda`"
         ),
+        #[cfg(feature = "vulkan")]
+        DeviceKind::Vulkan => answering(Device::vulkan(burn::tensor::DeviceKind::DefaultDevice)),
+        #[cfg(not(feature = "vulkan"))]
+        DeviceKind::Vulkan => bail!(
+            "this learner was built without Vulkan: rebuild with `cargo build --release -p learner --features vulkan`"
+        ),
+    }
+}
+
+/// A GPU device once it has computed something: burn opens it lazily and panics where no
+/// adapter or driver answers, so the first use is made here, where that panic becomes an
+/// error naming the device instead of a crash mid-run.
+#[cfg(feature = "vulkan")]
+fn answering(device: Device) -> Result<Device> {
+    use burn::prelude::{Tensor, TensorData};
+    let probe = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        Tensor::<1>::from_data(TensorData::new(vec![1.0f32], [1]), &device).into_data()
+    }));
+    match probe {
+        Ok(_) => Ok(device),
+        Err(panic) => {
+            let why = panic
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| panic.downcast_ref::<&str>().copied())
+                .unwrap_or("no message");
+            bail!(
+                "--device vulkan: no Vulkan GPU answered ({why}); is libvulkan.so.1 installed and the GPU driver's Vulkan ICD visible?"
+            )
+        }
     }
 }
 
@@ -489,6 +521,13 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("--features cuda")
+        );
+        #[cfg(not(feature = "vulkan"))]
+        assert!(
+            device(DeviceKind::Vulkan)
+                .unwrap_err()
+                .to_string()
+                .contains("--features vulkan")
         );
     }
 }
