@@ -151,13 +151,13 @@ fn device(kind: DeviceKind) -> Result<Device> {
         DeviceKind::Cuda => Ok(Device::cuda(0)),
         #[cfg(not(feature = "cuda"))]
         DeviceKind::Cuda => bail!(
-            "this learner was built without CUDA: rebuild with `cargo build --release -p learner --features cuda`"
+            "this learner was built without CUDA: rebuild with `cargo build --release --workspace --all-targets --features learner/cuda`"
         ),
         #[cfg(feature = "vulkan")]
         DeviceKind::Vulkan => answering(Device::vulkan(burn::tensor::DeviceKind::DefaultDevice)),
         #[cfg(not(feature = "vulkan"))]
         DeviceKind::Vulkan => bail!(
-            "this learner was built without Vulkan: rebuild with `cargo build --release -p learner --features vulkan`"
+            "this learner was built without Vulkan: rebuild with `cargo build --release --workspace --all-targets --features learner/vulkan`"
         ),
     }
 }
@@ -520,14 +520,14 @@ mod tests {
             device(DeviceKind::Cuda)
                 .unwrap_err()
                 .to_string()
-                .contains("--features cuda")
+                .contains("--features learner/cuda")
         );
         #[cfg(not(feature = "vulkan"))]
         assert!(
             device(DeviceKind::Vulkan)
                 .unwrap_err()
                 .to_string()
-                .contains("--features vulkan")
+                .contains("--features learner/vulkan")
         );
     }
 }
