@@ -12,10 +12,23 @@
 #  - Debian's prometheus package: `apt-get download` on the host into target/docker/debs/
 #    (the host's own release's package, which is bookworm's on a bookworm host; on another
 #    host put bookworm's .deb there as prometheus.deb).
+#
+# usage: deploy/build-images.sh [IMAGE...]   (IMAGE: ker-server, ker-actor, ker-prometheus;
+# default all three). Only ker-server needs the Rust binaries, so the other two can be built
+# while they compile (tests/run.sh does).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 tag=${KER_TAG:-latest}
+images=("$@")
+[ ${#images[@]} -gt 0 ] || images=(ker-server ker-actor ker-prometheus)
+for image in "${images[@]}"; do
+  case $image in
+    ker-server|ker-actor|ker-prometheus) ;;
+    *) echo "build-images: no image $image (ker-server, ker-actor or ker-prometheus)" >&2; exit 2 ;;
+  esac
+done
+wants() { [[ " ${images[*]} " == *" $1 "* ]]; }
 base=debian:bookworm-slim
 mirror=${KER_DEBIAN_MIRROR:-http://deb.debian.org/debian}
 
@@ -49,24 +62,29 @@ else
   tar -C "$work/rootfs" -c . | docker import --change 'CMD ["bash"]' --message "debootstrap minbase bookworm" - "$base" >/dev/null
 fi
 
-if [ "${KER_SKIP_BUILD:-0}" != 1 ]; then
-  echo "== release binaries"
-  cargo build --release --locked --workspace --all-targets
+if wants ker-server; then
+  if [ "${KER_SKIP_BUILD:-0}" != 1 ]; then
+    echo "== release binaries"
+    cargo build --release --locked --workspace --all-targets
+  fi
+  mkdir -p target/docker/bin
+  for bin in replay learner; do
+    [ -x "target/release/$bin" ] || { echo "build-images: target/release/$bin is missing: run cargo build --release --workspace --all-targets" >&2; exit 1; }
+    objcopy --strip-debug "target/release/$bin" "target/docker/bin/$bin"
+  done
 fi
-mkdir -p target/docker/bin target/docker/wheels
-for bin in replay learner; do
-  [ -x "target/release/$bin" ] || { echo "build-images: target/release/$bin is missing: run cargo build --release --workspace --all-targets" >&2; exit 1; }
-  objcopy --strip-debug "target/release/$bin" "target/docker/bin/$bin"
-done
 
-echo "== actor wheels into target/docker/wheels/"
-python=${PYTHON:-$(command -v python3.11 || command -v python3)}
-"$python" -m pip download --quiet --disable-pip-version-check --only-binary=:all: \
-  -r actor/requirements.txt -r actor/requirements-build.txt -d target/docker/wheels
+if wants ker-actor; then
+  echo "== actor wheels into target/docker/wheels/"
+  mkdir -p target/docker/wheels
+  python=${PYTHON:-$(command -v python3.11 || command -v python3)}
+  "$python" -m pip download --quiet --disable-pip-version-check --only-binary=:all: \
+    -r actor/requirements.txt -r actor/requirements-build.txt -d target/docker/wheels
+fi
 
-echo "== Debian's prometheus package into target/docker/debs/"
 mkdir -p target/docker/debs
-if [ ! -s target/docker/debs/prometheus.deb ]; then
+if wants ker-prometheus && [ ! -s target/docker/debs/prometheus.deb ]; then
+  echo "== Debian's prometheus package into target/docker/debs/"
   command -v apt-get >/dev/null || { echo "build-images: apt-get is missing: put Debian bookworm's prometheus .deb at target/docker/debs/prometheus.deb" >&2; exit 1; }
   debs=target/docker/debs/download
   rm -rf "$debs" && mkdir -p "$debs"
@@ -79,10 +97,10 @@ if [ ! -s target/docker/debs/prometheus.deb ]; then
   rm -rf "$debs"
 fi
 
-echo "== ker-server:$tag"
-docker build --quiet -t "ker-server:$tag" -f deploy/docker/server.Dockerfile . >/dev/null
-echo "== ker-actor:$tag"
-docker build --quiet -t "ker-actor:$tag" --build-arg OFFLINE=1 -f deploy/docker/actor.Dockerfile . >/dev/null
-echo "== ker-prometheus:$tag"
-docker build --quiet -t "ker-prometheus:$tag" -f deploy/docker/prometheus.Dockerfile . >/dev/null
+for image in "${images[@]}"; do
+  echo "== $image:$tag"
+  args=()
+  [ "$image" = ker-actor ] && args=(--build-arg OFFLINE=1)
+  docker build --quiet -t "$image:$tag" ${args[@]+"${args[@]}"} -f "deploy/docker/${image#ker-}.Dockerfile" . >/dev/null
+done
 docker image ls --format '{{.Repository}}:{{.Tag}}  {{.Size}}' | grep -E "^(ker-server|ker-actor|ker-prometheus):$tag "

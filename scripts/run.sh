@@ -161,14 +161,19 @@ stop_in_order() {
 replay_pid=""
 learner_pid=""
 progress_pid=""
+cpu_pid=""
 actor_pids=()
 stop_all() {
   trap - INT TERM EXIT
-  # The progress view first, so that it ends its line before anything else is printed.
-  if [ -n "$progress_pid" ]; then
-    kill "$progress_pid" 2>/dev/null || true
-    wait "$progress_pid" 2>/dev/null || true
-  fi
+  # The progress view first, so that it ends its line before anything else is printed; the
+  # CPU sampler next, so that its last sample still sees every process.
+  for p in "$progress_pid" "$cpu_pid"; do
+    [ -n "$p" ] || continue
+    kill "$p" 2>/dev/null || true
+    wait "$p" 2>/dev/null || true
+  done
+  progress_pid=""
+  cpu_pid=""
   echo "== stopping"
   # ${a[@]+...}: bash before 4.4 calls an empty array unbound.
   [ ${#actor_pids[@]} -gt 0 ] && stop_in_order ${actor_pids[@]+"${actor_pids[@]}"}
@@ -182,7 +187,11 @@ stop_all() {
   if [ -s "$run_dir/eval.csv" ]; then
     "$venv"/bin/python scripts/plot.py "$run_dir/eval.csv" -o "$run_dir/curve.png" --label "$env_id" || true
   fi
-  echo "== run folder: $run_dir (progress.csv, eval.csv, curve.png, policy.safetensors, checkpoints/, replay/, *.log)"
+  if [ -s "$run_dir/cpu.csv" ]; then
+    echo "== where the CPU went ($run_dir/cpu.csv)"
+    "$venv"/bin/python scripts/cpu_share.py summary "$run_dir/cpu.csv" || true
+  fi
+  echo "== run folder: $run_dir (progress.csv, eval.csv, cpu.csv, curve.png, policy.safetensors, checkpoints/, replay/, *.log)"
 }
 # A signal stops everything and ends the script at once (not at the eval wait below).
 trap 'stop_all; exit 130' INT
@@ -247,6 +256,11 @@ echo "== $actors actor process(es) x $envs envs, and one eval actor"
 actor_pids+=($!)
 "${eval_cmd[@]}" >>"$run_dir/eval.log" 2>&1 &
 actor_pids+=($!)
+# Each process's CPU time (with its children), for the wall-time breakdown; often enough that
+# the learner, which ends by itself, is read a few seconds before it ends.
+"$venv"/bin/python scripts/cpu_share.py sample "$run_dir/cpu.csv" --interval-s 5 \
+  replay="$replay_pid" learner="$learner_pid" actors="${actor_pids[0]}" eval="${actor_pids[1]}" &
+cpu_pid=$!
 
 status=0
 wait "$learner_pid" || status=$?

@@ -11,6 +11,17 @@ stage() {
 
 stage "set-up"
 scripts/setup-venv.sh
+# The container tests' images that need no Rust binaries (a Debian base from debootstrap,
+# the actor's wheels: mostly downloads) are built while the Rust stages keep the cores
+# busy; the tests' own deploy/build-images.sh then finds them in Docker's cache.
+images_pid=""
+images_log=target/test-images.log
+if docker info >/dev/null 2>&1; then
+  mkdir -p target
+  KER_TAG=test KER_SKIP_BUILD=1 deploy/build-images.sh ker-actor ker-prometheus >"$images_log" 2>&1 &
+  images_pid=$!
+  trap 'kill "$images_pid" 2>/dev/null || true' EXIT
+fi
 
 stage "formatting and lints: cargo fmt, ruff"
 cargo fmt --all --check
@@ -32,5 +43,9 @@ stage "clippy -D warnings (the learner with --features cuda,vulkan too)"
 DOCS_RS=1 cargo clippy --locked --release --workspace --all-targets --features learner/cuda,learner/vulkan -- -D warnings
 
 stage "python tests"
+if [ -n "$images_pid" ] && ! wait "$images_pid"; then
+  echo "building the actor and Prometheus images beforehand failed (the container tests build them again and say why); the end of $images_log:"
+  tail -n 20 "$images_log"
+fi
 KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider --durations=15
 stage "done"
