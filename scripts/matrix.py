@@ -200,6 +200,17 @@ MATRIX = [
         )
         for n in (0, 1, 2)
     ),
+    # The paper's footnote: KER at sample time (only real episodes stored, one transform of
+    # the same 16 per sampled transition) against storing the copies (push-ker-ger's seeds).
+    Entry(
+        "push-ker-at-sample",
+        "FetchPush-v4",
+        "ker-ger",
+        60_000,
+        seeds=2,
+        flags=("--replay-arg=--ker-at=sample",),
+        note="KER at sample",
+    ),
 ]
 
 
@@ -213,6 +224,11 @@ ANCHORS = {
         "ITER 0.8 at ~275,000 steps and ~0.92 from ~350,000; plain HER ~0.6 at 1,000,000"
     ),
 }
+
+
+# A run's files kept in the results folder (and put back into a fresh clone's run folder):
+# its curves, its final policy's evaluation and where its CPU went (run.sh writes them all).
+KEPT = ("eval.csv", "progress.csv", "final-eval.csv", "cpu.csv")
 
 
 def expand(entries: list[Entry], seeds: int | None = None) -> list[Entry]:
@@ -321,7 +337,7 @@ def unpack(entry: Entry, state: Path, results: Path) -> None:
     if (folder / "eval.csv").exists() or not (kept / "eval.csv").exists():
         return
     folder.mkdir(parents=True, exist_ok=True)
-    for name in ("eval.csv", "progress.csv"):
+    for name in KEPT:
         if (kept / name).exists():
             shutil.copyfile(kept / name, folder / name)
     if (kept / "state").exists():
@@ -377,7 +393,7 @@ def report(state: Path, results: Path, seeds: int | None = None) -> Path:
             continue
         out = results / entry.name
         out.mkdir(exist_ok=True)
-        for name in ("eval.csv", "progress.csv"):
+        for name in KEPT:
             if (folder / name).exists():
                 shutil.copyfile(folder / name, out / name)
         points = evals(folder)

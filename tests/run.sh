@@ -14,13 +14,16 @@ scripts/setup-venv.sh
 # The container tests' images that need no Rust binaries (a Debian base from debootstrap,
 # the actor's wheels: mostly downloads) are built while the Rust stages keep the cores
 # busy; the tests' own deploy/build-images.sh then finds them in Docker's cache.
+# The jobs started in the background here stop with this script, however it ends.
+background=()
+trap 'for p in ${background[@]+"${background[@]}"}; do kill "$p" 2>/dev/null || true; done' EXIT
+mkdir -p target
 images_pid=""
 images_log=target/test-images.log
 if docker info >/dev/null 2>&1; then
-  mkdir -p target
   KER_TAG=test KER_SKIP_BUILD=1 deploy/build-images.sh ker-actor ker-prometheus >"$images_log" 2>&1 &
   images_pid=$!
-  trap 'kill "$images_pid" 2>/dev/null || true' EXIT
+  background+=("$images_pid")
 fi
 
 stage "formatting and lints: cargo fmt, ruff"
@@ -39,13 +42,33 @@ cargo test --locked --release --workspace --all-targets
 # downloads LLVM in tracel-llvm-bundler's build script, which DOCS_RS=1 skips (this
 # machine cannot reach it); the Vulkan one builds offline. There is no GPU here to run
 # either on. --release shares the build scripts and proc-macros of the build above.
-stage "clippy -D warnings (the learner with --features cuda,vulkan too)"
-DOCS_RS=1 cargo clippy --locked --release --workspace --all-targets --features learner/cuda,learner/vulkan -- -D warnings
+# It runs beside the Python tests, at a lower priority, in the time they leave idle
+# (waiting on containers, downloads and servers); its verdict is read after them. It
+# writes only check metadata, never the binaries the tests run.
+stage "clippy -D warnings, beside the python tests (the learner with --features cuda,vulkan too)"
+clippy_log=target/test-clippy.log
+DOCS_RS=1 nice -n 10 cargo clippy --locked --release --workspace --all-targets \
+  --features learner/cuda,learner/vulkan -- -D warnings >"$clippy_log" 2>&1 &
+clippy_pid=$!
+background+=("$clippy_pid")
 
 stage "python tests"
 if [ -n "$images_pid" ] && ! wait "$images_pid"; then
   echo "building the actor and Prometheus images beforehand failed (the container tests build them again and say why); the end of $images_log:"
   tail -n 20 "$images_log"
 fi
-KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider --durations=15
+python_status=0
+KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider --durations=15 || python_status=$?
+
+stage "clippy's verdict"
+clippy_status=0
+wait "$clippy_pid" || clippy_status=$?
+if [ "$clippy_status" != 0 ]; then
+  cat "$clippy_log"
+  echo "clippy -D warnings failed (above; also in $clippy_log)"
+else
+  tail -n 1 "$clippy_log"
+fi
+[ "$python_status" = 0 ] || echo "the python tests failed (above)"
+[ "$python_status" = 0 ] && [ "$clippy_status" = 0 ] || exit 1
 stage "done"

@@ -199,3 +199,26 @@ def test_read_episodes_gives_each_copy_its_origin(replay_server):
     assert any(c.angle != 0 for c in copies)
     assert [s.id for s in real] == [ack.episode_id]
     assert [s.id for s in after] == [c.id for c in copies[:2]]
+
+
+def test_ker_at_sample_stores_real_episodes_only_and_moves_sampled_transitions(replay_server):
+    """replay serve --ker-at sample (the ablation of the paper's footnote): one trajectory
+    per episode is stored, and about one sampled transition in 16 (the trajectories KER at
+    insert stores) comes back as it was; the others are moved, heights kept."""
+    server = replay_server(
+        "--ker-at", "sample", "--ker-workspace-check", "false", "--her-future-p", "0"
+    )
+    rng = np.random.default_rng(5)
+    with ReplayClient(server.address) as client:
+        acks = client.insert_many([push_episode(rng, "test") for _ in range(4)])
+        stored = {s.id: s.episode for s in client.read_episodes(PUSH)}
+        batch = client.sample(PUSH, batch_size=4096, seed=3)
+
+    assert [a.copies_stored for a in acks] == [1] * 4
+    assert len(stored) == 4 and server.table(PUSH).augmented_episodes == 0
+    rows = zip(batch.episode_ids, batch.steps, strict=True)
+    real_obs = np.stack([stored[int(i)].observations[int(t)] for i, t in rows])
+    kept = np.all(batch.obs == real_obs, axis=1).mean()
+    assert abs(kept - 1 / 16) < 0.02, kept
+    # The gripper's height (observation slot 2) is the same after a vertical-plane move.
+    np.testing.assert_array_equal(batch.obs[:, 2], real_obs[:, 2])

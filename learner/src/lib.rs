@@ -8,6 +8,7 @@
 //! - [`normalizer`]: running mean/std of observations and goals;
 //! - [`networks`]: the actor and critic MLPs, polyak averaging, export to the wire layout;
 //! - [`ddpg`]: the training step;
+//! - [`denormals`]: flush-to-zero on the threads that compute (subnormals are slow on x86);
 //! - [`policy_service`]: serves the newest policy to the actors over gRPC;
 //! - [`checkpoint`]: weights, optimisers and normalisers on disk, written atomically;
 //! - [`export`]: the policy as one safetensors file, for use outside the system;
@@ -20,6 +21,7 @@ pub mod batch;
 pub mod checkpoint;
 pub mod config;
 pub mod ddpg;
+pub mod denormals;
 pub mod export;
 pub mod metrics;
 pub mod networks;

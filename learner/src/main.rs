@@ -362,8 +362,11 @@ fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
     let schedule = schedule(cli)?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads)
+        .start_handler(|_| learner::denormals::flush_to_zero())
         .build_global()
         .context("--threads")?;
+    // The training loop runs on this thread, between the pool's parallel parts.
+    learner::denormals::flush_to_zero();
     std::fs::create_dir_all(&cli.run_dir)
         .with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
     write_resolved(&cli.run_dir, &config)?;

@@ -1,10 +1,12 @@
 //! Kaleidoscope Experience Replay: which copies of a real episode are stored, and the check
-//! that a copy stays over the table.
+//! that a copy stays over the table; and KER at sample time (`replay serve --ker-at
+//! sample`), the alternative the paper's footnote finds worse: one transform of the same set
+//! per sampled transition, nothing stored.
 
 use rand::Rng;
 
 use crate::episode::EpisodeData;
-use crate::reflection::{Isometry, Transform};
+use crate::reflection::{Isometry, Transform, TransitionMut, read3};
 use crate::task::Symmetry;
 
 /// The set of copies made of every real episode.
@@ -54,6 +56,55 @@ impl KerConfig {
         }
         out
     }
+}
+
+impl KerConfig {
+    /// One transform of the set [`KerConfig::draw`] makes for an episode, the identity (the
+    /// real episode) included: each of the `trajectories()` equally likely.
+    pub fn draw_one(&self, symmetry: &Symmetry, rng: &mut impl Rng) -> Transform {
+        let base = if rng.random_range(0..=self.reflections) == 0 {
+            Transform::Identity
+        } else {
+            Transform::Reflection(rng.random::<f64>() * symmetry.theta_max)
+        };
+        if self.mirror && rng.random::<bool>() {
+            base.mirrored()
+        } else {
+            base
+        }
+    }
+}
+
+/// Transforms KER at sample time tries on one transition before it keeps the real one.
+const SAMPLE_DRAWS: usize = 16;
+
+/// KER at sample time: moves one sampled transition by a transform drawn as
+/// [`KerConfig::draw_one`] does, and returns it. With the workspace check on, a transform
+/// that takes a goal point (either achieved goal, or the goal) off the table where it was
+/// on it is drawn again, as a refused copy is never stored; after `SAMPLE_DRAWS` refusals
+/// the transition stays real.
+pub fn reflect_transition(
+    symmetry: &Symmetry,
+    config: &KerConfig,
+    rows: TransitionMut<'_>,
+    scratch: &mut Vec<f32>,
+    rng: &mut impl Rng,
+) -> Transform {
+    let inside = |p: [f64; 3]| symmetry.workspace.contains(p[0], p[1]);
+    let points = [&*rows.achieved_goal, &*rows.next_achieved_goal, &*rows.goal].map(read3);
+    for _ in 0..SAMPLE_DRAWS {
+        let transform = config.draw_one(symmetry, rng);
+        if transform == Transform::Identity {
+            return transform;
+        }
+        let iso = Isometry::new(transform, symmetry);
+        if config.workspace_check && points.iter().any(|&p| inside(p) && !inside(iso.point(p))) {
+            continue;
+        }
+        iso.transition(symmetry, rows, scratch);
+        return transform;
+    }
+    Transform::Identity
 }
 
 /// A KER copy of a real episode.

@@ -92,6 +92,9 @@ struct ServeArgs {
     /// KER: refuse (and count) copies whose object or goal leaves the table where the real one did not.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     ker_workspace_check: bool,
+    /// KER: where the reflections are made.
+    #[arg(long, value_enum, default_value_t = KerAt::Insert)]
+    ker_at: KerAt,
     /// HER: probability of replacing a goal by a future achieved goal (replay_k = 4).
     #[arg(long, default_value_t = 0.8)]
     her_future_p: f64,
@@ -189,25 +192,48 @@ struct HealthArgs {
     access: ClientArgs,
 }
 
+/// Where KER's reflections are made (`--ker-at`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum KerAt {
+    /// Each real episode's copies are stored beside it (the paper's method).
+    Insert,
+    /// Only real episodes are stored; each sampled transition is moved by one transform of
+    /// the same set (the alternative the paper's footnote finds worse; for that ablation).
+    Sample,
+}
+
 impl ServeArgs {
     fn config(&self) -> Result<ReplayConfig> {
         let tasks = match &self.tasks {
             Some(path) => TaskTable::load(path)?.leak(),
             None => TaskTable::builtin(),
         };
+        let ker = KerConfig {
+            reflections: self.ker_reflections,
+            mirror: self.ker_mirror,
+            workspace_check: self.ker_workspace_check,
+        };
+        let (stored, at_sample) = match self.ker_at {
+            KerAt::Insert => (ker, None),
+            KerAt::Sample => (
+                KerConfig {
+                    reflections: 0,
+                    mirror: false,
+                    ..ker
+                },
+                Some(ker),
+            ),
+        };
         Ok(ReplayConfig {
             capacity: self.capacity,
             max_episode_steps: self.max_episode_steps,
             max_batch_size: self.max_batch_size,
-            ker: KerConfig {
-                reflections: self.ker_reflections,
-                mirror: self.ker_mirror,
-                workspace_check: self.ker_workspace_check,
-            },
+            ker: stored,
             sampler: SamplerConfig {
                 future_p: self.her_future_p,
                 ger_copies: self.ger_copies,
                 ger_radius: self.ger_radius,
+                ker: at_sample,
             },
             rate_limit: RateLimiterConfig {
                 min_size: self.min_size,

@@ -88,6 +88,17 @@ impl Transform {
     }
 }
 
+/// One transition's rows as a minibatch holds them: what KER at sample time moves.
+pub struct TransitionMut<'a> {
+    pub observation: &'a mut [f32],
+    pub next_observation: &'a mut [f32],
+    pub achieved_goal: &'a mut [f32],
+    pub next_achieved_goal: &'a mut [f32],
+    pub action: &'a mut [f32],
+    /// The goal it is trained toward (the episode's, or HER's future achieved goal).
+    pub goal: &'a mut [f32],
+}
+
 /// A transform bound to a pivot, ready to apply to vectors.
 #[derive(Debug, Clone, Copy)]
 pub struct Isometry {
@@ -199,7 +210,26 @@ impl Isometry {
     }
 }
 
-fn read3(s: &[f32]) -> [f64; 3] {
+impl Isometry {
+    /// One transition in place, every part as [`Isometry::episode`] moves it; `scratch`
+    /// holds an observation's copy (no allocation per transition).
+    pub fn transition(&self, symmetry: &Symmetry, rows: TransitionMut<'_>, scratch: &mut Vec<f32>) {
+        for obs in [rows.observation, rows.next_observation] {
+            scratch.clear();
+            scratch.extend_from_slice(obs);
+            self.observation(symmetry, scratch, obs);
+        }
+        for p in [rows.achieved_goal, rows.next_achieved_goal, rows.goal] {
+            write3(self.point(read3(p)), p);
+        }
+        for &v in &symmetry.action_vectors {
+            let moved = self.vector(read3(&rows.action[v..v + 3]));
+            write3(moved, &mut rows.action[v..v + 3]);
+        }
+    }
+}
+
+pub(crate) fn read3(s: &[f32]) -> [f64; 3] {
     [s[0] as f64, s[1] as f64, s[2] as f64]
 }
 

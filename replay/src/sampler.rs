@@ -4,6 +4,8 @@ use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;
 use rand::Rng;
 
+use crate::kaleidoscope::{KerConfig, reflect_transition};
+use crate::reflection::TransitionMut;
 use crate::table::Table;
 use crate::task::{GoalAugment, MAX_GOAL_DIM, RewardConvention, Task};
 
@@ -18,6 +20,9 @@ pub struct SamplerConfig {
     /// GER offsets are uniform in the ball of this radius for every task; None: each task's
     /// own radius.
     pub ger_radius: Option<f64>,
+    /// KER at sample time (`--ker-at sample`): each transition of a task with a symmetry is
+    /// moved by one transform of this set. None: KER happens at insert, or not at all.
+    pub ker: Option<KerConfig>,
 }
 
 impl Default for SamplerConfig {
@@ -26,6 +31,7 @@ impl Default for SamplerConfig {
             future_p: 0.8,
             ger_copies: 4,
             ger_radius: None,
+            ker: None,
         }
     }
 }
@@ -101,7 +107,8 @@ struct Pick {
 /// after another: draw candidates and prefetch their episodes' metadata; accept each (or
 /// redraw it), pick its HER goal (with probability `future_p` the achieved goal at a step
 /// t' uniform in t+1 ..= T, else the episode's goal) and prefetch its rows; copy the rows
-/// out. Without a lock: the GER goals and every reward.
+/// out. Without a lock: KER at sample time where configured (before GER, so that GER
+/// jitters the moved goal), the GER goals and every reward.
 pub fn build_batch(
     task: &Task,
     config: &SamplerConfig,
@@ -161,6 +168,20 @@ pub fn build_batch(
             her_relabelled.push(p.future.is_some());
             episode_ids.push(ep.id);
             steps.push(t as u32);
+        }
+    }
+    if let (Some(ker), Some(symmetry)) = (&config.ker, &task.ker) {
+        let mut scratch = Vec::with_capacity(d);
+        for i in 0..size {
+            let rows = TransitionMut {
+                observation: &mut observations[i * d..(i + 1) * d],
+                next_observation: &mut next_observations[i * d..(i + 1) * d],
+                achieved_goal: &mut achieved[i * g..(i + 1) * g],
+                next_achieved_goal: &mut next_achieved[i * g..(i + 1) * g],
+                action: &mut actions[i * a..(i + 1) * a],
+                goal: &mut goals[i * g..(i + 1) * g],
+            };
+            reflect_transition(symmetry, ker, rows, &mut scratch, rng);
         }
     }
     for copy in 1..copies {

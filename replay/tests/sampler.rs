@@ -1,12 +1,14 @@
-//! HER + GER statistics of the sampler on stored synthetic episodes.
+//! HER + GER statistics of the sampler on stored synthetic episodes, and KER at sample time.
 
 use std::collections::HashMap;
 
-use ker_proto::floats::from_bytes;
+use ker_proto::floats::{from_bytes, to_bytes};
 use ker_proto::v1 as pb;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::episode::{EpisodeData, validate};
+use replay::kaleidoscope::KerConfig;
+use replay::reflection::{Isometry, Transform};
 use replay::sampler::{SamplerConfig, ball_offset, build_batch, reward};
 use replay::synthetic;
 use replay::table::Table;
@@ -362,4 +364,191 @@ fn an_empty_table_gives_no_batch() {
         )
         .is_none()
     );
+}
+
+/// KER at sample time with this set; no HER (every goal is the episode's own) and no GER,
+/// so that each row can be compared with its stored transition moved by a known transform.
+fn ker_at_sample(ker: KerConfig) -> SamplerConfig {
+    SamplerConfig {
+        ker: Some(ker),
+        future_p: 0.0,
+        ger_copies: 0,
+        ..SamplerConfig::default()
+    }
+}
+
+/// Row `i` of `batch`: observation, next observation, achieved goal, next achieved goal,
+/// action and goal, in that order.
+fn row(task: &Task, batch: &pb::Batch, i: usize) -> [Vec<f32>; 6] {
+    let (d, g, a) = (task.obs_dim, task.goal_dim, task.action_dim);
+    let part = |bytes: &[u8], w: usize| floats(bytes)[i * w..(i + 1) * w].to_vec();
+    [
+        part(&batch.observations, d),
+        part(&batch.next_observations, d),
+        part(&batch.achieved_goals, g),
+        part(&batch.next_achieved_goals, g),
+        part(&batch.actions, a),
+        part(&batch.goals, g),
+    ]
+}
+
+/// Row `i`'s stored transition (its episode's own goal), cut from its whole episode moved
+/// by `transform` (`Isometry::episode`, which the reference tests hold to the numpy code).
+fn stored_row_moved(
+    task: &Task,
+    batch: &pb::Batch,
+    episodes: &HashMap<u64, EpisodeData>,
+    i: usize,
+    transform: Transform,
+) -> [Vec<f32>; 6] {
+    let (d, g, a) = (task.obs_dim, task.goal_dim, task.action_dim);
+    let symmetry = task.ker.as_ref().unwrap();
+    let ep = Isometry::new(transform, symmetry).episode(symmetry, &episodes[&batch.episode_ids[i]]);
+    let t = batch.steps[i] as usize;
+    [
+        ep.observations[t * d..(t + 1) * d].to_vec(),
+        ep.observations[(t + 1) * d..(t + 2) * d].to_vec(),
+        ep.achieved_goals[t * g..(t + 1) * g].to_vec(),
+        ep.achieved_goals[(t + 1) * g..(t + 2) * g].to_vec(),
+        ep.actions[t * a..(t + 1) * a].to_vec(),
+        ep.desired_goal.clone(),
+    ]
+}
+
+#[test]
+fn ker_at_sample_moves_each_transition_whole_by_the_mirror_or_not_at_all() {
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
+    let t = table(task, 20);
+    let episodes = stored(&t);
+    let ker = KerConfig {
+        reflections: 0,
+        mirror: true,
+        workspace_check: false,
+    };
+    let n = 4000;
+    let batch = sample(task, &ker_at_sample(ker), &t, n, 21);
+    let mirror = Transform::Identity.mirrored();
+    let mut mirrored = 0;
+    for i in 0..n {
+        let got = row(task, &batch, i);
+        if got == stored_row_moved(task, &batch, &episodes, i, mirror) {
+            mirrored += 1;
+        } else {
+            let real = stored_row_moved(task, &batch, &episodes, i, Transform::Identity);
+            assert_eq!(
+                got, real,
+                "row {i} is neither its transition nor its mirror"
+            );
+        }
+    }
+    let share = mirrored as f64 / n as f64;
+    assert!((share - 0.5).abs() < 0.03, "{share}");
+    // Rewards are the moved goals' (distances are kept, so the real ones).
+    let (g, rewards) = (task.goal_dim, floats(&batch.rewards));
+    let (next_ag, goals) = (floats(&batch.next_achieved_goals), floats(&batch.goals));
+    for i in 0..n {
+        let span = i * g..(i + 1) * g;
+        assert_eq!(
+            rewards[i],
+            reward(task, &next_ag[span.clone()], &goals[span])
+        );
+    }
+}
+
+/// A table of `n` synthetic episodes whose goal points (achieved and desired) are moved
+/// near a corner of the workspace, where a rotation about the pivot can take them off it.
+fn cornered_table(task: &Task, n: usize) -> Table {
+    let workspace = task.ker.as_ref().unwrap().workspace;
+    let corner = [workspace.x.1 as f32 - 0.02, workspace.y.1 as f32 - 0.02];
+    let table = Table::new(1_000_000, task, 1000, Default::default());
+    let mut rng = SmallRng::seed_from_u64(25);
+    for _ in 0..n {
+        let mut ep = synthetic::episode(task, 50, &mut rng);
+        let mut goals = floats(&ep.achieved_goals);
+        let mut desired = floats(&ep.desired_goal);
+        let shift = [corner[0] - goals[0], corner[1] - goals[1]];
+        for p in goals.chunks_exact_mut(3).chain([&mut desired[..]]) {
+            p[0] += shift[0];
+            p[1] += shift[1];
+        }
+        ep.achieved_goals = to_bytes(goals);
+        ep.desired_goal = to_bytes(desired);
+        table.insert(
+            validate(ep, TaskTable::builtin(), 1000).unwrap().data,
+            vec![],
+        );
+    }
+    table
+}
+
+#[test]
+fn ker_at_sample_keeps_the_real_transition_once_in_as_many_as_insert_stores() {
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
+    let symmetry = task.ker.as_ref().unwrap();
+    let t = cornered_table(task, 20);
+    let episodes = stored(&t);
+    let n = 16_000;
+    let unchecked = KerConfig {
+        workspace_check: false,
+        ..KerConfig::default()
+    };
+    let batch = sample(task, &ker_at_sample(unchecked), &t, n, 22);
+    let mut real = 0;
+    let mut left_the_table = 0;
+    let inside = |p: &[f32]| symmetry.workspace.contains(p[0] as f64, p[1] as f64);
+    for i in 0..n {
+        let got = row(task, &batch, i);
+        let was = stored_row_moved(task, &batch, &episodes, i, Transform::Identity);
+        real += (got == was) as usize;
+        left_the_table += (inside(&was[2]) && !inside(&got[2])) as usize;
+        // Vertical planes through the pivot: heights and horizontal distances to it stay.
+        let (ag, ag0) = (&got[2], &was[2]);
+        assert_eq!(ag[2], ag0[2], "row {i}: the object's height changed");
+        let r =
+            |p: &[f32]| (p[0] as f64 - symmetry.pivot[0]).hypot(p[1] as f64 - symmetry.pivot[1]);
+        assert!(
+            (r(ag) - r(ag0)).abs() < 1e-5,
+            "row {i}: {} against {}",
+            r(ag),
+            r(ag0)
+        );
+    }
+    let share = real as f64 / n as f64;
+    let expected = 1.0 / KerConfig::default().trajectories() as f64;
+    assert!(
+        (share - expected).abs() < 0.01,
+        "{share} against {expected}"
+    );
+    // Unchecked, some moved objects leave the table: what the check is there for.
+    assert!(left_the_table > 0);
+
+    let checked = sample(task, &ker_at_sample(KerConfig::default()), &t, n, 23);
+    for i in 0..n {
+        let got = row(task, &checked, i);
+        let was = stored_row_moved(task, &checked, &episodes, i, Transform::Identity);
+        for (p, p0) in [(&got[2], &was[2]), (&got[3], &was[3]), (&got[5], &was[5])] {
+            assert!(
+                !inside(p0) || inside(p),
+                "row {i}: {p0:?} moved off the table to {p:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn draw_one_gives_each_stored_trajectory_its_share() {
+    let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
+    let symmetry = task.ker.as_ref().unwrap();
+    let ker = KerConfig::default();
+    let mut rng = SmallRng::seed_from_u64(24);
+    let n = 32_000;
+    let (mut identity, mut mirrors) = (0, 0);
+    for _ in 0..n {
+        let transform = ker.draw_one(symmetry, &mut rng);
+        identity += (transform == Transform::Identity) as usize;
+        mirrors += transform.is_mirror() as usize;
+    }
+    let trajectories = ker.trajectories() as f64;
+    assert!((identity as f64 / n as f64 - 1.0 / trajectories).abs() < 0.005);
+    assert!((mirrors as f64 / n as f64 - 0.5).abs() < 0.01);
 }
