@@ -446,12 +446,9 @@ fn ker_at_sample_moves_each_transition_whole_by_the_mirror_or_not_at_all() {
     // Rewards are the moved goals' (distances are kept, so the real ones).
     let (g, rewards) = (task.goal_dim, floats(&batch.rewards));
     let (next_ag, goals) = (floats(&batch.next_achieved_goals), floats(&batch.goals));
-    for i in 0..n {
-        let span = i * g..(i + 1) * g;
-        assert_eq!(
-            rewards[i],
-            reward(task, &next_ag[span.clone()], &goals[span])
-        );
+    let rows = next_ag.chunks_exact(g).zip(goals.chunks_exact(g));
+    for (r, (achieved, goal)) in rewards.iter().zip(rows) {
+        assert_eq!(*r, reward(task, achieved, goal));
     }
 }
 
