@@ -56,9 +56,7 @@ impl KerConfig {
         }
         out
     }
-}
 
-impl KerConfig {
     /// One transform of the set [`KerConfig::draw`] makes for an episode, the identity (the
     /// real episode) included: each of the `trajectories()` equally likely.
     pub fn draw_one(&self, symmetry: &Symmetry, rng: &mut impl Rng) -> Transform {
@@ -90,7 +88,6 @@ pub fn reflect_transition(
     scratch: &mut Vec<f32>,
     rng: &mut impl Rng,
 ) -> Transform {
-    let inside = |p: [f64; 3]| symmetry.workspace.contains(p[0], p[1]);
     let points = [&*rows.achieved_goal, &*rows.next_achieved_goal, &*rows.goal].map(read3);
     for _ in 0..SAMPLE_DRAWS {
         let transform = config.draw_one(symmetry, rng);
@@ -98,7 +95,8 @@ pub fn reflect_transition(
             return transform;
         }
         let iso = Isometry::new(transform, symmetry);
-        if config.workspace_check && points.iter().any(|&p| inside(p) && !inside(iso.point(p))) {
+        let moved_off = |&p: &[f64; 3]| leaves(symmetry, p, iso.point(p));
+        if config.workspace_check && points.iter().any(moved_off) {
             continue;
         }
         iso.transition(symmetry, rows, scratch);
@@ -149,7 +147,6 @@ pub fn augment(
 /// but not in the copy. Achieved goals are the object (the gripper for Reach), so this
 /// checks that the object stays on the table wherever it was on it.
 pub fn leaves_workspace(symmetry: &Symmetry, real: &EpisodeData, copy: &EpisodeData) -> bool {
-    let inside = |p: &[f32]| symmetry.workspace.contains(p[0] as f64, p[1] as f64);
     fn points(e: &EpisodeData) -> impl Iterator<Item = &[f32]> {
         e.achieved_goals
             .chunks_exact(3)
@@ -157,5 +154,11 @@ pub fn leaves_workspace(symmetry: &Symmetry, real: &EpisodeData, copy: &EpisodeD
     }
     points(real)
         .zip(points(copy))
-        .any(|(was, is)| inside(was) && !inside(is))
+        .any(|(was, is)| leaves(symmetry, read3(was), read3(is)))
+}
+
+/// The workspace check of one goal point: over the table where it `was`, not where it `is`.
+fn leaves(symmetry: &Symmetry, was: [f64; 3], is: [f64; 3]) -> bool {
+    let inside = |p: [f64; 3]| symmetry.workspace.contains(p[0], p[1]);
+    inside(was) && !inside(is)
 }
