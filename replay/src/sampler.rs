@@ -7,7 +7,7 @@ use rand::Rng;
 use crate::kaleidoscope::{KerConfig, reflect_transition};
 use crate::reflection::TransitionMut;
 use crate::table::Table;
-use crate::task::{GoalAugment, MAX_GOAL_DIM, RewardConvention, Task};
+use crate::task::{GoalAugment, RewardConvention, Task};
 
 /// Relabelling settings. Defaults are the authors' (replay_k = 4, n_GER = 4, and the task's
 /// GER radius, which is its success threshold unless its entry says otherwise).
@@ -52,6 +52,7 @@ impl SamplerConfig {
 }
 
 /// The sparse reward of reaching `goal` when the achieved goal is `achieved`.
+#[inline]
 pub fn reward(task: &Task, achieved: &[f32], goal: &[f32]) -> f32 {
     let d2: f32 = achieved
         .iter()
@@ -61,30 +62,40 @@ pub fn reward(task: &Task, achieved: &[f32], goal: &[f32]) -> f32 {
     task.reward.reward(d2.sqrt() <= task.distance_threshold)
 }
 
+/// Bits of one coordinate of a cube point: three coordinates come from one 64-bit draw.
+const BITS: u32 = 21;
+/// 2^21: a coordinate is the midpoint of one of 2^21 equal cells of [-1, 1), held as the odd
+/// integer 2k + 1 − 2^21 (the midpoint times 2^21), so that the ball test is exact integer
+/// arithmetic and a rejected point never touches a float.
+const ONE: i64 = 1 << BITS;
+
+/// Draws a point of the cube [-1, 1)^n into `out` (n = `out.len()`), each coordinate times
+/// 2^21; true when it lies in the unit ball. Each draw takes one 64-bit word per three
+/// coordinates.
+#[inline(always)]
+fn cube_point(out: &mut [f64], rng: &mut impl Rng) -> bool {
+    let (mut bits, mut left, mut norm) = (0u64, 0, 0i64);
+    for c in out.iter_mut() {
+        if left == 0 {
+            (bits, left) = (rng.next_u64(), 64 / BITS);
+        }
+        let u = 2 * (bits & (ONE as u64 - 1)) as i64 + 1 - ONE;
+        *c = u as f64;
+        norm += u * u;
+        (bits, left) = (bits >> BITS, left - 1);
+    }
+    norm <= ONE * ONE
+}
+
 /// A point uniform in the `out.len()`-dimensional ball of radius `r`, written into `out`
 /// (rejection from the cube: for 3 dimensions the same law as `r·U^(1/3)` along a uniform
 /// direction). Goals are a few floats wide, where rejection accepts often enough. Each
 /// coordinate is one of 2^21 evenly spaced values, three from one 64-bit draw: a third
 /// of the generator's work of a full-precision float each, far finer than any goal.
 pub fn ball_offset(r: f64, out: &mut [f64], rng: &mut impl Rng) {
-    const BITS: u32 = 21;
-    const STEP: f64 = 2.0 / (1u64 << BITS) as f64;
-    loop {
-        let (mut bits, mut left, mut norm) = (0u64, 0, 0.0);
-        for c in out.iter_mut() {
-            if left == 0 {
-                (bits, left) = (rng.next_u64(), 64 / BITS);
-            }
-            // The midpoints of 2^21 equal cells of [-1, 1): symmetric about 0.
-            *c = (bits & ((1 << BITS) - 1)) as f64 * STEP - 1.0 + STEP / 2.0;
-            (bits, left) = (bits >> BITS, left - 1);
-            norm += *c * *c;
-        }
-        if norm <= 1.0 {
-            out.iter_mut().for_each(|c| *c *= r);
-            return;
-        }
-    }
+    while !cube_point(out, rng) {}
+    let scale = r / ONE as f64;
+    out.iter_mut().for_each(|c| *c *= scale);
 }
 
 /// Draws under one read lock at most this many transitions, so inserts are never held up
@@ -184,26 +195,26 @@ pub fn build_batch(
             reflect_transition(symmetry, ker, rows, &mut scratch, rng);
         }
     }
+    let mut offsets = Vec::new();
     for copy in 1..copies {
         goals.extend_from_within(..size * g);
         jitter_all(
             task,
             config.ger_radius(task),
             &mut goals[copy * size * g..],
+            &mut offsets,
             rng,
         );
     }
-    let rewards: Vec<f32> = goals
-        .chunks_exact(g)
-        .enumerate()
-        .map(|(row, goal)| {
-            reward(
-                task,
-                &next_achieved[(row % size) * g..(row % size + 1) * g],
-                goal,
-            )
-        })
-        .collect();
+    // Copy by copy, so that each goal meets its achieved goal without a division per row.
+    let mut rewards = Vec::with_capacity(copies * size);
+    for copy in goals.chunks_exact(size * g) {
+        rewards.extend(
+            copy.chunks_exact(g)
+                .zip(next_achieved.chunks_exact(g))
+                .map(|(goal, achieved)| reward(task, achieved, goal)),
+        );
+    }
     Some(pb::Batch {
         env_id: task.env_id.clone(),
         size: size as u32,
@@ -229,23 +240,84 @@ pub fn build_batch(
 }
 
 /// Moves each goal of one GER copy (the batch's goals, `goal_dim` wide each) by an offset
-/// of its own, as the task's mode says.
-fn jitter_all(task: &Task, radius: f64, copy: &mut [f32], rng: &mut impl Rng) {
-    let mut offset = [0.0; MAX_GOAL_DIM];
-    let offset = &mut offset[..task.goal_dim];
-    for goal in copy.chunks_exact_mut(task.goal_dim) {
-        ball_offset(radius, offset, rng);
+/// of its own, as the task's mode says. `offsets` is scratch.
+///
+/// The offsets are drawn for the whole copy first, each candidate written where the next
+/// kept offset goes and kept by adding its verdict to the count: no branch on a verdict
+/// that is a coin flip. Each round draws only as many candidates as goals still lack one,
+/// so the random stream and the offsets are those of drawing goal after goal.
+fn jitter_all(
+    task: &Task,
+    radius: f64,
+    copy: &mut [f32],
+    offsets: &mut Vec<f64>,
+    rng: &mut impl Rng,
+) {
+    let g = task.goal_dim;
+    offsets.resize(copy.len(), 0.0);
+    // Fetch's goals are 3 wide: a width known when compiling unrolls the draw.
+    match g {
+        3 => fill_ball(3, offsets, rng),
+        _ => fill_ball(g, offsets, rng),
+    }
+    let scale = radius / ONE as f64;
+    for (goal, offset) in copy.chunks_exact_mut(g).zip(offsets.chunks_exact(g)) {
         match task.goal_augment {
             GoalAugment::None => {}
             GoalAugment::Ball => {
-                for (g, o) in goal.iter_mut().zip(offset.iter()) {
-                    *g += *o as f32;
+                for (g, o) in goal.iter_mut().zip(offset) {
+                    *g += (*o * scale) as f32;
                 }
             }
             GoalAugment::Planar { x, y } => {
-                goal[0] = (goal[0] + offset[0] as f32).clamp(x.0, x.1);
-                goal[1] = (goal[1] + offset[1] as f32).clamp(y.0, y.1);
+                goal[0] = (goal[0] + (offset[0] * scale) as f32).clamp(x.0, x.1);
+                goal[1] = (goal[1] + (offset[1] * scale) as f32).clamp(y.0, y.1);
             }
         }
+    }
+}
+
+/// Fills `offsets` with ball points of the unit ball, `g` wide each, times 2^21.
+#[inline(always)]
+fn fill_ball(g: usize, offsets: &mut [f64], rng: &mut impl Rng) {
+    let wanted = offsets.len() / g;
+    let mut kept = 0;
+    while kept < wanted {
+        for _ in kept..wanted {
+            kept += cube_point(&mut offsets[kept * g..(kept + 1) * g], rng) as usize;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{RngCore, SeedableRng};
+    use rand::rngs::SmallRng;
+
+    use super::*;
+    use crate::task::TaskTable;
+
+    /// A whole copy's jitter takes the random stream and the offsets of drawing one goal
+    /// after another with `ball_offset`, so a seed gives the batch it always gave.
+    #[test]
+    fn a_copy_is_jittered_as_goal_after_goal() {
+        let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
+        let base: Vec<f32> = (0..3 * 300).map(|i| (i % 7) as f32 * 0.1).collect();
+        let mut copy = base.clone();
+        let mut rng = SmallRng::seed_from_u64(9);
+        jitter_all(task, 0.05, &mut copy, &mut Vec::new(), &mut rng);
+        let after_copy = rng.next_u64();
+
+        let mut rng = SmallRng::seed_from_u64(9);
+        let mut offset = [0.0; 3];
+        let mut expected = base;
+        for goal in expected.chunks_exact_mut(3) {
+            ball_offset(0.05, &mut offset, &mut rng);
+            for (g, o) in goal.iter_mut().zip(offset) {
+                *g += o as f32;
+            }
+        }
+        assert_eq!(copy, expected);
+        assert_eq!(after_copy, rng.next_u64(), "the copy drew more than it used");
     }
 }
