@@ -1,6 +1,7 @@
 """Draws a learning curve: eval success against real env steps, from one or more run
 folders' eval.csv (the eval actor's rounds) or progress.csv (the learner's eval windows),
-or learner/bench/reference_her.py's CSV (its test episodes per epoch), one line each,
+or learner/bench/reference_her.py's CSV (its test episodes per epoch), or
+actor/bench/sb3_push.py's eval.csv (SB3's deterministic evals), one line each,
 labelled by --label or the run folder's name.
 
     .venv/bin/python scripts/plot.py runs/x/eval.csv [more.csv ...] -o curve.png
@@ -19,12 +20,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read(path: Path) -> tuple[list[int], list[float]]:
-    """(env steps, eval success) from an eval.csv, a progress.csv or a reference CSV."""
+    """(env steps, eval success) from an eval.csv, a progress.csv, a reference CSV or an
+    SB3 eval.csv."""
     steps, success = [], []
     with open(path) as f:
         for row in csv.DictReader(f):
             if "success_rate" in row:
-                steps.append(int(row["scheduled_steps"]))
+                # The eval actor's rounds are scheduled; SB3's evals land on the step.
+                steps.append(int(row.get("scheduled_steps") or row["env_steps"]))
                 success.append(float(row["success_rate"]))
             elif "test_success" in row:
                 steps.append(int(row["env_steps"]))
@@ -38,7 +41,7 @@ def read(path: Path) -> tuple[list[int], list[float]]:
 def finish(fig, ax, output: Path, title: str) -> None:
     """The axes every curve here shares, then the PNG."""
     ax.set_xlabel("real env steps")
-    ax.set_ylabel("eval success (mean of 10 episodes)")
+    ax.set_ylabel("eval success (mean of one eval's episodes)")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(loc="best")

@@ -114,6 +114,8 @@ def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
         "progress.csv": "wall_s,env_steps,updates,eval_success\n1.0,4000,10,\n2.0,5000,20,0.3\n",
         "reference.csv": "epoch,env_steps,test_success,train_success,critic_loss,wall_s\n"
         "1,5000,0.3,0.1,0.01,48\n",
+        "sb3-eval.csv": "env_steps,success_rate,eval_episodes,wall_s,env_steps_per_s\n"
+        "5000,0.3,20,1034.7,4.9\n",
     }
     for name, text in formats.items():
         (tmp_path / name).write_text(text)
