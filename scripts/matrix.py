@@ -118,6 +118,10 @@ class Entry:
 
 
 CURRENT = "current learner"
+# The learners that runs from before issue #23 used (results/README.md): the actor's step
+# after the critic's, and burn's Glorot-drawn biases; or those biases alone.
+ORDER_AND_BIASES = "older learner: update order, biases"
+BIASES = "older learner: biases"
 # Trajectories stored per real episode and the run.sh flags that give them: the server keeps
 # 1 + --ker-reflections random reflections and, with --ker-mirror (on), the mirror of each.
 KER_TRAJECTORIES = {
@@ -130,9 +134,25 @@ KER_TRAJECTORIES = {
 # The order issue #8 asks for: the headline first, then the other tasks, baselines where time
 # allows.
 MATRIX = [
-    Entry("fetchpush-ker-ger", "FetchPush-v4", "ker-ger", 100_000, 0.9, 100_000),
-    Entry("fetchpush-her", "FetchPush-v4", "her", 100_000),
-    Entry("fetchslide-ker-ger", "FetchSlide-v4", "ker-ger", 100_000, 0.8, 90_000),
+    Entry(
+        "fetchpush-ker-ger",
+        "FetchPush-v4",
+        "ker-ger",
+        100_000,
+        0.9,
+        100_000,
+        note=ORDER_AND_BIASES,
+    ),
+    Entry("fetchpush-her", "FetchPush-v4", "her", 100_000, note=ORDER_AND_BIASES),
+    Entry(
+        "fetchslide-ker-ger",
+        "FetchSlide-v4",
+        "ker-ger",
+        100_000,
+        0.8,
+        90_000,
+        note=ORDER_AND_BIASES,
+    ),
     Entry(
         "fetchpickandplace-ker-ger",
         "FetchPickAndPlace-v4",
@@ -140,11 +160,13 @@ MATRIX = [
         300_000,
         0.8,
         275_000,
+        note=BIASES,
     ),
-    Entry("fetchslide-her", "FetchSlide-v4", "her", 100_000),
-    Entry("fetchpickandplace-her", "FetchPickAndPlace-v4", "her", 300_000),
+    Entry("fetchslide-her", "FetchSlide-v4", "her", 100_000, note=ORDER_AND_BIASES),
+    Entry("fetchpickandplace-her", "FetchPickAndPlace-v4", "her", 300_000, note=BIASES),
     # Slide again to 300,000 with the learner's current update order (both gradients from the
-    # parameters before the update), which the 100,000 runs above predate.
+    # parameters before the update), which the 100,000 runs above predate; still with burn's
+    # biases.
     Entry(
         "fetchslide-ker-ger-300k",
         "FetchSlide-v4",
@@ -152,12 +174,12 @@ MATRIX = [
         300_000,
         0.8,
         90_000,
-        note="current learner",
+        note=BIASES,
     ),
     # Its baseline: the same learner and budget with KER and GER off.
-    Entry("fetchslide-her-300k", "FetchSlide-v4", "her", 300_000, note="current learner"),
+    Entry("fetchslide-her-300k", "FetchSlide-v4", "her", 300_000, note=BIASES),
     # Which augmentation Slide's runs owe their lead to: KER with GER off.
-    Entry("fetchslide-ker-300k", "FetchSlide-v4", "ker", 300_000, note="current learner"),
+    Entry("fetchslide-ker-300k", "FetchSlide-v4", "ker", 300_000, note=BIASES),
     # Whether MuJoCo 3's contacts are what holds Slide back: plain HER again on MuJoCo 2.3.7
     # (the paper ran gym's FetchSlide-v1, the same model and table, on mujoco-py's MuJoCo 1.5).
     Entry(
@@ -165,7 +187,7 @@ MATRIX = [
         "FetchSlide-v4",
         "her",
         300_000,
-        note="MuJoCo 2.3.7",
+        note=f"MuJoCo 2.3.7; {BIASES}",
         mujoco="2.3.7",
     ),
     # Issue #23: several seeds each, all with the current learner.
@@ -376,7 +398,10 @@ def report(state: Path, results: Path, seeds: int | None = None) -> Path:
         "(the paper's epoch);",
         "the replay server's rate limiter holds 204.8 sampled transitions per real one (the",
         'paper\'s 40 batches of 256 per 50-step episode, docs/DESIGN.md §5). "steps to X" is the',
-        "first eval at or above X (single 10-episode evals are noisy: see the curves).",
+        "first eval at or above X (single 10-episode evals are noisy: see the curves). Runs",
+        'marked "older learner" predate the current learner\'s update order or its zero biases',
+        "([results/README.md](../README.md) says which); issue #23's seeds all run the",
+        "current one.",
         "",
         "| run | method | real env steps | last eval | mean of last 3 | steps to 0.5 | to 0.8 "
         "| to 0.9 | target | wall time | sampled per real transition |",
@@ -437,7 +462,17 @@ def report(state: Path, results: Path, seeds: int | None = None) -> Path:
         if not runs:
             continue
         png = results / f"{env.lower()}.png"
-        plot.draw([(*plot.read(state / e.name / "eval.csv"), e.label) for e in runs], png, env)
+        plot.draw(
+            [
+                (
+                    *plot.read(state / e.name / "eval.csv"),
+                    e.label + (f", seed {e.seed}" if e.seeds > 1 else ""),
+                )
+                for e in runs
+            ],
+            png,
+            env,
+        )
         lines += [f"## {env}", "", f"![{env}]({png.name})", ""]
         if env in ANCHORS:
             lines += [f"The paper: {ANCHORS[env]}.", ""]
