@@ -291,8 +291,8 @@ fn fill_ball(g: usize, offsets: &mut [f64], rng: &mut impl Rng) {
 
 #[cfg(test)]
 mod tests {
-    use rand::{RngCore, SeedableRng};
     use rand::rngs::SmallRng;
+    use rand::{RngCore, SeedableRng};
 
     use super::*;
     use crate::task::TaskTable;
@@ -318,6 +318,10 @@ mod tests {
             }
         }
         assert_eq!(copy, expected);
-        assert_eq!(after_copy, rng.next_u64(), "the copy drew more than it used");
+        assert_eq!(
+            after_copy,
+            rng.next_u64(),
+            "the copy drew more than it used"
+        );
     }
 }
