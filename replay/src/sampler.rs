@@ -283,7 +283,10 @@ fn fill_ball(g: usize, offsets: &mut [f64], rng: &mut impl Rng) {
     let wanted = offsets.len() / g;
     let mut kept = 0;
     while kept < wanted {
-        for _ in kept..wanted {
+        // As many candidates as goals still lack an offset: never one more than drawing
+        // goal after goal would take.
+        let round = wanted - kept;
+        for _ in 0..round {
             kept += cube_point(&mut offsets[kept * g..(kept + 1) * g], rng) as usize;
         }
     }
