@@ -277,7 +277,8 @@ fn jitter_all(
     }
 }
 
-/// Fills `offsets` with ball points of the unit ball, `g` wide each, times 2^21.
+/// Fills `offsets` with points of the unit ball, `g` floats each, every coordinate times
+/// 2^21 (as [`cube_point`] draws them).
 #[inline(always)]
 fn fill_ball(g: usize, offsets: &mut [f64], rng: &mut impl Rng) {
     let wanted = offsets.len() / g;
