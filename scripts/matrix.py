@@ -37,6 +37,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import plot  # noqa: E402
 import seeds as stats  # noqa: E402
@@ -130,6 +132,13 @@ KER_TRAJECTORIES = {
     4: ("--replay-arg=--ker-reflections=1",),
     8: ("--replay-arg=--ker-reflections=3",),
 }
+# GER's ablation: goal copies per sampled transition besides the HER goal (4 is the default).
+GER_COPIES = (0, 1, 2)
+
+
+def plural(n: int, one: str, many: str) -> str:
+    return f"{n} {one if n == 1 else many}"
+
 
 # The order issue #8 asks for: the headline first, then the other tasks, baselines where time
 # allows.
@@ -206,7 +215,7 @@ MATRIX = [
             60_000,
             seeds=2,
             flags=f,
-            note=f"{n} KER trajectories",
+            note=plural(n, "KER trajectory", "KER trajectories"),
         )
         for n, f in KER_TRAJECTORIES.items()
     ),
@@ -218,9 +227,9 @@ MATRIX = [
             60_000,
             seeds=2,
             flags=(f"--replay-arg=--ger-copies={n}",),
-            note=f"{n} GER copies",
+            note=plural(n, "GER copy", "GER copies"),
         )
-        for n in (0, 1, 2)
+        for n in GER_COPIES
     ),
     # The paper's footnote: KER at sample time (only real episodes stored, one transform of
     # the same 16 per sampled transition) against storing the copies (push-ker-ger's seeds).
@@ -236,16 +245,64 @@ MATRIX = [
 ]
 
 
-# What the paper's authors report (docs/DESIGN.md §6, ITER with 1 worker, read off their curves).
-ANCHORS = {
-    "FetchPush-v4": (
-        "ITER 0.8 at ~85,000 steps and ~1.0 by ~140,000; plain HER 0.8 only at ~1,000,000"
+@dataclass(frozen=True)
+class Ablation:
+    """One of the paper's ablations: one task and budget at several settings, each an entry
+    of MATRIX; the last setting is the default, whose entry runs longer and is cut at the
+    budget."""
+
+    question: str
+    # (setting, entry name), in the order the page lists them.
+    levels: tuple[tuple[str, str], ...]
+    # Whether the settings are ordered, so the page says whether the results rise with them.
+    ordered: bool = True
+    budget: int = 60_000
+
+    @property
+    def slug(self) -> str:
+        return self.levels[0][1]
+
+
+ABLATIONS = (
+    Ablation(
+        "KER trajectories per real episode (GER on)",
+        tuple((str(n), f"push-ker{n}") for n in KER_TRAJECTORIES)
+        + (("16, the default", "push-ker-ger"),),
     ),
-    "FetchSlide-v4": "ITER 0.8 at ~90,000 steps; plain HER 0.8 at ~250,000",
-    "FetchPickAndPlace-v4": (
-        "ITER 0.8 at ~275,000 steps and ~0.92 from ~350,000; plain HER ~0.6 at 1,000,000"
+    Ablation(
+        "GER goal copies per sampled transition (KER's 16 trajectories)",
+        tuple((str(n), f"push-ger{n}") for n in GER_COPIES) + (("4, the default", "push-ker-ger"),),
     ),
+    Ablation(
+        "KER at sample (one reflection drawn per sampled transition) or at insert (stored)",
+        (("at sample", "push-ker-at-sample"), ("at insert, the default", "push-ker-ger")),
+        ordered=False,
+    ),
+)
+# Entries that exist only as an ablation's setting: the page shows them there, not among the
+# task's runs.
+ABLATION_ONLY = {name for a in ABLATIONS for _, name in a.levels[:-1]}
+
+
+# What the paper's authors report, read off their 1-worker ITER and plain HER curves
+# (docs/DESIGN.md §6): (real env steps, eval success) points of each method, 1 epoch = 5,000
+# steps. The page states them and the task plots mark them.
+ANCHORS: dict[str, dict[str, tuple[tuple[int, float], ...]]] = {
+    "FetchPush-v4": {"ITER": ((85_000, 0.8), (140_000, 1.0)), "plain HER": ((1_000_000, 0.8),)},
+    "FetchSlide-v4": {"ITER": ((90_000, 0.8),), "plain HER": ((250_000, 0.8),)},
+    "FetchPickAndPlace-v4": {
+        "ITER": ((275_000, 0.8), (350_000, 0.92)),
+        "plain HER": ((1_000_000, 0.6),),
+    },
 }
+
+
+def anchor_text(env: str) -> str:
+    """The paper's points for `env` in words, e.g. 'ITER 0.8 at ~85,000 and 1.0 at ~140,000'."""
+    return "; ".join(
+        f"{method} " + " and ".join(f"{plot.rate(v)} at ~{s:,}" for s, v in points)
+        for method, points in ANCHORS[env].items()
+    )
 
 
 # A run's files kept in the results folder (and put back into a fresh clone's run folder):
@@ -289,7 +346,9 @@ def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
         lines.append("| mean [95 % bootstrap] | " + " | ".join(cells[-6:]) + " |")
         lines.append("| IQM | " + " | ".join(f"{v:.2f}" for v in iqm[-6:]) + " |")
         png = results / f"{head.group}-seeds.png"
-        plot.draw_seeds(curves, grid, mean, lo, hi, png, f"{head.env}: {head.label}")
+        plot.draw_seeds(
+            curves, grid, mean, lo, hi, png, f"{head.env}: {head.label}", ANCHORS.get(head.env)
+        )
         lines[2:2] = [f"![{head.group}]({png.name})", ""]
     lines += [""]
     for t in THRESHOLDS:
@@ -304,6 +363,89 @@ def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
     ]
     lines.append("- wall time per seed: " + ", ".join(f"{w / 60:.0f} min" for w in walls))
     return lines + [""]
+
+
+def ablation_section(
+    ablation: Ablation, state: Path, results: Path, seeds: int | None = None
+) -> list[str]:
+    """One ablation's table (per setting, over the seeds that reached the budget: the mean
+    eval success over the whole budget, the mean of the last 3 evals, steps to 0.5 and 0.8),
+    a plot of each setting's mean curve, and what the numbers say about the order."""
+    b = ablation.budget
+    lines = [
+        f"### {ablation.question}",
+        "",
+        f"| setting | seeds | mean eval over 0–{b:,} (min–max over seeds) "
+        "| mean of the last 3 evals | steps to 0.5 | steps to 0.8 |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    scores: list[tuple[str, float]] = []
+    series = []
+    for setting, name in ablation.levels:
+        entry = next(e for e in MATRIX if e.name == name)
+        curves = []
+        for run in expand([entry], seeds):
+            pts = [(x, v) for x, v in evals(state / run.name) if x <= b]
+            if pts and pts[-1][0] >= b:
+                curves.append(([x for x, _ in pts], [v for _, v in pts]))
+        if not curves:
+            lines.append(f"| {setting} | 0 | not run yet | | | |")
+            continue
+        whole = [float(np.mean(v)) for _, v in curves]
+        last3 = [float(np.mean(v[-3:])) for _, v in curves]
+        scores.append((setting, float(np.mean(whole))))
+        spread = f"{np.mean(whole):.2f} ({min(whole):.2f}–{max(whole):.2f})"
+        lines.append(
+            f"| {setting} | {len(curves)} | {spread} "
+            f"| {np.mean(last3):.2f} | "
+            + " | ".join(
+                stats.median_range([stats.steps_to(c, t) for c in curves]) for t in (0.5, 0.8)
+            )
+            + " |"
+        )
+        grid, table = stats.common_grid(curves)
+        series.append((list(grid), list(table.mean(axis=0)), f"{setting}, mean of {len(curves)}"))
+    lines += ["", ordering(ablation, scores), ""]
+    if series:
+        png = results / f"ablation-{ablation.slug}.png"
+        plot.draw(series, png, f"FetchPush-v4: {ablation.question}")
+        lines[2:2] = [f"![{ablation.question}]({png.name})", ""]
+    return lines
+
+
+def ordering(ablation: Ablation, scores: list[tuple[str, float]]) -> str:
+    """What the settings' mean evals say: for ordered settings whether they rise with every
+    step and by how much each step adds; otherwise the difference to the default."""
+    if len(scores) < 2:
+        return "Too few settings have finished to compare."
+    if not ablation.ordered:
+        (a, x), (d, y) = scores[0], scores[-1]
+        return f"Mean eval over the budget: {d} {y:.2f}, {a} {x:.2f} ({y - x:+.2f} for {d})."
+    steps = [(scores[i], scores[i + 1]) for i in range(len(scores) - 1)]
+    gains = ", ".join(f"{a} → {b}: {y - x:+.2f}" for (a, x), (b, y) in steps)
+    falls = [(a, b) for (a, x), (b, y) in steps if y < x]
+    verdict = (
+        "rises with every setting"
+        if not falls
+        else "is not monotonic: it falls from " + ", from ".join(f"{a} to {b}" for a, b in falls)
+    )
+    return f"The mean eval over the budget {verdict} ({gains})."
+
+
+def compute_line(state: Path, seeds: int | None) -> str:
+    """The machine time the runs of the page took, all and issue #23's."""
+    walls = {}
+    for e in expand(MATRIX, seeds):
+        progress = rows(state / e.name / "progress.csv")
+        if progress:
+            walls[e] = float(progress[-1].get("wall_s", 0) or 0) / 3600
+    current = [w for e, w in walls.items() if "older learner" not in e.note]
+    return (
+        f"Total compute: {len(walls)} runs, {sum(walls.values()):.1f} hours of wall time on "
+        f"this 2-core machine ({2 * sum(walls.values()):.0f} core-hours); issue #23's runs "
+        f"with the current learner: {len(current)}, {sum(current):.1f} hours. A run's wall time "
+        "includes whatever else ran on the machine with it (results/README.md)."
+    )
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -382,6 +524,22 @@ def run_entry(entry: Entry, state: Path, ports: tuple[int, int]) -> int:
         raise
 
 
+def seed_label(e: Entry) -> str:
+    return f", seed {e.seed}" if e.seeds > 1 else ""
+
+
+def task_curves(group: list[Entry], state: Path) -> list[tuple[list[int], list[float], str]]:
+    """The task plot's lines for one entry's runs: one per run, or for several seeds their
+    mean over the steps all of them reached."""
+    curves = [plot.read(state / e.name / "eval.csv") for e in group]
+    if len(curves) < 2:
+        return [(*c, e.label + seed_label(e)) for c, e in zip(curves, group, strict=True)]
+    grid, table = stats.common_grid(curves)
+    return [
+        (list(grid), list(table.mean(axis=0)), f"{group[0].label}, mean of {len(curves)} seeds")
+    ]
+
+
 def fmt_steps(steps: int | None) -> str:
     return f"{steps:,}" if steps is not None else "not reached"
 
@@ -452,41 +610,46 @@ def report(state: Path, results: Path, seeds: int | None = None) -> Path:
         "",
         "```",
     ]
-    lines += commands + ["```", ""]
+    lines += commands + ["```", "", compute_line(state, seeds), ""]
     for env in dict.fromkeys(e.env for e in MATRIX):
-        runs = [
-            e
-            for e in expand(MATRIX, seeds)
-            if e.env == env and (state / e.name / "eval.csv").exists()
+        entries = [e for e in MATRIX if e.env == env and e.name not in ABLATION_ONLY]
+        groups = [
+            [r for r in expand([e], seeds) if (state / r.name / "eval.csv").exists()]
+            for e in entries
         ]
-        if not runs:
+        if not any(groups):
             continue
         png = results / f"{env.lower()}.png"
         plot.draw(
-            [
-                (
-                    *plot.read(state / e.name / "eval.csv"),
-                    e.label + (f", seed {e.seed}" if e.seeds > 1 else ""),
-                )
-                for e in runs
-            ],
+            [curve for g in groups if g for curve in task_curves(g, state)],
             png,
             env,
+            ANCHORS.get(env),
         )
         lines += [f"## {env}", "", f"![{env}]({png.name})", ""]
         if env in ANCHORS:
-            lines += [f"The paper: {ANCHORS[env]}.", ""]
-        for entry in (e for e in MATRIX if e.env == env):
+            lines += [f"The paper (its 1-worker curves, read by eye): {anchor_text(env)}.", ""]
+        for entry in entries:
             lines += seed_section(expand([entry], seeds), state, results)
-        for e in runs:
+        for e in (r for g in groups for r in g):
             pts = evals(state / e.name)
             per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
             lines += [
-                f"- {e.label} ([eval.csv]({e.name}/eval.csv), "
+                f"- {e.label}{seed_label(e)} ([eval.csv]({e.name}/eval.csv), "
                 f"[progress.csv]({e.name}/progress.csv)), "
                 f"every {e.epoch:,} steps from 0: {per_epoch}",
                 "",
             ]
+    lines += [
+        "## The paper's ablations, FetchPush-v4",
+        "",
+        "Each setting's seeds to 60,000 real env steps (the default's seeds are push-ker-ger's,",
+        "cut there); only seeds that reached 60,000 count. With 2 seeds of 10-episode evals, a",
+        "difference smaller than the spread between a setting's seeds is not a finding.",
+        "",
+    ]
+    for ablation in ABLATIONS:
+        lines += ablation_section(ablation, state, results, seeds)
     page = results / "README.md"
     page.write_text("\n".join(lines))
     return page

@@ -38,30 +38,55 @@ def read(path: Path) -> tuple[list[int], list[float]]:
     return steps, success
 
 
+def rate(v: float) -> str:
+    """A success rate with the digits it was given: 0.8, 1.0, 0.92."""
+    return f"{v:.1f}" if round(v, 1) == v else f"{v:.2f}"
+
+
+def mark_anchors(ax, anchors, right: float) -> None:
+    """The paper's points per method ({method: ((steps, success), ...)}) as stars joined by a
+    dotted line; points past `right` (the runs' last step) are named in the legend instead."""
+    for (method, points), color in zip(anchors.items(), ("black", "tab:gray"), strict=False):
+        shown = [(s, v) for s, v in points if s <= right]
+        past = [f"{rate(v)} at ~{s:,}" for s, v in points if s > right]
+        label = f"the paper's {method} (read off its figure)"
+        if past:
+            label += f"; {', '.join(past)}, off the plot"
+        xs, ys = [s for s, _ in shown], [v for _, v in shown]
+        ax.plot(xs, ys, color=color, linestyle=":", marker="*", markersize=10, label=label)
+    ax.set_xlim(left=0, right=right * 1.03)
+
+
 def finish(fig, ax, output: Path, title: str) -> None:
     """The axes every curve here shares, then the PNG."""
     ax.set_xlabel("real env steps")
     ax.set_ylabel("eval success (mean of one eval's episodes)")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best")
+    ax.legend(loc="upper left", fontsize="small", framealpha=0.85)
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(output)
     plt.close(fig)
 
 
-def draw(series: list[tuple[list[int], list[float], str]], output: Path, title: str) -> None:
-    """One line per (steps, success, label), into a PNG at `output`."""
+def draw(
+    series: list[tuple[list[int], list[float], str]], output: Path, title: str, anchors=None
+) -> None:
+    """One line per (steps, success, label), and the paper's points where given
+    (mark_anchors), into a PNG at `output`."""
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
     for steps, success, label in series:
         ax.plot(steps, success, marker="o", markersize=3, label=label)
+    if anchors:
+        mark_anchors(ax, anchors, max(max(steps, default=0) for steps, _, _ in series))
     finish(fig, ax, output, title)
 
 
-def draw_seeds(curves, grid, mean, lo, hi, output: Path, title: str) -> None:
+def draw_seeds(curves, grid, mean, lo, hi, output: Path, title: str, anchors=None) -> None:
     """Each seed's curve faint, and over the steps all seeds reached the mean with its
-    bootstrap band (scripts/seeds.py), into a PNG at `output`."""
+    bootstrap band (scripts/seeds.py), and the paper's points where given, into a PNG at
+    `output`."""
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
     for steps, success in curves:
         ax.plot(steps, success, color="tab:blue", alpha=0.25, linewidth=1)
@@ -69,6 +94,8 @@ def draw_seeds(curves, grid, mean, lo, hi, output: Path, title: str) -> None:
     ax.plot(
         grid, mean, color="tab:blue", marker="o", markersize=3, label=f"mean of {len(curves)} seeds"
     )
+    if anchors:
+        mark_anchors(ax, anchors, max(max(steps, default=0) for steps, _ in curves))
     finish(fig, ax, output, title)
 
 

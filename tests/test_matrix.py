@@ -122,6 +122,16 @@ def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
         assert plot.read(tmp_path / name) == ([5000], [0.3]), name
 
 
+def write_evals(folder: Path, successes: list[float], every: int = 5000) -> Path:
+    """An eval.csv with one round every `every` steps, from `every` on."""
+    folder.mkdir(parents=True)
+    lines = ["env_steps,scheduled_steps,policy_version,episodes,successes,success_rate,unix_time"]
+    for i, v in enumerate(successes, 1):
+        lines.append(f"{i * every},{i * every},{i},10,{round(v * 10)},{v},0")
+    (folder / "eval.csv").write_text("\n".join(lines) + "\n")
+    return folder
+
+
 def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     sys.path.insert(0, str(ROOT / "scripts"))
     import matrix
@@ -141,14 +151,7 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     # Three seeds' eval rounds, one of them short: the summary covers the shared steps.
     curves = {"ab": [0.1, 0.6, 0.9], "ab-seed1": [0.0, 0.5, 0.8], "ab-seed2": [0.2, 0.9]}
     for name, successes in curves.items():
-        folder = tmp_path / "state" / name
-        folder.mkdir(parents=True)
-        lines = [
-            "env_steps,scheduled_steps,policy_version,episodes,successes,success_rate,unix_time"
-        ]
-        for i, v in enumerate(successes, 1):
-            lines.append(f"{i * 5000},{i * 5000},{i},10,{round(v * 10)},{v},0")
-        (folder / "eval.csv").write_text("\n".join(lines) + "\n")
+        folder = write_evals(tmp_path / "state" / name, successes)
         (folder / "final-eval.csv").write_text(
             "policy,env_id,policy_version,updates,episodes,successes\np,FetchPush-v4,3,9,100,71\n"
         )
@@ -160,6 +163,49 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert "- steps to 0.9: 12,500 (10,000–15,000), 1 of 3 not" in section
     assert "per seed: 0.71, 0.71, 0.71" in section
     assert (tmp_path / "ab-seeds.png").stat().st_size > 1000
+
+
+def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import matrix
+
+    state = tmp_path / "state"
+    ker = matrix.ABLATIONS[0]
+    assert [name for _, name in ker.levels] == [
+        "push-ker1",
+        "push-ker2",
+        "push-ker4",
+        "push-ker8",
+        "push-ker-ger",
+    ]
+    # Evals every 20,000 steps to the 60,000 budget; the default runs on past it, and one of
+    # push-ker2's seeds has not reached the budget, so it does not count.
+    write_evals(state / "push-ker1", [0.0, 0.2, 0.4], every=20_000)
+    write_evals(state / "push-ker1-seed1", [0.2, 0.4, 0.6], every=20_000)
+    write_evals(state / "push-ker2", [0.1, 0.5, 0.9], every=20_000)
+    write_evals(state / "push-ker2-seed1", [0.0, 0.0], every=20_000)
+    write_evals(state / "push-ker-ger", [0.3, 0.6, 0.9, 1.0], every=20_000)
+    section = "\n".join(matrix.ablation_section(ker, state, tmp_path))
+    assert "| 1 | 2 | 0.30 (0.20–0.40) | 0.30 | 60,000 (60,000–60,000), 1 of 2 not |" in section
+    assert "| 2 | 1 | 0.50 (0.50–0.50) |" in section, section
+    assert "| 4 | 0 | not run yet |" in section
+    assert "| 16, the default | 1 | 0.60 (0.60–0.60) | 0.60 |" in section, "cut at 60,000"
+    assert "rises with every setting (1 → 2: +0.20, 2 → 16, the default: +0.10)" in section
+    assert (tmp_path / "ablation-push-ker1.png").stat().st_size > 1000
+
+    scores = [("1", 0.3), ("2", 0.5), ("4", 0.4)]
+    assert "not monotonic: it falls from 2 to 4" in matrix.ordering(ker, scores)
+    sample = matrix.ABLATIONS[2]
+    text = matrix.ordering(sample, [("at sample", 0.25), ("at insert, the default", 0.5)])
+    assert "(+0.25 for at insert, the default)" in text
+
+    # Ablation-only entries stay out of the task's plot and list; compute counts every run.
+    (state / "push-ker1" / "progress.csv").write_text("wall_s,env_steps\n1800,60000\n")
+    (state / "push-ker-ger" / "progress.csv").write_text("wall_s,env_steps\n5400,80000\n")
+    page = matrix.report(state, tmp_path / "results").read_text()
+    push = page.split("## FetchPush-v4")[1].split("## The paper's ablations")[0]
+    assert "push-ker1/eval.csv" not in push and "push-ker-ger/eval.csv" in push
+    assert "Total compute: 2 runs, 2.0 hours" in page and "current learner: 2, 2.0 hours" in page
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
