@@ -16,7 +16,10 @@ eval success, wall time, the ratio held and the exact command, and the raw CSVs.
 Entries with several seeds (issue #23) run once per seed (run.sh --seed 0, 1, ...; seed k's
 run folder is NAME-seedK), and the page summarises them: the mean over seeds with a 95 %
 bootstrap band, the IQM, steps to 0.5 / 0.8 / 0.9 as the median over seeds with min-max,
-each seed's 100-episode final evaluation and wall time (scripts/seeds.py).
+each seed's 100-episode final evaluation and wall time (scripts/seeds.py). The paper's
+ablations get a table each, with what the settings' order shows; and the README's table
+of multi-seed results is rewritten from the finished seeds (only when the results go to
+the repository's own results/matrix).
 
 Ctrl-C stops the running entry cleanly (its checkpoints are written); the next call goes on.
 Run folders live in --state-dir (runs/matrix, not in git); results in --results-dir
@@ -44,6 +47,7 @@ import plot  # noqa: E402
 import seeds as stats  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "results" / "matrix"
 EPOCH = 5_000  # docs/DESIGN.md §6: 1 epoch = 5,000 env steps; 10 test rollouts per epoch (§5)
 THRESHOLDS = (0.5, 0.8, 0.9)
 
@@ -432,6 +436,74 @@ def ordering(ablation: Ablation, scores: list[tuple[str, float]]) -> str:
     return f"The mean eval over the budget {verdict} ({gains})."
 
 
+# The README's block of multi-seed results, which report() rewrites between these lines.
+HEADLINE_BEGIN = "<!-- scripts/matrix.py writes this table: do not edit by hand -->"
+HEADLINE_END = "<!-- end of scripts/matrix.py's table -->"
+# The paper's method each of ours is set against in the headline's last column.
+PAPER_METHOD = {"ker-ger": "ITER", "her": "plain HER"}
+
+
+def paper_steps(env: str, method: str) -> str:
+    """The paper's steps to 0.8 for our method's counterpart, or its best point below 0.8."""
+    points = ANCHORS.get(env, {}).get(PAPER_METHOD.get(method, ""), ())
+    name = PAPER_METHOD.get(method, "")
+    reach = next((x for x, v in points if v >= 0.8), None)
+    if reach is not None:
+        return f"{name} ~{reach:,}"
+    return "; ".join(f"{name} ~{plot.rate(v)} at {x:,}" for x, v in points[-1:])
+
+
+def headline(state: Path, seeds: int | None = None) -> list[str]:
+    """The README's table: each multi-seed entry with the current learner, over its
+    finished seeds: steps to 0.8 and 0.9 (median, min–max), each seed's 100-episode final
+    evaluation and wall time."""
+    lines = [
+        "| task | method | seeds done | steps to 0.8 | steps to 0.9 "
+        "| final 100-episode evals | wall time per seed | the paper: steps to 0.8 |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for entry in MATRIX:
+        if entry.seeds < 2 or entry.note != CURRENT:
+            continue
+        runs = expand([entry], seeds)
+        finished = [r for r in runs if done(r, state / r.name)]
+        if not finished:
+            continue
+        curves = [plot.read(state / r.name / "eval.csv") for r in finished]
+        reach = [
+            stats.median_range([stats.steps_to(c, t) for c in curves]).replace(
+                "not reached", f"not in {entry.budget:,}"
+            )
+            for t in (0.8, 0.9)
+        ]
+        finals = [final_eval(state / r.name) for r in finished]
+        walls = [
+            float(rows(state / r.name / "progress.csv")[-1].get("wall_s", 0) or 0) / 60
+            for r in finished
+        ]
+        label = METHODS[entry.method][0]
+        lines.append(
+            f"| {entry.env} | [{label}](results/matrix/README.md) "
+            f"| {len(finished)} of {len(runs)} | {reach[0]} | {reach[1]} | "
+            + ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
+            + " | "
+            + ", ".join(f"{w:.0f}" for w in walls)
+            + f" min | {paper_steps(entry.env, entry.method)} |"
+        )
+    return lines
+
+
+def write_headline(readme: Path, state: Path, seeds: int | None = None) -> None:
+    """Replaces the block between HEADLINE_BEGIN and HEADLINE_END in `readme`."""
+    text = readme.read_text()
+    if HEADLINE_BEGIN not in text or HEADLINE_END not in text:
+        raise SystemExit(f"{readme} has no {HEADLINE_BEGIN!r} ... {HEADLINE_END!r} block")
+    head, rest = text.split(HEADLINE_BEGIN, 1)
+    _, tail = rest.split(HEADLINE_END, 1)
+    block = "\n".join([HEADLINE_BEGIN, *headline(state, seeds), HEADLINE_END])
+    readme.write_text(head + block + tail)
+
+
 def compute_line(state: Path, seeds: int | None) -> str:
     """The machine time the runs of the page took, all and issue #23's."""
     walls = {}
@@ -544,8 +616,11 @@ def fmt_steps(steps: int | None) -> str:
     return f"{steps:,}" if steps is not None else "not reached"
 
 
-def report(state: Path, results: Path, seeds: int | None = None) -> Path:
-    """Copies each entry's CSVs into `results` and writes its README.md and one PNG per task."""
+def report(
+    state: Path, results: Path, seeds: int | None = None, readme: Path | None = None
+) -> Path:
+    """Copies each entry's CSVs into `results` and writes its README.md and one PNG per task;
+    with `readme`, also that file's multi-seed table (write_headline)."""
     results.mkdir(parents=True, exist_ok=True)
     lines = [
         "# Learning results: KER + GER against plain HER",
@@ -652,6 +727,8 @@ def report(state: Path, results: Path, seeds: int | None = None) -> Path:
         lines += ablation_section(ablation, state, results, seeds)
     page = results / "README.md"
     page.write_text("\n".join(lines))
+    if readme is not None:
+        write_headline(readme, state, seeds)
     return page
 
 
@@ -690,8 +767,9 @@ def main() -> None:
     p.add_argument(
         "--results-dir",
         type=Path,
-        default=ROOT / "results" / "matrix",
-        help="where the page, PNGs and CSVs go",
+        default=RESULTS,
+        help="where the page, PNGs and CSVs go (the repository's own: the README's "
+        "multi-seed table too)",
     )
     p.add_argument(
         "--seeds",
@@ -709,6 +787,12 @@ def main() -> None:
     if a.seeds is not None and a.seeds < 1:
         p.error(f"--seeds takes a count of at least 1, not {a.seeds}")
     entries = expand([e for e in MATRIX if not a.only or e.name in a.only], a.seeds)
+    # The README quotes the repository's own results, not a scratch folder's.
+    readme = ROOT / "README.md" if a.results_dir.resolve() == RESULTS.resolve() else None
+
+    def rewrite() -> Path:
+        return report(a.state_dir, a.results_dir, a.seeds, readme)
+
     for e in expand(MATRIX, a.seeds):
         unpack(e, a.state_dir, a.results_dir)
     if a.list:
@@ -732,14 +816,13 @@ def main() -> None:
                 code = run_entry(e, a.state_dir, (a.replay_port, a.learner_port))
             except KeyboardInterrupt:
                 pack(e, a.state_dir, a.results_dir)
-                page = report(a.state_dir, a.results_dir, a.seeds)
-                print(f"== stopped; wrote {page}; run again to resume", flush=True)
+                print(f"== stopped; wrote {rewrite()}; run again to resume", flush=True)
                 sys.exit(130)
             pack(e, a.state_dir, a.results_dir)
-            report(a.state_dir, a.results_dir, a.seeds)
+            rewrite()
             if code != 0:
                 sys.exit(f"matrix: {e.name} failed (exit {code}); see {a.state_dir / e.name}/*.log")
-    print(f"== wrote {report(a.state_dir, a.results_dir, a.seeds)}", flush=True)
+    print(f"== wrote {rewrite()}", flush=True)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from support import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,6 +55,7 @@ def scheduled(path: Path) -> list[int]:
 
 def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path):
     state, results = tmp_path / "state", tmp_path / "results"
+    readme = (ROOT / "README.md").read_text()
     first = matrix(state, results)
     deadline = time.monotonic() + 240
     while not any(s >= 2000 for s in scheduled(state / "reach" / "eval.csv")):
@@ -89,6 +91,7 @@ def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path)
     third = matrix(tmp_path / "third-clone-state", results)
     out = third.communicate(timeout=60)[0]
     assert third.returncode == 0 and "reach: done, skipped" in out, out[-3000:]
+    assert (ROOT / "README.md").read_text() == readme, "a scratch results folder left it alone"
 
 
 def test_an_entry_on_another_mujoco_runs_its_actors_on_that_release_and_the_rest_on_the_pin():
@@ -206,6 +209,44 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(tm
     push = page.split("## FetchPush-v4")[1].split("## The paper's ablations")[0]
     assert "push-ker1/eval.csv" not in push and "push-ker-ger/eval.csv" in push
     assert "Total compute: 2 runs, 2.0 hours" in page and "current learner: 2, 2.0 hours" in page
+
+
+def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import matrix
+
+    state = tmp_path / "state"
+    # Two seeds of push-ker-ger have finished (100,000 steps), the third is midway.
+    for name, curve, final, wall in (
+        ("push-ker-ger", [0.1, 0.8, 0.9, 1.0, 1.0], 96, 2220),
+        ("push-ker-ger-seed1", [0.0, 0.5, 0.7, 0.9, 1.0], 100, 1860),
+        ("push-ker-ger-seed2", [0.0, 1.0], None, 600),
+    ):
+        folder = write_evals(state / name, curve, every=25_000)
+        (folder / "progress.csv").write_text(f"wall_s,env_steps\n{wall},100000\n")
+        if final is not None:
+            (folder / "final-eval.csv").write_text(
+                "policy,env_id,policy_version,updates,episodes,successes\n"
+                f"p,FetchPush-v4,9,9,100,{final}\n"
+            )
+    readme = tmp_path / "README.md"
+    readme.write_text(
+        f"# x\n\nbefore\n{matrix.HEADLINE_BEGIN}\nold\n{matrix.HEADLINE_END}\nafter\n"
+    )
+    matrix.write_headline(readme, state)
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("# x\n\nbefore\n") and text.endswith("after\n")
+    row = next(line for line in text.splitlines() if line.startswith("| FetchPush-v4"))
+    assert row == (
+        "| FetchPush-v4 | [KER + GER](results/matrix/README.md) | 2 of 5 "
+        "| 75,000 (50,000–100,000) | 87,500 (75,000–100,000) | 0.96, 1.00 | 37, 31 min "
+        "| ITER ~85,000 |"
+    ), row
+    assert "plain HER" not in text, "an entry with no finished seed has no row"
+
+    readme.write_text("# a README without the block\n")
+    with pytest.raises(SystemExit, match="has no"):
+        matrix.write_headline(readme, state)
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
