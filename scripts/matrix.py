@@ -385,8 +385,11 @@ def ablation_section(
     ]
     scores: list[tuple[str, float]] = []
     series = []
+    entries = {e.name: e for e in MATRIX}
     for setting, name in ablation.levels:
-        entry = next(e for e in MATRIX if e.name == name)
+        if name not in entries:
+            continue
+        entry = entries[name]
         curves = []
         for run in expand([entry], seeds):
             pts = [(x, v) for x, v in evals(state / run.name) if x <= b]
@@ -715,15 +718,19 @@ def report(
                 f"every {e.epoch:,} steps from 0: {per_epoch}",
                 "",
             ]
-    lines += [
-        "## The paper's ablations, FetchPush-v4",
-        "",
-        "Each setting's seeds to 60,000 real env steps (the default's seeds are push-ker-ger's,",
-        "cut there); only seeds that reached 60,000 count. With 2 seeds of 10-episode evals, a",
-        "difference smaller than the spread between a setting's seeds is not a finding.",
-        "",
-    ]
-    for ablation in ABLATIONS:
+    # A trimmed MATRIX (tests, a user's own) may leave out the ablations' entries.
+    ablations = [a for a in ABLATIONS if any(e.name == n for _, n in a.levels for e in MATRIX)]
+    if ablations:
+        lines += [
+            "## The paper's ablations, FetchPush-v4",
+            "",
+            "Each setting's seeds to 60,000 real env steps (the default's seeds are",
+            "push-ker-ger's, cut there); only seeds that reached 60,000 count. With 2 seeds of",
+            "10-episode evals, a difference smaller than the spread between a setting's seeds is",
+            "not a finding.",
+            "",
+        ]
+    for ablation in ablations:
         lines += ablation_section(ablation, state, results, seeds)
     page = results / "README.md"
     page.write_text("\n".join(lines))
