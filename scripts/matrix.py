@@ -329,17 +329,24 @@ def final_eval(folder: Path) -> float | None:
 
 
 def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
-    """The multi-seed summary of one entry: a table and a curve with the mean, its 95 %
+    """The multi-seed summary of one entry over its finished seeds (a seed still running
+    would cut the shared steps short): a table and a curve with the mean, its 95 %
     bootstrap band over seeds, the IQM and each seed drawn faint."""
-    ran = [e for e in group if evals(state / e.name)]
+    ran = [e for e in group if done(e, state / e.name)]
+    running = [e for e in group if evals(state / e.name) and e not in ran]
     if len(ran) < 2:
         return []
     curves = [plot.read(state / e.name / "eval.csv") for e in ran]
     grid, table = stats.common_grid(curves)
     head = ran[0]
     lines = [
-        f"### {head.group}: {head.label}, {len(ran)} seeds",
+        f"### {head.group}: {head.label}, {len(ran)} seeds finished",
         "",
+        *(
+            f"Still running, not counted: {e.name} (last eval at {evals(state / e.name)[-1][0]:,})."
+            for e in running
+        ),
+        *([""] if running else []),
         "| over seeds | " + " | ".join(f"{x:,}" for x in grid[-6:]) + " |",
         "| --- |" + " --- |" * len(grid[-6:]),
     ]
@@ -604,15 +611,23 @@ def seed_label(e: Entry) -> str:
 
 
 def task_curves(group: list[Entry], state: Path) -> list[tuple[list[int], list[float], str]]:
-    """The task plot's lines for one entry's runs: one per run, or for several seeds their
-    mean over the steps all of them reached."""
-    curves = [plot.read(state / e.name / "eval.csv") for e in group]
-    if len(curves) < 2:
-        return [(*c, e.label + seed_label(e)) for c, e in zip(curves, group, strict=True)]
-    grid, table = stats.common_grid(curves)
-    return [
-        (list(grid), list(table.mean(axis=0)), f"{group[0].label}, mean of {len(curves)} seeds")
+    """The task plot's lines for one entry's runs: with several finished seeds their mean
+    over the steps all of them reached and a line per seed still running; otherwise a line
+    per run."""
+    finished = [e for e in group if done(e, state / e.name)]
+    if len(finished) < 2:
+        finished = []
+    lines = [
+        (*plot.read(state / e.name / "eval.csv"), e.label + seed_label(e))
+        for e in group
+        if e not in finished
     ]
+    if finished:
+        curves = [plot.read(state / e.name / "eval.csv") for e in finished]
+        grid, table = stats.common_grid(curves)
+        label = f"{group[0].label}, mean of {len(curves)} finished seeds"
+        lines.insert(0, (list(grid), list(table.mean(axis=0)), label))
+    return lines
 
 
 def fmt_steps(steps: int | None) -> str:

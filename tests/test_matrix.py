@@ -167,6 +167,23 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert "per seed: 0.71, 0.71, 0.71" in section
     assert (tmp_path / "ab-seeds.png").stat().st_size > 1000
 
+    # A seed still short of the budget is named but not counted, so it does not cut the
+    # finished seeds' shared steps short; the task plot draws it on its own.
+    running = tmp_path / "running"
+    for name, successes in (("ab", [0.1, 0.6, 0.9]), ("ab-seed1", [0.0, 0.5, 0.8])):
+        write_evals(running / name, successes)
+    write_evals(running / "ab-seed2", [0.2])
+    section = "\n".join(matrix.seed_section(runs, running, tmp_path))
+    assert "ab: KER + GER, 2 seeds finished" in section, section
+    assert "Still running, not counted: ab-seed2 (last eval at 5,000)." in section
+    assert "| 5,000 | 10,000 | 15,000 |" in section
+    lines = matrix.task_curves(runs, running)
+    assert [label for *_, label in lines] == [
+        "KER + GER, mean of 2 finished seeds",
+        "KER + GER, seed 2",
+    ]
+    assert lines[0][0] == [5000, 10000, 15000] and lines[0][1] == pytest.approx([0.05, 0.55, 0.85])
+
 
 def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(tmp_path):
     sys.path.insert(0, str(ROOT / "scripts"))
