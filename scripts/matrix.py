@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import itertools
 import shutil
 import signal
 import subprocess
@@ -390,20 +391,24 @@ def ablation_section(
         "| mean of the last 3 evals | steps to 0.5 | steps to 0.8 |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
-    scores: list[tuple[str, float]] = []
+    scores: list[tuple[str, float | None]] = []
     series = []
     entries = {e.name: e for e in MATRIX}
+    # The default's entry has more seeds than the settings: it counts as many as they have.
+    settings = [entries[n].seeds for _, n in ablation.levels[:-1] if n in entries]
+    count = seeds or min(settings, default=None)
     for setting, name in ablation.levels:
         if name not in entries:
             continue
         entry = entries[name]
         curves = []
-        for run in expand([entry], seeds):
+        for run in expand([entry], seeds)[:count]:
             pts = [(x, v) for x, v in evals(state / run.name) if x <= b]
             if pts and pts[-1][0] >= b:
                 curves.append(([x for x, _ in pts], [v for _, v in pts]))
         if not curves:
             lines.append(f"| {setting} | 0 | not run yet | | | |")
+            scores.append((setting, None))
             continue
         whole = [float(np.mean(v)) for _, v in curves]
         last3 = [float(np.mean(v[-3:])) for _, v in curves]
@@ -430,19 +435,26 @@ def ablation_section(
 def ordering(ablation: Ablation, scores: list[tuple[str, float]]) -> str:
     """What the settings' mean evals say: for ordered settings whether they rise with every
     step and by how much each step adds; otherwise the difference to the default."""
-    if len(scores) < 2:
-        return "Too few settings have finished to compare."
+    finished = [(name, v) for name, v in scores if v is not None]
+    if len(finished) < len(scores):
+        return (
+            f"{len(finished)} of {len(scores)} settings have finished; the order is judged "
+            "once all have."
+        )
     if not ablation.ordered:
         (a, x), (d, y) = scores[0], scores[-1]
         return f"Mean eval over the budget: {d} {y:.2f}, {a} {x:.2f} ({y - x:+.2f} for {d})."
-    steps = [(scores[i], scores[i + 1]) for i in range(len(scores) - 1)]
-    gains = ", ".join(f"{a} → {b}: {y - x:+.2f}" for (a, x), (b, y) in steps)
-    falls = [(a, b) for (a, x), (b, y) in steps if y < x]
-    verdict = (
-        "rises with every setting"
-        if not falls
-        else "is not monotonic: it falls from " + ", from ".join(f"{a} to {b}" for a, b in falls)
-    )
+    # Steps as the page prints them, to 2 decimals: a step that prints as +0.00 is flat.
+    steps = [(a, b, round(y - x, 2)) for (a, x), (b, y) in itertools.pairwise(scores)]
+    gains = ", ".join(f"{a} → {b}: {d:+.2f}" for a, b, d in steps)
+    falls = [f"{a} to {b}" for a, b, d in steps if d < 0]
+    flats = [f"{a} to {b}" for a, b, d in steps if d == 0]
+    if falls:
+        verdict = "is not monotonic: it falls from " + ", from ".join(falls)
+    elif flats:
+        verdict = "never falls, but is flat from " + ", from ".join(flats)
+    else:
+        verdict = "rises with every setting"
     return f"The mean eval over the budget {verdict} ({gains})."
 
 
@@ -487,27 +499,38 @@ def headline(state: Path, seeds: int | None = None) -> list[str]:
             for t in (0.8, 0.9)
         ]
         finals = [final_eval(state / r.name) for r in finished]
-        walls = [
-            float(rows(state / r.name / "progress.csv")[-1].get("wall_s", 0) or 0) / 60
-            for r in finished
-        ]
+        walls = [wall_minutes(state / r.name) for r in finished]
         label = METHODS[entry.method][0]
         lines.append(
             f"| {entry.env} | [{label}](results/matrix/README.md) "
             f"| {len(finished)} of {len(runs)} | {reach[0]} | {reach[1]} | "
             + ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
             + " | "
-            + ", ".join(f"{w:.0f}" for w in walls)
+            + ", ".join("–" if w is None else f"{w:.0f}" for w in walls)
             + f" min | {paper_steps(entry.env, entry.method)} |"
         )
     return lines
 
 
+def wall_minutes(folder: Path) -> float | None:
+    """The run's wall time so far, from its last progress row (None: no row yet)."""
+    progress = rows(folder / "progress.csv")
+    return float(progress[-1].get("wall_s", 0) or 0) / 60 if progress else None
+
+
+class HeadlineError(Exception):
+    """The README has no well-formed block for the multi-seed table."""
+
+
 def write_headline(readme: Path, state: Path, seeds: int | None = None) -> None:
     """Replaces the block between HEADLINE_BEGIN and HEADLINE_END in `readme`."""
     text = readme.read_text()
-    if HEADLINE_BEGIN not in text or HEADLINE_END not in text:
-        raise SystemExit(f"{readme} has no {HEADLINE_BEGIN!r} ... {HEADLINE_END!r} block")
+    begin, end = text.find(HEADLINE_BEGIN), text.find(HEADLINE_END)
+    if begin < 0 or end < begin:
+        raise HeadlineError(
+            f"{readme} has no {HEADLINE_BEGIN!r} line followed by {HEADLINE_END!r}: put both "
+            "where the multi-seed table goes"
+        )
     head, rest = text.split(HEADLINE_BEGIN, 1)
     _, tail = rest.split(HEADLINE_END, 1)
     block = "\n".join([HEADLINE_BEGIN, *headline(state, seeds), HEADLINE_END])
@@ -524,7 +547,8 @@ def compute_line(state: Path, seeds: int | None) -> str:
     current = [w for e, w in walls.items() if "older learner" not in e.note]
     return (
         f"Total compute: {len(walls)} runs, {sum(walls.values()):.1f} hours of wall time on "
-        f"this 2-core machine ({2 * sum(walls.values()):.0f} core-hours); issue #23's runs "
+        f"this 2-core machine (both cores for that long: {2 * sum(walls.values()):.0f} "
+        "core-hours); issue #23's runs "
         f"with the current learner: {len(current)}, {sum(current):.1f} hours. A run's wall time "
         "includes whatever else ran on the machine with it (results/README.md)."
     )
@@ -734,15 +758,15 @@ def report(
                 "",
             ]
     # A trimmed MATRIX (tests, a user's own) may leave out the ablations' entries.
-    ablations = [a for a in ABLATIONS if any(e.name == n for _, n in a.levels for e in MATRIX)]
+    ablations = [a for a in ABLATIONS if any(e.name in ABLATION_ONLY for e in MATRIX)]
     if ablations:
         lines += [
             "## The paper's ablations, FetchPush-v4",
             "",
-            "Each setting's seeds to 60,000 real env steps (the default's seeds are",
-            "push-ker-ger's, cut there); only seeds that reached 60,000 count. With 2 seeds of",
-            "10-episode evals, a difference smaller than the spread between a setting's seeds is",
-            "not a finding.",
+            "Each setting's seeds to 60,000 real env steps (the default's are push-ker-ger's",
+            "first seeds, as many, cut there); only seeds that reached 60,000 count. With 2",
+            "seeds of 10-episode evals, a difference smaller than the spread between a",
+            "setting's seeds is not a finding.",
             "",
         ]
     for ablation in ablations:
@@ -813,7 +837,12 @@ def main() -> None:
     readme = ROOT / "README.md" if a.results_dir.resolve() == RESULTS.resolve() else None
 
     def rewrite() -> Path:
-        return report(a.state_dir, a.results_dir, a.seeds, readme)
+        try:
+            return report(a.state_dir, a.results_dir, a.seeds, readme)
+        except HeadlineError as e:
+            # The page is written; a README to fix by hand must not stop the queue of runs.
+            print(f"== warning: the README's table was not rewritten: {e}", file=sys.stderr)
+            return a.results_dir / "README.md"
 
     for e in expand(MATRIX, a.seeds):
         unpack(e, a.state_dir, a.results_dir)

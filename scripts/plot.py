@@ -46,7 +46,9 @@ def rate(v: float) -> str:
 def mark_anchors(ax, anchors, right: float) -> None:
     """The paper's points per method ({method: ((steps, success), ...)}) as stars joined by a
     dotted line; points past `right` (the runs' last step) are named in the legend instead."""
-    for (method, points), color in zip(anchors.items(), ("black", "tab:gray"), strict=False):
+    colors = ("black", "tab:gray", "tab:brown", "tab:olive")
+    for i, (method, points) in enumerate(anchors.items()):
+        color = colors[i % len(colors)]
         shown = [(s, v) for s, v in points if s <= right]
         past = [f"{rate(v)} at ~{s:,}" for s, v in points if s > right]
         label = f"the paper's {method} (read off its figure)"

@@ -151,7 +151,8 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert all("--replay-arg=--ger-copies=1" in c for c in cmds)
     assert [r.name for r in matrix.expand([entry], seeds=2)] == ["ab", "ab-seed1"]
 
-    # Three seeds' eval rounds, one of them short: the summary covers the shared steps.
+    # Three seeds' eval rounds, all at the budget, one of them without the last round: the
+    # summary covers the shared steps.
     curves = {"ab": [0.1, 0.6, 0.9], "ab-seed1": [0.0, 0.5, 0.8], "ab-seed2": [0.2, 0.9]}
     for name, successes in curves.items():
         folder = write_evals(tmp_path / "state" / name, successes)
@@ -205,16 +206,22 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(tm
     write_evals(state / "push-ker2", [0.1, 0.5, 0.9], every=20_000)
     write_evals(state / "push-ker2-seed1", [0.0, 0.0], every=20_000)
     write_evals(state / "push-ker-ger", [0.3, 0.6, 0.9, 1.0], every=20_000)
+    # The default counts as many seeds as the settings have (2): seed 2 is left out.
+    write_evals(state / "push-ker-ger-seed2", [1.0, 1.0, 1.0], every=20_000)
     section = "\n".join(matrix.ablation_section(ker, state, tmp_path))
     assert "| 1 | 2 | 0.30 (0.20–0.40) | 0.30 | 60,000 (60,000–60,000), 1 of 2 not |" in section
     assert "| 2 | 1 | 0.50 (0.50–0.50) |" in section, section
     assert "| 4 | 0 | not run yet |" in section
     assert "| 16, the default | 1 | 0.60 (0.60–0.60) | 0.60 |" in section, "cut at 60,000"
-    assert "rises with every setting (1 → 2: +0.20, 2 → 16, the default: +0.10)" in section
+    assert "3 of 5 settings have finished; the order is judged once all have." in section
     assert (tmp_path / "ablation-push-ker1.png").stat().st_size > 1000
 
+    scores = [("1", 0.3), ("2", 0.5), ("4", 0.6)]
+    assert "rises with every setting (1 → 2: +0.20, 2 → 4: +0.10)" in matrix.ordering(ker, scores)
     scores = [("1", 0.3), ("2", 0.5), ("4", 0.4)]
     assert "not monotonic: it falls from 2 to 4" in matrix.ordering(ker, scores)
+    scores = [("1", 0.3), ("2", 0.5), ("4", 0.501)]
+    assert "never falls, but is flat from 2 to 4" in matrix.ordering(ker, scores)
     sample = matrix.ABLATIONS[2]
     text = matrix.ordering(sample, [("at sample", 0.25), ("at insert, the default", 0.5)])
     assert "(+0.25 for at insert, the default)" in text
@@ -261,9 +268,20 @@ def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_p
     ), row
     assert "plain HER" not in text, "an entry with no finished seed has no row"
 
-    readme.write_text("# a README without the block\n")
-    with pytest.raises(SystemExit, match="has no"):
-        matrix.write_headline(readme, state)
+    # A finished seed without a progress row yet has no wall time, and no crash.
+    (state / "push-ker-ger-seed1" / "progress.csv").write_text("wall_s,env_steps\n")
+    readme.write_text(f"{matrix.HEADLINE_BEGIN}\n{matrix.HEADLINE_END}\n")
+    matrix.write_headline(readme, state)
+    assert "| 0.96, 1.00 | 37, – min |" in readme.read_text()
+
+    for broken in (
+        "# a README without the block\n",
+        f"{matrix.HEADLINE_END}\n{matrix.HEADLINE_BEGIN}\n",
+    ):
+        readme.write_text(broken)
+        with pytest.raises(matrix.HeadlineError, match="has no"):
+            matrix.write_headline(readme, state)
+        assert readme.read_text() == broken
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
