@@ -369,11 +369,10 @@ def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
     finals = [final_eval(state / e.name) for e in ran]
     shown = ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
     lines.append(f"- final policy, 100 episodes, per seed: {shown}")
-    walls = [
-        float((rows(state / e.name / "progress.csv") or [{}])[-1].get("wall_s", 0) or 0)
-        for e in ran
-    ]
-    lines.append("- wall time per seed: " + ", ".join(f"{w / 60:.0f} min" for w in walls))
+    walls = [wall_minutes(state / e.name) for e in ran]
+    lines.append(
+        "- wall time per seed: " + ", ".join("–" if w is None else f"{w:.0f} min" for w in walls)
+    )
     return lines + [""]
 
 
@@ -432,7 +431,7 @@ def ablation_section(
     return lines
 
 
-def ordering(ablation: Ablation, scores: list[tuple[str, float]]) -> str:
+def ordering(ablation: Ablation, scores: list[tuple[str, float | None]]) -> str:
     """What the settings' mean evals say: for ordered settings whether they rise with every
     step and by how much each step adds; otherwise the difference to the default."""
     finished = [(name, v) for name, v in scores if v is not None]
@@ -539,11 +538,8 @@ def write_headline(readme: Path, state: Path, seeds: int | None = None) -> None:
 
 def compute_line(state: Path, seeds: int | None) -> str:
     """The machine time the runs of the page took, all and issue #23's."""
-    walls = {}
-    for e in expand(MATRIX, seeds):
-        progress = rows(state / e.name / "progress.csv")
-        if progress:
-            walls[e] = float(progress[-1].get("wall_s", 0) or 0) / 3600
+    minutes = {e: wall_minutes(state / e.name) for e in expand(MATRIX, seeds)}
+    walls = {e: m / 60 for e, m in minutes.items() if m is not None}
     current = [w for e, w in walls.items() if "older learner" not in e.note]
     return (
         f"Total compute: {len(walls)} runs, {sum(walls.values()):.1f} hours of wall time on "
@@ -758,7 +754,8 @@ def report(
                 "",
             ]
     # A trimmed MATRIX (tests, a user's own) may leave out the ablations' entries.
-    ablations = [a for a in ABLATIONS if any(e.name in ABLATION_ONLY for e in MATRIX)]
+    names = {e.name for e in MATRIX}
+    ablations = [a for a in ABLATIONS if any(n in names for _, n in a.levels[:-1])]
     if ablations:
         lines += [
             "## The paper's ablations, FetchPush-v4",

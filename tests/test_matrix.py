@@ -186,7 +186,9 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert lines[0][0] == [5000, 10000, 15000] and lines[0][1] == pytest.approx([0.05, 0.55, 0.85])
 
 
-def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(tmp_path):
+def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
+    tmp_path, monkeypatch
+):
     sys.path.insert(0, str(ROOT / "scripts"))
     import matrix
 
@@ -233,6 +235,12 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(tm
     push = page.split("## FetchPush-v4")[1].split("## The paper's ablations")[0]
     assert "push-ker1/eval.csv" not in push and "push-ker-ger/eval.csv" in push
     assert "Total compute: 2 runs, 2.0 hours" in page and "current learner: 2, 2.0 hours" in page
+
+    # A matrix with the default's entry but none of the settings' has no ablation section.
+    headline_only = [e for e in matrix.MATRIX if e.name == "push-ker-ger"]
+    monkeypatch.setattr(matrix, "MATRIX", headline_only)
+    page = matrix.report(state, tmp_path / "trimmed").read_text()
+    assert "push-ker-ger/eval.csv" in page and "## The paper's ablations" not in page
 
 
 def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_path):
