@@ -24,8 +24,8 @@ the repository's own results/matrix).
 Ctrl-C stops the running entry cleanly (its checkpoints are written); the next call goes on.
 Run folders live in --state-dir (runs/matrix, not in git); results in --results-dir
 (results/matrix, in git). An entry stopped before its budget is also packed into
-results/matrix/NAME/state/ (the learner's latest checkpoint and the replay store's, ~20 MB),
-so that a fresh clone, another machine or a later session resumes it from there.
+results/matrix/NAME/state/ (the learner's latest checkpoint and the replay store's), so
+that a fresh clone, another machine or a later session resumes it from there.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ next request with whatever else queued meanwhile, so under load the per-request 
 shared and a lone episode still leaves at once. ``add`` waits while ``max_unacked``
 (``max_in_flight`` + ``MAX_EPISODES_PER_REQUEST``, 20 by default) episodes are
 unacknowledged, so that a rate limiter holding inserts back holds collection back too. (A
-bound of 8 halved the batching, and left 16 actors only 2.2× cheaper than gRPC.) After
+tighter bound batches less, and many actors lose most of shared memory's gain.) After
 each request the actor notifies the server's event service, which is what wakes the
 server; nothing on either side busy-polls while idle.
 

@@ -20,10 +20,10 @@ from ker_actor.wire import f32, from_f32  # noqa: E402
 
 ENV = "FetchPush-v4"
 OBS_DIM = 25
-# The replay procedure's own error for a real episode is ~4 mm (the start is set from the
-# observation only) and grows to ~15 mm for a copy 0.19 rad away (the arm is not symmetric
-# about every plane through its base); the real actions in a copy 0.07 rad away put the
-# gripper ~200 mm off.
+# A copy follows when it stays within FOLLOWS_MM, above the replay procedure's own error
+# (the start is set from the observation only, and the arm is not symmetric about every
+# plane through its base); replaying the real actions in a rotated copy must miss by more
+# than WRONG_MM. actor/bench/ker_validity.py measures both errors.
 FOLLOWS_MM = 40
 WRONG_MM = 100
 # While the claim has the object at rest, the sim's stays in the claimed pose: the bounds

@@ -422,8 +422,7 @@ def test_many_actors_at_once_deliver_every_episode(replay_server, actors, each):
 @pytest.mark.parametrize("actors", [0, 64])
 def test_idle_server_sleeps(replay_server, actors):
     """No busy polling: an idle server with the shm listener uses under 2.5 % of a core, also
-    with 64 idle actors connected (looking for dead ones must stay rare: scanning every
-    250 ms cost 5 %)."""
+    with 64 idle actors connected (looking for dead ones must stay rare)."""
     service = service_name()
     server = replay_server("--shm", "--shm-service", service)
     adders = [ShmEpisodeAdder(service, connect_timeout_s=10) for _ in range(actors)]

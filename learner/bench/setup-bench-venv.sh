@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Makes .bench-venv, the PyTorch venv of the learner's benchmarks (compare_torch.sh) and of
-# its learning reference (reference_her.py): torch (large: ~5 GB with its CUDA libraries,
-# the only Linux wheels on PyPI) and the actor's pinned env packages. Re-running it is
-# cheap: it installs only when the pins change.
+# its learning reference (reference_her.py): torch (large with its CUDA libraries, the
+# only Linux wheels on PyPI: docs/testing.md gives the size) and the actor's pinned env
+# packages. Re-running it is cheap: it installs only when the pins change.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 venv=$root/.bench-venv

@@ -240,8 +240,8 @@ impl Endpoint {
     /// Sleeps until an actor notifies, a held-back insert finishes, or [`TICK`] passes.
     /// poll(2) on the listener's socket rather than iceoryx2's own waits, which switch the
     /// socket between blocking and not and set its timeout on every wake, or (its WaitSet)
-    /// check each ready descriptor with fcntl: measured with one actor, those syscalls were
-    /// a third of the server's CPU per episode.
+    /// check each ready descriptor with fcntl: syscalls that cost more than the episode's
+    /// own handling.
     fn sleep(&self) -> rustix::io::Result<()> {
         // SAFETY: the descriptor is the listener's, which outlives this borrow.
         let socket =
