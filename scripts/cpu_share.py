@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> None:
     s.add_argument("roles", nargs="+", help="ROLE=PID, each process counted with its descendants")
     s.add_argument("--interval-s", type=float, default=30.0, help="seconds between samples")
     m = sub.add_parser("summary", help="each role's CPU seconds and share, as a Markdown table")
-    m.add_argument("csv", type=Path)
+    m.add_argument("csv", type=Path, help="a run's cpu.csv (RUN/cpu.csv)")
     m.add_argument(
         "--cores",
         type=int,

@@ -559,9 +559,8 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 def evals(folder: Path) -> list[tuple[int, float]]:
     """(scheduled env steps, success) of every eval round logged."""
-    return [
-        (int(r["scheduled_steps"]), float(r["success_rate"])) for r in rows(folder / "eval.csv")
-    ]
+    path = folder / "eval.csv"
+    return list(zip(*plot.read(path), strict=True)) if path.exists() else []
 
 
 def done(entry: Entry, folder: Path) -> bool:
@@ -570,10 +569,6 @@ def done(entry: Entry, folder: Path) -> bool:
 
 def has_checkpoint(folder: Path) -> bool:
     return any((folder / "checkpoints").glob("checkpoint-*"))
-
-
-def first_at(points: list[tuple[int, float]], threshold: float) -> int | None:
-    return next((steps for steps, s in points if s >= threshold), None)
 
 
 def pack(entry: Entry, state: Path, results: Path) -> None:
@@ -693,6 +688,7 @@ def report(
             if (folder / name).exists():
                 shutil.copyfile(folder / name, out / name)
         points = evals(folder)
+        curve = ([x for x, _ in points], [v for _, v in points])
         progress = rows(folder / "progress.csv")
         last = progress[-1] if progress else {}
         steps = max(int(last.get("env_steps", 0) or 0), points[-1][0] if points else 0)
@@ -702,7 +698,8 @@ def report(
         last3 = [s for _, s in points[-3:]]
         target = ""
         if entry.target is not None:
-            reached = first_at([p for p in points if p[0] <= entry.within], entry.target)
+            first = stats.steps_to(curve, entry.target)
+            reached = first if first is not None and first <= entry.within else None
             past = done(entry, folder) or points[-1][0] >= entry.within
             verdict = "met" if reached is not None else ("missed" if past else "open")
             target = f"≥ {entry.target} by {entry.within:,}: {verdict}"
@@ -710,7 +707,7 @@ def report(
         lines.append(
             f"| {entry.name} | {entry.label} | {status} | {points[-1][1]:.2f} "
             f"| {sum(last3) / len(last3):.2f} | "
-            + " | ".join(fmt_steps(first_at(points, t)) for t in THRESHOLDS)
+            + " | ".join(fmt_steps(stats.steps_to(curve, t)) for t in THRESHOLDS)
             + f" | {target} | {wall / 60:.0f} min "
             f"| {float(last.get('samples_per_insert', 0) or 0):.1f} |"
         )

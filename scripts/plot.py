@@ -105,10 +105,10 @@ def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("csv", nargs="+", type=Path)
-    p.add_argument("-o", "--output", type=Path, required=True)
+    p.add_argument("csv", nargs="+", type=Path, help="eval.csv, progress.csv or reference CSVs")
+    p.add_argument("-o", "--output", type=Path, required=True, help="the PNG to write")
     p.add_argument("--label", action="append", help="one per csv, in order")
-    p.add_argument("--title", default=None)
+    p.add_argument("--title", default=None, help="the plot's title (default: none)")
     a = p.parse_args()
     labels = a.label or [c.parent.name for c in a.csv]
     if len(labels) != len(a.csv):

@@ -83,7 +83,7 @@ def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--env", default="FetchPush-v4")
+    p.add_argument("--env", default="FetchPush-v4", help="gymnasium-robotics env id")
     p.add_argument("--steps", type=int, default=5000, help="env steps per measurement")
     p.add_argument(
         "--envs",

@@ -150,8 +150,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=1000, help="real episodes held")
     p.add_argument("--batches", type=int, default=2000, help="batches timed per row")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--prefetch", type=int, default=4)
+    p.add_argument("--batch-size", type=int, default=256, help="transitions per batch")
+    p.add_argument("--prefetch", type=int, default=4, help="batches queued ahead of the consumer")
     a = p.parse_args()
     if not REPLAY_BIN.exists():
         sys.exit(f"{REPLAY_BIN} is missing: cargo build --release --workspace --all-targets")

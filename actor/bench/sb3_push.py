@@ -47,19 +47,26 @@ ENV_ID = "FetchPush-v4"
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--run-dir", type=Path, default=ROOT / "runs" / "sb3-push")
+    p.add_argument(
+        "--run-dir",
+        type=Path,
+        default=ROOT / "runs" / "sb3-push",
+        help="one folder per method; a run goes on from its last eval there",
+    )
     p.add_argument("--methods", default="ker,her", help="comma-separated: ker, her")
-    p.add_argument("--env", default=ENV_ID)
-    p.add_argument("--steps", type=int, default=100_000)
-    p.add_argument("--eval-every", type=int, default=5_000)
-    p.add_argument("--eval-episodes", type=int, default=20)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--batch-size", type=int, default=512)
+    p.add_argument("--env", default=ENV_ID, help="gymnasium-robotics env id")
+    p.add_argument("--steps", type=int, default=100_000, help="env steps per method")
+    p.add_argument("--eval-every", type=int, default=5_000, help="env steps between evals")
+    p.add_argument("--eval-episodes", type=int, default=20, help="episodes per eval")
+    p.add_argument("--seed", type=int, default=1, help="seeds SB3, the envs and the server")
+    p.add_argument("--batch-size", type=int, default=512, help="SAC's minibatch")
     p.add_argument("--net", default="256,256,256", help="hidden layer widths")
-    p.add_argument("--learning-starts", type=int, default=1_000)
-    p.add_argument("--gamma", type=float, default=0.95)
-    p.add_argument("--learning-rate", type=float, default=1e-3)
-    p.add_argument("--tau", type=float, default=0.05)
+    p.add_argument(
+        "--learning-starts", type=int, default=1_000, help="env steps before the first update"
+    )
+    p.add_argument("--gamma", type=float, default=0.95, help="discount")
+    p.add_argument("--learning-rate", type=float, default=1e-3, help="Adam's, every network")
+    p.add_argument("--tau", type=float, default=0.05, help="target networks' Polyak step")
     p.add_argument("--n-sampled-goal", type=int, default=4, help="HerReplayBuffer's")
     p.add_argument("--threads", type=int, default=1, help="torch's intra-op threads")
     p.add_argument("--no-normalize", action="store_true", help="no VecNormalize")
@@ -67,6 +74,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--replay-bin",
         type=Path,
         default=Path(os.environ.get("KER_REPLAY_BIN", ROOT / "target" / "release" / "replay")),
+        help="the replay server binary (default: $KER_REPLAY_BIN, else the release build)",
     )
     p.add_argument(
         "--replay-arg",

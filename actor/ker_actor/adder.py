@@ -21,7 +21,7 @@ from .access import PLAIN, Access, AccessRefused
 from .episode import to_proto
 from .wire import replay_pb2, replay_pb2_grpc
 
-# to_proto lives in .episode; imported from here by the actor, the tests and the benches.
+# to_proto lives in .episode; the tests and the benches import it from here.
 __all__ = ["EpisodeAdder", "EpisodeSink", "ReplayUnreachable", "to_proto", "wait_for_server"]
 
 log = logging.getLogger(__name__)

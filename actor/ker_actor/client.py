@@ -32,7 +32,6 @@ from .wire import from_f32, replay_pb2, replay_pb2_grpc
 
 # The server's messages start with the field at fault: "env_id: unknown env ...".
 _FIELD = re.compile(r"^([a-z_][a-z0-9_]*): ")
-_CODES = {c.value[0]: c for c in grpc.StatusCode}
 _TRANSFORMS = {
     replay_pb2.TRANSFORM_KIND_IDENTITY: "identity",
     replay_pb2.TRANSFORM_KIND_REFLECTION: "reflection",

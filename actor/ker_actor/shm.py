@@ -34,12 +34,11 @@ from .wire import replay_pb2
 
 log = logging.getLogger(__name__)
 
-# Longest sleep between looks at the acks while waiting; short, since an ack is usually
-# a few hundred microseconds away.
+# Longest sleep between looks at the acks while waiting; short, since acks come fast.
 MAX_NAP_S = 0.002
 # How long a request whose server went away waits before it is sent again.
 RESEND_AFTER_S = 0.5
-# First guess of an episode's encoded size (a Fetch episode of 50 steps is about 7 KB);
+# First guess of an episode's encoded size, room for a Fetch episode of 50 steps;
 # iceoryx2 grows the segment by powers of two when one is larger.
 INITIAL_SLICE_BYTES = 16 << 10
 

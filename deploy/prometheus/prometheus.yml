@@ -1,7 +1,7 @@
 # Prometheus for the compose file: scrapes the replay server's and the learner's
 # --metrics-listen endpoints on the compose network (service names resolve there).
 # Baked into the ker-prometheus image (deploy/docker/prometheus.Dockerfile); the metric
-# names are in docs/operations.md, "Metrics".
+# names are in docs/operations.md, "Prometheus metrics".
 global:
   scrape_interval: 5s
   evaluation_interval: 5s

@@ -81,7 +81,12 @@ class Ddpg:
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--threads", type=int, default=torch.get_num_threads())
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=torch.get_num_threads(),
+        help="torch's intra-op threads (default: all cores)",
+    )
     p.add_argument("--device", default="cpu", help="torch device: cpu, or cuda for the GPU")
     a = p.parse_args()
     sync = torch.cuda.synchronize if a.device.startswith("cuda") else (lambda: None)

@@ -34,6 +34,7 @@ fn batch(rows: usize, rng: &mut SmallRng) -> TrainBatch {
     };
     TrainBatch {
         rows,
+        dims: DIMS,
         observations: f(rows * DIMS.obs),
         next_observations: f(rows * DIMS.obs),
         goals: f(rows * DIMS.goal),

@@ -4,9 +4,14 @@
 use ker_proto::floats::{FloatsError, from_bytes};
 use ker_proto::v1 as pb;
 
+use crate::ddpg::Dims;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainBatch {
     pub rows: usize,
+    /// The task's sizes as this batch states them: every batch of a run must agree with the
+    /// first, whose sizes the networks were built for.
+    pub dims: Dims,
     pub observations: Vec<f32>,
     pub next_observations: Vec<f32>,
     pub goals: Vec<f32>,
@@ -21,6 +26,8 @@ pub struct TrainBatch {
 pub enum BatchError {
     #[error(transparent)]
     Floats(#[from] FloatsError),
+    #[error("{field} is 0: a batch needs at least one row and every size positive")]
+    Zero { field: &'static str },
     #[error("{field}: {actual} floats, expected {expected}")]
     Shape {
         field: &'static str,
@@ -37,6 +44,17 @@ impl TrainBatch {
             b.goal_dim as usize,
             b.action_dim as usize,
         );
+        for (field, value) in [
+            ("size", n),
+            ("goal_copies", copies),
+            ("obs_dim", d),
+            ("goal_dim", g),
+            ("action_dim", a),
+        ] {
+            if value == 0 {
+                return Err(BatchError::Zero { field });
+            }
+        }
         let read =
             |field: &'static str, bytes: &[u8], expected: usize| -> Result<Vec<f32>, BatchError> {
                 let v = from_bytes(field, bytes)?;
@@ -57,6 +75,11 @@ impl TrainBatch {
         let repeat = |v: Vec<f32>| if copies == 1 { v } else { v.repeat(copies) };
         Ok(Self {
             rows: copies * n,
+            dims: Dims {
+                obs: d,
+                goal: g,
+                action: a,
+            },
             observations: repeat(obs),
             next_observations: repeat(next),
             goals,
@@ -91,9 +114,17 @@ mod tests {
         assert_eq!(t.rows, 4);
         assert_eq!(t.observations, vec![1.0, 2.0, 1.0, 2.0]);
         assert_eq!(t.goals, vec![7.0, 8.0, 9.0, 10.0]);
+        assert_eq!(
+            t.dims,
+            Dims {
+                obs: 1,
+                goal: 1,
+                action: 1
+            }
+        );
         let bad = pb::Batch {
             rewards: to_bytes(vec![0.0]),
-            ..b
+            ..b.clone()
         };
         assert_eq!(
             TrainBatch::from_proto(&bad),
@@ -101,6 +132,16 @@ mod tests {
                 field: "rewards",
                 actual: 1,
                 expected: 4
+            })
+        );
+        let empty = pb::Batch {
+            goal_copies: 0,
+            ..b.clone()
+        };
+        assert_eq!(
+            TrainBatch::from_proto(&empty),
+            Err(BatchError::Zero {
+                field: "goal_copies"
             })
         );
     }

@@ -70,9 +70,24 @@ impl DdpgConfig {
         toml::from_str(text)
     }
 
+    fn table(&self) -> toml::Table {
+        toml::Table::try_from(self).expect("the config serialises to a table")
+    }
+
+    /// Each field whose value differs in `other`, as `key = ours (other: theirs)`.
+    pub fn differences(&self, other: &Self) -> Vec<String> {
+        let (ours, theirs) = (self.table(), other.table());
+        ours.iter()
+            .filter(|(key, value)| theirs.get(*key) != Some(*value))
+            .map(|(key, value)| {
+                format!("{key} = {} (asked: {})", shown(value), shown(&theirs[key]))
+            })
+            .collect()
+    }
+
     /// Applies `key=value` overrides, values in TOML syntax.
     pub fn with_overrides(&self, pairs: &[String]) -> Result<Self, OverrideError> {
-        let mut table = toml::Table::try_from(self).expect("the config serialises to a table");
+        let mut table = self.table();
         for pair in pairs {
             let (key, value) = pair
                 .split_once('=')
@@ -96,6 +111,15 @@ impl DdpgConfig {
     }
 }
 
+/// A field's value as its user wrote it: an f32 field's value (widened to f64 by TOML)
+/// in f32's shortest form, so that 0.98 does not read 0.9800000190734863.
+fn shown(value: &toml::Value) -> String {
+    match value.as_float() {
+        Some(f) if (f as f32) as f64 == f => (f as f32).to_string(),
+        _ => value.to_string(),
+    }
+}
+
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum OverrideError {
     #[error("{0:?} is not KEY=VALUE with a TOML value (e.g. gamma=0.95)")]
@@ -116,6 +140,20 @@ mod tests {
         assert_eq!((c.gamma, c.hidden, c.polyak), (0.9, 64, 0.95));
         let err = DdpgConfig::from_toml("gama = 0.9").unwrap_err().to_string();
         assert!(err.contains("gama"), "{err}");
+    }
+
+    #[test]
+    fn differences_name_each_changed_field() {
+        let asked = DdpgConfig {
+            gamma: 0.9,
+            hidden: 64,
+            ..DdpgConfig::default()
+        };
+        assert_eq!(
+            DdpgConfig::default().differences(&asked),
+            vec!["gamma = 0.98 (asked: 0.9)", "hidden = 256 (asked: 64)"]
+        );
+        assert!(asked.differences(&asked.clone()).is_empty());
     }
 
     #[test]

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::batch::TrainBatch;
 use crate::config::DdpgConfig;
-use crate::networks::{LayerParams, Mlp};
+use crate::networks::{ImportError, LayerParams, Mlp};
 use crate::normalizer::Normalizer;
 
 /// Sizes of the task, taken from the first batch.
@@ -127,7 +127,7 @@ impl Ddpg {
     /// Both gradients come from the parameters before the update, as in baselines (one
     /// `sess.run` for both, then both Adam steps), so the two passes are independent and run
     /// side by side on rayon's pool, and so do the two Adam steps: flex splits only matrix
-    /// products across cores, and these 256-wide layers leave most of a core idle that way
+    /// products across cores, which these 256-wide layers keep only partly busy
     /// (learner/bench/compare_torch.sh measures the gain).
     pub fn update(&mut self, batch: &TrainBatch) -> UpdateStats {
         self.obs_norm.update(&batch.observations);
@@ -271,21 +271,42 @@ impl Ddpg {
         actor_optim: Vec<u8>,
         critic_optim: Vec<u8>,
         device: &Device,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, StateError> {
+        for (which, norm, dim) in [
+            ("observation", &state.obs_norm, state.dims.obs),
+            ("goal", &state.goal_norm, state.dims.goal),
+        ] {
+            if !norm.fits(dim) {
+                return Err(StateError::Normalizer { which, dim });
+            }
+        }
         let mut d = Self::new(state.config.clone(), state.dims, device);
         let plain = d.device.clone().inner();
-        d.actor = d.actor.import(&state.actor, &d.device)?;
-        d.critic = d.critic.import(&state.critic, &d.device)?;
-        d.target_actor = d.target_actor.import(&state.target_actor, &plain)?;
-        d.target_critic = d.target_critic.import(&state.target_critic, &plain)?;
+        let network = |network: &'static str| move |source| StateError::Network { network, source };
+        d.actor = d
+            .actor
+            .import(&state.actor, &d.device)
+            .map_err(network("actor"))?;
+        d.critic = d
+            .critic
+            .import(&state.critic, &d.device)
+            .map_err(network("critic"))?;
+        d.target_actor = d
+            .target_actor
+            .import(&state.target_actor, &plain)
+            .map_err(network("target actor"))?;
+        d.target_critic = d
+            .target_critic
+            .import(&state.target_critic, &plain)
+            .map_err(network("target critic"))?;
         d.actor_optim = d
             .actor_optim
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(actor_optim))
-            .map_err(|e| format!("actor optimiser: {e:?}"))?;
+            .map_err(optimizer("actor"))?;
         d.critic_optim = d
             .critic_optim
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(critic_optim))
-            .map_err(|e| format!("critic optimiser: {e:?}"))?;
+            .map_err(optimizer("critic"))?;
         d.obs_norm = state.obs_norm;
         d.goal_norm = state.goal_norm;
         d.updates = state.updates;
@@ -293,16 +314,35 @@ impl Ddpg {
     }
 
     /// The two optimisers' states (Adam moments and step counts).
-    pub fn optimizer_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), String> {
-        let a = self
-            .actor_optim
-            .into_bytes()
-            .map_err(|e| format!("actor optimiser: {e:?}"))?;
+    pub fn optimizer_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), StateError> {
+        let a = self.actor_optim.into_bytes().map_err(optimizer("actor"))?;
         let c = self
             .critic_optim
             .into_bytes()
-            .map_err(|e| format!("critic optimiser: {e:?}"))?;
+            .map_err(optimizer("critic"))?;
         Ok((a.to_vec(), c.to_vec()))
+    }
+}
+
+/// Why a learner's state cannot be restored or saved.
+#[derive(Debug, thiserror::Error)]
+pub enum StateError {
+    #[error("the {network}'s parameters: {source}")]
+    Network {
+        network: &'static str,
+        source: ImportError,
+    },
+    /// burn's optimiser records give only a Debug form, kept here as text.
+    #[error("the {which} optimiser's state: {reason}")]
+    Optimizer { which: &'static str, reason: String },
+    #[error("the {which} normaliser's statistics are not {dim} wide, or its count is not a count")]
+    Normalizer { which: &'static str, dim: usize },
+}
+
+fn optimizer<E: std::fmt::Debug>(which: &'static str) -> impl Fn(E) -> StateError {
+    move |e| StateError::Optimizer {
+        which,
+        reason: format!("{e:?}"),
     }
 }
 

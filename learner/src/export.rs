@@ -29,7 +29,7 @@ use ker_proto::v1 as pb;
 use safetensors::tensor::{Dtype, TensorView};
 
 use crate::checkpoint::{self, CheckpointError};
-use crate::ddpg::{Ddpg, Dims};
+use crate::ddpg::{Ddpg, Dims, StateError};
 
 pub const FORMAT: &str = "ker-policy/1";
 
@@ -54,7 +54,7 @@ pub enum ExportError {
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
     #[error("the checkpoint does not restore: {0}")]
-    Restore(String),
+    Restore(#[from] StateError),
 }
 
 /// One tensor's name, shape and f32 values.

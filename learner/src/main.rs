@@ -2,7 +2,6 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use burn::prelude::Device;
@@ -148,13 +147,21 @@ fn device(kind: DeviceKind) -> Result<Device> {
     match kind {
         DeviceKind::Flex => Ok(Device::flex()),
         #[cfg(feature = "cuda")]
-        DeviceKind::Cuda => Ok(Device::cuda(0)),
+        DeviceKind::Cuda => answering(
+            Device::cuda(0),
+            "--device cuda: no CUDA GPU answered",
+            "are the NVIDIA driver and libcuda installed, and does nvidia-smi see the GPU?",
+        ),
         #[cfg(not(feature = "cuda"))]
         DeviceKind::Cuda => bail!(
             "this learner was built without CUDA: rebuild with `cargo build --release --workspace --all-targets --features learner/cuda`"
         ),
         #[cfg(feature = "vulkan")]
-        DeviceKind::Vulkan => answering(Device::vulkan(burn::tensor::DeviceKind::DefaultDevice)),
+        DeviceKind::Vulkan => answering(
+            Device::vulkan(burn::tensor::DeviceKind::DefaultDevice),
+            "--device vulkan: no Vulkan GPU answered",
+            "is libvulkan.so.1 installed and the GPU driver's Vulkan ICD visible?",
+        ),
         #[cfg(not(feature = "vulkan"))]
         DeviceKind::Vulkan => bail!(
             "this learner was built without Vulkan: rebuild with `cargo build --release --workspace --all-targets --features learner/vulkan`"
@@ -165,8 +172,8 @@ fn device(kind: DeviceKind) -> Result<Device> {
 /// A GPU device once it has computed something: burn opens it lazily and panics where no
 /// adapter or driver answers, so the first use is made here, where that panic becomes an
 /// error naming the device instead of a crash mid-run.
-#[cfg(feature = "vulkan")]
-fn answering(device: Device) -> Result<Device> {
+#[cfg(any(feature = "vulkan", feature = "cuda"))]
+fn answering(device: Device, failed: &str, hint: &str) -> Result<Device> {
     use burn::prelude::{Tensor, TensorData};
     let probe = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         Tensor::<1>::from_data(TensorData::new(vec![1.0f32], [1]), &device).into_data()
@@ -179,9 +186,7 @@ fn answering(device: Device) -> Result<Device> {
                 .map(String::as_str)
                 .or_else(|| panic.downcast_ref::<&str>().copied())
                 .unwrap_or("no message");
-            bail!(
-                "--device vulkan: no Vulkan GPU answered ({why}); is libvulkan.so.1 installed and the GPU driver's Vulkan ICD visible?"
-            )
+            bail!("{failed} ({why}); {hint}")
         }
     }
 }
@@ -204,24 +209,18 @@ fn ddpg_config(cli: &Train) -> Result<DdpgConfig> {
     Ok(c)
 }
 
-/// How often progress rows and checkpoints are due; refuses what `Duration` cannot hold.
+/// How often progress rows and checkpoints are due.
 fn schedule(cli: &Train) -> Result<Schedule> {
-    let seconds = |flag: &str, s: f64| {
-        anyhow::ensure!(
-            s.is_finite() && s > 0.0,
-            "{flag} must be a positive number of seconds, not {s}"
-        );
-        Ok(Duration::from_secs_f64(s))
-    };
+    use ker_proto::process::interval;
     Ok(Schedule {
-        progress_every: seconds("--log-interval-s", cli.log_interval_s)?,
-        checkpoint_every: seconds("--checkpoint-interval-s", cli.checkpoint_interval_s)?,
+        progress_every: interval("--log-interval-s", cli.log_interval_s)?,
+        checkpoint_every: interval("--checkpoint-interval-s", cli.checkpoint_interval_s)?,
     })
 }
 
 /// `--check-config`: what [`start`] reads and refuses, without binding or writing.
 fn check_config(cli: &Train, rt: &Runtime) -> Result<()> {
-    ddpg_config(cli)?;
+    let config = ddpg_config(cli)?;
     device(cli.device)?;
     schedule(cli)?;
     cli.access.resolve(cli.listen)?;
@@ -230,7 +229,7 @@ fn check_config(cli: &Train, rt: &Runtime) -> Result<()> {
         .client
         .connect_lazy(&cli.replay)
         .context("--replay")?;
-    Resumed::load(cli, &cli.run_dir.join("checkpoints"))?;
+    Resumed::load(cli, &cli.run_dir.join("checkpoints"), &config)?;
     println!(
         "learner: the configuration would start (--env {}, --listen {}, --replay {})",
         cli.env, cli.listen, cli.replay
@@ -294,7 +293,9 @@ struct Resumed {
 }
 
 impl Resumed {
-    fn load(cli: &Train, dir: &Path) -> Result<Self> {
+    /// The run folder's latest checkpoint under --resume; refuses one of another task, or
+    /// one trained with other hyper-parameters than `config` (which would be ignored).
+    fn load(cli: &Train, dir: &Path, config: &DdpgConfig) -> Result<Self> {
         let checkpoint = if cli.resume {
             checkpoint::load_latest(dir)?
         } else {
@@ -312,6 +313,18 @@ impl Resumed {
                 ck.env_id,
                 cli.env
             );
+        }
+        if let Some(ck) = &checkpoint {
+            let changed = ck.state.config.differences(config);
+            if !changed.is_empty() {
+                bail!(
+                    "the checkpoint in {} was trained with other hyper-parameters than \
+                     --config/--set give: {}; resume with the same ones (RUN/config/learner.toml \
+                     holds them), or start a fresh --run-dir",
+                    dir.display(),
+                    changed.join(", ")
+                );
+            }
         }
         Ok(Self { checkpoint })
     }
@@ -335,7 +348,7 @@ impl Resumed {
         }
         let (version, elapsed) = (ck.policy_version, ck.elapsed_s);
         let ddpg = Ddpg::restore(ck.state, ck.actor_optim, ck.critic_optim, device)
-            .map_err(anyhow::Error::msg)?;
+            .context("the checkpoint does not restore")?;
         tracing::info!(updates = ddpg.updates, version, "resumed from checkpoint");
         Ok((ddpg, version, elapsed))
     }
@@ -369,9 +382,9 @@ fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
     learner::denormals::flush_to_zero();
     std::fs::create_dir_all(&cli.run_dir)
         .with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
-    write_resolved(&cli.run_dir, &config)?;
     let checkpoint_dir = cli.run_dir.join("checkpoints");
-    let resumed = Resumed::load(cli, &checkpoint_dir)?;
+    let resumed = Resumed::load(cli, &checkpoint_dir, &config)?;
+    write_resolved(&cli.run_dir, &config)?;
     let access = cli.access.resolve(cli.listen)?;
     let _guard = rt.enter();
     if let Some(addr) = cli.metrics.metrics_listen {
@@ -395,14 +408,7 @@ fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
         })?;
     tracing::info!(addr = %cli.listen, "policy service listening");
     let server = rt.spawn(serve(publisher.clone(), listener, access, shutdown.clone()));
-    let on_signal = shutdown.clone();
-    rt.spawn(async move {
-        if let Err(e) = ker_proto::process::shutdown_signal().await {
-            tracing::error!(error = %e, "cannot watch for SIGINT/SIGTERM; stopping");
-        }
-        tracing::info!("stopping: writing a checkpoint");
-        on_signal.cancel();
-    });
+    ker_proto::process::cancel_on_signal(shutdown.clone(), "stopping: writing a checkpoint");
     let mut batches = prefetch::spawn(
         replay.clone(),
         cli.replay.clone(),
@@ -420,11 +426,7 @@ fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
     }) else {
         return Ok(None);
     };
-    let dims = Dims {
-        obs: first.observations.len() / first.rows,
-        goal: first.goals.len() / first.rows,
-        action: first.actions.len() / first.rows,
-    };
+    let dims = first.dims;
     if let Some(seed) = cli.seed {
         device.seed(seed);
     }
@@ -532,5 +534,44 @@ mod tests {
                 .to_string()
                 .contains("--features learner/vulkan")
         );
+    }
+
+    #[test]
+    fn resuming_with_other_hyper_parameters_is_refused() {
+        let run_dir = std::env::temp_dir().join(format!("learner-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&run_dir);
+        let dims = Dims {
+            obs: 4,
+            goal: 2,
+            action: 2,
+        };
+        let ddpg = Ddpg::new(DdpgConfig::default(), dims, &Device::flex());
+        let (actor_optim, critic_optim) = ddpg.optimizer_bytes().unwrap();
+        let dir = run_dir.join("checkpoints");
+        let ck = Checkpoint {
+            format: checkpoint::FORMAT,
+            env_id: "FetchPush-v4".into(),
+            policy_version: 1,
+            elapsed_s: 0.0,
+            state: ddpg.state(),
+            actor_optim,
+            critic_optim,
+        };
+        checkpoint::save(&dir, &ck).unwrap();
+        let cli = |extra: &[&str]| {
+            let mut args = vec!["learner", "--resume"];
+            args.extend_from_slice(extra);
+            Cli::try_parse_from(args).unwrap().train
+        };
+        let same = cli(&[]);
+        let loaded = Resumed::load(&same, &dir, &ddpg_config(&same).unwrap()).unwrap();
+        assert!(loaded.checkpoint.is_some());
+        let other = cli(&["--set", "gamma=0.9"]);
+        let err = Resumed::load(&other, &dir, &ddpg_config(&other).unwrap())
+            .err()
+            .expect("other hyper-parameters are refused")
+            .to_string();
+        assert!(err.contains("gamma = 0.98 (asked: 0.9)"), "{err}");
+        let _ = std::fs::remove_dir_all(&run_dir);
     }
 }

@@ -139,13 +139,12 @@ impl Mlp {
     }
 
     /// The inverse of [`Mlp::export`]; shapes must match this network's.
-    pub fn import(self, params: &[LayerParams], device: &Device) -> Result<Mlp, String> {
+    pub fn import(self, params: &[LayerParams], device: &Device) -> Result<Mlp, ImportError> {
         if params.len() != self.layers.len() {
-            return Err(format!(
-                "{} layers in the checkpoint, {} in the network",
-                params.len(),
-                self.layers.len()
-            ));
+            return Err(ImportError::Layers {
+                checkpoint: params.len(),
+                network: self.layers.len(),
+            });
         }
         let layers = self
             .layers
@@ -154,11 +153,12 @@ impl Mlp {
             .map(|(l, p)| {
                 let [i, o] = l.weight.val().dims();
                 if p.weight.len() != i * o || p.bias.len() != o {
-                    return Err(format!(
-                        "a layer of {i}x{o} cannot take {} weights and {} biases",
-                        p.weight.len(),
-                        p.bias.len()
-                    ));
+                    return Err(ImportError::Shape {
+                        inputs: i,
+                        outputs: o,
+                        weights: p.weight.len(),
+                        biases: p.bias.len(),
+                    });
                 }
                 let mut weight = Param::from_tensor(Tensor::from_data(
                     TensorData::new(p.weight.clone(), [i, o]),
@@ -181,6 +181,20 @@ impl Mlp {
 }
 
 /// One layer's parameters as a checkpoint stores them.
+/// Why saved parameters do not fit a network.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ImportError {
+    #[error("{checkpoint} layers in the checkpoint, {network} in the network")]
+    Layers { checkpoint: usize, network: usize },
+    #[error("a layer of {inputs}x{outputs} cannot take {weights} weights and {biases} biases")]
+    Shape {
+        inputs: usize,
+        outputs: usize,
+        weights: usize,
+        biases: usize,
+    },
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LayerParams {
     pub weight_id: u64,

@@ -31,6 +31,14 @@ impl Normalizer {
         self.sum.len()
     }
 
+    /// Whether these statistics (from a checkpoint) are of `dim`-wide rows and consistent.
+    pub fn fits(&self, dim: usize) -> bool {
+        self.sum.len() == dim
+            && self.sumsq.len() == dim
+            && self.count.is_finite()
+            && self.count >= 0.0
+    }
+
     /// Adds rows of `dim` values to the statistics.
     pub fn update(&mut self, rows: &[f32]) {
         let d = self.dim();

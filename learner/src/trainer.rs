@@ -18,7 +18,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::batch::TrainBatch;
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
-use crate::ddpg::{Ddpg, UpdateStats};
+use crate::ddpg::{Ddpg, Dims, StateError, UpdateStats};
 use crate::export::{self, ExportError};
 use crate::metrics::UpdateMetrics;
 use crate::policy_service::Publisher;
@@ -80,9 +80,14 @@ pub enum TrainError {
     #[error("cannot export the policy: {0}")]
     Export(#[from] ExportError),
     #[error("cannot serialise the optimiser state: {0}")]
-    Optimizer(String),
+    Optimizer(#[source] StateError),
     #[error("cannot write a progress row (progress.csv, tensorboard/): {0}")]
     Progress(#[source] std::io::Error),
+    #[error(
+        "the replay server's batches changed shape from {expected:?} to {got:?} (was it \
+         restarted with another --tasks file?); the networks are built for the first"
+    )]
+    Dims { expected: Dims, got: Dims },
 }
 
 /// Where the trainer's inputs come from and its outputs go.
@@ -189,6 +194,12 @@ impl Trainer {
         let Some(batch) = self.next_batch() else {
             return Ok(Some(StopReason::Stopped));
         };
+        if batch.dims != self.ddpg.dims {
+            return Err(TrainError::Dims {
+                expected: self.ddpg.dims,
+                got: batch.dims,
+            });
+        }
         let t1 = Instant::now();
         self.last_losses = self.ddpg.update(&batch);
         let (wait, compute) = (t1 - t0, t1.elapsed());
@@ -225,14 +236,22 @@ impl Trainer {
         Ok(None)
     }
 
-    /// Steps until a stop reason, then writes the last checkpoint.
+    /// Steps until a stop reason, then writes the last checkpoint; on an error too, so that
+    /// the updates since the last one are kept.
     pub fn run(
         &mut self,
         mut on_progress: impl FnMut(&Progress),
     ) -> Result<StopReason, TrainError> {
         let reason = loop {
-            if let Some(reason) = self.step(&mut on_progress)? {
-                break reason;
+            match self.step(&mut on_progress) {
+                Ok(Some(reason)) => break reason,
+                Ok(None) => {}
+                Err(e) => {
+                    if let Err(ck) = self.checkpoint() {
+                        tracing::error!(error = %ck, "cannot write the last checkpoint");
+                    }
+                    return Err(e);
+                }
             }
         };
         self.checkpoint()?;

@@ -44,6 +44,7 @@ fn batch(rng: &mut SmallRng, n: usize) -> TrainBatch {
         .collect();
     TrainBatch {
         rows: n,
+        dims: DIMS,
         observations,
         next_observations,
         goals,
@@ -205,6 +206,35 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     );
 }
 
+/// A damaged state is refused with the part named, never a panic later in training.
+#[test]
+fn a_state_that_does_not_fit_is_refused() {
+    let (d, _) = trained(5, 1);
+    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
+    let restore = |state| {
+        Ddpg::restore(
+            state,
+            actor_optim.clone(),
+            critic_optim.clone(),
+            &Device::flex(),
+        )
+        .err()
+        .map(|e| e.to_string())
+    };
+    let mut json = serde_json::to_value(d.state()).unwrap();
+    json["obs_norm"]["sumsq"] = serde_json::json!([1.0]);
+    let short = serde_json::from_value(json).unwrap();
+    let e = restore(short).expect("a short normaliser is refused");
+    assert!(
+        e.contains("observation normaliser") && e.contains("10 wide"),
+        "{e}"
+    );
+    let mut state = d.state();
+    state.critic[1].bias.pop();
+    let e = restore(state).expect("a short layer is refused");
+    assert!(e.contains("the critic's parameters"), "{e}");
+}
+
 /// As in baselines, both gradients come from the parameters before the update: however far
 /// the critic's own step moves it, the actor's step is the same.
 #[test]
@@ -251,6 +281,7 @@ fn a_wire_batch_trains_through_the_same_path() {
     };
     let by_hand = TrainBatch {
         rows: 2,
+        dims: DIMS,
         observations: vec![0.1; 20],
         next_observations: vec![0.2; 20],
         goals: vec![0.3; 6],
@@ -433,6 +464,13 @@ const TARGET_CRITIC_2: Net = &[
 /// The reference learner: 2 observation, 1 goal and 2 action values, one hidden layer of 2
 /// ReLU units, baselines' hyper-parameters, targets moved every second update, every
 /// network set from the reference's weights and the optimisers fresh.
+/// The reference learner's task sizes.
+const REFERENCE_DIMS: Dims = Dims {
+    obs: 2,
+    goal: 1,
+    action: 2,
+};
+
 fn reference_learner() -> Ddpg {
     let config = DdpgConfig {
         layers: 1,
@@ -440,12 +478,7 @@ fn reference_learner() -> Ddpg {
         target_every: 2,
         ..DdpgConfig::default()
     };
-    let dims = Dims {
-        obs: 2,
-        goal: 1,
-        action: 2,
-    };
-    let fresh = Ddpg::new(config, dims, &Device::flex());
+    let fresh = Ddpg::new(config, REFERENCE_DIMS, &Device::flex());
     let (actor_optim, critic_optim) = fresh.optimizer_bytes().unwrap();
     let mut state = fresh.state();
     for (params, net) in [
@@ -468,6 +501,7 @@ fn reference_batch(b: &RefBatch) -> TrainBatch {
     let f = |i: usize| b[i].iter().map(|&v| v as f32).collect::<Vec<f32>>();
     TrainBatch {
         rows: b[4].len(),
+        dims: REFERENCE_DIMS,
         observations: f(0),
         goals: f(1),
         actions: f(2),

@@ -36,7 +36,7 @@ pub fn from_bytes(field: &'static str, bytes: &[u8]) -> Result<Vec<f32>, FloatsE
         });
     }
     // One memcpy (the bytes need not be 4-aligned; the target is little-endian) into memory
-    // not zeroed first: zeroing cost as much as the copy, and a per-float loop more.
+    // not zeroed first (zeroing would touch every byte once more; a per-float loop is slower).
     let len = bytes.len() / 4;
     let mut values = Vec::<f32>::with_capacity(len);
     // SAFETY: the vector has room for `len` floats, exactly `bytes.len()` bytes, which do not

@@ -6,7 +6,7 @@
 //!
 //! The endpoint has no TLS and no token (Prometheus scrapes plain HTTP): it shows counts,
 //! sizes, timings and actor ids, never episodes or weights. Bind it to loopback or to a
-//! private network; `docs/operations.md`, "Metrics", lists every name.
+//! private network; `docs/operations.md`, "Prometheus metrics", lists every name.
 
 use std::net::SocketAddr;
 

@@ -1,5 +1,5 @@
-//! The framing both on-disk formats share: records behind a length, and a bound on that
-//! length which tells damage from data.
+//! The checkpoint's framing, records behind a length, and the bound on a record's length
+//! that tells damage from data (the write-ahead log, with its own frames, shares the bound).
 
 use std::io::Read;
 

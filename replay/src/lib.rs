@@ -14,7 +14,8 @@
 //! - [`metrics`]: the same figures and a few timings for Prometheus (`--metrics-listen`);
 //! - [`server`]: the transport-independent core tying these together per task;
 //! - [`persistence`]: checkpoints of the whole store, written atomically, restored at start;
-//! - [`framing`]: the length-delimited records both on-disk formats use;
+//! - [`framing`]: the checkpoint's length-delimited records, and the record bound both
+//!   on-disk formats use;
 //! - [`wal`]: the write-ahead log that keeps what was acknowledged since the last checkpoint;
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
 //! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the

@@ -80,7 +80,7 @@ struct ServeArgs {
     /// Largest batch (before GER) a client may request.
     #[arg(long, default_value_t = 65_536)]
     max_batch_size: u32,
-    /// Largest gRPC message accepted, in bytes (a larger episode gets RESOURCE_EXHAUSTED).
+    /// Largest gRPC message, and largest episode over shared memory, accepted, in bytes (a larger episode is refused: RESOURCE_EXHAUSTED over gRPC, an ack that says so over shared memory).
     #[arg(long, default_value_t = 4 << 20)]
     max_message_bytes: usize,
     /// KER: random reflection planes per real episode, θ ~ U(0, θmax) (authors: 7, i.e. n_KER = 8 with the real one).
@@ -299,10 +299,14 @@ fn list_tasks(args: TasksArgs) -> Result<()> {
 }
 
 async fn run_server(args: ServeArgs) -> Result<()> {
-    anyhow::ensure!(
-        args.checkpoint_interval_s >= 0.0 && args.checkpoint_interval_s.is_finite(),
-        "--checkpoint-interval-s must be 0 (only at shutdown) or more seconds"
-    );
+    let checkpoint_every = if args.checkpoint_interval_s == 0.0 {
+        None
+    } else {
+        let every =
+            ker_proto::process::interval("--checkpoint-interval-s", args.checkpoint_interval_s)
+                .map_err(|e| anyhow::anyhow!("{e}, or 0 for a checkpoint only at shutdown"))?;
+        Some(every)
+    };
     anyhow::ensure!(
         args.wal_sync != SyncPolicy::Interval || args.wal_sync_interval_ms > 0,
         "--wal-sync-interval-ms must be at least 1 with --wal-sync interval"
@@ -371,20 +375,9 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     } else {
         None
     };
-    let on_signal = shutdown.clone();
-    tokio::spawn(async move {
-        if let Err(e) = ker_proto::process::shutdown_signal().await {
-            tracing::error!(error = %e, "cannot watch for SIGINT/SIGTERM; stopping");
-        }
-        on_signal.cancel();
-    });
-    if let Some(dir) = args
-        .data_dir
-        .clone()
-        .filter(|_| args.checkpoint_interval_s > 0.0)
-    {
+    ker_proto::process::cancel_on_signal(shutdown.clone(), "stopping");
+    if let (Some(dir), Some(every)) = (args.data_dir.clone(), checkpoint_every) {
         let (replay, stop) = (replay.clone(), shutdown.clone());
-        let every = Duration::from_secs_f64(args.checkpoint_interval_s);
         tokio::spawn(async move {
             let mut ticks = tokio::time::interval_at(tokio::time::Instant::now() + every, every);
             loop {

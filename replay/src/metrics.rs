@@ -10,7 +10,7 @@
 //!   ([`refused`]), KER copies stored and rate-limiter waits ([`TableMetrics`]), the
 //!   write-ahead log's bytes and fsync latency ([`wal_appended`], [`wal_synced`]).
 //!
-//! Every per-table metric carries `table="<env id>"`. `docs/operations.md`, "Metrics",
+//! Every per-table metric carries `table="<env id>"`. `docs/operations.md`, "Prometheus metrics",
 //! lists the names.
 
 use std::sync::Arc;

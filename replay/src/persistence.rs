@@ -198,7 +198,7 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
         count.0 = count.0.max(record.inserted_transitions);
         count.1 = count.1.max(record.sampled_transitions);
         env.restore_logged(id, valid.data, &record.copies)
-            .map_err(|e| PersistError::corrupt(dir, &e))?;
+            .map_err(|e| PersistError::corrupt(dir, &e.to_string()))?;
         next_id = id
             .checked_add(1 + record.copies.len() as u64)
             .ok_or_else(|| {
@@ -310,7 +310,7 @@ fn restore_checkpoint(replay: &Replay, dir: &Path) -> Result<Option<Summary>, Pe
                     replay.config().max_episode_steps,
                     &mut source,
                 )
-                .map_err(|e| PersistError::corrupt(&file_path, &e))?;
+                .map_err(|e| PersistError::corrupt(&file_path, &e.to_string()))?;
                 summary.episodes += 1;
             }
             Some(Record::End(end)) => {

@@ -13,7 +13,7 @@ use rand::rngs::SmallRng;
 use tonic::Code;
 
 use crate::episode::{EpisodeData, validate};
-use crate::error::RequestError;
+use crate::error::{EpisodeError, RequestError};
 use crate::kaleidoscope::{KerConfig, augment};
 use crate::metrics::{self, TableMetrics};
 use crate::rate_limiter::{RateLimiter, RateLimiterConfig, Waited};
@@ -124,6 +124,19 @@ pub struct EnvTable {
     pub metrics: TableMetrics,
 }
 
+/// Why a checkpoint's or the log's episode cannot be put back; each names the episode.
+#[derive(Debug, thiserror::Error)]
+pub enum RestoreError {
+    #[error("episode {id}: unknown transform")]
+    UnknownTransform { id: u64 },
+    #[error("episode {id}: {source}")]
+    Invalid { id: u64, source: EpisodeError },
+    #[error("episode {id}: no data, and its source {source_id} is not the real episode before it")]
+    NoSource { id: u64, source_id: u64 },
+    #[error("episode {id}: a KER copy, but {env_id} has no symmetry in this server's task table")]
+    NoSymmetry { id: u64, env_id: String },
+}
+
 impl EnvTable {
     /// Puts back one trajectory of a checkpoint. A KER copy stored without its data is
     /// rebuilt from `last_real`, the real episode restored just before it, which this
@@ -134,14 +147,14 @@ impl EnvTable {
         tasks: &'static TaskTable,
         max_steps: usize,
         last_real: &mut Option<(u64, EpisodeData)>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RestoreError> {
         let id = stored.id;
         let transform = Transform::from_proto(stored.transform, stored.angle)
-            .ok_or_else(|| format!("episode {id}: unknown transform"))?;
+            .ok_or(RestoreError::UnknownTransform { id })?;
         let data = match stored.episode {
             Some(episode) => {
                 let valid = validate(episode, tasks, max_steps)
-                    .map_err(|e| format!("episode {id}: {e}"))?;
+                    .map_err(|source| RestoreError::Invalid { id, source })?;
                 if stored.source_id == id {
                     *last_real = Some((id, valid.data.clone()));
                 }
@@ -154,10 +167,10 @@ impl EnvTable {
                     self.rebuild(id, transform, real)?
                 }
                 _ => {
-                    return Err(format!(
-                        "episode {id}: no data, and its source {} is not the real episode before it",
-                        stored.source_id
-                    ));
+                    return Err(RestoreError::NoSource {
+                        id,
+                        source_id: stored.source_id,
+                    });
                 }
             },
         };
@@ -172,15 +185,15 @@ impl EnvTable {
         id: u64,
         real: EpisodeData,
         copies: &[pb::WalCopy],
-    ) -> Result<(), String> {
+    ) -> Result<(), RestoreError> {
         let copies = copies
             .iter()
             .map(|c| {
                 let transform = Transform::from_proto(c.transform, c.angle)
-                    .ok_or_else(|| format!("episode {id}: unknown transform"))?;
+                    .ok_or(RestoreError::UnknownTransform { id })?;
                 Ok((transform, self.rebuild(id, transform, &real)?))
             })
-            .collect::<Result<Vec<_>, String>>()?;
+            .collect::<Result<Vec<_>, RestoreError>>()?;
         self.table.restore(id, id, Transform::Identity, real);
         for (i, (transform, data)) in copies.into_iter().enumerate() {
             self.table.restore(id + 1 + i as u64, id, transform, data);
@@ -194,13 +207,15 @@ impl EnvTable {
         id: u64,
         transform: Transform,
         real: &EpisodeData,
-    ) -> Result<EpisodeData, String> {
-        let symmetry = self.task.ker.as_ref().ok_or_else(|| {
-            format!(
-                "episode {id}: a KER copy, but {} has no symmetry in this server's task table",
-                self.task.env_id
-            )
-        })?;
+    ) -> Result<EpisodeData, RestoreError> {
+        let symmetry = self
+            .task
+            .ker
+            .as_ref()
+            .ok_or_else(|| RestoreError::NoSymmetry {
+                id,
+                env_id: self.task.env_id.clone(),
+            })?;
         Ok(Isometry::new(transform, symmetry).episode(symmetry, real))
     }
 

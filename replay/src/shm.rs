@@ -51,33 +51,19 @@ pub struct ShmConfig {
     pub service: String,
     /// Actor processes (iceoryx2 clients, notifiers and nodes) the services admit at once.
     pub max_actors: usize,
-    /// Requests one actor may have unanswered; the actor's `--max-in-flight` must not exceed it.
+    /// Requests one actor may have unanswered; an actor's larger `--max-in-flight` is capped to it.
     pub max_in_flight: usize,
-    /// Largest encoded episode accepted, in bytes (as gRPC's --max-message-bytes); a request
+    /// Largest encoded episode accepted, in bytes (the server's --max-message-bytes, as for gRPC); a request
     /// may hold up to [`crate::shm_payload::MAX_EPISODES_PER_REQUEST`] of them.
     pub max_episode_bytes: usize,
-}
-
-impl Default for ShmConfig {
-    /// Room for 64 actors and an eval actor with spares, and the actors' default in-flight
-    /// 4. Not larger: iceoryx2 0.10 pays for each actor connecting or leaving with a scan
-    /// proportional to max_actors × max_in_flight (docs/benchmarks.md, shared memory).
-    fn default() -> Self {
-        Self {
-            service: "ker/v1/episodes".into(),
-            max_actors: 80,
-            max_in_flight: 4,
-            max_episode_bytes: 4 << 20,
-        }
-    }
 }
 
 /// How long the listener sleeps without events before it looks for shutdown.
 const TICK: Duration = Duration::from_millis(250);
 /// How often it looks for actors that died without closing. Not every tick: iceoryx2 0.10
 /// reads every node's files to find the dead ones, which costs an idle server with many
-/// actors connected a visible share of a core, and a dead actor only holds one of the
-/// `max_actors` slots until then.
+/// actors connected real work, and a dead actor only holds one of the `max_actors` slots
+/// until then.
 const DEAD_ACTOR_SCAN: Duration = Duration::from_secs(5);
 
 type Request = ActiveRequest<ipc::Service, [u8], EpisodeHeader, [u8], ()>;
@@ -240,8 +226,7 @@ impl Endpoint {
     /// Sleeps until an actor notifies, a held-back insert finishes, or [`TICK`] passes.
     /// poll(2) on the listener's socket rather than iceoryx2's own waits, which switch the
     /// socket between blocking and not and set its timeout on every wake, or (its WaitSet)
-    /// check each ready descriptor with fcntl: syscalls that cost more than the episode's
-    /// own handling.
+    /// check each ready descriptor with fcntl: syscalls this loop has no need for.
     fn sleep(&self) -> rustix::io::Result<()> {
         // SAFETY: the descriptor is the listener's, which outlives this borrow.
         let socket =
@@ -525,7 +510,7 @@ pub fn decode(
     }
     if payload.len() > max_episode_bytes.saturating_mul(count) {
         return Err(format!(
-            "payload: {} bytes for {count} episodes exceed --shm-max-episode-bytes {max_episode_bytes} each",
+            "payload: {} bytes for {count} episodes exceed --max-message-bytes {max_episode_bytes} each",
             payload.len()
         ));
     }
@@ -551,7 +536,7 @@ pub fn decode(
     let sized = |episode: pb::Episode| match episode.encoded_len() {
         bytes if bytes > max_episode_bytes => Err((
             episode.sequence,
-            format!("episode: {bytes} bytes exceed --shm-max-episode-bytes {max_episode_bytes}"),
+            format!("episode: {bytes} bytes exceed --max-message-bytes {max_episode_bytes}"),
         )),
         _ => Ok(episode),
     };
@@ -622,7 +607,7 @@ mod tests {
         assert!(
             decode(&header(&bytes, 7, 1), &bytes, 4)
                 .unwrap_err()
-                .contains("bytes for 1 episodes exceed --shm-max-episode-bytes")
+                .contains("bytes for 1 episodes exceed --max-message-bytes")
         );
         assert!(
             decode(&header(&bytes, 8, 1), &bytes, 1 << 20)
@@ -676,7 +661,7 @@ mod tests {
         assert!(
             sequence == 4
                 && error.starts_with("episode: ")
-                && error.contains("--shm-max-episode-bytes"),
+                && error.contains("--max-message-bytes"),
             "{error}"
         );
     }

@@ -136,6 +136,9 @@ pub struct Task {
 /// The widest goal a task may have (the metadata of every stored episode keeps its goal
 /// inline).
 pub const MAX_GOAL_DIM: usize = 16;
+/// The widest observation or action a task may have: vectors of floats, not images (a
+/// 50-step episode of this width already passes the default message limit).
+pub const MAX_DIM: usize = 1 << 16;
 
 /// The tasks a server knows, by env id.
 #[derive(Clone, PartialEq)]
@@ -347,6 +350,12 @@ impl TaskEntry {
         ] {
             if dim == 0 {
                 return Err((field, "must be at least 1".into()));
+            }
+            if dim > MAX_DIM {
+                return Err((
+                    field,
+                    format!("{dim} is wider than the {MAX_DIM} floats allowed"),
+                ));
             }
         }
         if self.goal_dim > MAX_GOAL_DIM {
@@ -576,6 +585,8 @@ ger = { mode = "ball" }
             e,
             "t.toml:2: task \"PointMaze_UMaze-v3\", field `goal_dim`: must be at least 1"
         );
+        let e = refusal(&MAZE.replace("obs_dim = 4", "obs_dim = 1000000000000"));
+        assert!(e.contains("`obs_dim`: 1000000000000 is wider"), "{e}");
         let e = refusal(&MAZE.replace("distance_threshold = 0.45", "distance_threshold = -1"));
         assert!(e.contains("`distance_threshold`"), "{e}");
         let e = refusal(&MAZE.replace("ger = { mode = \"ball\" }", "ger = { mode = \"cone\" }"));
