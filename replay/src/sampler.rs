@@ -73,14 +73,14 @@ const ONE: i64 = 1 << BITS;
 /// 2^21; true when it lies in the unit ball. Each draw takes one 64-bit word per three
 /// coordinates.
 #[inline(always)]
-fn cube_point(out: &mut [f64], rng: &mut impl Rng) -> bool {
+fn cube_point(out: &mut [i32], rng: &mut impl Rng) -> bool {
     let (mut bits, mut left, mut norm) = (0u64, 0, 0i64);
     for c in out.iter_mut() {
         if left == 0 {
             (bits, left) = (rng.next_u64(), 64 / BITS);
         }
         let u = 2 * (bits & (ONE as u64 - 1)) as i64 + 1 - ONE;
-        *c = u as f64;
+        *c = u as i32;
         norm += u * u;
         (bits, left) = (bits >> BITS, left - 1);
     }
@@ -93,22 +93,82 @@ fn cube_point(out: &mut [f64], rng: &mut impl Rng) -> bool {
 /// coordinate is one of 2^21 evenly spaced values, three from one 64-bit draw: a third
 /// of the generator's work of a full-precision float each, far finer than any goal.
 pub fn ball_offset(r: f64, out: &mut [f64], rng: &mut impl Rng) {
-    while !cube_point(out, rng) {}
+    let mut cells = vec![0; out.len()];
+    while !cube_point(&mut cells, rng) {}
     let scale = r / ONE as f64;
-    out.iter_mut().for_each(|c| *c *= scale);
+    for (o, c) in out.iter_mut().zip(&cells) {
+        *o = *c as f64 * scale;
+    }
+}
+
+/// Fills `offsets` with points of the unit ball, `g` integers each, every coordinate times
+/// 2^21 (as [`cube_point`] draws them): the random stream and the points of calling
+/// [`ball_offset`] once a point.
+///
+/// Each candidate is written where the next kept point goes and kept by adding its verdict
+/// to the count: no branch on a verdict that is a coin flip. Each round draws only as many
+/// candidates as points are still missing, never one more than drawing point after point.
+#[inline(always)]
+fn fill_ball(g: usize, offsets: &mut [i32], rng: &mut impl Rng) {
+    let wanted = offsets.len() / g;
+    let mut kept = 0;
+    while kept < wanted {
+        for _ in 0..wanted - kept {
+            kept += cube_point(&mut offsets[kept * g..(kept + 1) * g], rng) as usize;
+        }
+    }
 }
 
 /// Draws under one read lock at most this many transitions, so inserts are never held up
 /// for a whole batch.
 const CHUNK: usize = 64;
 
-/// One drawn transition: the episode (an index into the view's), its step, and the step
-/// whose achieved goal HER puts in (None: the episode's own goal).
+/// The widths of a task's observation, goal and action. Fetch's are constants when
+/// compiling (`Widths<25, 3, 4>`), so that every row copy, goal and reward of a batch is a
+/// few vector moves and unrolled arithmetic rather than a `memcpy` call or a loop of unknown
+/// length; a 0 means the width is read at run time (`Widths<0, 0, 0>`: any other task).
+#[derive(Clone, Copy)]
+struct Widths<const D: usize, const G: usize, const A: usize> {
+    obs: usize,
+    goal: usize,
+    action: usize,
+}
+
+impl<const D: usize, const G: usize, const A: usize> Widths<D, G, A> {
+    fn of(task: &Task) -> Self {
+        Self {
+            obs: task.obs_dim,
+            goal: task.goal_dim,
+            action: task.action_dim,
+        }
+    }
+
+    fn obs(self) -> usize {
+        if D == 0 { self.obs } else { D }
+    }
+
+    fn goal(self) -> usize {
+        if G == 0 { self.goal } else { G }
+    }
+
+    fn action(self) -> usize {
+        if A == 0 { self.action } else { A }
+    }
+
+    /// Floats in one stored row (the table's layout: observation, achieved goal, action).
+    fn row(self) -> usize {
+        self.obs() + self.goal() + self.action()
+    }
+}
+
+/// One drawn transition: its first row in the table, the row whose achieved goal HER puts
+/// in (None: the episode's own goal), and the episode (an index into the view's).
 #[derive(Clone, Copy)]
 struct Pick {
+    row: usize,
+    goal_row: Option<usize>,
     episode: usize,
     t: usize,
-    future: Option<usize>,
 }
 
 /// Draws `size` transitions from `table` and relabels them; None when the table is empty.
@@ -117,9 +177,10 @@ struct Pick {
 /// reads of a table far larger than the caches are in flight together rather than one
 /// after another: draw candidates and prefetch their episodes' metadata; accept each (or
 /// redraw it), pick its HER goal (with probability `future_p` the achieved goal at a step
-/// t' uniform in t+1 ..= T, else the episode's goal) and prefetch its rows; copy the rows
-/// out. Without a lock: KER at sample time where configured (before GER, so that GER
-/// jitters the moved goal), the GER goals and every reward.
+/// t' uniform in t+1 ..= T, else the episode's goal) and prefetch its rows; then, while
+/// those loads are on their way, draw the chunk's GER offsets (arithmetic only), and last
+/// copy the rows out. Without a lock: KER at sample time where configured (before GER, so
+/// that GER jitters the moved goal), the GER goals and every reward.
 pub fn build_batch(
     task: &Task,
     config: &SamplerConfig,
@@ -127,7 +188,23 @@ pub fn build_batch(
     size: usize,
     rng: &mut impl Rng,
 ) -> Option<pb::Batch> {
-    let (d, g, a) = (task.obs_dim, task.goal_dim, task.action_dim);
+    match (task.obs_dim, task.goal_dim, task.action_dim) {
+        (25, 3, 4) => batch(Widths::<25, 3, 4>::of(task), task, config, table, size, rng),
+        (10, 3, 4) => batch(Widths::<10, 3, 4>::of(task), task, config, table, size, rng),
+        _ => batch(Widths::<0, 0, 0>::of(task), task, config, table, size, rng),
+    }
+}
+
+#[inline(always)]
+fn batch<const D: usize, const G: usize, const A: usize>(
+    w: Widths<D, G, A>,
+    task: &Task,
+    config: &SamplerConfig,
+    table: &Table,
+    size: usize,
+    rng: &mut impl Rng,
+) -> Option<pb::Batch> {
+    let (d, g, a, row) = (w.obs(), w.goal(), w.action(), w.row());
     let copies = config.goal_copies(task);
     let mut observations = Vec::with_capacity(size * d);
     let mut next_observations = Vec::with_capacity(size * d);
@@ -138,6 +215,8 @@ pub fn build_batch(
     let mut her_relabelled = Vec::with_capacity(size);
     let mut episode_ids = Vec::with_capacity(size);
     let mut steps = Vec::with_capacity(size);
+    // GER copy c's offsets (c = 1 .. copies) are `offsets[(c - 1) * size * g ..][.. size * g]`.
+    let mut offsets = vec![0i32; (copies - 1) * size * g];
     let mut candidates = Vec::with_capacity(CHUNK.min(size));
     let mut picks = Vec::with_capacity(CHUNK.min(size));
     while episode_ids.len() < size {
@@ -145,8 +224,10 @@ pub fn build_batch(
         if view.is_empty() {
             return None;
         }
+        let done = episode_ids.len();
+        let n = CHUNK.min(size - done);
         candidates.clear();
-        for _ in 0..CHUNK.min(size - episode_ids.len()) {
+        for _ in 0..n {
             let (episode, t) = view.candidate(rng);
             view.prefetch_meta(episode);
             candidates.push((episode, t));
@@ -158,27 +239,35 @@ pub fn build_batch(
             } else {
                 view.draw(rng)
             };
-            let steps = view.meta(episode).steps;
+            let ep = view.meta(episode);
             let future =
-                (rng.random::<f64>() < config.future_p).then(|| rng.random_range(t + 1..=steps));
-            view.prefetch(episode, t, future);
-            picks.push(Pick { episode, t, future });
+                (rng.random::<f64>() < config.future_p).then(|| rng.random_range(t + 1..=ep.steps));
+            let pick = Pick {
+                row: ep.start + t,
+                goal_row: future.map(|f| ep.start + f),
+                episode,
+                t,
+            };
+            view.prefetch_rows(pick.row, pick.goal_row);
+            picks.push(pick);
+        }
+        for copy in offsets.chunks_exact_mut(size * g) {
+            fill_ball(g, &mut copy[done * g..(done + n) * g], rng);
         }
         for p in &picks {
-            let ep = view.meta(p.episode);
-            let t = p.t;
-            observations.extend_from_slice(view.observation(ep, t));
-            next_observations.extend_from_slice(view.observation(ep, t + 1));
-            achieved.extend_from_slice(view.achieved_goal(ep, t));
-            next_achieved.extend_from_slice(view.achieved_goal(ep, t + 1));
-            actions.extend_from_slice(view.action(ep, t));
-            goals.extend_from_slice(match p.future {
-                Some(future) => view.achieved_goal(ep, future),
-                None => ep.desired_goal.as_slice(),
+            let rows = view.rows(p.row, 2);
+            observations.extend_from_slice(&rows[..d]);
+            achieved.extend_from_slice(&rows[d..d + g]);
+            actions.extend_from_slice(&rows[d + g..row]);
+            next_observations.extend_from_slice(&rows[row..row + d]);
+            next_achieved.extend_from_slice(&rows[row + d..row + d + g]);
+            goals.extend_from_slice(match p.goal_row {
+                Some(r) => &view.rows(r, 1)[d..d + g],
+                None => view.meta(p.episode).desired_goal.as_slice(),
             });
-            her_relabelled.push(p.future.is_some());
-            episode_ids.push(ep.id);
-            steps.push(t as u32);
+            her_relabelled.push(p.goal_row.is_some());
+            episode_ids.push(view.meta(p.episode).id);
+            steps.push(p.t as u32);
         }
     }
     if let (Some(ker), Some(symmetry)) = (&config.ker, &task.ker) {
@@ -195,16 +284,9 @@ pub fn build_batch(
             reflect_transition(symmetry, ker, rows, &mut scratch, rng);
         }
     }
-    let mut offsets = Vec::new();
-    for copy in 1..copies {
-        goals.extend_from_within(..size * g);
-        jitter_all(
-            task,
-            config.ger_radius(task),
-            &mut goals[copy * size * g..],
-            &mut offsets,
-            rng,
-        );
+    let scale = config.ger_radius(task) / ONE as f64;
+    for copy in offsets.chunks_exact(size * g) {
+        jitter(w, task.goal_augment, scale, &mut goals, size, copy);
     }
     // Copy by copy, so that each goal meets its achieved goal without a division per row.
     let mut rewards = Vec::with_capacity(copies * size);
@@ -239,56 +321,34 @@ pub fn build_batch(
     })
 }
 
-/// Moves each goal of one GER copy (the batch's goals, `goal_dim` wide each) by an offset
-/// of its own, as the task's mode says. `offsets` is scratch.
-///
-/// The offsets are drawn for the whole copy first, each candidate written where the next
-/// kept offset goes and kept by adding its verdict to the count: no branch on a verdict
-/// that is a coin flip. Each round draws only as many candidates as goals still lack one,
-/// so the random stream and the offsets are those of drawing goal after goal.
-fn jitter_all(
-    task: &Task,
-    radius: f64,
-    copy: &mut [f32],
-    offsets: &mut Vec<f64>,
-    rng: &mut impl Rng,
+/// Appends one GER copy to `goals`: the batch's own goals (its first `size`), each moved by
+/// its offset of `offsets` (integer cells, times `scale`) as the task's mode says.
+#[inline(always)]
+fn jitter<const D: usize, const G: usize, const A: usize>(
+    w: Widths<D, G, A>,
+    mode: GoalAugment,
+    scale: f64,
+    goals: &mut Vec<f32>,
+    size: usize,
+    offsets: &[i32],
 ) {
-    let g = task.goal_dim;
-    offsets.resize(copy.len(), 0.0);
-    // Fetch's goals are 3 wide: a width known when compiling unrolls the draw.
-    match g {
-        3 => fill_ball(3, offsets, rng),
-        _ => fill_ball(g, offsets, rng),
-    }
-    let scale = radius / ONE as f64;
-    for (goal, offset) in copy.chunks_exact_mut(g).zip(offsets.chunks_exact(g)) {
-        match task.goal_augment {
-            GoalAugment::None => {}
-            GoalAugment::Ball => {
-                for (g, o) in goal.iter_mut().zip(offset) {
-                    *g += (*o * scale) as f32;
-                }
-            }
-            GoalAugment::Planar { x, y } => {
-                goal[0] = (goal[0] + (offset[0] * scale) as f32).clamp(x.0, x.1);
-                goal[1] = (goal[1] + (offset[1] * scale) as f32).clamp(y.0, y.1);
+    let g = w.goal();
+    let moved = |goal: f32, offset: i32| goal + (offset as f64 * scale) as f32;
+    let end = goals.len();
+    goals.extend_from_within(..size * g);
+    let copy = &mut goals[end..];
+    match mode {
+        GoalAugment::None => {}
+        GoalAugment::Ball => {
+            for (goal, &offset) in copy.iter_mut().zip(offsets) {
+                *goal = moved(*goal, offset);
             }
         }
-    }
-}
-
-/// Fills `offsets` with points of the unit ball, `g` floats each, every coordinate times
-/// 2^21 (as [`cube_point`] draws them).
-#[inline(always)]
-fn fill_ball(g: usize, offsets: &mut [f64], rng: &mut impl Rng) {
-    let wanted = offsets.len() / g;
-    let mut kept = 0;
-    while kept < wanted {
-        // As many candidates as goals still lack an offset: never one more than drawing
-        // goal after goal would take.
-        let round = wanted - kept;
-        for _ in 0..round {
-            kept += cube_point(&mut offsets[kept * g..(kept + 1) * g], rng) as usize;
+        GoalAugment::Planar { x, y } => {
+            for (goal, offset) in copy.chunks_exact_mut(g).zip(offsets.chunks_exact(g)) {
+                goal[0] = moved(goal[0], offset[0]).clamp(x.0, x.1);
+                goal[1] = moved(goal[1], offset[1]).clamp(y.0, y.1);
+            }
         }
     }
 }
@@ -301,27 +361,39 @@ mod tests {
     use super::*;
     use crate::task::TaskTable;
 
-    /// A whole copy's jitter takes the random stream and the offsets of drawing one goal
-    /// after another with `ball_offset`, so a seed gives the batch it always gave.
+    /// A copy's offsets, drawn for a stretch of goals at once, take the random stream and
+    /// the points of drawing one goal after another with `ball_offset`, and a copy moves
+    /// each goal by its own: a seed gives the batch it always gave.
     #[test]
     fn a_copy_is_jittered_as_goal_after_goal() {
         let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
         let base: Vec<f32> = (0..3 * 300).map(|i| (i % 7) as f32 * 0.1).collect();
-        let mut copy = base.clone();
         let mut rng = SmallRng::seed_from_u64(9);
-        jitter_all(task, 0.05, &mut copy, &mut Vec::new(), &mut rng);
+        let mut offsets = vec![0; base.len()];
+        fill_ball(3, &mut offsets[..3 * 100], &mut rng);
+        fill_ball(3, &mut offsets[3 * 100..], &mut rng);
         let after_copy = rng.next_u64();
+        let mut goals = base.clone();
+        jitter(
+            Widths::<25, 3, 4>::of(task),
+            task.goal_augment,
+            0.05 / ONE as f64,
+            &mut goals,
+            300,
+            &offsets,
+        );
 
         let mut rng = SmallRng::seed_from_u64(9);
         let mut offset = [0.0; 3];
-        let mut expected = base;
+        let mut expected = base.clone();
         for goal in expected.chunks_exact_mut(3) {
             ball_offset(0.05, &mut offset, &mut rng);
             for (g, o) in goal.iter_mut().zip(offset) {
                 *g += o as f32;
             }
         }
-        assert_eq!(copy, expected);
+        assert_eq!(goals[..base.len()], base, "the batch's own goals moved");
+        assert_eq!(goals[base.len()..], expected);
         assert_eq!(
             after_copy,
             rng.next_u64(),

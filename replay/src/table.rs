@@ -249,18 +249,24 @@ impl View<'_> {
         prefetch(std::slice::from_ref(&self.inner.episodes[index]));
     }
 
-    /// Asks the CPU to start loading rows t and t+1 of an episode (and the achieved goal of
-    /// step `future`), so that reading them later finds them cached. Only a hint: it reads
+    /// Asks the CPU to start loading rows `row` and `row + 1` (a transition; the row numbers
+    /// are [`EpisodeMeta::start`] plus a step) and, where given, the achieved goal of row
+    /// `goal_row`, so that reading them later finds them cached. Only a hint: it reads
     /// nothing and changes nothing.
-    pub fn prefetch(&self, index: usize, t: usize, future: Option<usize>) {
-        let ep = &self.inner.episodes[index];
-        let row = ep.start + t;
+    pub fn prefetch_rows(&self, row: usize, goal_row: Option<usize>) {
         let w = self.dims.width();
         prefetch(&self.inner.rows[row * w..(row + 2) * w]);
-        if let Some(f) = future {
-            let goal = (ep.start + f) * w + self.dims.obs;
+        if let Some(r) = goal_row {
+            let goal = r * w + self.dims.obs;
             prefetch(&self.inner.rows[goal..goal + self.dims.goal]);
         }
+    }
+
+    /// Rows `row .. row + n` side by side, each the observation, achieved goal and action
+    /// of one step (the module's layout): a transition is `rows(start + t, 2)`.
+    pub fn rows(&self, row: usize, n: usize) -> &[f32] {
+        let w = self.dims.width();
+        &self.inner.rows[row * w..(row + n) * w]
     }
 
     /// Observation `t` of an episode, for t in 0..=steps.
