@@ -363,7 +363,7 @@ mod tests {
 
     /// A copy's offsets, drawn for a stretch of goals at once, take the random stream and
     /// the points of drawing one goal after another with `ball_offset`, and a copy moves
-    /// each goal by its own: a seed gives the batch it always gave.
+    /// each goal by its own: a seed's batch does not depend on where the chunks fall.
     #[test]
     fn a_copy_is_jittered_as_goal_after_goal() {
         let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
