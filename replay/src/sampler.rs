@@ -173,7 +173,7 @@ struct Pick {
 
 /// Draws `size` transitions from `table` and relabels them; None when the table is empty.
 ///
-/// Under the read lock, a chunk at a time, in three passes so that the chunk's random
+/// Under the read lock, a chunk at a time, in four passes so that the chunk's random
 /// reads of a table far larger than the caches are in flight together rather than one
 /// after another: draw candidates and prefetch their episodes' metadata; accept each (or
 /// redraw it), pick its HER goal (with probability `future_p` the achieved goal at a step
@@ -361,9 +361,9 @@ mod tests {
     use super::*;
     use crate::task::TaskTable;
 
-    /// A copy's offsets, drawn for a stretch of goals at once, take the random stream and
-    /// the points of drawing one goal after another with `ball_offset`, and a copy moves
-    /// each goal by its own: a seed's batch does not depend on where the chunks fall.
+    /// A copy's offsets, drawn a stretch of goals at a time, take exactly the random numbers
+    /// and give exactly the points of drawing one goal after another with `ball_offset`,
+    /// and a copy moves each goal by its own offset.
     #[test]
     fn a_copy_is_jittered_as_goal_after_goal() {
         let task = TaskTable::builtin().find("FetchPush-v4").unwrap();

@@ -244,7 +244,7 @@ impl View<'_> {
     }
 
     /// Asks the CPU to start loading episode `index`'s metadata. Only a hint, as
-    /// [`View::prefetch`].
+    /// [`View::prefetch_rows`].
     pub fn prefetch_meta(&self, index: usize) {
         prefetch(std::slice::from_ref(&self.inner.episodes[index]));
     }
