@@ -6,7 +6,7 @@ use rand::Rng;
 
 use crate::kaleidoscope::{KerConfig, reflect_transition};
 use crate::reflection::TransitionMut;
-use crate::table::Table;
+use crate::table::{Table, Widths};
 use crate::task::{GoalAugment, RewardConvention, Task};
 
 /// Relabelling settings. Defaults are the authors' (replay_k = 4, n_GER = 4, and the task's
@@ -123,44 +123,6 @@ fn fill_ball(g: usize, offsets: &mut [i32], rng: &mut impl Rng) {
 /// for a whole batch.
 const CHUNK: usize = 64;
 
-/// The widths of a task's observation, goal and action. Fetch's are constants when
-/// compiling (`Widths<25, 3, 4>`), so that every row copy, goal and reward of a batch is a
-/// few vector moves and unrolled arithmetic rather than a `memcpy` call or a loop of unknown
-/// length; a 0 means the width is read at run time (`Widths<0, 0, 0>`: any other task).
-#[derive(Clone, Copy)]
-struct Widths<const D: usize, const G: usize, const A: usize> {
-    obs: usize,
-    goal: usize,
-    action: usize,
-}
-
-impl<const D: usize, const G: usize, const A: usize> Widths<D, G, A> {
-    fn of(task: &Task) -> Self {
-        Self {
-            obs: task.obs_dim,
-            goal: task.goal_dim,
-            action: task.action_dim,
-        }
-    }
-
-    fn obs(self) -> usize {
-        if D == 0 { self.obs } else { D }
-    }
-
-    fn goal(self) -> usize {
-        if G == 0 { self.goal } else { G }
-    }
-
-    fn action(self) -> usize {
-        if A == 0 { self.action } else { A }
-    }
-
-    /// Floats in one stored row (the table's layout: observation, achieved goal, action).
-    fn row(self) -> usize {
-        self.obs() + self.goal() + self.action()
-    }
-}
-
 /// One drawn transition: its first row in the table, the row whose achieved goal HER puts
 /// in (None: the episode's own goal), and the episode (an index into the view's).
 #[derive(Clone, Copy)]
@@ -204,7 +166,7 @@ fn batch<const D: usize, const G: usize, const A: usize>(
     size: usize,
     rng: &mut impl Rng,
 ) -> Option<pb::Batch> {
-    let (d, g, a, row) = (w.obs(), w.goal(), w.action(), w.row());
+    let (d, g, a) = (w.obs(), w.goal(), w.action());
     let copies = config.goal_copies(task);
     let mut observations = Vec::with_capacity(size * d);
     let mut next_observations = Vec::with_capacity(size * d);
@@ -255,14 +217,14 @@ fn batch<const D: usize, const G: usize, const A: usize>(
             fill_ball(g, &mut copy[done * g..(done + n) * g], rng);
         }
         for p in &picks {
-            let rows = view.rows(p.row, 2);
-            observations.extend_from_slice(&rows[..d]);
-            achieved.extend_from_slice(&rows[d..d + g]);
-            actions.extend_from_slice(&rows[d + g..row]);
-            next_observations.extend_from_slice(&rows[row..row + d]);
-            next_achieved.extend_from_slice(&rows[row + d..row + d + g]);
+            let rows = view.transition(w, p.row);
+            observations.extend_from_slice(rows.observation);
+            achieved.extend_from_slice(rows.achieved_goal);
+            actions.extend_from_slice(rows.action);
+            next_observations.extend_from_slice(rows.next_observation);
+            next_achieved.extend_from_slice(rows.next_achieved_goal);
             goals.extend_from_slice(match p.goal_row {
-                Some(r) => &view.rows(r, 1)[d..d + g],
+                Some(r) => view.achieved_goal_at(w, r),
                 None => view.meta(p.episode).desired_goal.as_slice(),
             });
             her_relabelled.push(p.goal_row.is_some());

@@ -149,19 +149,54 @@ pub struct Table {
     inner: RwLock<Inner>,
 }
 
-/// The widths of a row's fields: the task's observation, goal and action.
+/// The widths of a row's fields: the task's observation, goal and action. The sampler
+/// compiles Fetch's as constants (`Widths<25, 3, 4>`), so that its row copies are a few
+/// vector moves rather than `memcpy` calls and its goal and reward loops unroll; a 0 means
+/// the width is read at run time ([`Dims`], any task).
 #[derive(Debug, Clone, Copy)]
-struct Dims {
+pub(crate) struct Widths<const D: usize, const G: usize, const A: usize> {
     obs: usize,
     goal: usize,
     action: usize,
 }
 
-impl Dims {
-    /// Floats in one row.
-    fn width(&self) -> usize {
-        self.obs + self.goal + self.action
+/// Widths read at run time, as the table keeps them.
+pub(crate) type Dims = Widths<0, 0, 0>;
+
+impl<const D: usize, const G: usize, const A: usize> Widths<D, G, A> {
+    pub(crate) fn of(task: &Task) -> Self {
+        Self {
+            obs: task.obs_dim,
+            goal: task.goal_dim,
+            action: task.action_dim,
+        }
     }
+
+    pub(crate) fn obs(self) -> usize {
+        if D == 0 { self.obs } else { D }
+    }
+
+    pub(crate) fn goal(self) -> usize {
+        if G == 0 { self.goal } else { G }
+    }
+
+    pub(crate) fn action(self) -> usize {
+        if A == 0 { self.action } else { A }
+    }
+
+    /// Floats in one row.
+    pub(crate) fn width(self) -> usize {
+        self.obs() + self.goal() + self.action()
+    }
+}
+
+/// The stored fields of one transition, borrowed from the table's rows.
+pub(crate) struct StoredTransition<'a> {
+    pub observation: &'a [f32],
+    pub achieved_goal: &'a [f32],
+    pub action: &'a [f32],
+    pub next_observation: &'a [f32],
+    pub next_achieved_goal: &'a [f32],
 }
 
 /// The source of episode ids; the first is 1, since 0 means "not stored" on the wire.
@@ -262,11 +297,34 @@ impl View<'_> {
         }
     }
 
-    /// Rows `row .. row + n` side by side, each the observation, achieved goal and action
-    /// of one step (the module's layout): a transition is `rows(start + t, 2)`.
-    pub fn rows(&self, row: usize, n: usize) -> &[f32] {
-        let w = self.dims.width();
-        &self.inner.rows[row * w..(row + n) * w]
+    /// The transition at rows `row` and `row + 1` (an episode's [`EpisodeMeta::start`] plus
+    /// a step), split at widths `w`, which must be the table's.
+    #[inline(always)]
+    pub(crate) fn transition<const D: usize, const G: usize, const A: usize>(
+        &self,
+        w: Widths<D, G, A>,
+        row: usize,
+    ) -> StoredTransition<'_> {
+        let (d, g, width) = (w.obs(), w.goal(), w.width());
+        let rows = &self.inner.rows[row * width..(row + 2) * width];
+        StoredTransition {
+            observation: &rows[..d],
+            achieved_goal: &rows[d..d + g],
+            action: &rows[d + g..width],
+            next_observation: &rows[width..width + d],
+            next_achieved_goal: &rows[width + d..width + d + g],
+        }
+    }
+
+    /// The achieved goal of row `row`, at widths `w`, which must be the table's.
+    #[inline(always)]
+    pub(crate) fn achieved_goal_at<const D: usize, const G: usize, const A: usize>(
+        &self,
+        w: Widths<D, G, A>,
+        row: usize,
+    ) -> &[f32] {
+        let at = row * w.width() + w.obs();
+        &self.inner.rows[at..at + w.goal()]
     }
 
     /// Observation `t` of an episode, for t in 0..=steps.
@@ -316,11 +374,7 @@ impl Table {
         let ring_rows = capacity_rows + capacity_rows.div_ceil(50) + max_steps + 1;
         Self {
             capacity,
-            dims: Dims {
-                obs: task.obs_dim,
-                goal: task.goal_dim,
-                action: task.action_dim,
-            },
+            dims: Dims::of(task),
             ring_rows,
             ids,
             inner: RwLock::default(),
