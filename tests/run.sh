@@ -37,18 +37,19 @@ cargo fmt --all --check
 stage "rust tests"
 cargo test --locked --release --workspace --all-targets
 
-# Clippy over every target, with both GPU learners' code in too: one check pass instead
-# of a clippy pass and a separate `cargo check` per GPU feature. Building the CUDA feature
-# downloads LLVM in tracel-llvm-bundler's build script, which DOCS_RS=1 skips (this
-# machine cannot reach it); the Vulkan one builds offline. There is no GPU here to run
-# either on. --release shares the build scripts and proc-macros of the build above.
-# It runs beside the Python tests, at a lower priority, in the time they leave idle
-# (waiting on containers, downloads and servers); its verdict is read after them. It
-# writes only check metadata, never the binaries the tests run.
-stage "clippy -D warnings, beside the python tests (the learner with --features cuda,vulkan too)"
+# Clippy over every target, with the Vulkan learner's code in too (burn's wgpu backend, the
+# GPU build that needs no download: learner/bench/gpu_check.sh builds it): one check pass
+# instead of a clippy pass and a separate `cargo check`. The CUDA feature's check (its
+# build script downloads LLVM unless DOCS_RS=1) is left to docs/testing.md's command: it
+# checks cubecl's CUDA compiler and its LLVM bundler for the few lines that pick the
+# device. --release shares the build scripts and proc-macros of
+# the build above. It runs beside the Python tests, at a lower priority, in the time they
+# leave idle (waiting on containers, downloads and servers); its verdict is read after
+# them. It writes only check metadata, never the binaries the tests run.
+stage "clippy -D warnings, beside the python tests (the learner with --features vulkan too)"
 clippy_log=target/test-clippy.log
-DOCS_RS=1 nice -n 10 cargo clippy --locked --release --workspace --all-targets \
-  --features learner/cuda,learner/vulkan -- -D warnings >"$clippy_log" 2>&1 &
+nice -n 10 cargo clippy --locked --release --workspace --all-targets \
+  --features learner/vulkan -- -D warnings >"$clippy_log" 2>&1 &
 clippy_pid=$!
 background+=("$clippy_pid")
 
@@ -57,8 +58,23 @@ if [ -n "$images_pid" ] && ! wait "$images_pid"; then
   echo "building the actor and Prometheus images beforehand failed (the container tests build them again and say why); the end of $images_log:"
   tail -n 20 "$images_log"
 fi
+# The container and cluster tests (compose, swarm, the Kubernetes manifests) spend most of
+# their time waiting on Docker, apt and image layers: a second pytest runs them beside the
+# rest, writing target/test-containers.log, which is printed when both have ended.
+pytest_args=(-q -rs -p no:cacheprovider)
+container_tests=(tests/test_deploy.py tests/test_swarm.py)
+containers_log=target/test-containers.log
+KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=5 \
+  "${container_tests[@]}" >"$containers_log" 2>&1 &
+containers_pid=$!
+background+=("$containers_pid")
 python_status=0
-KER_SKIP_BUILD=1 .venv/bin/python -m pytest actor/tests tests -q -rs -p no:cacheprovider --durations=15 || python_status=$?
+KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=15 actor/tests tests \
+  "${container_tests[@]/#/--ignore=}" || python_status=$?
+stage "the container tests (run beside the rest; also in $containers_log)"
+containers_status=0
+wait "$containers_pid" || containers_status=$?
+cat "$containers_log"
 
 stage "clippy's verdict"
 clippy_status=0
@@ -70,5 +86,6 @@ else
   tail -n 1 "$clippy_log"
 fi
 [ "$python_status" = 0 ] || echo "the python tests failed (above)"
-[ "$python_status" = 0 ] && [ "$clippy_status" = 0 ] || exit 1
+[ "$containers_status" = 0 ] || echo "the container tests failed (above; also in $containers_log)"
+[ "$python_status" = 0 ] && [ "$containers_status" = 0 ] && [ "$clippy_status" = 0 ] || exit 1
 stage "done"

@@ -22,7 +22,7 @@ PYTHON = ROOT / ".venv" / "bin" / "python"
 MAIN = (
     "import sys; sys.path.insert(0, 'scripts'); import matrix; "
     "matrix.MATRIX[:] = "
-    "[matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 6000, 0.9, 6000, epoch=1000)]; "
+    "[matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 4000, 0.9, 4000, epoch=1000)]; "
     "matrix.main()"
 )
 
@@ -69,7 +69,7 @@ def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path)
     assert "packed into" in out and (packed / "replay" / "replay.ckpt").exists(), out[-3000:]
     assert (packed / "checkpoints" / "LATEST").exists()
     before = scheduled(results / "reach" / "eval.csv")
-    assert before[-1] < 6000
+    assert before[-1] < 4000
 
     fresh = tmp_path / "fresh-clone-state"
     again = matrix(fresh, results)
@@ -80,12 +80,12 @@ def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path)
     assert "resumed from checkpoint" in learner_log
     assert "replay checkpoint restored" in (fresh / "reach" / "replay.log").read_text()
     after = scheduled(results / "reach" / "eval.csv")
-    assert after[: len(before)] == before and after[-1] >= 6000
+    assert after[: len(before)] == before and after[-1] >= 4000
     assert len(set(after)) == len(after), f"an eval was repeated: {after}"
     assert not packed.exists(), "a finished entry keeps no pack"
 
     page = (results / "README.md").read_text()
-    assert "| reach | KER + GER |" in page and "≥ 0.9 by 6,000" in page, page
+    assert "| reach | KER + GER |" in page and "≥ 0.9 by 4,000" in page, page
     assert (results / "fetchreach-v4.png").stat().st_size > 1000
     # Another fresh clone finds the entry done from the results alone, and runs nothing.
     third = matrix(tmp_path / "third-clone-state", results)

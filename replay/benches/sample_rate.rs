@@ -41,16 +41,20 @@ struct Options {
     clients: Vec<usize>,
     /// This process is a client of the server at this address.
     client: Option<String>,
+    /// Under `cargo test`, libtest's name filters: the bench is one test named `sample_rate`.
+    filters: Vec<String>,
 }
 
 fn options() -> Options {
     // `cargo bench` passes --bench; under `cargo test` this is a smoke test of every path.
-    let mut o = if std::env::args().any(|a| a == "--bench") {
+    let testing = !std::env::args().any(|a| a == "--bench");
+    let mut o = if !testing {
         Options {
             seconds: 5.0,
             episodes: 1000,
             clients: vec![1, 4],
             client: None,
+            filters: Vec::new(),
         }
     } else {
         Options {
@@ -58,6 +62,7 @@ fn options() -> Options {
             episodes: 20,
             clients: vec![2],
             client: None,
+            filters: Vec::new(),
         }
     };
     let mut args = std::env::args().skip(1);
@@ -78,6 +83,9 @@ fn options() -> Options {
             }
             "--client" => o.client = Some(value()),
             "--bench" => {}
+            // `cargo test -- FILTER --nocapture`: libtest's filters and flags.
+            filter if testing && !filter.starts_with('-') => o.filters.push(filter.into()),
+            _ if testing => {}
             other => usage(&format!("unknown argument {other}")),
         }
     }
@@ -277,6 +285,10 @@ fn grpc(rt: &Runtime, o: &Options, ger_copies: usize, clients: usize) -> Vec<f64
 
 fn main() {
     let o = options();
+    if !o.filters.is_empty() && !o.filters.iter().any(|f| "sample_rate".contains(f.as_str())) {
+        println!("sample_rate: not selected by the filter");
+        return;
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
