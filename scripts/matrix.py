@@ -376,9 +376,7 @@ def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
     return lines + [""]
 
 
-def ablation_section(
-    ablation: Ablation, state: Path, results: Path, seeds: int | None = None
-) -> list[str]:
+def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str]:
     """One ablation's table (per setting, over the seeds that reached the budget: the mean
     eval success over the whole budget, the mean of the last 3 evals, steps to 0.5 and 0.8),
     a plot of each setting's mean curve, and what the numbers say about the order."""
@@ -395,13 +393,13 @@ def ablation_section(
     entries = {e.name: e for e in MATRIX}
     # The default's entry has more seeds than the settings: it counts as many as they have.
     settings = [entries[n].seeds for _, n in ablation.levels[:-1] if n in entries]
-    count = seeds or min(settings, default=None)
+    count = min(settings, default=None)
     for setting, name in ablation.levels:
         if name not in entries:
             continue
         entry = entries[name]
         curves = []
-        for run in expand([entry], seeds)[:count]:
+        for run in expand([entry])[:count]:
             pts = [(x, v) for x, v in evals(state / run.name) if x <= b]
             if pts and pts[-1][0] >= b:
                 curves.append(([x for x, _ in pts], [v for _, v in pts]))
@@ -474,7 +472,7 @@ def paper_steps(env: str, method: str) -> str:
     return "; ".join(f"{name} ~{plot.rate(v)} at {x:,}" for x, v in points[-1:])
 
 
-def headline(state: Path, seeds: int | None = None) -> list[str]:
+def headline(state: Path) -> list[str]:
     """The README's table: each multi-seed entry with the current learner, over its
     finished seeds: steps to 0.8 and 0.9 (median, min–max), each seed's 100-episode final
     evaluation and wall time."""
@@ -486,7 +484,7 @@ def headline(state: Path, seeds: int | None = None) -> list[str]:
     for entry in MATRIX:
         if entry.seeds < 2 or entry.note != CURRENT:
             continue
-        runs = expand([entry], seeds)
+        runs = expand([entry])
         finished = [r for r in runs if done(r, state / r.name)]
         if not finished:
             continue
@@ -521,7 +519,7 @@ class HeadlineError(Exception):
     """The README has no well-formed block for the multi-seed table."""
 
 
-def write_headline(readme: Path, state: Path, seeds: int | None = None) -> None:
+def write_headline(readme: Path, state: Path) -> None:
     """Replaces the block between HEADLINE_BEGIN and HEADLINE_END in `readme`."""
     text = readme.read_text()
     begin, end = text.find(HEADLINE_BEGIN), text.find(HEADLINE_END)
@@ -532,13 +530,13 @@ def write_headline(readme: Path, state: Path, seeds: int | None = None) -> None:
         )
     head, rest = text.split(HEADLINE_BEGIN, 1)
     _, tail = rest.split(HEADLINE_END, 1)
-    block = "\n".join([HEADLINE_BEGIN, *headline(state, seeds), HEADLINE_END])
+    block = "\n".join([HEADLINE_BEGIN, *headline(state), HEADLINE_END])
     readme.write_text(head + block + tail)
 
 
-def compute_line(state: Path, seeds: int | None) -> str:
+def compute_line(state: Path) -> str:
     """The machine time the runs of the page took, all and issue #23's."""
-    minutes = {e: wall_minutes(state / e.name) for e in expand(MATRIX, seeds)}
+    minutes = {e: wall_minutes(state / e.name) for e in expand(MATRIX)}
     walls = {e: m / 60 for e, m in minutes.items() if m is not None}
     current = [w for e, w in walls.items() if "older learner" not in e.note]
     return (
@@ -649,11 +647,10 @@ def fmt_steps(steps: int | None) -> str:
     return f"{steps:,}" if steps is not None else "not reached"
 
 
-def report(
-    state: Path, results: Path, seeds: int | None = None, readme: Path | None = None
-) -> Path:
+def report(state: Path, results: Path, readme: Path | None = None) -> Path:
     """Copies each entry's CSVs into `results` and writes its README.md and one PNG per task;
-    with `readme`, also that file's multi-seed table (write_headline)."""
+    with `readme`, also that file's multi-seed table (write_headline). Each entry is reported
+    over its own count of seeds, whatever a run's --seeds was."""
     results.mkdir(parents=True, exist_ok=True)
     lines = [
         "# Learning results: KER + GER against plain HER",
@@ -674,7 +671,7 @@ def report(
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     commands = []
-    for entry in expand(MATRIX, seeds):
+    for entry in expand(MATRIX):
         folder = state / entry.name
         if not (folder / "eval.csv").exists():
             lines.append(
@@ -720,12 +717,11 @@ def report(
         "",
         "```",
     ]
-    lines += commands + ["```", "", compute_line(state, seeds), ""]
+    lines += commands + ["```", "", compute_line(state), ""]
     for env in dict.fromkeys(e.env for e in MATRIX):
         entries = [e for e in MATRIX if e.env == env and e.name not in ABLATION_ONLY]
         groups = [
-            [r for r in expand([e], seeds) if (state / r.name / "eval.csv").exists()]
-            for e in entries
+            [r for r in expand([e]) if (state / r.name / "eval.csv").exists()] for e in entries
         ]
         if not any(groups):
             continue
@@ -740,7 +736,7 @@ def report(
         if env in ANCHORS:
             lines += [f"The paper (its 1-worker curves, read by eye): {anchor_text(env)}.", ""]
         for entry in entries:
-            lines += seed_section(expand([entry], seeds), state, results)
+            lines += seed_section(expand([entry]), state, results)
         for e in (r for g in groups for r in g):
             pts = evals(state / e.name)
             per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
@@ -764,11 +760,11 @@ def report(
             "",
         ]
     for ablation in ablations:
-        lines += ablation_section(ablation, state, results, seeds)
+        lines += ablation_section(ablation, state, results)
     page = results / "README.md"
     page.write_text("\n".join(lines))
     if readme is not None:
-        write_headline(readme, state, seeds)
+        write_headline(readme, state)
     return page
 
 
@@ -814,7 +810,8 @@ def main() -> None:
     p.add_argument(
         "--seeds",
         type=int,
-        help="runs per entry, with run.sh --seed 0 .. S-1 (default: each entry's own count)",
+        help="runs per entry, with run.sh --seed 0 .. S-1 (default: each entry's own count); "
+        "the page still reports each entry's own count",
     )
     p.add_argument("--replay-port", type=int, default=50051, help="replay server port of the runs")
     p.add_argument(
@@ -832,13 +829,14 @@ def main() -> None:
 
     def rewrite() -> Path:
         try:
-            return report(a.state_dir, a.results_dir, a.seeds, readme)
+            return report(a.state_dir, a.results_dir, readme)
         except HeadlineError as e:
             # The page is written; a README to fix by hand must not stop the queue of runs.
             print(f"== warning: the README's table was not rewritten: {e}", file=sys.stderr)
             return a.results_dir / "README.md"
 
-    for e in expand(MATRIX, a.seeds):
+    # The packs of the runs the page reports, and of this call's runs.
+    for e in {r.name: r for r in [*expand(MATRIX), *entries]}.values():
         unpack(e, a.state_dir, a.results_dir)
     if a.list:
         for e in entries:

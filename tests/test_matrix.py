@@ -167,6 +167,16 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert "- steps to 0.9: 12,500 (10,000–15,000), 1 of 3 not" in section
     assert "per seed: 0.71, 0.71, 0.71" in section
     assert (tmp_path / "ab-seeds.png").stat().st_size > 1000
+    # A call that runs fewer seeds (--seeds 1) still reports the entry's three.
+    trimmed = (
+        "import sys; sys.path.insert(0, 'scripts'); import matrix; "
+        "matrix.MATRIX[:] = [matrix.Entry('ab', 'FetchPush-v4', 'ker-ger', 10_000, seeds=3)]; "
+        "matrix.main()"
+    )
+    args = ["--report", "--seeds", "1", "--state-dir", str(tmp_path / "state")]
+    args += ["--results-dir", str(tmp_path / "page")]
+    subprocess.run([str(PYTHON), "-c", trimmed, *args], cwd=ROOT, check=True, capture_output=True)
+    assert "ab: KER + GER, 3 seeds" in (tmp_path / "page" / "README.md").read_text()
 
     # A seed still short of the budget is named but not counted, so it does not cut the
     # finished seeds' shared steps short; the task plot draws it on its own.
