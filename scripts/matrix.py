@@ -79,7 +79,8 @@ class Entry:
     # The MuJoCo release the actors simulate with, where not the pinned one (run.sh --mujoco).
     mujoco: str | None = None
     # Runs of this entry, with run.sh --seed 0, 1, ...; seed 0's run folder is the entry's
-    # name, seed k's NAME-seedK (scripts/matrix.py --seeds overrides the count).
+    # name, seed k's NAME-seedK (scripts/matrix.py --seeds overrides the count of runs; the
+    # page reports this count).
     seeds: int = 1
     # This run's seed (set by for_seed) and the entry its seeds are grouped under.
     seed: int = 0

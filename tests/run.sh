@@ -14,9 +14,10 @@ scripts/setup-venv.sh
 # The container tests' images that need no Rust binaries (a Debian base from debootstrap,
 # the actor's wheels: mostly downloads) are built while the Rust stages keep the cores
 # busy; the tests' own deploy/build-images.sh then finds them in Docker's cache.
-# The jobs started in the background here stop with this script, however it ends.
+# The jobs started in the background here stop with this script, however it ends; the
+# wait lets the container tests' teardown (tests/conftest.py) remove what they made.
 background=()
-trap 'for p in ${background[@]+"${background[@]}"}; do kill "$p" 2>/dev/null || true; done' EXIT
+trap 'for p in ${background[@]+"${background[@]}"}; do kill "$p" 2>/dev/null || true; done; wait' EXIT
 mkdir -p target
 images_pid=""
 images_log=target/test-images.log
@@ -79,6 +80,8 @@ cat "$containers_log"
 stage "clippy's verdict"
 clippy_status=0
 wait "$clippy_pid" || clippy_status=$?
+# Every background job has ended and been waited for: nothing is left for the trap.
+background=()
 if [ "$clippy_status" != 0 ]; then
   cat "$clippy_log"
   echo "clippy -D warnings failed (above; also in $clippy_log)"

@@ -35,14 +35,39 @@ const BATCH: u32 = 256;
 /// server's buffers are warm.
 const WARMUP_S: f64 = 1.0;
 
+/// The name libtest's filters are matched against.
+const NAME: &str = "sample_rate";
+
+/// libtest's `FILTER`, `--skip`, `--exact` and `--list`, as `cargo test -- ...` passes them.
+#[derive(Default)]
+struct Selection {
+    filters: Vec<String>,
+    skips: Vec<String>,
+    exact: bool,
+    list: bool,
+}
+
+impl Selection {
+    fn selects(&self, name: &str) -> bool {
+        let hit = |f: &String| {
+            if self.exact {
+                f == name
+            } else {
+                name.contains(f.as_str())
+            }
+        };
+        (self.filters.is_empty() || self.filters.iter().any(hit)) && !self.skips.iter().any(hit)
+    }
+}
+
 struct Options {
     seconds: f64,
     episodes: usize,
     clients: Vec<usize>,
     /// This process is a client of the server at this address.
     client: Option<String>,
-    /// Under `cargo test`, libtest's name filters: the bench is one test named `sample_rate`.
-    filters: Vec<String>,
+    /// Under `cargo test`, libtest's selection: the bench is one test named `sample_rate`.
+    selection: Selection,
 }
 
 fn options() -> Options {
@@ -54,7 +79,7 @@ fn options() -> Options {
             episodes: 1000,
             clients: vec![1, 4],
             client: None,
-            filters: Vec::new(),
+            selection: Selection::default(),
         }
     } else {
         Options {
@@ -62,7 +87,7 @@ fn options() -> Options {
             episodes: 20,
             clients: vec![2],
             client: None,
-            filters: Vec::new(),
+            selection: Selection::default(),
         }
     };
     let mut args = std::env::args().skip(1);
@@ -84,7 +109,17 @@ fn options() -> Options {
             "--client" => o.client = Some(value()),
             "--bench" => {}
             // `cargo test -- FILTER --nocapture`: libtest's filters and flags.
-            filter if testing && !filter.starts_with('-') => o.filters.push(filter.into()),
+            "--skip" if testing => o.selection.skips.push(value()),
+            "--exact" if testing => o.selection.exact = true,
+            "--list" if testing => o.selection.list = true,
+            "--test-threads" | "--color" | "--format" | "--logfile" | "--shuffle-seed" | "-Z"
+                if testing =>
+            {
+                value();
+            }
+            filter if testing && !filter.starts_with('-') => {
+                o.selection.filters.push(filter.into())
+            }
             _ if testing => {}
             other => usage(&format!("unknown argument {other}")),
         }
@@ -285,8 +320,12 @@ fn grpc(rt: &Runtime, o: &Options, ger_copies: usize, clients: usize) -> Vec<f64
 
 fn main() {
     let o = options();
-    if !o.filters.is_empty() && !o.filters.iter().any(|f| "sample_rate".contains(f.as_str())) {
-        println!("sample_rate: not selected by the filter");
+    if o.selection.list {
+        println!("{NAME}: test");
+        return;
+    }
+    if !o.selection.selects(NAME) {
+        println!("{NAME}: not selected by the filter");
         return;
     }
     let rt = tokio::runtime::Builder::new_multi_thread()
