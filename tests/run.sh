@@ -14,8 +14,7 @@ scripts/setup-venv.sh
 # The container tests' images that need no Rust binaries (a Debian base from debootstrap,
 # the actor's wheels: mostly downloads) are built while the Rust stages keep the cores
 # busy; the tests' own deploy/build-images.sh then finds them in Docker's cache.
-# The jobs started in the background here stop with this script, however it ends; the
-# wait lets the container tests' teardown (tests/conftest.py) remove what they made.
+# The jobs started in the background here stop with this script, however it ends.
 background=()
 trap 'for p in ${background[@]+"${background[@]}"}; do kill "$p" 2>/dev/null || true; done; wait' EXIT
 mkdir -p target
