@@ -42,10 +42,10 @@ cargo test --locked --release --workspace --all-targets
 # instead of a clippy pass and a separate `cargo check`. The CUDA feature's check (its
 # build script downloads LLVM unless DOCS_RS=1) is left to docs/testing.md's command: it
 # checks cubecl's CUDA compiler and its LLVM bundler for the few lines that pick the
-# device. --release shares the build scripts and proc-macros of
-# the build above. It runs beside the Python tests, at a lower priority, in the time they
-# leave idle (waiting on containers, downloads and servers); its verdict is read after
-# them. It writes only check metadata, never the binaries the tests run.
+# device. --release shares the build scripts and proc-macros of the build above. It runs
+# beside the Python tests, at a lower priority, in the time they leave idle (waiting on
+# containers, downloads and servers); its verdict is read after them. It writes only check
+# metadata, never the binaries the tests run.
 stage "clippy -D warnings, beside the python tests (the learner with --features vulkan too)"
 clippy_log=target/test-clippy.log
 nice -n 10 cargo clippy --locked --release --workspace --all-targets \
