@@ -61,7 +61,10 @@ fi
 # The container and cluster tests (compose, swarm, the Kubernetes manifests) spend most of
 # their time waiting on Docker, apt and image layers: a second pytest runs them beside the
 # rest, writing target/test-containers.log, which is printed when both have ended.
-pytest_args=(-q -rs -p no:cacheprovider)
+# tests/interrupts.py makes both runs tear their fixtures down on SIGINT or SIGTERM, even the
+# background one, which starts with SIGINT ignored.
+pytest_args=(-q -rs -p no:cacheprovider -p interrupts)
+export PYTHONPATH="$PWD/tests${PYTHONPATH:+:$PYTHONPATH}"
 container_tests=(tests/test_deploy.py tests/test_swarm.py)
 containers_log=target/test-containers.log
 KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=5 \
