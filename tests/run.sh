@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 started=$SECONDS
 stage() {
-  echo "== $1 (at $((SECONDS - started)) s)"
+  echo "== $* (at $((SECONDS - started)) s)"
 }
 
 stage "set-up"
@@ -33,25 +33,49 @@ cargo fmt --all --check
 .venv/bin/ruff check .
 
 # One optimised build serves the tests, the binaries the Python tests start, and the
-# end-to-end run (benches run once each, in test mode).
-stage "rust tests"
-cargo test --locked --release --workspace --all-targets
+# end-to-end run (benches run once each, in test mode). It is clippy's pass too: with
+# clippy-driver as the workspace's compiler (what `cargo clippy` runs), the workspace's
+# crates compile with clippy's lints and -D warnings, and no separate check pass rebuilds
+# the metadata of every dependency. The wrapper is part of the hash of the workspace's
+# crates only, so builds without it (scripts/run.sh's) keep their own copies of those
+# three crates beside these, and no dependency is built twice.
+stage "rust tests, with clippy -D warnings in their build"
+clippy_driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver || true)
+if [ -z "$clippy_driver" ]; then
+  echo "clippy-driver is missing: install it with \`rustup component add clippy\`" >&2
+  exit 1
+fi
+# CLIPPY_ARGS: how cargo clippy hands its `-- -D warnings` to the driver.
+RUSTC_WORKSPACE_WRAPPER="$clippy_driver" \
+  CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__" \
+  cargo test --locked --release --workspace --all-targets
 
-# Clippy over every target, with the Vulkan learner's code in too (burn's wgpu backend, the
-# GPU build that needs no download: learner/bench/gpu_check.sh builds it): one check pass
-# instead of a clippy pass and a separate `cargo check`. The CUDA feature's check (its
-# build script downloads LLVM unless DOCS_RS=1) is left to docs/testing.md's command: it
-# checks cubecl's CUDA compiler and its LLVM bundler for the few lines that pick the
-# device. --release shares the build scripts and proc-macros of the build above. It runs
-# beside the Python tests, at a lower priority, in the time they leave idle (waiting on
-# containers, downloads and servers); its verdict is read after them. It writes only check
-# metadata, never the binaries the tests run.
-stage "clippy -D warnings, beside the python tests (the learner with --features vulkan too)"
-clippy_log=target/test-clippy.log
-nice -n 10 cargo clippy --locked --release --workspace --all-targets \
-  --features learner/vulkan -- -D warnings >"$clippy_log" 2>&1 &
-clippy_pid=$!
-background+=("$clippy_pid")
+# The Vulkan learner's check (burn's wgpu backend, the GPU build that needs no download:
+# learner/bench/gpu_check.sh builds it) checks every dependency of the learner again, with
+# burn's GPU features: the costliest pass left. Its verdict depends only on the toolchain,
+# the lock file and the learner's and proto crate's files, so it runs only when their
+# digest (tests/check-inputs.sh) differs from tests/vulkan-checked.sha256, which a pass
+# rewrites (commit it with the change that needed the check; KER_VULKAN_CHECK=1 runs it
+# anyway). When it runs, it runs beside the Python tests at a lower priority and its
+# verdict is read after them; it writes only check metadata, never the binaries the tests
+# run. The CUDA feature's check (its build script downloads LLVM unless DOCS_RS=1) is left
+# to docs/testing.md's command.
+vulkan_check=(cargo clippy --locked --release -p learner --all-targets --features vulkan --
+  -D warnings)
+vulkan_record=tests/vulkan-checked.sha256
+vulkan_inputs=$(tests/check-inputs.sh "${vulkan_check[@]}")
+clippy_pid=""
+clippy_log=target/test-vulkan-check.log
+vulkan_recorded=$(cat "$vulkan_record" 2>/dev/null || true)
+if [ "${KER_VULKAN_CHECK:-0}" = 1 ] || [ "$vulkan_recorded" != "$vulkan_inputs" ]; then
+  stage "the Vulkan learner's clippy check, beside the python tests (its inputs changed)"
+  nice -n 10 "${vulkan_check[@]}" >"$clippy_log" 2>&1 &
+  clippy_pid=$!
+  background+=("$clippy_pid")
+else
+  stage "the Vulkan learner's clippy check: skipped, its inputs are its last pass's" \
+    "($vulkan_record)"
+fi
 
 stage "python tests"
 if [ -n "$images_pid" ] && ! wait "$images_pid"; then
@@ -79,17 +103,22 @@ containers_status=0
 wait "$containers_pid" || containers_status=$?
 cat "$containers_log"
 
-stage "clippy's verdict"
 clippy_status=0
-wait "$clippy_pid" || clippy_status=$?
+if [ -n "$clippy_pid" ]; then
+  stage "the Vulkan learner's check: its verdict"
+  wait "$clippy_pid" || clippy_status=$?
+  if [ "$clippy_status" != 0 ]; then
+    cat "$clippy_log"
+    echo "the Vulkan learner's clippy check failed (above; also in $clippy_log)"
+  else
+    tail -n 1 "$clippy_log"
+    echo "$vulkan_inputs" >"$vulkan_record"
+    echo "it passed: $vulkan_record records its inputs; commit it, and CI skips the check" \
+      "until they change"
+  fi
+fi
 # Every background job has ended and been waited for: nothing is left for the trap.
 background=()
-if [ "$clippy_status" != 0 ]; then
-  cat "$clippy_log"
-  echo "clippy -D warnings failed (above; also in $clippy_log)"
-else
-  tail -n 1 "$clippy_log"
-fi
 [ "$python_status" = 0 ] || echo "the python tests failed (above)"
 [ "$containers_status" = 0 ] || echo "the container tests failed (above; also in $containers_log)"
 [ "$python_status" = 0 ] && [ "$containers_status" = 0 ] && [ "$clippy_status" = 0 ] || exit 1

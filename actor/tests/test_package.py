@@ -16,6 +16,9 @@ import pytest
 from conftest import ROOT
 
 ACTOR = ROOT / "actor"
+# The repo venv's uv (scripts/setup-venv.sh installs it): it fills this test's venvs in
+# parallel from its cache, where pip unpacks one wheel at a time.
+UV = str(Path(sys.executable).parent / "uv")
 
 
 def build_proto():
@@ -85,26 +88,27 @@ def run(*args, **kwargs) -> subprocess.CompletedProcess:
 @pytest.mark.package_build
 def test_the_wheel_installs_into_a_fresh_venv_and_works_outside_the_repo(replay_server, tmp_path):
     """Builds the sdist and the wheel from it (``python -m build``, whose isolated build
-    envs fetch setuptools and grpcio-tools from PyPI, or pip's cache), installs the wheel
-    into a new venv under tmp_path, with only the run-time deps that --help and the client
-    need (numpy, grpcio, protobuf: the repo venv's versions, so pip's cache serves them),
+    envs uv fills with setuptools and grpcio-tools from PyPI, or its cache), installs the
+    wheel with pip into a new venv under tmp_path, with only the run-time deps that --help
+    and the client need (numpy, grpcio, protobuf: the repo venv's versions, from uv's cache),
     then from tmp_path runs ``ker-actor --help`` and a client round trip against a real
     server."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     dist = tmp_path / "dist"
-    run(sys.executable, "-m", "build", "--outdir", str(dist), str(ACTOR), env=env, timeout=300)
+    build = [sys.executable, "-m", "build", "--installer", "uv", "--outdir", str(dist), str(ACTOR)]
+    run(*build, env=env, timeout=300)
     (wheel,) = dist.glob("ker_actor-*.whl")
     assert len(list(dist.glob("ker_actor-*.tar.gz"))) == 1
 
-    # A venv without pip of its own (faster to make); this venv's pip installs into it.
+    # A venv without pip of its own (faster to make). uv installs the deps (from its cache,
+    # which setup-venv.sh filled); this venv's pip installs the wheel, as a user's would.
     venv = tmp_path / "venv"
+    python = str(venv / "bin" / "python")
     run(sys.executable, "-m", "venv", "--without-pip", str(venv), timeout=120)
-    pip = [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install"]
-    pip += ["--quiet", "--disable-pip-version-check"]
-    run(
-        *pip, *(f"{d}=={version(d)}" for d in ("numpy", "grpcio", "protobuf")), env=env, timeout=300
-    )
-    run(*pip, "--no-deps", str(wheel), env=env, timeout=120)
+    deps = [f"{d}=={version(d)}" for d in ("numpy", "grpcio", "protobuf")]
+    run(UV, "pip", "install", "--quiet", "--python", python, *deps, env=env, timeout=300)
+    pip = [sys.executable, "-m", "pip", "--python", python, "install", "--quiet"]
+    run(*pip, "--disable-pip-version-check", "--no-deps", str(wheel), env=env, timeout=120)
 
     out = tmp_path / "elsewhere"
     out.mkdir()
