@@ -18,7 +18,9 @@ import signal
 
 def _interrupt(signum: int, _frame: object) -> None:
     # Once only: a Ctrl-C is followed by the exit trap's SIGTERM, and a second
-    # KeyboardInterrupt would cut the first one's teardown short.
+    # KeyboardInterrupt would cut the first one's teardown short. The processes the
+    # teardown starts (`docker compose down`) inherit the ignoring too, so a second Ctrl-C
+    # stops none of them; a teardown that hangs is ended with kill -9.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")

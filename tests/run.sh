@@ -14,9 +14,15 @@ scripts/setup-venv.sh
 # The container tests' images that need no Rust binaries (a Debian base from debootstrap,
 # the actor's wheels: mostly downloads) are built while the Rust stages keep the cores
 # busy; the tests' own deploy/build-images.sh then finds them in Docker's cache.
-# The jobs started in the background here stop with this script, however it ends.
+# The jobs started in the background here stop with this script, however it ends, and it
+# waits for them (the pytest runs tear their fixtures down first: tests/interrupts.py). A
+# Ctrl-C or SIGTERM ends the script at once, through the EXIT trap, instead of after
+# whatever stage comes next.
 background=()
-trap 'for p in ${background[@]+"${background[@]}"}; do kill "$p" 2>/dev/null || true; done; wait' EXIT
+trap 'trap "" INT TERM; for p in ${background[@]+"${background[@]}"}; do kill "$p" 2>/dev/null ||
+  true; done; wait' EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
 mkdir -p target
 images_pid=""
 images_log=target/test-images.log
@@ -38,16 +44,36 @@ cargo fmt --all --check
 # crates compile with clippy's lints and -D warnings, and no separate check pass rebuilds
 # the metadata of every dependency. The wrapper is part of the hash of the workspace's
 # crates only, so builds without it (scripts/run.sh's) keep their own copies of those
-# three crates beside these, and no dependency is built twice.
+# three crates beside these, and no dependency is built twice. The driver compiles those
+# crates as clippy does (`--cfg clippy`, MIR optimisations off; LLVM's are on): the
+# binaries tested are those, and scripts/run.sh builds and runs its own.
 stage "rust tests, with clippy -D warnings in their build"
-clippy_driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver || true)
-if [ -z "$clippy_driver" ]; then
-  echo "clippy-driver is missing: install it with \`rustup component add clippy\`" >&2
+if command -v rustup >/dev/null; then
+  clippy_driver=$(rustup which clippy-driver) || {
+    echo "clippy-driver is missing: install it with \`rustup component add clippy\`" >&2
+    exit 1
+  }
+else
+  clippy_driver=$(command -v clippy-driver) || {
+    echo "clippy-driver is missing: install clippy with the Rust toolchain" >&2
+    exit 1
+  }
+fi
+# CLIPPY_ARGS: how cargo clippy hands its `-- -D warnings` to the driver. That encoding is
+# clippy's own, so a canary first: one file with a known lint must fail to compile through
+# the same driver and variable, or lints would stop failing the build without a word.
+clippy_args="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
+canary=$(mktemp -d)
+printf 'pub fn empty(v: &[u8]) -> bool {\n    v.len() == 0\n}\n' >"$canary/lib.rs"
+if CLIPPY_ARGS="$clippy_args" "$clippy_driver" rustc --edition 2024 --crate-type lib \
+  --emit metadata --out-dir "$canary" "$canary/lib.rs" >"$canary/log" 2>&1; then
+  rm -rf "$canary"
+  echo "clippy-driver compiled a clippy::len_zero violation under CLIPPY_ARGS=$clippy_args:" \
+    "this clippy reads its arguments another way; update tests/run.sh" >&2
   exit 1
 fi
-# CLIPPY_ARGS: how cargo clippy hands its `-- -D warnings` to the driver.
-RUSTC_WORKSPACE_WRAPPER="$clippy_driver" \
-  CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__" \
+rm -rf "$canary"
+RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS="$clippy_args" \
   cargo test --locked --release --workspace --all-targets
 
 # The Vulkan learner's check (burn's wgpu backend, the GPU build that needs no download:
@@ -63,11 +89,15 @@ RUSTC_WORKSPACE_WRAPPER="$clippy_driver" \
 vulkan_check=(cargo clippy --locked --release -p learner --all-targets --features vulkan --
   -D warnings)
 vulkan_record=tests/vulkan-checked.sha256
-vulkan_inputs=$(tests/check-inputs.sh "${vulkan_check[@]}")
+if ! vulkan_inputs=$(tests/check-inputs.sh "${vulkan_check[@]}"); then
+  echo "the Vulkan check's inputs could not be read (above), so it runs"
+  vulkan_inputs=""
+fi
 clippy_pid=""
 clippy_log=target/test-vulkan-check.log
 vulkan_recorded=$(cat "$vulkan_record" 2>/dev/null || true)
-if [ "${KER_VULKAN_CHECK:-0}" = 1 ] || [ "$vulkan_recorded" != "$vulkan_inputs" ]; then
+if [ "${KER_VULKAN_CHECK:-0}" = 1 ] || [ -z "$vulkan_inputs" ] ||
+  [ "$vulkan_recorded" != "$vulkan_inputs" ]; then
   stage "the Vulkan learner's clippy check, beside the python tests (its inputs changed)"
   nice -n 10 "${vulkan_check[@]}" >"$clippy_log" 2>&1 &
   clippy_pid=$!
@@ -85,8 +115,11 @@ fi
 # The container and cluster tests (compose, swarm, the Kubernetes manifests) spend most of
 # their time waiting on Docker, apt and image layers: a second pytest runs them beside the
 # rest, writing target/test-containers.log, which is printed when both have ended.
-# tests/interrupts.py makes both runs tear their fixtures down on SIGINT or SIGTERM, even the
-# background one, which starts with SIGINT ignored.
+# tests/interrupts.py makes both runs tear their fixtures down on SIGINT or SIGTERM, though
+# both are background jobs, which start with SIGINT ignored (the main one too, so that the
+# exit trap can stop it and wait for its teardown). PYTHONPATH finds the plugin; it puts
+# tests/ ahead of the standard library for every process the tests start, so no module
+# there may take a standard module's name.
 pytest_args=(-q -rs -p no:cacheprovider -p interrupts)
 export PYTHONPATH="$PWD/tests${PYTHONPATH:+:$PYTHONPATH}"
 container_tests=(tests/test_deploy.py tests/test_swarm.py)
@@ -95,9 +128,12 @@ KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=5 \
   "${container_tests[@]}" >"$containers_log" 2>&1 &
 containers_pid=$!
 background+=("$containers_pid")
-python_status=0
 KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=15 actor/tests tests \
-  "${container_tests[@]/#/--ignore=}" || python_status=$?
+  "${container_tests[@]/#/--ignore=}" &
+python_pid=$!
+background+=("$python_pid")
+python_status=0
+wait "$python_pid" || python_status=$?
 stage "the container tests (run beside the rest; also in $containers_log)"
 containers_status=0
 wait "$containers_pid" || containers_status=$?
@@ -110,11 +146,15 @@ if [ -n "$clippy_pid" ]; then
   if [ "$clippy_status" != 0 ]; then
     cat "$clippy_log"
     echo "the Vulkan learner's clippy check failed (above; also in $clippy_log)"
-  else
+  elif [ -n "$vulkan_inputs" ] &&
+    [ "$(tests/check-inputs.sh "${vulkan_check[@]}")" = "$vulkan_inputs" ]; then
     tail -n 1 "$clippy_log"
     echo "$vulkan_inputs" >"$vulkan_record"
     echo "it passed: $vulkan_record records its inputs; commit it, and CI skips the check" \
       "until they change"
+  else
+    tail -n 1 "$clippy_log"
+    echo "it passed, but its inputs changed while it ran: $vulkan_record is left as it was"
   fi
 fi
 # Every background job has ended and been waited for: nothing is left for the trap.

@@ -4,6 +4,7 @@ and with nothing else."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -13,12 +14,13 @@ from support import ROOT
 COMMAND = ["cargo", "clippy", "-p", "learner", "--features", "vulkan"]
 
 
-def digest(repo: Path, command: list[str] = COMMAND) -> str:
+def digest(repo: Path, command: list[str] = COMMAND, **env: str) -> str:
     r = subprocess.run(
         [str(repo / "tests" / "check-inputs.sh"), *command],
         capture_output=True,
         text=True,
         timeout=60,
+        env={**os.environ, **env},
     )
     assert r.returncode == 0, r.stderr
     (line,) = r.stdout.split()
@@ -58,9 +60,27 @@ def test_the_digest_follows_the_checks_inputs_only(tmp_path):
         lambda: (repo / "proto" / "a.proto").write_text("changed\n"),
         lambda: (repo / "Cargo.lock").write_text("another lock\n"),
         lambda: (repo / "Cargo.toml").unlink(),
+        lambda: (repo / "clippy.toml").write_text("msrv = '1.95'\n"),
+        lambda: (repo / ".cargo").mkdir() or (repo / ".cargo" / "config.toml").write_text("\n"),
     ]:
         change()
         now = digest(repo)
         assert now not in seen
         seen.add(now)
     assert digest(repo, [*COMMAND, "--", "-D", "warnings"]) not in seen
+    assert digest(repo, RUSTFLAGS="-C target-cpu=native") not in seen
+
+
+def test_without_git_it_fails_and_prints_no_digest(tmp_path):
+    (tmp_path / "tests").mkdir()
+    shutil.copy(ROOT / "tests" / "check-inputs.sh", tmp_path / "tests")
+    r = subprocess.run(
+        [str(tmp_path / "tests" / "check-inputs.sh"), *COMMAND],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "GIT_CEILING_DIRECTORIES": str(tmp_path.parent)},
+    )
+    assert r.returncode != 0
+    assert r.stdout == ""
+    assert "not a git repository" in r.stderr
