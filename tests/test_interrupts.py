@@ -9,12 +9,13 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from support import ROOT, wait_for
 
 INNER = """
-import pathlib, time, pytest
+import pathlib, subprocess, time, pytest
 
 @pytest.fixture
 def engine_state(tmp_path_factory):
@@ -23,9 +24,19 @@ def engine_state(tmp_path_factory):
     pathlib.Path({torn!r}).write_text("torn down")
 
 def test_waits(engine_state):
-    pathlib.Path({started!r}).write_text("started")
+    # A process the test never stops: it dies mid-way.
+    leak = subprocess.Popen(["sleep", "300"])
+    pathlib.Path({started!r}).write_text(str(leak.pid))
     time.sleep(60)
 """
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
 
 
 def background_job() -> None:
@@ -58,6 +69,9 @@ def test_a_signalled_background_run_tears_its_fixtures_down(tmp_path, first):
     finally:
         proc.kill()
     assert torn.exists(), f"the fixture was not torn down; pytest said:\n{out}"
+    leak = int(started.read_text())
+    assert not alive(leak), f"pid {leak}, which the test started, is still running:\n{out}"
+    assert f"a test left pid {leak} running, stopped now: sleep 300" in out
     # pytest's exit status for an interrupted run.
     assert proc.returncode == 2, out
 
