@@ -19,9 +19,9 @@ from __future__ import annotations
 import os
 import signal
 import time
-from pathlib import Path
 
 import pytest
+from support import live_processes
 
 
 def _interrupt(signum: int, _frame: object) -> None:
@@ -40,20 +40,10 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def _descendants(root: int) -> list[tuple[int, str]]:
-    """The live processes (not zombies) below ``root``: (pid, command line) each."""
+    """The live processes below ``root``: (pid, command line) each."""
     children: dict[int, list[tuple[int, str]]] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        # Fields after the command's closing parenthesis: state, ppid, ...
-        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
-        if state != "Z":
-            children.setdefault(int(ppid), []).append((int(entry.name), cmdline.strip()))
+    for p in live_processes():
+        children.setdefault(p.ppid, []).append((p.pid, p.cmdline))
     found, todo = [], [root]
     while todo:
         for child in children.get(todo.pop(), []):

@@ -1,8 +1,8 @@
 """What the Python tests of actor/tests and tests/ share, written once: a free loopback port,
-a wait for a condition, a graceful stop of a process, test certificates, whether a Docker
-engine answers, and the images built for the container tests. tests/ is on the path of
-tests/*.py (pytest's rootdir-less import), and actor/tests/conftest.py puts it on the actor
-tests' path."""
+a wait for a condition, the live processes, a graceful stop of a process, test
+certificates, whether a Docker engine answers, and the images built for the container
+tests. tests/ is on the path of tests/*.py (pytest's rootdir-less import), and
+actor/tests/conftest.py puts it on the actor tests' path."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import time
 import urllib.request
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import grpc
 from ker_actor import ReplayError
@@ -67,6 +67,31 @@ def wait_for(
     raise AssertionError(
         f"timed out after {timeout_s:g} s waiting for {what} (last: {last!r}){tails}"
     )
+
+
+class Process(NamedTuple):
+    pid: int
+    ppid: int
+    pgrp: int
+    cmdline: str
+
+
+def live_processes() -> list[Process]:
+    """Every live process (not a zombie) that /proc shows."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        # Fields after the command's closing parenthesis: state, ppid, pgrp, ...
+        state, ppid, pgrp = stat.rsplit(")", 1)[1].split()[:3]
+        if state != "Z":
+            found.append(Process(int(entry.name), int(ppid), int(pgrp), cmdline.strip()))
+    return found
 
 
 def docker_answers() -> str | None:

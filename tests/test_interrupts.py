@@ -9,10 +9,9 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-from support import ROOT, wait_for
+from support import ROOT, live_processes, wait_for
 
 INNER = """
 import pathlib, subprocess, time, pytest
@@ -32,11 +31,7 @@ def test_waits(engine_state):
 
 
 def alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except FileNotFoundError:
-        return False
-    return state != "Z"
+    return any(p.pid == pid for p in live_processes())
 
 
 def background_job() -> None:

@@ -11,12 +11,11 @@ import signal
 import subprocess
 import threading
 import time
-from pathlib import Path
 
 import grpc
 import pytest
 from ker_actor.wire import replay_pb2, replay_pb2_grpc
-from support import ROOT, free_port, listening, wait_for
+from support import ROOT, free_port, listening, live_processes, wait_for
 
 ACTORS = 2
 # The line run.sh prints as each stage begins, and the one the next stage begins with (none
@@ -30,21 +29,8 @@ STAGES = {
 
 
 def group_members(pgid: int) -> list[str]:
-    """The live processes (not zombies) of process group ``pgid``: 'pid command' each."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        # Fields after the command's closing parenthesis: state, ppid, pgrp, ...
-        state, _ppid, pgrp = stat.rsplit(")", 1)[1].split()[:3]
-        if int(pgrp) == pgid and state != "Z":
-            found.append(f"{entry.name} {cmdline.strip()}")
-    return found
+    """The live processes of process group ``pgid``: 'pid command' each."""
+    return [f"{p.pid} {p.cmdline}" for p in live_processes() if p.pgrp == pgid]
 
 
 def default_sigint() -> None:
