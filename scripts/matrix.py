@@ -12,11 +12,13 @@ eval success, wall time, the ratio held and the exact command, and the raw CSVs.
     .venv/bin/python scripts/matrix.py --report   # only rewrite the results page
     .venv/bin/python scripts/matrix.py --only fetchpush-her
     .venv/bin/python scripts/matrix.py --only push-ker-ger --seeds 2   # its seeds 0 and 1
+    .venv/bin/python scripts/matrix.py --only push-ker1 --seeds 4      # 2 more than its own
 
 Entries with several seeds (issue #23) run once per seed (run.sh --seed 0, 1, ...; seed k's
 run folder is NAME-seedK), and the page summarises them: the mean over seeds with a 95 %
 bootstrap band, the IQM, steps to 0.5 / 0.8 / 0.9 as the median over seeds with min-max,
-each seed's 100-episode final evaluation and wall time (scripts/seeds.py). The paper's
+each seed's 100-episode final evaluation and wall time (scripts/seeds.py), over the entry's
+own count of seeds or every seed that ran where --seeds ran more. The paper's
 ablations get a table each, with what the settings' order shows; and the README's table
 of multi-seed results is rewritten from the finished seeds (only when the results go to
 the repository's own results/matrix).
@@ -80,7 +82,7 @@ class Entry:
     mujoco: str | None = None
     # Runs of this entry, with run.sh --seed 0, 1, ...; seed 0's run folder is the entry's
     # name, seed k's NAME-seedK (scripts/matrix.py --seeds overrides the count of runs; the
-    # page reports this count).
+    # page reports this count, or more where a run with a larger --seeds left more: reported).
     seeds: int = 1
     # This run's seed (set by for_seed) and the entry its seeds are grouped under.
     seed: int = 0
@@ -321,6 +323,18 @@ def expand(entries: list[Entry], seeds: int | None = None) -> list[Entry]:
     return [e.for_seed(k) for e in entries for k in range(seeds or e.seeds)]
 
 
+def reported(*places: Path) -> list[Entry]:
+    """MATRIX with each entry's count of seeds raised to cover the seed folders (with an
+    eval.csv) that runs with a larger --seeds left in any of `places`, so the page reports
+    every seed that ran."""
+
+    def ran(e: Entry, seed: int) -> bool:
+        return any((p / e.for_seed(seed).name / "eval.csv").exists() for p in places)
+
+    counts = {e.name: next(k for k in itertools.count(e.seeds) if not ran(e, k)) for e in MATRIX}
+    return [dataclasses.replace(e, seeds=counts[e.name]) for e in MATRIX]
+
+
 def final_eval(folder: Path) -> float | None:
     """The success rate of the run's final policy evaluation (run.sh --final-eval)."""
     done_rows = rows(folder / "final-eval.csv")
@@ -391,7 +405,7 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
     ]
     scores: list[tuple[str, float | None]] = []
     series = []
-    entries = {e.name: e for e in MATRIX}
+    entries = {e.name: e for e in reported(state)}
     # The default's entry has more seeds than the settings: it counts as many as they have.
     settings = [entries[n].seeds for _, n in ablation.levels[:-1] if n in entries]
     count = min(settings, default=None)
@@ -482,7 +496,7 @@ def headline(state: Path) -> list[str]:
         "| final 100-episode evals | wall time per seed | the paper: steps to 0.8 |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for entry in MATRIX:
+    for entry in reported(state):
         if entry.seeds < 2 or entry.note != CURRENT:
             continue
         runs = expand([entry])
@@ -537,7 +551,7 @@ def write_headline(readme: Path, state: Path) -> None:
 
 def compute_line(state: Path) -> str:
     """The machine time the runs of the page took, all and issue #23's."""
-    minutes = {e: wall_minutes(state / e.name) for e in expand(MATRIX)}
+    minutes = {e: wall_minutes(state / e.name) for e in expand(reported(state))}
     walls = {e: m / 60 for e, m in minutes.items() if m is not None}
     current = [w for e, w in walls.items() if "older learner" not in e.note]
     return (
@@ -651,7 +665,7 @@ def fmt_steps(steps: int | None) -> str:
 def report(state: Path, results: Path, readme: Path | None = None) -> Path:
     """Copies each entry's CSVs into `results` and writes its README.md and one PNG per task;
     with `readme`, also that file's multi-seed table (write_headline). Each entry is reported
-    over its own count of seeds, whatever a run's --seeds was."""
+    over its own count of seeds, or over more where more ran (reported)."""
     results.mkdir(parents=True, exist_ok=True)
     lines = [
         "# Learning results: KER + GER against plain HER",
@@ -672,7 +686,8 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     commands = []
-    for entry in expand(MATRIX):
+    matrix = reported(state)
+    for entry in expand(matrix):
         folder = state / entry.name
         if not (folder / "eval.csv").exists():
             lines.append(
@@ -719,8 +734,8 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
         "```",
     ]
     lines += commands + ["```", "", compute_line(state), ""]
-    for env in dict.fromkeys(e.env for e in MATRIX):
-        entries = [e for e in MATRIX if e.env == env and e.name not in ABLATION_ONLY]
+    for env in dict.fromkeys(e.env for e in matrix):
+        entries = [e for e in matrix if e.env == env and e.name not in ABLATION_ONLY]
         groups = [
             [r for r in expand([e]) if (state / r.name / "eval.csv").exists()] for e in entries
         ]
@@ -812,7 +827,7 @@ def main() -> None:
         "--seeds",
         type=int,
         help="runs per entry, with run.sh --seed 0 .. S-1 (default: each entry's own count); "
-        "the page still reports each entry's own count",
+        "the page reports each entry's own count, or every seed that ran where more did",
     )
     p.add_argument("--replay-port", type=int, default=50051, help="replay server port of the runs")
     p.add_argument(
@@ -837,7 +852,8 @@ def main() -> None:
             return a.results_dir / "README.md"
 
     # The packs of the runs the page reports, and of this call's runs.
-    for e in {r.name: r for r in [*expand(MATRIX), *entries]}.values():
+    runs = [*expand(reported(a.state_dir, a.results_dir)), *entries]
+    for e in {r.name: r for r in runs}.values():
         unpack(e, a.state_dir, a.results_dir)
     if a.list:
         for e in entries:

@@ -177,6 +177,17 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     args += ["--results-dir", str(tmp_path / "page")]
     subprocess.run([str(PYTHON), "-c", trimmed, *args], cwd=ROOT, check=True, capture_output=True)
     assert "ab: KER + GER, 3 seeds" in (tmp_path / "page" / "README.md").read_text()
+    # A run with --seeds 4 left a fourth seed: the page reports it, and so does a fresh
+    # clone's page, whose state folder has only the results' CSVs.
+    write_evals(tmp_path / "state" / "ab-seed3", [0.3, 0.7, 1.0])
+    subprocess.run([str(PYTHON), "-c", trimmed, *args], cwd=ROOT, check=True, capture_output=True)
+    page = (tmp_path / "page" / "README.md").read_text()
+    assert "ab: KER + GER, 4 seeds" in page and "ab-seed3/eval.csv" in page, page
+    fresh = ["--report", "--state-dir", str(tmp_path / "fresh"), "--results-dir"]
+    fresh.append(str(tmp_path / "page"))
+    subprocess.run([str(PYTHON), "-c", trimmed, *fresh], cwd=ROOT, check=True, capture_output=True)
+    assert (tmp_path / "fresh" / "ab-seed3" / "eval.csv").exists()
+    assert "ab: KER + GER, 4 seeds" in (tmp_path / "page" / "README.md").read_text()
 
     # A seed still short of the budget is named but not counted, so it does not cut the
     # finished seeds' shared steps short; the task plot draws it on its own.
