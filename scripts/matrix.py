@@ -393,15 +393,17 @@ def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
 
 def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str]:
     """One ablation's table (per setting, over the seeds that reached the budget: the mean
-    eval success over the whole budget, the mean of the last 3 evals, steps to 0.5 and 0.8),
+    eval success over the whole budget, the mean of the last 3 evals, steps to 0.5 and 0.8,
+    each seed's 100-episode evaluation of its final policy),
     a plot of each setting's mean curve, and what the numbers say about the order."""
     b = ablation.budget
     lines = [
         f"### {ablation.question}",
         "",
         f"| setting | seeds | mean eval over 0–{b:,} (min–max over seeds) "
-        "| mean of the last 3 evals | steps to 0.5 | steps to 0.8 |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| mean of the last 3 evals | steps to 0.5 | steps to 0.8 "
+        "| final policy, 100 episodes, per seed |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     scores: list[tuple[str, float | None]] = []
     series = []
@@ -413,13 +415,20 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
         if name not in entries:
             continue
         entry = entries[name]
-        curves = []
+        curves, finals = [], []
         for run in expand([entry])[:count]:
             pts = [(x, v) for x, v in evals(state / run.name) if x <= b]
             if pts and pts[-1][0] >= b:
                 curves.append(([x for x, _ in pts], [v for _, v in pts]))
+                finals.append(final_eval(state / run.name))
+        # A run with a longer budget (the default's) has its final policy past this one's.
+        final = (
+            ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
+            if entry.budget == b
+            else f"– (its runs go on to {entry.budget:,})"
+        )
         if not curves:
-            lines.append(f"| {setting} | 0 | not run yet | | | |")
+            lines.append(f"| {setting} | 0 | not run yet | | | | |")
             scores.append((setting, None))
             continue
         whole = [float(np.mean(v)) for _, v in curves]
@@ -432,7 +441,7 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
             + " | ".join(
                 stats.median_range([stats.steps_to(c, t) for c in curves]) for t in (0.5, 0.8)
             )
-            + " |"
+            + f" | {final} |"
         )
         grid, table = stats.common_grid(curves)
         series.append((list(grid), list(table.mean(axis=0)), f"{setting}, mean of {len(curves)}"))
@@ -772,7 +781,9 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
             "Each setting's seeds to 60,000 real env steps (the default's are push-ker-ger's",
             "first seeds, as many, cut there); only seeds that reached 60,000 count. With 2",
             "seeds of 10-episode evals, a difference smaller than the spread between a",
-            "setting's seeds is not a finding.",
+            "setting's seeds is not a finding. The last column, each seed's final policy over",
+            "100 episodes, is the least noisy figure; the default's runs have theirs at",
+            "100,000, not at 60,000.",
             "",
         ]
     for ablation in ablations:

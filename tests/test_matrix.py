@@ -231,7 +231,12 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
     write_evals(state / "push-ker-ger", [0.3, 0.6, 0.9, 1.0], every=20_000)
     # The default counts as many seeds as the settings have (2): seed 2 is left out.
     write_evals(state / "push-ker-ger-seed2", [1.0, 1.0, 1.0], every=20_000)
+    (state / "push-ker1-seed1" / "final-eval.csv").write_text(
+        "policy,env_id,policy_version,updates,episodes,successes\np,FetchPush-v4,3,9,100,64\n"
+    )
     section = "\n".join(matrix.ablation_section(ker, state, tmp_path))
+    assert "1 of 2 not | not reached | –, 0.64 |" in section, "final evals per seed"
+    assert "| – (its runs go on to 100,000) |" in section, "the default's final is past 60,000"
     assert "| 1 | 2 | 0.30 (0.20–0.40) | 0.30 | 60,000 (60,000–60,000), 1 of 2 not |" in section
     assert "| 2 | 1 | 0.50 (0.50–0.50) |" in section, section
     assert "| 4 | 0 | not run yet |" in section
