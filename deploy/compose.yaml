@@ -1,6 +1,6 @@
 # KER/GER on one host: the replay server, the learner, N training actors, one eval actor.
 #
-#   deploy/build-images.sh                                  # ker-server, ker-actor images
+#   deploy/build-images.sh                  # ker-server, ker-actor, ker-prometheus images
 #   docker-compose -f deploy/compose.yaml -p ker up -d --scale actor=4
 #   target/release/replay stats --addr http://127.0.0.1:50051
 #   curl -s http://127.0.0.1:9090/api/v1/targets              # Prometheus, scraping both
@@ -8,7 +8,7 @@
 #
 # Written for the Compose Specification without a `version:` key, which docker-compose
 # 1.29 (this machine's) and Docker Compose v2 both read. Every setting below comes from an
-# environment variable (or deploy/.env-style file passed with --env-file); the defaults
+# environment variable (or a file of KEY=value lines passed with --env-file); the defaults
 # are the paper's (see docs/operations.md, "Docker Compose").
 
 x-actor: &actor

@@ -29,7 +29,8 @@ usage: scripts/run.sh [options] [-- learner options]
                            final policy (RUN/policy.safetensors) by \`ker-actor evaluate\`,
                            into RUN/final-eval.csv (default 100; 0: none)
   --run-dir DIR            run folder (default runs/ENV-DATE)
-  --resume                 continue the learner from the run folder's checkpoint
+  --resume                 continue the learner from the run folder's checkpoint (needs
+                           --run-dir; a run folder with checkpoints needs --resume)
   --replay-port N          replay server port (default 50051)
   --learner-port N         learner's policy port (default 50052)
   --seed N                 seeds every process: the replay server, the learner, the training
@@ -109,6 +110,17 @@ case "$transport" in
 esac
 if [ -n "$mujoco" ] && ! [[ "$mujoco" =~ ^[0-9]+(\.[0-9]+)*$ ]]; then
   echo "run.sh: --mujoco takes a release number such as 2.3.7, not $mujoco" >&2; exit 2
+fi
+if [ ${#resume[@]} -gt 0 ] && [ -z "$run_dir" ]; then
+  echo "run.sh: --resume goes on with a run: add --run-dir DIR, the folder it wrote" >&2; exit 2
+fi
+# A new learner beside a run's replay store (restored from its folder either way) would
+# train on another policy's episodes and counts: going on with a run is asked for by name.
+if [ ${#resume[@]} -eq 0 ] && [ -n "$run_dir" ] \
+  && compgen -G "$run_dir/checkpoints/checkpoint-*" > /dev/null; then
+  echo "run.sh: $run_dir holds a run's checkpoints: add --resume to go on with it, or give" \
+    "another --run-dir" >&2
+  exit 2
 fi
 run_dir=${run_dir:-runs/$env_id-$(date +%Y%m%d-%H%M%S)}
 mkdir -p "$run_dir"

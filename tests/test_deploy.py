@@ -107,6 +107,15 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
                 assert any(a.startswith("--tls-ca=") for a in probe["exec"]["command"])
             else:
                 assert probe["grpc"]["port"] == port
+    # Each actor is probed through the heartbeat file its own arguments name, on a
+    # writable folder (the root filesystem is read-only).
+    for name in ("ker-actor", "ker-eval-actor"):
+        c = container("Deployment", name)
+        beat = next(a for a in c["args"] if a.startswith("--heartbeat="))
+        command = c["livenessProbe"]["exec"]["command"]
+        assert command[-3:-1] == ["health", beat], command
+        path = beat.split("=", 1)[1]
+        assert any(path.startswith(m["mountPath"] + "/") for m in c["volumeMounts"]), c
     # Every $(VAR) in an argument is a key of the generated ConfigMap the pod reads.
     config = next(d for (k, _), d in docs.items() if k == "ConfigMap")
     for kind, name in docs:

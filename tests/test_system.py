@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import os
+import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -155,3 +158,36 @@ def test_a_mujoco_release_that_is_no_version_number_is_refused_before_anything_s
     assert r.returncode == 2
     assert "--mujoco takes a release number such as 2.3.7, not ../3.11" in r.stderr
     assert not run_dir.exists()
+
+
+def test_resuming_needs_a_run_folder_and_a_run_folder_with_checkpoints_needs_resume(tmp_path):
+    def run(*args: str) -> subprocess.CompletedProcess:
+        # Ports of its own and no build, so that a run the guard let through fails alone;
+        # its process group is stopped if it runs on.
+        ports = ["--replay-port", str(free_port()), "--learner-port", str(free_port())]
+        cmd = [str(ROOT / "scripts" / "run.sh"), "--env", "FetchReach-v4", *ports, *args]
+        env = {**os.environ, "KER_SKIP_BUILD": "1"}
+        p = subprocess.Popen(
+            cmd, cwd=ROOT, env=env, text=True, start_new_session=True,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        )  # fmt: skip
+        try:
+            out, err = p.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            out, err = p.communicate()
+        return subprocess.CompletedProcess(cmd, p.returncode, out, err)
+
+    before = set((ROOT / "runs").glob("*"))
+    r = run("--resume")
+    made = set((ROOT / "runs").glob("*")) - before
+    for folder in made:
+        shutil.rmtree(folder)
+    assert r.returncode == 2 and "--resume goes on with a run: add --run-dir DIR" in r.stderr
+    assert not made, "no run folder is made"
+    old = tmp_path / "old"
+    (old / "checkpoints" / "checkpoint-000000001000").mkdir(parents=True)
+    r = run("--run-dir", str(old))
+    assert r.returncode == 2, r.stderr
+    assert f"{old} holds a run's checkpoints: add --resume to go on with it" in r.stderr
+    assert sorted(p.name for p in old.iterdir()) == ["checkpoints"], "nothing started"

@@ -28,9 +28,25 @@ spec:
             - --seed=100000
             - --actor-id=eval
             - --connect-timeout=120
+            - --heartbeat=/tmp/ker-actor.heartbeat
           envFrom:
             - configMapRef: {name: ker-config}
           resources:
             requests: {cpu: "1", memory: 512Mi}
             limits: {memory: 1Gi}
+          # The actor's loop refreshes its heartbeat file at least every few seconds, also
+          # while it waits for a server; a stale one means a stuck actor, restarted.
+          livenessProbe:
+            exec:
+              command: [/opt/ker/bin/python, -m, ker_actor.cli, health, --heartbeat=/tmp/ker-actor.heartbeat, --max-age-s=60]
+            initialDelaySeconds: 60
+            periodSeconds: 10
+            timeoutSeconds: 5
+            failureThreshold: 3
           securityContext: {allowPrivilegeEscalation: false, readOnlyRootFilesystem: true}
+          # The heartbeat file's folder: the root filesystem is read-only.
+          volumeMounts:
+            - {name: tmp, mountPath: /tmp}
+      volumes:
+        - name: tmp
+          emptyDir: {}

@@ -19,6 +19,7 @@ spec:
             - --envs=$(KER_ACTOR_ENVS)
             - --seed=random
             - --connect-timeout=120
+            - --heartbeat=/tmp/ker-actor.heartbeat
           volumeMounts:
             - {name: tls, mountPath: /run/secrets/ker, readOnly: true}
       volumes:
@@ -47,6 +48,7 @@ spec:
             - --seed=100000
             - --actor-id=eval
             - --connect-timeout=120
+            - --heartbeat=/tmp/ker-actor.heartbeat
           volumeMounts:
             - {name: tls, mountPath: /run/secrets/ker, readOnly: true}
       volumes:
