@@ -4,6 +4,11 @@
 # actor, shows the learner's progress, and leaves progress.csv, curve.png, checkpoints and
 # every log in the run folder, with the resolved configuration of every process in
 # RUN/config/. Ctrl-C stops everything cleanly.
+#
+# The whole script is one { ... } block, so bash has read all of it before it runs any:
+# a checkout that changes this file under a running run (an editor writing in place, a
+# pull) cannot make it go on at a shifted offset.
+{
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -295,3 +300,4 @@ if [ "$status" = 0 ] && [ "$final_eval" != 0 ] && [ -s "$run_dir/policy.safetens
     --episodes "$final_eval" --seed $((seed + 200000)) --csv "$run_dir/final-eval.csv" || status=$?
 fi
 exit "$status"
+}

@@ -10,6 +10,7 @@ import os
 import shutil
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import tomllib
@@ -191,3 +192,25 @@ def test_resuming_needs_a_run_folder_and_a_run_folder_with_checkpoints_needs_res
     assert r.returncode == 2, r.stderr
     assert f"{old} holds a run's checkpoints: add --resume to go on with it" in r.stderr
     assert sorted(p.name for p in old.iterdir()) == ["checkpoints"], "nothing started"
+
+
+def test_run_sh_goes_on_as_it_was_read_when_its_file_changes_under_it(tmp_path):
+    # bash reads a script as it runs it, so run.sh changed in place under a running run (an
+    # editor writing in place) went on from a shifted offset: once it died before the final
+    # evaluation with "onds: command not found". Its body is one block, read whole first.
+    text = (ROOT / "scripts" / "run.sh").read_text()
+    first = "\nset -euo pipefail\n"
+    assert first in text
+    copy = tmp_path / "scripts" / "run.sh"
+    copy.parent.mkdir()
+    copy.write_text(text.replace(first, first + "sleep 3\n", 1))
+    run = subprocess.Popen(
+        ["bash", str(copy), "--mujoco", "../x"], stderr=subprocess.PIPE, text=True
+    )
+    time.sleep(1)
+    # The same file (same inode) rewritten: a script read as it goes would land in the
+    # comments and reach `exit 9`.
+    copy.write_text("#\n" * 5000 + "exit 9\n")
+    _, err = run.communicate(timeout=30)
+    assert run.returncode == 2, (run.returncode, err)
+    assert "--mujoco takes a release number such as 2.3.7, not ../x" in err
