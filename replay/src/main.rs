@@ -38,6 +38,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run the server until SIGINT or SIGTERM.
+    // --tls-ca comes with the token's flag from the client side of the access flags, which
+    // the learner also dials the replay server with; a replay server dials nothing.
+    #[command(mut_arg("tls_ca", |a| a.hide(true)))]
     Serve(ServeArgs),
     /// Print a running server's statistics.
     Stats(StatsArgs),

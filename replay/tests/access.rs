@@ -302,3 +302,23 @@ async fn one_connection_gets_at_most_its_stream_limit() {
             .is_ok()
     );
 }
+
+#[test]
+fn the_servers_help_lists_only_the_access_flags_a_server_uses() {
+    let help = |subcommand: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_replay"))
+            .args([subcommand, "--help"])
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let serve = help("serve");
+    assert!(
+        serve.contains("--tls-cert") && serve.contains("--token-file"),
+        "{serve}"
+    );
+    // The CA a client verifies a server with: a replay server dials nothing.
+    assert!(!serve.contains("--tls-ca"), "{serve}");
+    assert!(help("stats").contains("--tls-ca"));
+}
