@@ -5,9 +5,8 @@
 # every log in the run folder, with the resolved configuration of every process in
 # RUN/config/. Ctrl-C stops everything cleanly.
 #
-# The whole script is one { ... } block, so bash has read all of it before it runs any:
-# a checkout that changes this file under a running run (an editor writing in place, a
-# pull) cannot make it go on at a shifted offset.
+# The whole script is one { ... } block, so bash has read all of it before it runs any: an
+# edit written in place under a running run cannot make it go on at a shifted offset.
 {
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
