@@ -114,7 +114,9 @@ if [ -n "$images_pid" ] && ! wait "$images_pid"; then
 fi
 # The container and cluster tests (compose, swarm, the Kubernetes manifests) spend most of
 # their time waiting on Docker, apt and image layers: a second pytest runs them beside the
-# rest, writing target/test-containers.log, which is printed when both have ended.
+# rest, writing target/test-side.log, which is printed when both have ended. The two
+# longest of the rest, SB3's SAC learning FetchReach and the matrix's resume from a pack,
+# go with them, so that both runs end at about the same time.
 # tests/interrupts.py makes both runs tear their fixtures down on SIGINT or SIGTERM, though
 # both are background jobs, which start with SIGINT ignored (the main one too, so that the
 # exit trap can stop it and wait for its teardown). PYTHONPATH finds the plugin; it puts
@@ -122,22 +124,22 @@ fi
 # there may take a standard module's name.
 pytest_args=(-q -rs -p no:cacheprovider -p interrupts)
 export PYTHONPATH="$PWD/tests${PYTHONPATH:+:$PYTHONPATH}"
-container_tests=(tests/test_deploy.py tests/test_swarm.py)
-containers_log=target/test-containers.log
-KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=5 \
-  "${container_tests[@]}" >"$containers_log" 2>&1 &
-containers_pid=$!
-background+=("$containers_pid")
+side_tests=(tests/test_deploy.py tests/test_swarm.py tests/test_matrix.py actor/tests/test_sb3.py)
+side_log=target/test-side.log
+KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=8 \
+  "${side_tests[@]}" >"$side_log" 2>&1 &
+side_pid=$!
+background+=("$side_pid")
 KER_SKIP_BUILD=1 .venv/bin/python -m pytest "${pytest_args[@]}" --durations=15 actor/tests tests \
-  "${container_tests[@]/#/--ignore=}" &
+  "${side_tests[@]/#/--ignore=}" &
 python_pid=$!
 background+=("$python_pid")
 python_status=0
 wait "$python_pid" || python_status=$?
-stage "the container tests (run beside the rest; also in $containers_log)"
-containers_status=0
-wait "$containers_pid" || containers_status=$?
-cat "$containers_log"
+stage "the container, matrix and SB3 tests (run beside the rest; also in $side_log)"
+side_status=0
+wait "$side_pid" || side_status=$?
+cat "$side_log"
 
 clippy_status=0
 if [ -n "$clippy_pid" ]; then
@@ -160,6 +162,7 @@ fi
 # Every background job has ended and been waited for: nothing is left for the trap.
 background=()
 [ "$python_status" = 0 ] || echo "the python tests failed (above)"
-[ "$containers_status" = 0 ] || echo "the container tests failed (above; also in $containers_log)"
-[ "$python_status" = 0 ] && [ "$containers_status" = 0 ] && [ "$clippy_status" = 0 ] || exit 1
+[ "$side_status" = 0 ] ||
+  echo "the container, matrix or SB3 tests failed (above; also in $side_log)"
+[ "$python_status" = 0 ] && [ "$side_status" = 0 ] && [ "$clippy_status" = 0 ] || exit 1
 stage "done"

@@ -4,6 +4,7 @@ process; and a real actor beats while it runs."""
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -40,21 +41,26 @@ def test_health_exit_codes_and_a_real_actor_beats(replay_server, tmp_path):
     server = replay_server()
     actor = subprocess.Popen(
         [sys.executable, "-m", "ker_actor.cli", "--env=FetchReach-v4"]
-        + [f"--replay={server.address}", "--learner=none", "--episodes=150", "--envs=1"]
+        + [f"--replay={server.address}", "--learner=none", "--episodes=100000", "--envs=1"]
         + [f"--heartbeat={beat}"],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=(tmp_path / "actor.log").open("w"),
     )
     # The beats the test sees while the actor runs: the loop keeps touching the file, not
-    # only once at start (mtimes, which the touches move at most once a second).
+    # only once at start (mtimes, which the touches move at most once a second). Three are
+    # enough; then SIGTERM, which an actor answers by flushing its acks and exiting 0.
     seen = set()
-    while actor.poll() is None:
+    deadline = time.monotonic() + 90
+    while actor.poll() is None and len(seen) < 3 and time.monotonic() < deadline:
         if beat.exists():
             seen.add(beat.stat().st_mtime_ns)
         time.sleep(0.2)
-    assert actor.returncode == 0, (tmp_path / "actor.log").read_text()[-2000:]
-    assert len(seen) >= 3, f"only {len(seen)} distinct beats while the actor ran"
+    running = actor.poll() is None
+    actor.send_signal(signal.SIGTERM)
+    assert actor.wait(timeout=60) == 0, (tmp_path / "actor.log").read_text()[-2000:]
+    assert running, "the actor stopped before the test saw three beats"
+    assert len(seen) >= 3, f"only {len(seen)} distinct beats in 90 s of the actor's run"
     ok = run_actor_cli("health", "--heartbeat", str(beat), "--max-age-s", "60")
     assert ok.returncode == 0, ok.stderr
     tight = run_actor_cli("health", "--heartbeat", str(beat), "--max-age-s", "0")
