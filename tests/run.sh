@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The project's test command (see README): installs what is missing (the actors' venv and
-# its gRPC stubs), checks formatting and lints, then runs every Rust test and the actors'
-# pytest suite against the real replay binary. Long learning runs are benchmarks, not tests.
+# The project's test command (see README): checks formatting, runs every Rust test (clippy
+# in their build) while it installs what is missing (the actors' venv and its gRPC stubs),
+# then ruff and the actors' pytest suite against the real replay binary. Long learning runs
+# are benchmarks, not tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 started=$SECONDS
@@ -9,11 +10,6 @@ stage() {
   echo "== $* (at $((SECONDS - started)) s)"
 }
 
-stage "set-up"
-scripts/setup-venv.sh
-# The container tests' images that need no Rust binaries (a Debian base from debootstrap,
-# the actor's wheels: mostly downloads) are built while the Rust stages keep the cores
-# busy; the tests' own deploy/build-images.sh then finds them in Docker's cache.
 # The jobs started in the background here stop with this script, however it ends, and it
 # waits for them (the pytest runs tear their fixtures down first: tests/interrupts.py). A
 # Ctrl-C or SIGTERM ends the script at once, through the EXIT trap, instead of after
@@ -23,7 +19,23 @@ trap 'trap "" INT TERM; for p in ${background[@]+"${background[@]}"}; do kill "$
   true; done; wait' EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
+# A job that has been waited for leaves the list, so the trap cannot signal its reused pid.
+forget() {
+  local keep=() p
+  for p in ${background[@]+"${background[@]}"}; do [ "$p" = "$1" ] || keep+=("$p"); done
+  background=(${keep[@]+"${keep[@]}"})
+}
 mkdir -p target
+# The venv's set-up (on a fresh machine several GB of wheels, mostly downloads) and the
+# container tests' images that need no Rust binaries (a Debian base from debootstrap, the
+# actor's wheels: downloads too) are made while the Rust stages keep the cores busy; the
+# venv is waited for before ruff, and the tests' own deploy/build-images.sh finds the
+# images in Docker's cache.
+stage "set-up, beside the Rust stages: the venv (target/test-setup.log) and base images"
+setup_log=target/test-setup.log
+scripts/setup-venv.sh >"$setup_log" 2>&1 &
+setup_pid=$!
+background+=("$setup_pid")
 images_pid=""
 images_log=target/test-images.log
 if docker info >/dev/null 2>&1; then
@@ -32,11 +44,9 @@ if docker info >/dev/null 2>&1; then
   background+=("$images_pid")
 fi
 
-stage "formatting and lints: cargo fmt, ruff"
+stage "formatting: cargo fmt"
 cargo fmt --all --check
 (cd fuzz && cargo fmt --check)
-.venv/bin/ruff format --check .
-.venv/bin/ruff check .
 
 # One optimised build serves the tests, the binaries the Python tests start, and the
 # end-to-end run (benches run once each, in test mode). It is clippy's pass too: with
@@ -107,11 +117,25 @@ else
     "($vulkan_record)"
 fi
 
+stage "the venv's set-up: its verdict; ruff"
+setup_status=0
+wait "$setup_pid" || setup_status=$?
+forget "$setup_pid"
+if [ "$setup_status" != 0 ]; then
+  cat "$setup_log"
+  echo "scripts/setup-venv.sh failed (above; also in $setup_log)"
+  exit 1
+fi
+cat "$setup_log"
+.venv/bin/ruff format --check .
+.venv/bin/ruff check .
+
 stage "python tests"
 if [ -n "$images_pid" ] && ! wait "$images_pid"; then
   echo "building the actor and Prometheus images beforehand failed (the container tests build them again and say why); the end of $images_log:"
   tail -n 20 "$images_log"
 fi
+[ -z "$images_pid" ] || forget "$images_pid"
 # The container and cluster tests (compose, swarm, the Kubernetes manifests) spend most of
 # their time waiting on Docker, apt and image layers: a second pytest runs them beside the
 # rest, writing target/test-side.log, which is printed when both have ended. The two
