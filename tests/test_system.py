@@ -89,8 +89,9 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     # evaluate alone, and `learner export` writes the same tensors from the checkpoint.
     final = list(csv.DictReader(open(run_dir / "final-eval.csv")))
     assert len(final) == 1 and final[0]["episodes"] == "20", final
-    # The last checkpoint is a few updates past the eval that stopped the run, and FetchReach's
-    # evals swing between 0.7 and 1.0 once it has learnt; an untrained policy scores 0 to 0.1.
+    # The last checkpoint is a few updates past the eval that stopped the run, and a learnt
+    # FetchReach policy's 20-episode score still varies: the bound is one that an untrained
+    # policy cannot reach, not the stopping eval's.
     assert float(final[0]["success_rate"]) >= 0.5, final
     exported = tmp_path / "exported.safetensors"
     subprocess.run(
