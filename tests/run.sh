@@ -160,15 +160,18 @@ python_pid=$!
 background+=("$python_pid")
 python_status=0
 wait "$python_pid" || python_status=$?
+forget "$python_pid"
 stage "the container, matrix and SB3 tests (run beside the rest; also in $side_log)"
 side_status=0
 wait "$side_pid" || side_status=$?
+forget "$side_pid"
 cat "$side_log"
 
 clippy_status=0
 if [ -n "$clippy_pid" ]; then
   stage "the Vulkan learner's check: its verdict"
   wait "$clippy_pid" || clippy_status=$?
+  forget "$clippy_pid"
   if [ "$clippy_status" != 0 ]; then
     cat "$clippy_log"
     echo "the Vulkan learner's clippy check failed (above; also in $clippy_log)"
@@ -183,8 +186,6 @@ if [ -n "$clippy_pid" ]; then
     echo "it passed, but its inputs changed while it ran: $vulkan_record is left as it was"
   fi
 fi
-# Every background job has ended and been waited for: nothing is left for the trap.
-background=()
 [ "$python_status" = 0 ] || echo "the python tests failed (above)"
 [ "$side_status" = 0 ] ||
   echo "the container, matrix or SB3 tests failed (above; also in $side_log)"
