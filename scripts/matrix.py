@@ -214,7 +214,7 @@ MATRIX = [
         "pickandplace-ker-ger", "FetchPickAndPlace-v4", "ker-ger", 150_000, seeds=3, note=CURRENT
     ),
     # The paper's ablations on FetchPush to 60,000 steps: KER trajectories per real episode
-    # (16, the default, is push-ker-ger's seeds 0 and 1), and GER copies (4 is the default).
+    # and GER copies, against push-default (KER's 16 trajectories, GER's 4 copies).
     *(
         Entry(
             f"push-ker{n}",
@@ -240,7 +240,7 @@ MATRIX = [
         for n in GER_COPIES
     ),
     # The paper's footnote: KER at sample time (only real episodes stored, one transform of
-    # the same 16 per sampled transition) against storing the copies (push-ker-ger's seeds).
+    # the same 16 per sampled transition) against storing the copies (push-default).
     Entry(
         "push-ker-at-sample",
         "FetchPush-v4",
@@ -250,14 +250,17 @@ MATRIX = [
         flags=("--replay-arg=--ker-at=sample",),
         note="KER at sample",
     ),
+    # Every ablation's default setting, to the ablations' budget: push-ker-ger's seeds cut at
+    # 60,000 would give its curves, but their final policies are those of 100,000 steps.
+    Entry("push-default", "FetchPush-v4", "ker-ger", 60_000, seeds=2, note="default settings"),
 ]
 
 
 @dataclass(frozen=True)
 class Ablation:
     """One of the paper's ablations: one task and budget at several settings, each an entry
-    of MATRIX; the last setting is the default, whose entry runs longer and is cut at the
-    budget."""
+    of MATRIX; the last setting is the default. An entry whose runs go past the budget is
+    cut there, and its final policies are not the budget's."""
 
     question: str
     # (setting, entry name), in the order the page lists them.
@@ -275,21 +278,21 @@ ABLATIONS = (
     Ablation(
         "KER trajectories per real episode (GER on)",
         tuple((str(n), f"push-ker{n}") for n in KER_TRAJECTORIES)
-        + (("16, the default", "push-ker-ger"),),
+        + (("16, the default", "push-default"),),
     ),
     Ablation(
         "GER goal copies per sampled transition (KER's 16 trajectories)",
-        tuple((str(n), f"push-ger{n}") for n in GER_COPIES) + (("4, the default", "push-ker-ger"),),
+        tuple((str(n), f"push-ger{n}") for n in GER_COPIES) + (("4, the default", "push-default"),),
     ),
     Ablation(
         "KER at sample (one reflection drawn per sampled transition) or at insert (stored)",
-        (("at sample", "push-ker-at-sample"), ("at insert, the default", "push-ker-ger")),
+        (("at sample", "push-ker-at-sample"), ("at insert, the default", "push-default")),
         ordered=False,
     ),
 )
-# Entries that exist only as an ablation's setting: the page shows them there, not among the
-# task's runs.
-ABLATION_ONLY = {name for a in ABLATIONS for _, name in a.levels[:-1]}
+# Entries that exist only as an ablation's setting or default: the page shows them there, not
+# among the task's runs.
+ABLATION_ONLY = {name for a in ABLATIONS for _, name in a.levels}
 
 
 # What the paper's authors report, read off their 1-worker ITER and plain HER curves
@@ -406,6 +409,9 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     scores: list[tuple[str, float | None]] = []
+    # Each setting's mean over seeds of its final policies' 100-episode success, where every
+    # seed has one at the budget.
+    final_scores: list[tuple[str, float | None]] = []
     series = []
     entries = {e.name: e for e in reported(state)}
     # The default's entry has more seeds than the settings: it counts as many as they have.
@@ -427,6 +433,8 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
             if entry.budget == b
             else f"– (its runs go on to {entry.budget:,})"
         )
+        at_budget = entry.budget == b and finals and None not in finals
+        final_scores.append((setting, float(np.mean(finals)) if at_budget else None))
         if not curves:
             lines.append(f"| {setting} | 0 | not run yet | | | | |")
             scores.append((setting, None))
@@ -446,6 +454,8 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
         grid, table = stats.common_grid(curves)
         series.append((list(grid), list(table.mean(axis=0)), f"{setting}, mean of {len(curves)}"))
     lines += ["", ordering(ablation, scores), ""]
+    if len(final_scores) == len(ablation.levels) and all(v is not None for _, v in final_scores):
+        lines += [ordering(ablation, final_scores, FINAL_MEASURE), ""]
     if series:
         png = results / f"ablation-{ablation.slug}.png"
         plot.draw(series, png, f"FetchPush-v4: {ablation.question}")
@@ -453,9 +463,18 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
     return lines
 
 
-def ordering(ablation: Ablation, scores: list[tuple[str, float | None]]) -> str:
-    """What the settings' mean evals say: for ordered settings whether they rise with every
-    step and by how much each step adds; otherwise the difference to the default."""
+# What an ablation's verdicts are judged on: the evals over the whole budget, and the final
+# policies' 100-episode evaluations (fewer points, each less noisy).
+BUDGET_MEASURE = "The mean eval over the budget"
+FINAL_MEASURE = "The final policies' 100-episode success, mean over seeds,"
+
+
+def ordering(
+    ablation: Ablation, scores: list[tuple[str, float | None]], measure: str = BUDGET_MEASURE
+) -> str:
+    """What the settings' scores (by `measure`) say: for ordered settings whether they rise
+    with every step and by how much each step adds; otherwise the difference to the
+    default."""
     finished = [(name, v) for name, v in scores if v is not None]
     if len(finished) < len(scores):
         return (
@@ -464,7 +483,7 @@ def ordering(ablation: Ablation, scores: list[tuple[str, float | None]]) -> str:
         )
     if not ablation.ordered:
         (a, x), (d, y) = scores[0], scores[-1]
-        return f"Mean eval over the budget: {d} {y:.2f}, {a} {x:.2f} ({y - x:+.2f} for {d})."
+        return f"{measure.rstrip(',')}: {d} {y:.2f}, {a} {x:.2f} ({y - x:+.2f} for {d})."
     # Steps as the page prints them, to 2 decimals: a step that prints as +0.00 is flat.
     steps = [(a, b, round(y - x, 2)) for (a, x), (b, y) in itertools.pairwise(scores)]
     gains = ", ".join(f"{a} → {b}: {d:+.2f}" for a, b, d in steps)
@@ -476,7 +495,7 @@ def ordering(ablation: Ablation, scores: list[tuple[str, float | None]]) -> str:
         verdict = "never falls, but is flat from " + ", from ".join(flats)
     else:
         verdict = "rises with every setting"
-    return f"The mean eval over the budget {verdict} ({gains})."
+    return f"{measure} {verdict} ({gains})."
 
 
 # The README's block of multi-seed results, which report() rewrites between these lines.
@@ -778,12 +797,11 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
         lines += [
             "## The paper's ablations, FetchPush-v4",
             "",
-            "Each setting's seeds to 60,000 real env steps (the default's are push-ker-ger's",
-            "first seeds, as many, cut there); only seeds that reached 60,000 count. With 2",
-            "seeds of 10-episode evals, a difference smaller than the spread between a",
-            "setting's seeds is not a finding. The last column, each seed's final policy over",
-            "100 episodes, is the least noisy figure; the default's runs have theirs at",
-            "100,000, not at 60,000.",
+            "Each setting's seeds to 60,000 real env steps, the default's (push-default) as",
+            "well; only seeds that reached 60,000 count. With 2 seeds of 10-episode evals, a",
+            "difference smaller than the spread between a setting's seeds is not a finding.",
+            "The last column, each seed's final policy over 100 episodes, is the least noisy",
+            "figure; each ablation's order is judged on both.",
             "",
         ]
     for ablation in ablations:

@@ -6,6 +6,7 @@ next clone."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import signal
 import subprocess
@@ -135,6 +136,14 @@ def write_evals(folder: Path, successes: list[float], every: int = 5000) -> Path
     return folder
 
 
+def write_final(folder: Path, successes: int) -> None:
+    """A final-eval.csv: the final policy's `successes` in 100 episodes."""
+    (folder / "final-eval.csv").write_text(
+        "policy,env_id,policy_version,updates,episodes,successes\n"
+        f"p,FetchPush-v4,9,9,100,{successes}\n"
+    )
+
+
 def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     sys.path.insert(0, str(ROOT / "scripts"))
     import matrix
@@ -155,10 +164,7 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     # summary covers the shared steps.
     curves = {"ab": [0.1, 0.6, 0.9], "ab-seed1": [0.0, 0.5, 0.8], "ab-seed2": [0.2, 0.9]}
     for name, successes in curves.items():
-        folder = write_evals(tmp_path / "state" / name, successes)
-        (folder / "final-eval.csv").write_text(
-            "policy,env_id,policy_version,updates,episodes,successes\np,FetchPush-v4,3,9,100,71\n"
-        )
+        write_final(write_evals(tmp_path / "state" / name, successes), 71)
     section = "\n".join(matrix.seed_section(runs, tmp_path / "state", tmp_path))
     assert "ab: KER + GER, 3 seeds" in section, section
     assert "| 5,000 | 10,000 |" in section and "15,000" not in section.split("\n- ")[0]
@@ -220,29 +226,48 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
         "push-ker2",
         "push-ker4",
         "push-ker8",
-        "push-ker-ger",
+        "push-default",
     ]
-    # Evals every 20,000 steps to the 60,000 budget; the default runs on past it, and one of
-    # push-ker2's seeds has not reached the budget, so it does not count.
+    # Evals every 20,000 steps to the 60,000 budget; one of push-ker2's seeds has not reached
+    # the budget, so it does not count.
     write_evals(state / "push-ker1", [0.0, 0.2, 0.4], every=20_000)
     write_evals(state / "push-ker1-seed1", [0.2, 0.4, 0.6], every=20_000)
     write_evals(state / "push-ker2", [0.1, 0.5, 0.9], every=20_000)
     write_evals(state / "push-ker2-seed1", [0.0, 0.0], every=20_000)
-    write_evals(state / "push-ker-ger", [0.3, 0.6, 0.9, 1.0], every=20_000)
-    # The default counts as many seeds as the settings have (2): seed 2 is left out.
-    write_evals(state / "push-ker-ger-seed2", [1.0, 1.0, 1.0], every=20_000)
-    (state / "push-ker1-seed1" / "final-eval.csv").write_text(
-        "policy,env_id,policy_version,updates,episodes,successes\np,FetchPush-v4,3,9,100,64\n"
-    )
+    write_evals(state / "push-default", [0.3, 0.6, 0.9], every=20_000)
+    write_final(state / "push-ker1-seed1", 64)
     section = "\n".join(matrix.ablation_section(ker, state, tmp_path))
     assert "1 of 2 not | not reached | –, 0.64 |" in section, "final evals per seed"
-    assert "| – (its runs go on to 100,000) |" in section, "the default's final is past 60,000"
     assert "| 1 | 2 | 0.30 (0.20–0.40) | 0.30 | 60,000 (60,000–60,000), 1 of 2 not |" in section
     assert "| 2 | 1 | 0.50 (0.50–0.50) |" in section, section
     assert "| 4 | 0 | not run yet |" in section
-    assert "| 16, the default | 1 | 0.60 (0.60–0.60) | 0.60 |" in section, "cut at 60,000"
+    assert "| 16, the default | 1 | 0.60 (0.60–0.60) | 0.60 |" in section
     assert "3 of 5 settings have finished; the order is judged once all have." in section
+    assert "100-episode success" not in section, "no verdict on finals while some are missing"
     assert (tmp_path / "ablation-push-ker1.png").stat().st_size > 1000
+
+    # Once every setting's seeds have final evals at the budget, the order is judged on them too.
+    sample = matrix.ABLATIONS[2]
+    write_evals(state / "push-ker-at-sample", [0.1, 0.2, 0.3], every=20_000)
+    write_final(state / "push-ker-at-sample", 30)
+    section = "\n".join(matrix.ablation_section(sample, state, tmp_path))
+    assert "100-episode success" not in section, "the default's final is missing"
+    write_final(state / "push-default", 90)
+    section = "\n".join(matrix.ablation_section(sample, state, tmp_path))
+    assert (
+        "The final policies' 100-episode success, mean over seeds: at insert, the default "
+        "0.90, at sample 0.30 (+0.60 for at insert, the default)." in section
+    ), section
+
+    # A default whose runs go on past the budget is cut there, its finals not counted: they
+    # are another budget's. It counts as many seeds as the settings have (2): seed 2 is out.
+    write_evals(state / "push-ker-ger", [0.3, 0.6, 0.9, 1.0], every=20_000)
+    write_evals(state / "push-ker-ger-seed2", [1.0, 1.0, 1.0], every=20_000)
+    write_final(state / "push-ker-ger", 95)
+    longer = dataclasses.replace(ker, levels=ker.levels[:-1] + (("16", "push-ker-ger"),))
+    section = "\n".join(matrix.ablation_section(longer, state, tmp_path))
+    assert "| 16 | 1 | 0.60 (0.60–0.60) | 0.60 |" in section, "cut at 60,000"
+    assert "| – (its runs go on to 100,000) |" in section, "the default's final is past 60,000"
 
     scores = [("1", 0.3), ("2", 0.5), ("4", 0.6)]
     assert "rises with every setting (1 → 2: +0.20, 2 → 4: +0.10)" in matrix.ordering(ker, scores)
@@ -250,9 +275,10 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
     assert "not monotonic: it falls from 2 to 4" in matrix.ordering(ker, scores)
     scores = [("1", 0.3), ("2", 0.5), ("4", 0.501)]
     assert "never falls, but is flat from 2 to 4" in matrix.ordering(ker, scores)
-    sample = matrix.ABLATIONS[2]
     text = matrix.ordering(sample, [("at sample", 0.25), ("at insert, the default", 0.5)])
     assert "(+0.25 for at insert, the default)" in text
+    text = matrix.ordering(ker, [("1", 0.3), ("2", 0.5)], matrix.FINAL_MEASURE)
+    assert text.startswith("The final policies' 100-episode success, mean over seeds, rises")
 
     # Ablation-only entries stay out of the task's plot and list; compute counts every run.
     (state / "push-ker1" / "progress.csv").write_text("wall_s,env_steps\n1800,60000\n")
@@ -260,6 +286,7 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
     page = matrix.report(state, tmp_path / "results").read_text()
     push = page.split("## FetchPush-v4")[1].split("## The paper's ablations")[0]
     assert "push-ker1/eval.csv" not in push and "push-ker-ger/eval.csv" in push
+    assert "push-default/eval.csv" not in push, "the ablations' default is theirs alone"
     assert "Total compute: 2 runs, 2.0 hours" in page and "current learner: 2, 2.0 hours" in page
 
     # A matrix with the default's entry but none of the settings' has no ablation section.
@@ -283,10 +310,7 @@ def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_p
         folder = write_evals(state / name, curve, every=25_000)
         (folder / "progress.csv").write_text(f"wall_s,env_steps\n{wall},100000\n")
         if final is not None:
-            (folder / "final-eval.csv").write_text(
-                "policy,env_id,policy_version,updates,episodes,successes\n"
-                f"p,FetchPush-v4,9,9,100,{final}\n"
-            )
+            write_final(folder, final)
     readme = tmp_path / "README.md"
     readme.write_text(
         f"# x\n\nbefore\n{matrix.HEADLINE_BEGIN}\nold\n{matrix.HEADLINE_END}\nafter\n"
