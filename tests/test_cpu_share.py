@@ -17,8 +17,9 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import cpu_share  # noqa: E402
 
 BUSY_S = 1.5
-# A shell whose child, not the shell itself, burns the CPU: the role's process tree counts.
-SPIN = f"import time; t = time.time()\nwhile time.time() - t < {BUSY_S}: pass"
+# A shell whose child, not the shell itself, burns BUSY_S of CPU time (not of wall time,
+# which a loaded machine stretches): the role's process tree counts.
+SPIN = f"import time\nwhile time.process_time() < {BUSY_S}: pass"
 BUSY = ["sh", "-c", f"{sys.executable} -c '{SPIN}'; sleep 0.5"]
 IDLE_S = BUSY_S + 1.5
 IDLE = ["sleep", str(IDLE_S)]

@@ -4,11 +4,14 @@ file are not shown again, and it ends with the learner."""
 
 from __future__ import annotations
 
+import io
 import subprocess
 import sys
-import time
 
 from support import ROOT
+
+sys.path.insert(0, str(ROOT / "scripts"))
+import progress  # noqa: E402
 
 HEADER = (
     "wall_s,env_steps,updates,policy_version,eval_episodes,eval_success,train_success,"
@@ -20,40 +23,40 @@ def row(wall: float, steps: int, eval_success: str = "") -> str:
     return f"{wall},{steps},{steps // 4},1,10,{eval_success},0.1,200.0,25.0,0.01\n"
 
 
-def follow(csv_path, mode: str, rows_while_running: list[str]) -> str:
-    """progress.py over csv_path while a stand-in learner lives; the rows are appended
-    one by one while it runs."""
-    learner = subprocess.Popen(["sleep", "3"])
-    view = subprocess.Popen(
-        [
-            sys.executable,
-            str(ROOT / "scripts" / "progress.py"),
-            str(csv_path),
-            "--max-env-steps",
-            "10000",
-            "--until-pid",
-            str(learner.pid),
-            "--mode",
-            mode,
-            "--poll-s",
-            "0.1",
-        ],
-        stdout=subprocess.PIPE,
-        env={"COLUMNS": "120", "PATH": "/usr/bin:/bin"},
+def follow(csv_path, mode: str, rows_while_running: list[str], monkeypatch) -> str:
+    """progress.follow over csv_path while a stand-in learner lives: each of its waits
+    between reads appends the next row, and once they are all in, the learner ends."""
+    learner = subprocess.Popen(["sleep", "60"])
+    pending = list(rows_while_running)
+
+    def between_reads(_seconds: float) -> None:
+        if pending:
+            with open(csv_path, "a") as f:
+                f.write(pending.pop(0))
+        else:
+            learner.kill()
+            learner.wait()
+
+    monkeypatch.setattr(progress.time, "sleep", between_reads)
+    monkeypatch.setenv("COLUMNS", "120")
+    args = progress.parse_args(
+        [str(csv_path), "--max-env-steps", "10000", "--until-pid", str(learner.pid)]
+        + ["--mode", mode]
     )
-    for r in rows_while_running:
-        time.sleep(0.3)
-        with open(csv_path, "a") as f:
-            f.write(r)
-    learner.wait()
-    out, _ = view.communicate(timeout=10)
-    assert view.returncode == 0
-    return out.decode()  # as bytes: text mode would turn the bar's \r into \n
+    out = io.StringIO()
+    try:
+        assert progress.follow(args, out) == 0
+    finally:
+        learner.kill()
+        learner.wait()
+    assert not pending, "it ended before the learner did"
+    return out.getvalue()
 
 
-def test_lines_carry_the_budget_eval_and_eta(tmp_path):
+def test_lines_carry_the_budget_eval_and_eta(tmp_path, monkeypatch):
     csv_path = tmp_path / "progress.csv"
-    out = follow(csv_path, "lines", [HEADER, row(10, 1000), row(20, 2000, "0.5"), row(30, 3000)])
+    rows = [HEADER, row(10, 1000), row(20, 2000, "0.5"), row(30, 3000)]
+    out = follow(csv_path, "lines", rows, monkeypatch)
     lines = out.splitlines()
     assert len(lines) == 3, out
     assert lines[0].startswith("1,000/10,000 env steps  10%"), lines[0]
@@ -63,10 +66,10 @@ def test_lines_carry_the_budget_eval_and_eta(tmp_path):
     assert "\r" not in out
 
 
-def test_a_bar_is_redrawn_in_place_and_old_rows_are_not_shown(tmp_path):
+def test_a_bar_is_redrawn_in_place_and_old_rows_are_not_shown(tmp_path, monkeypatch):
     csv_path = tmp_path / "progress.csv"
     csv_path.write_text(HEADER + row(10, 1000, "0.2") + row(20, 2000))
-    out = follow(csv_path, "bar", [row(30, 5000)])
+    out = follow(csv_path, "bar", [row(30, 5000)], monkeypatch)
     assert out.count("\r") == 1, repr(out)
     assert "[" in out and "#" * 10 in out and "5,000/10,000 env steps  50%" in out, repr(out)
     assert "eval 0.20" in out, "the last eval of the rows before it started"
