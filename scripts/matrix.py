@@ -414,7 +414,7 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
     final_scores: list[tuple[str, float | None]] = []
     series = []
     entries = {e.name: e for e in reported(state)}
-    # The default's entry has more seeds than the settings: it counts as many as they have.
+    # A default with more seeds than the settings counts as many as they have.
     settings = [entries[n].seeds for _, n in ablation.levels[:-1] if n in entries]
     count = min(settings, default=None)
     for setting, name in ablation.levels:
@@ -427,14 +427,15 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
             if pts and pts[-1][0] >= b:
                 curves.append(([x for x, _ in pts], [v for _, v in pts]))
                 finals.append(final_eval(state / run.name))
-        # A run with a longer budget (the default's) has its final policy past this one's.
+        # A run with a longer budget has its final policy past this one's.
+        at_budget = entry.budget == b
         final = (
             ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
-            if entry.budget == b
+            if at_budget
             else f"– (its runs go on to {entry.budget:,})"
         )
-        at_budget = entry.budget == b and finals and None not in finals
-        final_scores.append((setting, float(np.mean(finals)) if at_budget else None))
+        scored = at_budget and finals and None not in finals
+        final_scores.append((setting, float(np.mean(finals)) if scored else None))
         if not curves:
             lines.append(f"| {setting} | 0 | not run yet | | | | |")
             scores.append((setting, None))
@@ -466,7 +467,7 @@ def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str
 # What an ablation's verdicts are judged on: the evals over the whole budget, and the final
 # policies' 100-episode evaluations (fewer points, each less noisy).
 BUDGET_MEASURE = "The mean eval over the budget"
-FINAL_MEASURE = "The final policies' 100-episode success, mean over seeds,"
+FINAL_MEASURE = "The final policies' mean 100-episode success"
 
 
 def ordering(
@@ -483,7 +484,7 @@ def ordering(
         )
     if not ablation.ordered:
         (a, x), (d, y) = scores[0], scores[-1]
-        return f"{measure.rstrip(',')}: {d} {y:.2f}, {a} {x:.2f} ({y - x:+.2f} for {d})."
+        return f"{measure}: {d} {y:.2f}, {a} {x:.2f} ({y - x:+.2f} for {d})."
     # Steps as the page prints them, to 2 decimals: a step that prints as +0.00 is flat.
     steps = [(a, b, round(y - x, 2)) for (a, x), (b, y) in itertools.pairwise(scores)]
     gains = ", ".join(f"{a} → {b}: {d:+.2f}" for a, b, d in steps)

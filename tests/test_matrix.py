@@ -255,7 +255,7 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
     write_final(state / "push-default", 90)
     section = "\n".join(matrix.ablation_section(sample, state, tmp_path))
     assert (
-        "The final policies' 100-episode success, mean over seeds: at insert, the default "
+        "The final policies' mean 100-episode success: at insert, the default "
         "0.90, at sample 0.30 (+0.60 for at insert, the default)." in section
     ), section
 
@@ -278,7 +278,7 @@ def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
     text = matrix.ordering(sample, [("at sample", 0.25), ("at insert, the default", 0.5)])
     assert "(+0.25 for at insert, the default)" in text
     text = matrix.ordering(ker, [("1", 0.3), ("2", 0.5)], matrix.FINAL_MEASURE)
-    assert text.startswith("The final policies' 100-episode success, mean over seeds, rises")
+    assert text.startswith("The final policies' mean 100-episode success rises")
 
     # Ablation-only entries stay out of the task's plot and list; compute counts every run.
     (state / "push-ker1" / "progress.csv").write_text("wall_s,env_steps\n1800,60000\n")
