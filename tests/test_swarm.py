@@ -1,11 +1,12 @@
 """Docker swarm: deploy/swarm/stack.yaml on a single-node swarm, with TLS and the token as
 swarm secrets made by deploy/swarm/secrets.sh. After deploy the replay server hears from N
-actors and the learner updates; scaled to N+2 it hears from N+2; a rolling update of the
-actors goes through while the learner keeps updating; the replay container killed with
-SIGKILL is restarted by swarm with every episode the actors' own acks counted; and
-`docker stack rm` plus the test's own removals (volumes, secrets) leave nothing with the
-stack's name. The engine's swarm state is left as found: a swarm this test made is left,
-and a node label it added is removed. Skips, saying why, without an engine or a swarm."""
+actors and the learner updates; scaled to N+1 it hears from N+1; a rolling update of the
+actors goes through while the learner keeps updating (an update that swarm pauses or rolls
+back fails the test at once, with swarm's reason); the replay container killed with SIGKILL
+is restarted by swarm with every episode the actors' own acks counted; and `docker stack rm`
+plus the test's own removals (volumes, secrets) leave nothing with the stack's name. The
+engine's swarm state is left as found: a swarm this test made is left, and a node label it
+added is removed. Skips, saying why, without an engine or a swarm."""
 
 from __future__ import annotations
 
@@ -23,7 +24,9 @@ from support import ROOT, build_images, docker_answers, free_port, prometheus_ta
 
 STACK_FILE = ROOT / "deploy" / "swarm" / "stack.yaml"
 LABEL = "ker.replay"
-ACTORS = 2
+ACTORS = 1
+# Replicas after `docker service scale`; each is a MuJoCo process on the test machine's cores.
+SCALED = ACTORS + 1
 NAMESPACE = "com.docker.stack.namespace"
 
 
@@ -100,6 +103,27 @@ def acknowledged(stack: str) -> int:
     return sum(int(m) for m in re.findall(r"(\d+) acknowledged", logs.stdout + logs.stderr))
 
 
+def update_done(service: str) -> bool:
+    """Whether the service's update has completed; an update swarm paused or rolled back
+    fails the test at once, with swarm's reason and each task's error."""
+    status = json.loads(docker("service", "inspect", service, "--format", "{{json .UpdateStatus}}"))
+    state = (status or {}).get("State", "")
+    if state in ("paused", "rollback_started", "rollback_paused", "rollback_completed"):
+        tasks = docker(
+            "service",
+            "ps",
+            "--no-trunc",
+            "--format",
+            "{{.Name}} {{.CurrentState}} {{.Error}}",
+            service,
+            check=False,
+        )
+        raise AssertionError(
+            f"the update of {service} is {state}: {status.get('Message')}\n{tasks}"
+        )
+    return state == "completed"
+
+
 def test_stack_deploys_scales_restarts_updates_and_leaves_nothing(swarm, tmp_path):
     stack = f"kerswarm{os.getpid()}"
     ports = {k: free_port() for k in ("replay", "learner", "prometheus")}
@@ -109,6 +133,8 @@ def test_stack_deploys_scales_restarts_updates_and_leaves_nothing(swarm, tmp_pat
         KER_ENV="FetchReach-v4",
         KER_SECRET_PREFIX=stack,
         KER_ACTORS=str(ACTORS),
+        # The eval actor only needs to run: long pauses leave the cores to the rest.
+        KER_EVAL_PAUSE_S="60",
         KER_REPLAY_PORT=str(ports["replay"]),
         KER_LEARNER_PORT=str(ports["learner"]),
         KER_PROMETHEUS_PORT=str(ports["prometheus"]),
@@ -162,31 +188,22 @@ def test_stack_deploys_scales_restarts_updates_and_leaves_nothing(swarm, tmp_pat
             ReplayClient(f"127.0.0.1:{ports['replay']}", token=token).stats()
         assert plain.value.code == grpc.StatusCode.UNAVAILABLE
 
-        docker("service", "scale", f"{stack}_actor={ACTORS + 2}", timeout=420)
+        docker("service", "scale", "--detach", f"{stack}_actor={SCALED}", timeout=120)
         scaled = wait_for(
-            f"{ACTORS + 2} actors",
-            lambda: len(training_actors(client)) >= ACTORS + 2 and training_actors(client),
-            300,
-            interval_s=3,
-        )
-        assert first < scaled and len(scaled) == ACTORS + 2, (first, scaled)
-
-        # A rolling update (one task at a time, start-first) while the learner trains on.
-        before = updates()
-        docker("service", "update", "--env-add", "KER_ROLLED=1", f"{stack}_actor", timeout=600)
-        wait_for(
-            "the rolling update to complete",
-            lambda: (
-                docker(
-                    "service", "inspect", f"{stack}_actor", "--format", "{{.UpdateStatus.State}}"
-                )
-                == "completed"
-            ),
+            f"{SCALED} actors",
+            lambda: len(training_actors(client)) >= SCALED and training_actors(client),
             420,
             interval_s=3,
         )
+        assert first < scaled and len(scaled) == SCALED, (first, scaled)
+
+        # A rolling update (one task at a time, start-first) while the learner trains on.
+        before = updates()
+        service = f"{stack}_actor"
+        docker("service", "update", "--detach", "--env-add", "KER_ROLLED=1", service)
+        wait_for("the rolling update to complete", lambda: update_done(service), 600, interval_s=3)
         wait_for("learner updates after the update", lambda: updates() > before, 120)
-        assert len(training_actors(client)) >= 2 * (ACTORS + 2) - 1, "the new tasks send too"
+        assert len(training_actors(client)) >= 2 * SCALED - 1, "the new tasks send too"
 
         # Every episode the actors were told was stored survives a SIGKILL of the replay
         # container: swarm starts a new one, which restores the volume's store.

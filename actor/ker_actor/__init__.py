@@ -20,15 +20,41 @@ Modules, in the order data flows (Acme's actor / adder / variable-source split):
 - ``cli``: ``ker-actor``, which runs P processes of the above.
 """
 
-from .client import Batch, BatchStream, InsertResult, ReplayClient, ReplayError, StoredEpisode
-from .episode import EpisodeArrays
+from __future__ import annotations
 
-__all__ = [
-    "Batch",
-    "BatchStream",
-    "EpisodeArrays",
-    "InsertResult",
-    "ReplayClient",
-    "ReplayError",
-    "StoredEpisode",
-]
+from importlib import import_module
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    # For type checkers and editors; the aliases mark them as re-exported.
+    from .client import Batch as Batch
+    from .client import BatchStream as BatchStream
+    from .client import InsertResult as InsertResult
+    from .client import ReplayClient as ReplayClient
+    from .client import ReplayError as ReplayError
+    from .client import StoredEpisode as StoredEpisode
+    from .episode import EpisodeArrays as EpisodeArrays
+
+# Where each public name lives. They load on first use (PEP 562), so that `ker-actor health`,
+# a container's health check run every few seconds on a busy node, imports neither grpc
+# nor numpy.
+_HOMES = {
+    "Batch": "client",
+    "BatchStream": "client",
+    "EpisodeArrays": "episode",
+    "InsertResult": "client",
+    "ReplayClient": "client",
+    "ReplayError": "client",
+    "StoredEpisode": "client",
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str) -> object:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f".{home}", __name__), name)
+    globals()[name] = value
+    return value

@@ -54,6 +54,19 @@ def test_importing_the_package_loads_no_simulator():
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
 
 
+def test_the_health_check_loads_neither_grpc_nor_numpy():
+    # A container's health check runs every few seconds, on a node whose cores the actors
+    # keep busy: it must start fast enough for its own timeout.
+    code = (
+        "import sys, ker_actor.cli, ker_actor.heartbeat; "
+        "print(sorted(m for m in ('grpc', 'numpy', 'google.protobuf') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
 ROUND_TRIP = textwrap.dedent(
     """
     import sys
