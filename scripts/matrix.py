@@ -142,6 +142,9 @@ KER_TRAJECTORIES = {
 }
 # GER's ablation: goal copies per sampled transition besides the HER goal (4 is the default).
 GER_COPIES = (0, 1, 2)
+# Seeds a side of the paper's three contrasts (1 KER trajectory against 16, 0 GER copies
+# against 4, KER at sample against at insert); the other ablation settings have 2.
+CONTRAST_SEEDS = 5
 
 
 def plural(n: int, one: str, many: str) -> str:
@@ -221,7 +224,7 @@ MATRIX = [
             "FetchPush-v4",
             "ker-ger",
             60_000,
-            seeds=2,
+            seeds=CONTRAST_SEEDS if n == 1 else 2,
             flags=f,
             note=plural(n, "KER trajectory", "KER trajectories"),
         )
@@ -233,7 +236,7 @@ MATRIX = [
             "FetchPush-v4",
             "ker-ger",
             60_000,
-            seeds=2,
+            seeds=CONTRAST_SEEDS if n == 0 else 2,
             flags=(f"--replay-arg=--ger-copies={n}",),
             note=plural(n, "GER copy", "GER copies"),
         )
@@ -246,7 +249,7 @@ MATRIX = [
         "FetchPush-v4",
         "ker-ger",
         60_000,
-        seeds=2,
+        seeds=CONTRAST_SEEDS,
         flags=("--replay-arg=--ker-at=sample",),
         note="KER at sample",
     ),
@@ -317,8 +320,9 @@ def anchor_text(env: str) -> str:
 
 
 # A run's files kept in the results folder (and put back into a fresh clone's run folder):
-# its curves, its final policy's evaluation and where its CPU went (run.sh writes them all).
-KEPT = ("eval.csv", "progress.csv", "final-eval.csv", "cpu.csv")
+# its curves, its final policy's evaluation, where its CPU went and the commit of each of its
+# starts (run.sh writes them all).
+KEPT = ("eval.csv", "progress.csv", "final-eval.csv", "cpu.csv", "commits.csv")
 
 
 def expand(entries: list[Entry], seeds: int | None = None) -> list[Entry]:

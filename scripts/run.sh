@@ -245,8 +245,16 @@ eval_cmd=("$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learne
 # The resolved configuration: every process's command line (runnable as it stands), the
 # task table and the learner's hyper-parameters (which the learner writes itself).
 mkdir -p "$run_dir/config"
+commit=$(git rev-parse --short=12 HEAD 2>/dev/null || echo unknown)
+# Uncommitted changes to what a run executes (not results, prose, tests or the reports).
+dirty=$(git diff --quiet HEAD -- . ':!results' ':!docs' ':!*.md' ':!tests' ':!scripts/matrix.py' \
+  ':!scripts/seeds.py' ':!scripts/plot.py' 2>/dev/null && echo no || echo yes)
+# One row per start of the run (a resumed run adds one), so its results say which code made
+# them: scripts/matrix.py keeps the file with the run's CSVs.
+[ -s "$run_dir/commits.csv" ] || echo "started_utc,commit,uncommitted_changes" >"$run_dir/commits.csv"
+echo "$(date -u +%FT%TZ),$commit,$dirty" >>"$run_dir/commits.csv"
 {
-  echo "# $(date -u +%FT%TZ) $(git rev-parse --short HEAD 2>/dev/null || echo unknown)$(git diff --quiet HEAD 2>/dev/null || echo ' (uncommitted changes)')"
+  echo "# $(date -u +%FT%TZ) $commit$([ "$dirty" = no ] || echo ' (uncommitted changes)')"
   printf '# run.sh:'; printf ' %q' "${command_line[@]}"; echo
   for cmd in replay_cmd learner_cmd actor_cmd eval_cmd; do
     declare -n words=$cmd
