@@ -1,27 +1,28 @@
-"""The learning matrix: KER + GER against plain HER on the Fetch tasks (issue #8).
+"""The learning matrix: KER + GER against plain HER on the Fetch tasks, the paper's
+ablations and the controls it lacks.
 
 Runs every entry of MATRIX in order through scripts/run.sh (the paper's protocol: 10
 deterministic eval episodes every 5,000 real env steps, the rate limiter holding the paper's
 samples-per-insert ratio), skips entries already done, resumes an interrupted one from its
 checkpoints (learner and replay store, both in its run folder), and after each entry writes
-the results page: one curve per task with both methods, a table of steps to 0.5 / 0.8 / 0.9
-eval success, wall time, the ratio held and the exact command, and the raw CSVs.
+the results page: one curve per task, a table of every run's crossings (scripts/seeds.py),
+wall time, the ratio held and the exact command, and the raw CSVs.
 
     .venv/bin/python scripts/matrix.py            # run what is not done, then report
     .venv/bin/python scripts/matrix.py --list     # what is done, what is left
     .venv/bin/python scripts/matrix.py --report   # only rewrite the results page
     .venv/bin/python scripts/matrix.py --only fetchpush-her
     .venv/bin/python scripts/matrix.py --only push-ker-ger --seeds 2   # its seeds 0 and 1
-    .venv/bin/python scripts/matrix.py --only push-ker1 --seeds 4      # 2 more than its own
+    .venv/bin/python scripts/matrix.py --only push-ker2 --seeds 4      # 2 more than its own
 
-Entries with several seeds (issue #23) run once per seed (run.sh --seed 0, 1, ...; seed k's
-run folder is NAME-seedK), and the page summarises them: the mean over seeds with a 95 %
-bootstrap band, the IQM, steps to 0.5 / 0.8 / 0.9 as the median over seeds with min-max,
-each seed's 100-episode final evaluation and wall time (scripts/seeds.py), over the entry's
-own count of seeds or every seed that ran where --seeds ran more. The paper's
-ablations get a table each, with what the settings' order shows; and the README's table
-of multi-seed results is rewritten from the finished seeds (only when the results go to
-the repository's own results/matrix).
+Entries with several seeds run once per seed (run.sh --seed 0, 1, ...; seed k's run folder
+is NAME-seedK), and the page summarises them with scripts/seeds.py's statistics: rliable's
+IQM and the mean with their intervals, the crossings of 0.5 / 0.8 / 0.9 as censored medians
+over all seeds, the targets, each seed's 100-episode final evaluation, wall time and commit,
+over the entry's own count of seeds or every seed that ran where --seeds ran more. Each
+comparison (COMPARISONS) sets its settings against a default in sentences their intervals
+support; and the README's table of multi-seed results is rewritten from the finished seeds
+(only when the results go to the repository's own results/matrix).
 
 Ctrl-C stops the running entry cleanly (its checkpoints are written); the next call goes on.
 Run folders live in --state-dir (runs/matrix, not in git); results in --results-dir
@@ -71,9 +72,9 @@ class Entry:
     # "ker": KER alone (GER off), to tell the two apart.
     method: str
     budget: int
-    # Issue #8's target for this task with KER + GER: eval success >= target within `within` steps.
-    target: float | None = None
-    within: int | None = None
+    # Targets stated before the runs, (X, S): the crossing of X (scripts/seeds.py), median
+    # over seeds, at or before S real env steps.
+    targets: tuple[tuple[float, int], ...] = ()
     # Real env steps between eval rounds.
     epoch: int = EPOCH
     # Tells this run from another of the same task and method in the curves and the table.
@@ -89,6 +90,8 @@ class Entry:
     group: str = ""
     # More run.sh flags, e.g. an ablation's --replay-arg=--ger-copies=1.
     flags: tuple[str, ...] = ()
+    # The learner's own flags (run.sh passes what follows -- to it), e.g. --set batch_size=1280.
+    learner_flags: tuple[str, ...] = ()
 
     def for_seed(self, seed: int) -> Entry:
         """The run of this entry with run.sh --seed `seed`."""
@@ -124,6 +127,8 @@ class Entry:
             cmd += ["--mujoco", self.mujoco]
         if resume:
             cmd.append("--resume")
+        if self.learner_flags:
+            cmd += ["--", *self.learner_flags]
         return cmd
 
 
@@ -142,6 +147,12 @@ KER_TRAJECTORIES = {
 }
 # GER's ablation: goal copies per sampled transition besides the HER goal (4 is the default).
 GER_COPIES = (0, 1, 2)
+# The batch-matched control's replay flags: 5x the sampled transitions per real one (1,280
+# per update, not 256) and 5x the limiter's slack, so updates per real step stay KER + GER's.
+ROWS_1280 = (
+    "--replay-arg=--samples-per-insert=1024",
+    "--replay-arg=--spi-tolerance=512000",
+)
 # Seeds a side of the paper's three contrasts (1 KER trajectory against 16, 0 GER copies
 # against 4, KER at sample against at insert); the other ablation settings have 2.
 CONTRAST_SEEDS = 5
@@ -159,8 +170,7 @@ MATRIX = [
         "FetchPush-v4",
         "ker-ger",
         100_000,
-        0.9,
-        100_000,
+        targets=((0.9, 100_000),),
         note=ORDER_AND_BIASES,
     ),
     Entry("fetchpush-her", "FetchPush-v4", "her", 100_000, note=ORDER_AND_BIASES),
@@ -169,8 +179,7 @@ MATRIX = [
         "FetchSlide-v4",
         "ker-ger",
         100_000,
-        0.8,
-        90_000,
+        targets=((0.8, 90_000),),
         note=ORDER_AND_BIASES,
     ),
     Entry(
@@ -178,8 +187,7 @@ MATRIX = [
         "FetchPickAndPlace-v4",
         "ker-ger",
         300_000,
-        0.8,
-        275_000,
+        targets=((0.8, 275_000),),
         note=BIASES,
     ),
     Entry("fetchslide-her", "FetchSlide-v4", "her", 100_000, note=ORDER_AND_BIASES),
@@ -192,8 +200,7 @@ MATRIX = [
         "FetchSlide-v4",
         "ker-ger",
         300_000,
-        0.8,
-        90_000,
+        targets=((0.8, 90_000),),
         note=BIASES,
     ),
     # Its baseline: the same learner and budget with KER and GER off.
@@ -211,7 +218,15 @@ MATRIX = [
         mujoco="2.3.7",
     ),
     # Issue #23: several seeds each, all with the current learner.
-    Entry("push-ker-ger", "FetchPush-v4", "ker-ger", 100_000, 0.9, 100_000, seeds=5, note=CURRENT),
+    Entry(
+        "push-ker-ger",
+        "FetchPush-v4",
+        "ker-ger",
+        100_000,
+        targets=((0.9, 100_000),),
+        seeds=5,
+        note=CURRENT,
+    ),
     Entry("push-her", "FetchPush-v4", "her", 100_000, seeds=5, note=CURRENT),
     Entry(
         "pickandplace-ker-ger", "FetchPickAndPlace-v4", "ker-ger", 150_000, seeds=3, note=CURRENT
@@ -256,46 +271,137 @@ MATRIX = [
     # Every ablation's default setting, to the ablations' budget: push-ker-ger's seeds cut at
     # 60,000 would give its curves, but their final policies are those of 100,000 steps.
     Entry("push-default", "FetchPush-v4", "ker-ger", 60_000, seeds=2, note="default settings"),
+    # Whether GER's goals or GER's larger batch does the work: KER + GER trains on 256
+    # transitions × 5 goals = 1,280 rows an update; these train plain HER, and KER alone, on
+    # 1,280 transitions an update at the same updates per real step.
+    Entry(
+        "push-her-rows1280",
+        "FetchPush-v4",
+        "her",
+        100_000,
+        seeds=3,
+        flags=ROWS_1280,
+        learner_flags=("--set", "batch_size=1280"),
+        note="1,280-row batches",
+    ),
+    Entry(
+        "push-ker-rows1280",
+        "FetchPush-v4",
+        "ker",
+        100_000,
+        seeds=3,
+        flags=ROWS_1280,
+        learner_flags=("--set", "batch_size=1280"),
+        note="1,280-row batches",
+    ),
+    # Learning in env steps should not depend on how many actor processes feed the server:
+    # the samples-per-insert limiter holds the ratio (compare push-ker-ger, 1 process).
+    Entry(
+        "push-ker-ger-actors4",
+        "FetchPush-v4",
+        "ker-ger",
+        100_000,
+        seeds=3,
+        flags=("--actors", "4"),
+        note="4 actor processes",
+    ),
+    # PickAndPlace at the paper's budget, targets from ITER's 1-worker curve (ANCHORS).
+    Entry(
+        "pickandplace-ker-ger-300k",
+        "FetchPickAndPlace-v4",
+        "ker-ger",
+        300_000,
+        targets=((0.8, 240_000), (0.9, 340_000)),
+        seeds=5,
+        note=CURRENT,
+    ),
+    Entry("pickandplace-her-300k", "FetchPickAndPlace-v4", "her", 300_000, seeds=3, note=CURRENT),
 ]
 
 
 @dataclass(frozen=True)
-class Ablation:
-    """One of the paper's ablations: one task and budget at several settings, each an entry
-    of MATRIX; the last setting is the default. An entry whose runs go past the budget is
-    cut there, and its final policies are not the budget's."""
+class Comparison:
+    """Settings of one task against a default at one budget, each an entry of MATRIX: the
+    paper's ablations and the controls it lacks. Each setting is set against the default on
+    the mean eval over the budget and on the final policies' 100-episode success
+    (scripts/seeds.py's contrasts). An entry whose runs go past the budget is cut there, and
+    its final policies are not the budget's."""
 
     question: str
     # (setting, entry name), in the order the page lists them.
     levels: tuple[tuple[str, str], ...]
-    # Whether the settings are ordered, so the page says whether the results rise with them.
-    ordered: bool = True
+    # The default: its curves (cut at the budget) and, where they end there, its finals.
+    default: tuple[str, str]
+    # The default's own runs to the budget, whose finals stand for it where its curves'
+    # runs go on past the budget (None: the default's runs end at the budget).
+    final_default: tuple[str, str] | None = None
     budget: int = 60_000
+    # Whether the page also gives the difference of the mean curves at each eval step.
+    per_step: bool = False
 
     @property
     def slug(self) -> str:
         return self.levels[0][1]
 
+    @property
+    def rows(self) -> tuple[tuple[str, str], ...]:
+        """Every row of the comparison's table: the settings, the default, its own runs."""
+        return (*self.levels, self.default, *([self.final_default] if self.final_default else []))
 
-ABLATIONS = (
-    Ablation(
-        "KER trajectories per real episode (GER on)",
-        tuple((str(n), f"push-ker{n}") for n in KER_TRAJECTORIES)
-        + (("16, the default", "push-default"),),
+
+# The ablations' default: push-ker-ger's five seeds (the paper's settings, the same code as
+# push-default's) cut at 60,000, whose final policies are those of 100,000 steps; and
+# push-default's own runs to 60,000 for the final policies.
+DEFAULT_60K = ("the default, push-ker-ger cut at 60,000", "push-ker-ger")
+DEFAULT_OWN = ("the default's own runs to 60,000", "push-default")
+COMPARISONS = (
+    Comparison(
+        "KER trajectories per real episode (GER on; the default stores 16)",
+        tuple((plural(n, "trajectory", "trajectories"), f"push-ker{n}") for n in KER_TRAJECTORIES),
+        DEFAULT_60K,
+        DEFAULT_OWN,
     ),
-    Ablation(
-        "GER goal copies per sampled transition (KER's 16 trajectories)",
-        tuple((str(n), f"push-ger{n}") for n in GER_COPIES) + (("4, the default", "push-default"),),
+    Comparison(
+        "GER goal copies per sampled transition (KER's 16 trajectories; the default has 4)",
+        tuple((plural(n, "GER copy", "GER copies"), f"push-ger{n}") for n in GER_COPIES),
+        DEFAULT_60K,
+        DEFAULT_OWN,
     ),
-    Ablation(
-        "KER at sample (one reflection drawn per sampled transition) or at insert (stored)",
-        (("at sample", "push-ker-at-sample"), ("at insert, the default", "push-default")),
-        ordered=False,
+    Comparison(
+        "KER at sample (one reflection drawn per sampled transition) or at insert (stored, "
+        "the default)",
+        (("KER at sample", "push-ker-at-sample"),),
+        DEFAULT_60K,
+        DEFAULT_OWN,
+    ),
+    Comparison(
+        "GER's goals or GER's batch: KER + GER trains on 256 transitions × 5 goals = 1,280 "
+        "rows an update; the controls train on 1,280 transitions at the same updates per real "
+        "step",
+        (
+            ("KER alone, 1,280 rows", "push-ker-rows1280"),
+            ("plain HER, 1,280 rows", "push-her-rows1280"),
+            ("plain HER, 256 rows", "push-her"),
+        ),
+        ("KER + GER, 1,280 rows", "push-ker-ger"),
+        budget=100_000,
+    ),
+    Comparison(
+        "Learning against the number of actor processes (KER + GER, 2 envs each)",
+        (("4 actor processes", "push-ker-ger-actors4"),),
+        ("1 actor process", "push-ker-ger"),
+        budget=100_000,
+        per_step=True,
     ),
 )
-# Entries that exist only as an ablation's setting or default: the page shows them there, not
-# among the task's runs.
-ABLATION_ONLY = {name for a in ABLATIONS for _, name in a.levels}
+# Entries that exist only in a comparison: the page shows them there, not among the task's
+# runs nor in the README's table.
+COMPARISON_ONLY = {
+    name
+    for c in COMPARISONS
+    for _, name in c.rows
+    if next(e for e in MATRIX if e.name == name).note != CURRENT
+}
 
 
 # What the paper's authors report, read off their 1-worker ITER and plain HER curves
@@ -351,10 +457,98 @@ def final_eval(folder: Path) -> float | None:
     return int(last["successes"]) / int(last["episodes"])
 
 
+# The code a run's learning depends on: two seeds whose commits differ here did not run the
+# same learner or sampler.
+LEARNING_CODE = (
+    "learner/src",
+    "replay/src/sampler.rs",
+    "replay/src/table.rs",
+    "replay/src/rate_limiter.rs",
+    "replay/src/kaleidoscope.rs",
+    "replay/src/reflection.rs",
+    "replay/src/task.rs",
+)
+
+
+def git(*args: str) -> str:
+    return subprocess.run(
+        ["git", *args], cwd=ROOT, check=True, capture_output=True, text=True
+    ).stdout.strip()
+
+
+def learning_changes(commits: list[str]) -> list[str] | None:
+    """The commits between the earliest and the latest of `commits` that changed
+    LEARNING_CODE (`%h %s`), or None where git cannot tell (no git, a shallow clone)."""
+    known = list(dict.fromkeys(c for c in commits if c != "unknown"))
+    if len(known) < 2:
+        return []
+    try:
+        when = {c: int(git("log", "-1", "--format=%ct", c)) for c in known}
+        first, last = min(known, key=when.__getitem__), max(known, key=when.__getitem__)
+        return git("log", "--format=%h %s", f"{first}..{last}", "--", *LEARNING_CODE).splitlines()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def commits_line(runs: list[Entry], state: Path) -> str:
+    """Which commit each seed ran at (each start of a resumed run), and whether the
+    learner's or the sampler's code changed between them."""
+    per_seed, commits, dirty = [], [], []
+    for run in runs:
+        starts = rows(state / run.name / "commits.csv")
+        ran_at = list(dict.fromkeys(r["commit"] for r in starts)) or ["unknown"]
+        commits += ran_at
+        per_seed.append(f"seed {run.seed} {' then '.join(ran_at)}")
+        if any(r["uncommitted_changes"] == "yes" for r in starts):
+            dirty.append(f"seed {run.seed}")
+    line = "- commits (results/README.md says how they are known): " + ", ".join(per_seed)
+    if dirty:
+        line += f"; with uncommitted changes to the code: {', '.join(dirty)}"
+    changes = learning_changes(commits)
+    if changes is None:
+        return line + "; whether the learner or the sampler changed between them: unknown"
+    if not changes:
+        return line + "; the learner's and the sampler's code are the same at all of them"
+    shown = "; ".join(c[:80] for c in changes[:3])
+    if len(changes) > 3:
+        shown += f"; and {len(changes) - 3} more"
+    return (
+        line + f"; **the seeds span {plural(len(changes), 'change', 'changes')} of the learner's "
+        f"or the sampler's code**: {shown}"
+    )
+
+
+def finals_text(finals: list[float | None]) -> str:
+    """Each seed's final 100-episode success and, where every seed has one, their IQM and
+    mean with rliable's intervals."""
+    shown = ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
+    if len(finals) < 2 or None in finals:
+        return shown
+    scores = [f for f in finals if f is not None]
+    return f"{shown}; IQM {stats.iqm(scores)}, mean {stats.mean(scores)}"
+
+
+def target_verdicts(entry: Entry, curves: list[stats.Curve], finished: bool) -> list[str]:
+    """Each of the entry's targets judged on the median crossing over its seeds."""
+    out = []
+    for x, by in entry.targets:
+        median = stats.median_crossing([stats.crossing(c, x) for c in curves])
+        if median <= by:
+            verdict = "met"
+        elif finished or max(c[0][-1] for c in curves) >= by + (stats.WINDOW - 1) * entry.epoch:
+            verdict = "missed"
+        else:
+            verdict = "open"
+        what = "median crossing" if len(curves) > 1 else "crossing"
+        out.append(f"{what} of {x} by {by:,}: {verdict}")
+    return out
+
+
 def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
     """The multi-seed summary of one entry over its finished seeds (a seed still running
-    would cut the shared steps short): a table and a curve with the mean, its 95 %
-    bootstrap band over seeds, the IQM and each seed drawn faint."""
+    would cut the shared steps short): rliable's IQM and the mean with their intervals at
+    the last evals, a plot of the IQM with its band and each seed faint, the crossings as
+    censored medians over all seeds, the targets, the finals, wall times and commits."""
     ran = [e for e in group if done(e, state / e.name)]
     running = [e for e in group if evals(state / e.name) and e not in ran]
     if len(ran) < 2:
@@ -370,137 +564,185 @@ def seed_section(group: list[Entry], state: Path, results: Path) -> list[str]:
             for e in running
         ),
         *([""] if running else []),
-        "| over seeds | " + " | ".join(f"{x:,}" for x in grid[-6:]) + " |",
-        "| --- |" + " --- |" * len(grid[-6:]),
     ]
     if len(grid):
-        lo, hi = stats.bootstrap_band(table)
-        mean, iqm = table.mean(axis=0), stats.iqm(table, axis=0)
-        cells = [f"{m:.2f} [{a:.2f}, {b:.2f}]" for m, a, b in zip(mean, lo, hi, strict=True)]
-        lines.append("| mean [95 % bootstrap] | " + " | ".join(cells[-6:]) + " |")
-        lines.append("| IQM | " + " | ".join(f"{v:.2f}" for v in iqm[-6:]) + " |")
+        iqm, lo, hi = stats.iqm_curve(table)
+        mean, mean_lo, mean_hi = stats.mean_curve(table)
+
+        def cells(v, a, b) -> str:
+            shown = zip(v, a, b, strict=True)
+            return " | ".join(f"{m:.2f} [{x:.2f}, {y:.2f}]" for m, x, y in shown)
+
+        lines += [
+            "| over seeds, at step | " + " | ".join(f"{x:,}" for x in grid[-6:]) + " |",
+            "| --- |" + " --- |" * len(grid[-6:]),
+            f"| IQM [95 % CI] | {cells(iqm[-6:], lo[-6:], hi[-6:])} |",
+            f"| mean [95 % CI] | {cells(mean[-6:], mean_lo[-6:], mean_hi[-6:])} |",
+            "",
+        ]
         png = results / f"{head.group}-seeds.png"
         plot.draw_seeds(
-            curves, grid, mean, lo, hi, png, f"{head.env}: {head.label}", ANCHORS.get(head.env)
+            curves, grid, iqm, lo, hi, png, f"{head.env}: {head.label}", ANCHORS.get(head.env)
         )
         lines[2:2] = [f"![{head.group}]({png.name})", ""]
-    lines += [""]
     for t in THRESHOLDS:
-        reach = stats.median_range([stats.steps_to(c, t) for c in curves])
-        lines.append(f"- steps to {t}: {reach} (median over seeds, min–max)")
+        reach = stats.censored_median([stats.crossing(c, t) for c in curves], head.budget)
+        lines.append(f"- crossing of {t}: {reach} (median over seeds, min–max)")
+    verdicts = target_verdicts(head, curves, len(ran) == len(group))
+    if verdicts:
+        lines.append("- targets stated before the runs: " + "; ".join(verdicts))
     finals = [final_eval(state / e.name) for e in ran]
-    shown = ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
-    lines.append(f"- final policy, 100 episodes, per seed: {shown}")
+    lines.append(f"- final policy, 100 episodes, per seed: {finals_text(finals)}")
     walls = [wall_minutes(state / e.name) for e in ran]
     lines.append(
         "- wall time per seed: " + ", ".join("–" if w is None else f"{w:.0f} min" for w in walls)
     )
+    lines.append(commits_line(ran, state))
     return lines + [""]
 
 
-def ablation_section(ablation: Ablation, state: Path, results: Path) -> list[str]:
-    """One ablation's table (per setting, over the seeds that reached the budget: the mean
-    eval success over the whole budget, the mean of the last 3 evals, steps to 0.5 and 0.8,
-    each seed's 100-episode evaluation of its final policy),
-    a plot of each setting's mean curve, and what the numbers say about the order."""
-    b = ablation.budget
+@dataclass
+class Scored:
+    """One row of a comparison: its seeds' curves cut at the budget and their scores."""
+
+    label: str
+    curves: list[stats.Curve]
+    # The mean eval over the budget and the mean of its last 3 evals, per seed.
+    whole: list[float]
+    last3: list[float]
+    # Each seed's final 100-episode success, where every seed has one at the budget.
+    finals: list[float] | None
+
+
+def scored(label: str, entry: Entry, state: Path, budget: int) -> Scored | None:
+    """`entry`'s seeds that reached `budget`, scored (None: no seed has)."""
+    curves, finals = [], []
+    for run in expand([entry]):
+        pts = [(x, v) for x, v in evals(state / run.name) if x <= budget]
+        if pts and pts[-1][0] >= budget:
+            curves.append(([x for x, _ in pts], [v for _, v in pts]))
+            finals.append(final_eval(state / run.name) if entry.budget == budget else None)
+    if not curves:
+        return None
+    kept = [f for f in finals if f is not None]
+    return Scored(
+        label,
+        curves,
+        [float(np.mean(v)) for _, v in curves],
+        [float(np.mean(v[-3:])) for _, v in curves],
+        kept if len(kept) == len(finals) else None,
+    )
+
+
+# The two scores every setting is set against the default on.
+BUDGET_MEASURE = "Mean eval over the budget"
+FINAL_MEASURE = "Final policies' 100-episode success"
+
+
+def comparison_section(c: Comparison, state: Path, results: Path) -> list[str]:
+    """One comparison: a table of every row's seeds (scores with rliable's intervals,
+    the crossing of 0.5, the finals), a plot of each row's IQM curve, and each setting's
+    contrast with the default on both measures, in sentences the intervals support."""
+    b = c.budget
     lines = [
-        f"### {ablation.question}",
+        f"### {c.question}",
         "",
-        f"| setting | seeds | mean eval over 0–{b:,} (min–max over seeds) "
-        "| mean of the last 3 evals | steps to 0.5 | steps to 0.8 "
-        "| final policy, 100 episodes, per seed |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        f"| setting | seeds | mean eval over 0–{b:,} [95 % CI] | mean of the last 3 evals "
+        "[95 % CI] | crossing of 0.5 | final policy, 100 episodes, per seed |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
-    scores: list[tuple[str, float | None]] = []
-    # Each setting's mean over seeds of its final policies' 100-episode success, where every
-    # seed has one at the budget.
-    final_scores: list[tuple[str, float | None]] = []
-    series = []
     entries = {e.name: e for e in reported(state)}
-    # A default with more seeds than the settings counts as many as they have.
-    settings = [entries[n].seeds for _, n in ablation.levels[:-1] if n in entries]
-    count = min(settings, default=None)
-    for setting, name in ablation.levels:
+    data: dict[str, Scored] = {}
+    series = []
+    for label, name in c.rows:
         if name not in entries:
             continue
-        entry = entries[name]
-        curves, finals = [], []
-        for run in expand([entry])[:count]:
-            pts = [(x, v) for x, v in evals(state / run.name) if x <= b]
-            if pts and pts[-1][0] >= b:
-                curves.append(([x for x, _ in pts], [v for _, v in pts]))
-                finals.append(final_eval(state / run.name))
-        # A run with a longer budget has its final policy past this one's.
-        at_budget = entry.budget == b
-        final = (
-            ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
-            if at_budget
-            else f"– (its runs go on to {entry.budget:,})"
-        )
-        scored = at_budget and finals and None not in finals
-        final_scores.append((setting, float(np.mean(finals)) if scored else None))
-        if not curves:
-            lines.append(f"| {setting} | 0 | not run yet | | | | |")
-            scores.append((setting, None))
+        row = scored(label, entries[name], state, b)
+        if row is None:
+            lines.append(f"| {label} | 0 | not run yet | | | |")
             continue
-        whole = [float(np.mean(v)) for _, v in curves]
-        last3 = [float(np.mean(v[-3:])) for _, v in curves]
-        scores.append((setting, float(np.mean(whole))))
-        spread = f"{np.mean(whole):.2f} ({min(whole):.2f}–{max(whole):.2f})"
-        lines.append(
-            f"| {setting} | {len(curves)} | {spread} "
-            f"| {np.mean(last3):.2f} | "
-            + " | ".join(
-                stats.median_range([stats.steps_to(c, t) for c in curves]) for t in (0.5, 0.8)
+        data[name] = row
+        final = (
+            finals_text(row.finals)
+            if row.finals is not None
+            else (
+                f"– (its runs go on to {entries[name].budget:,})"
+                if entries[name].budget != b
+                else "–"
             )
-            + f" | {final} |"
         )
-        grid, table = stats.common_grid(curves)
-        series.append((list(grid), list(table.mean(axis=0)), f"{setting}, mean of {len(curves)}"))
-    lines += ["", ordering(ablation, scores), ""]
-    if len(final_scores) == len(ablation.levels) and all(v is not None for _, v in final_scores):
-        lines += [ordering(ablation, final_scores, FINAL_MEASURE), ""]
-    if series:
-        png = results / f"ablation-{ablation.slug}.png"
-        plot.draw(series, png, f"FetchPush-v4: {ablation.question}")
-        lines[2:2] = [f"![{ablation.question}]({png.name})", ""]
-    return lines
-
-
-# What an ablation's verdicts are judged on: the evals over the whole budget, and the final
-# policies' 100-episode evaluations (fewer points, each less noisy).
-BUDGET_MEASURE = "The mean eval over the budget"
-FINAL_MEASURE = "The final policies' mean 100-episode success"
-
-
-def ordering(
-    ablation: Ablation, scores: list[tuple[str, float | None]], measure: str = BUDGET_MEASURE
-) -> str:
-    """What the settings' scores (by `measure`) say: for ordered settings whether they rise
-    with every step and by how much each step adds; otherwise the difference to the
-    default."""
-    finished = [(name, v) for name, v in scores if v is not None]
-    if len(finished) < len(scores):
-        return (
-            f"{len(finished)} of {len(scores)} settings have finished; the order is judged "
-            "once all have."
+        reach = stats.censored_median([stats.crossing(x, 0.5) for x in row.curves], b)
+        lines.append(
+            f"| {label} | {len(row.curves)} | {stats.mean(row.whole)} | {stats.mean(row.last3)} "
+            f"| {reach} | {final} |"
         )
-    if not ablation.ordered:
-        (a, x), (d, y) = scores[0], scores[-1]
-        return f"{measure}: {d} {y:.2f}, {a} {x:.2f} ({y - x:+.2f} for {d})."
-    # Steps as the page prints them, to 2 decimals: a step that prints as +0.00 is flat.
-    steps = [(a, b, round(y - x, 2)) for (a, x), (b, y) in itertools.pairwise(scores)]
-    gains = ", ".join(f"{a} → {b}: {d:+.2f}" for a, b, d in steps)
-    falls = [f"{a} to {b}" for a, b, d in steps if d < 0]
-    flats = [f"{a} to {b}" for a, b, d in steps if d == 0]
-    if falls:
-        verdict = "is not monotonic: it falls from " + ", from ".join(falls)
-    elif flats:
-        verdict = "never falls, but is flat from " + ", from ".join(flats)
-    else:
-        verdict = "rises with every setting"
-    return f"{measure} {verdict} ({gains})."
+        grid, table = stats.common_grid(row.curves)
+        iqm = list(stats.iqm_curve(table)[0])
+        series.append((list(grid), iqm, f"{label}, IQM of {len(table)}"))
+    lines += [
+        "",
+        "Each setting against the default: the difference of their means with its 95 % "
+        "stratified bootstrap interval; P, rliable's probability of improvement (that a seed "
+        "of the setting scores above a seed of the default) with its interval; and where the "
+        "interval holds 0, the seeds a side that a true difference of the size seen would "
+        "need to be found at the 5 % level 80 % of the time, from the seeds' spread. A "
+        "difference is called one only where its interval excludes 0 and Welch's t-test "
+        "agrees at the 5 % level (a percentile bootstrap over a few seeds runs narrow); a side "
+        f"with fewer than {stats.MIN_SEEDS} seeds gets no interval and no verdict.",
+        "",
+    ]
+    default, final_default = c.default, c.final_default or c.default
+    for label, name in c.levels:
+        if name not in data or default[1] not in data:
+            lines.append(f"- {label}: waits for its seeds and the default's.")
+            continue
+        row, base = data[name], data[default[1]]
+        said = [
+            stats.contrast(label, row.whole, short(default), base.whole).verdict(BUDGET_MEASURE)
+        ]
+        own = data.get(final_default[1])
+        if row.finals is not None and own is not None and own.finals is not None:
+            versus = stats.contrast(label, row.finals, short(final_default), own.finals)
+            said.append(versus.verdict(FINAL_MEASURE))
+        lines.append("- " + " ".join(said))
+    if c.per_step:
+        lines += ["", *per_step_table(c, data)]
+    if len(series) > 1:
+        png = results / f"comparison-{c.slug}.png"
+        plot.draw(series, png, f"{entries[c.default[1]].env}: {c.question.split(':')[0]}")
+        lines[2:2] = [f"![{c.question}]({png.name})", ""]
+    return lines + [""]
+
+
+def short(row: tuple[str, str]) -> str:
+    """A row's label in sentences: up to its first ", "."""
+    return row[0].split(", ")[0]
+
+
+def per_step_table(c: Comparison, data: dict[str, Scored]) -> list[str]:
+    """Each setting's mean curve minus the default's at each eval step both reached, with
+    the difference's 95 % interval."""
+    base = data.get(c.default[1])
+    out = []
+    for label, name in c.levels:
+        if base is None or name not in data:
+            continue
+        grid, a = stats.common_grid(data[name].curves)
+        base_grid, d = stats.common_grid(base.curves)
+        steps = [x for x in grid if x in set(base_grid)]
+        cells = []
+        for x in steps:
+            i, j = list(grid).index(x), list(base_grid).index(x)
+            cells.append(str(stats.difference(list(a[:, i]), list(d[:, j]))))
+        out += [
+            f"{label} minus {c.default[0]}, mean eval success at each step [95 % CI]:",
+            "",
+            "| step | " + " | ".join(f"{x:,}" for x in steps) + " |",
+            "| --- |" + " --- |" * len(steps),
+            "| difference | " + " | ".join(cells) + " |",
+            "",
+        ]
+    return out
 
 
 # The README's block of multi-seed results, which report() rewrites between these lines.
@@ -521,16 +763,18 @@ def paper_steps(env: str, method: str) -> str:
 
 
 def headline(state: Path) -> list[str]:
-    """The README's table: each multi-seed entry with the current learner, over its
-    finished seeds: steps to 0.8 and 0.9 (median, min–max), each seed's 100-episode final
-    evaluation and wall time."""
+    """The README's table: each multi-seed entry with the current learner (not a
+    comparison's own), over its finished seeds: the crossings of 0.8 and 0.9 (censored
+    medians over seeds, min–max), the final 100-episode evaluations (per seed, with
+    rliable's IQM and its interval) and wall times."""
     lines = [
-        "| task | method | seeds done | steps to 0.8 | steps to 0.9 "
-        "| final 100-episode evals | wall time per seed | the paper: steps to 0.8 |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| task | method | real env steps | seeds done | crossing of 0.8 | crossing of 0.9 "
+        "| final 100-episode evals: per seed; IQM [95 % CI] | wall time per seed "
+        "| the paper: steps to 0.8 |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for entry in reported(state):
-        if entry.seeds < 2 or entry.note != CURRENT:
+        if entry.seeds < 2 or entry.note != CURRENT or entry.name in COMPARISON_ONLY:
             continue
         runs = expand([entry])
         finished = [r for r in runs if done(r, state / r.name)]
@@ -538,19 +782,18 @@ def headline(state: Path) -> list[str]:
             continue
         curves = [plot.read(state / r.name / "eval.csv") for r in finished]
         reach = [
-            stats.median_range([stats.steps_to(c, t) for c in curves]).replace(
-                "not reached", f"not in {entry.budget:,}"
-            )
+            stats.censored_median([stats.crossing(c, t) for c in curves], entry.budget)
             for t in (0.8, 0.9)
         ]
         finals = [final_eval(state / r.name) for r in finished]
+        shown = ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
+        if len(finals) > 1 and None not in finals:
+            shown += f"; {stats.iqm([f for f in finals if f is not None])}"
         walls = [wall_minutes(state / r.name) for r in finished]
         label = METHODS[entry.method][0]
         lines.append(
-            f"| {entry.env} | [{label}](results/matrix/README.md) "
-            f"| {len(finished)} of {len(runs)} | {reach[0]} | {reach[1]} | "
-            + ", ".join("–" if f is None else f"{f:.2f}" for f in finals)
-            + " | "
+            f"| {entry.env} | [{label}](results/matrix/README.md) | {entry.budget:,} "
+            f"| {len(finished)} of {len(runs)} | {reach[0]} | {reach[1]} | {shown} | "
             + ", ".join("–" if w is None else f"{w:.0f}" for w in walls)
             + f" min | {paper_steps(entry.env, entry.method)} |"
         )
@@ -583,14 +826,14 @@ def write_headline(readme: Path, state: Path) -> None:
 
 
 def compute_line(state: Path) -> str:
-    """The machine time the runs of the page took, all and issue #23's."""
+    """The machine time the runs of the page took, all and the current learner's."""
     minutes = {e: wall_minutes(state / e.name) for e in expand(reported(state))}
     walls = {e: m / 60 for e, m in minutes.items() if m is not None}
     current = [w for e, w in walls.items() if "older learner" not in e.note]
     return (
         f"Total compute: {len(walls)} runs, {sum(walls.values()):.1f} hours of wall time on "
         f"this 2-core machine (both cores for that long: {2 * sum(walls.values()):.0f} "
-        "core-hours); issue #23's runs "
+        "core-hours); the runs "
         f"with the current learner: {len(current)}, {sum(current):.1f} hours. A run's wall time "
         "includes whatever else ran on the machine with it (results/README.md)."
     )
@@ -708,15 +951,24 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
         f"the mean of 10 deterministic episodes every {EPOCH:,} real env steps "
         "(the paper's epoch);",
         "the replay server's rate limiter holds 204.8 sampled transitions per real one (the",
-        'paper\'s 40 batches of 256 per 50-step episode, docs/DESIGN.md §5). "steps to X" is the',
-        "first eval at or above X (single 10-episode evals are noisy: see the curves). Runs",
-        'marked "older learner" predate the current learner\'s update order or its zero biases',
-        "([results/README.md](../README.md) says which); issue #23's seeds all run the",
+        "paper's 40 batches of 256 per 50-step episode, docs/DESIGN.md §5). Runs marked",
+        '"older learner" predate the current learner\'s update order or its zero biases',
+        "([results/README.md](../README.md) says which); the multi-seed entries run the",
         "current one.",
         "",
-        "| run | method | real env steps | last eval | mean of last 3 | steps to 0.5 | to 0.8 "
-        "| to 0.9 | target | wall time | sampled per real transition |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"**The crossing of X** is the first eval step from which the mean of that eval and the "
+        f"next {stats.WINDOW - 1} ({10 * stats.WINDOW} episodes) is at least X. One 10-episode "
+        "eval is too noisy to time a policy by (one whose true success is 0.7 scores 0.8 or more "
+        "in a single eval 38 % of the time, over three evals 16 %); the first single eval at or "
+        "above X is given only under that name. Over seeds, a crossing is the **median over all "
+        'seeds**, a seed that never crossed counting as beyond the budget ("> 100,000" once '
+        "half or more miss). IQMs, means and their **95 % intervals** are rliable's "
+        "(`rliable` 1.2.0: its IQM, `trim_mean(x, 0.25)`, and its stratified bootstrap over "
+        f"seeds, {stats.BOOTSTRAP:,} resamples); with 3 seeds the IQM is the mean.",
+        "",
+        "| run | method | real env steps | last eval | mean of last 3 | crossing of 0.5 | of 0.8 "
+        "| of 0.9 | first single eval ≥ 0.9 | target | wall time | sampled per real transition |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     commands = []
     matrix = reported(state)
@@ -725,7 +977,7 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
         if not (folder / "eval.csv").exists():
             lines.append(
                 f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) "
-                "| | | | | | | | |"
+                "| | | | | | | | | |"
             )
             continue
         out = results / entry.name
@@ -742,19 +994,14 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
             "" if done(entry, folder) else " (in progress)"
         )
         last3 = [s for _, s in points[-3:]]
-        target = ""
-        if entry.target is not None:
-            first = stats.steps_to(curve, entry.target)
-            reached = first if first is not None and first <= entry.within else None
-            past = done(entry, folder) or points[-1][0] >= entry.within
-            verdict = "met" if reached is not None else ("missed" if past else "open")
-            target = f"≥ {entry.target} by {entry.within:,}: {verdict}"
         wall = float(last.get("wall_s", 0) or 0)
         lines.append(
             f"| {entry.name} | {entry.label} | {status} | {points[-1][1]:.2f} "
             f"| {sum(last3) / len(last3):.2f} | "
-            + " | ".join(fmt_steps(stats.steps_to(curve, t)) for t in THRESHOLDS)
-            + f" | {target} | {wall / 60:.0f} min "
+            + " | ".join(fmt_steps(stats.crossing(curve, t)) for t in THRESHOLDS)
+            + f" | {fmt_steps(stats.first_eval_at(curve, 0.9))} "
+            f"| {'; '.join(target_verdicts(entry, [curve], done(entry, folder)))} "
+            f"| {wall / 60:.0f} min "
             f"| {float(last.get('samples_per_insert', 0) or 0):.1f} |"
         )
         shown = state.relative_to(ROOT) if state.is_relative_to(ROOT) else state
@@ -768,7 +1015,7 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
     ]
     lines += commands + ["```", "", compute_line(state), ""]
     for env in dict.fromkeys(e.env for e in matrix):
-        entries = [e for e in matrix if e.env == env and e.name not in ABLATION_ONLY]
+        entries = [e for e in matrix if e.env == env and e.name not in COMPARISON_ONLY]
         groups = [
             [r for r in expand([e]) if (state / r.name / "eval.csv").exists()] for e in entries
         ]
@@ -795,22 +1042,21 @@ def report(state: Path, results: Path, readme: Path | None = None) -> Path:
                 f"every {e.epoch:,} steps from 0: {per_epoch}",
                 "",
             ]
-    # A trimmed MATRIX (tests, a user's own) may leave out the ablations' entries.
+    # A trimmed MATRIX (tests, a user's own) may leave out the comparisons' entries.
     names = {e.name for e in MATRIX}
-    ablations = [a for a in ABLATIONS if any(n in names for _, n in a.levels[:-1])]
-    if ablations:
+    comparisons = [c for c in COMPARISONS if any(n in names for _, n in c.levels)]
+    if comparisons:
         lines += [
-            "## The paper's ablations, FetchPush-v4",
+            "## The paper's ablations and the controls it lacks",
             "",
-            "Each setting's seeds to 60,000 real env steps, the default's (push-default) as",
-            "well; only seeds that reached 60,000 count. With 2 seeds of 10-episode evals, a",
-            "difference smaller than the spread between a setting's seeds is not a finding.",
-            "The last column, each seed's final policy over 100 episodes, is the least noisy",
-            "figure; each ablation's order is judged on both.",
+            "Each setting's seeds to the budget (only seeds that reached it count) against the",
+            "default's. Every verdict below is one its interval supports: where the interval of",
+            "a difference holds 0 the two cannot be told apart with the seeds run, and the",
+            "sentence says how many seeds a side a true difference of the size seen would need.",
             "",
         ]
-    for ablation in ablations:
-        lines += ablation_section(ablation, state, results)
+    for comparison in comparisons:
+        lines += comparison_section(comparison, state, results)
     page = results / "README.md"
     page.write_text("\n".join(lines))
     if readme is not None:

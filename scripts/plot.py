@@ -85,16 +85,16 @@ def draw(
     finish(fig, ax, output, title)
 
 
-def draw_seeds(curves, grid, mean, lo, hi, output: Path, title: str, anchors=None) -> None:
-    """Each seed's curve faint, and over the steps all seeds reached the mean with its
-    bootstrap band (scripts/seeds.py), and the paper's points where given, into a PNG at
-    `output`."""
+def draw_seeds(curves, grid, iqm, lo, hi, output: Path, title: str, anchors=None) -> None:
+    """Each seed's curve faint, and over the steps all seeds reached rliable's IQM with its
+    95 % stratified bootstrap interval (scripts/seeds.py), and the paper's points where
+    given, into a PNG at `output`."""
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
     for steps, success in curves:
         ax.plot(steps, success, color="tab:blue", alpha=0.25, linewidth=1)
-    ax.fill_between(grid, lo, hi, color="tab:blue", alpha=0.2, label="95 % bootstrap band")
+    ax.fill_between(grid, lo, hi, color="tab:blue", alpha=0.2, label="95 % interval (rliable)")
     ax.plot(
-        grid, mean, color="tab:blue", marker="o", markersize=3, label=f"mean of {len(curves)} seeds"
+        grid, iqm, color="tab:blue", marker="o", markersize=3, label=f"IQM of {len(curves)} seeds"
     )
     if anchors:
         mark_anchors(ax, anchors, max(max(steps, default=0) for steps, _ in curves))

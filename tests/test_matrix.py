@@ -6,7 +6,6 @@ next clone."""
 from __future__ import annotations
 
 import csv
-import dataclasses
 import os
 import signal
 import subprocess
@@ -23,7 +22,8 @@ PYTHON = ROOT / ".venv" / "bin" / "python"
 MAIN = (
     "import sys; sys.path.insert(0, 'scripts'); import matrix; "
     "matrix.MATRIX[:] = "
-    "[matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 4000, 0.9, 4000, epoch=1000)]; "
+    "[matrix.Entry('reach', 'FetchReach-v4', 'ker-ger', 4000, targets=((0.9, 4000),), "
+    "epoch=1000)]; "
     "matrix.main()"
 )
 
@@ -86,7 +86,13 @@ def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path)
     assert not packed.exists(), "a finished entry keeps no pack"
 
     page = (results / "README.md").read_text()
-    assert "| reach | KER + GER |" in page and "≥ 0.9 by 4,000" in page, page
+    assert "| reach | KER + GER |" in page and "crossing of 0.9 by 4,000: " in page, page
+    # Each start of the run (the first and the resume) left the commit it ran at.
+    starts = list(csv.DictReader(open(results / "reach" / "commits.csv")))
+    head = subprocess.run(
+        ["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    ).stdout.strip()
+    assert [r["commit"] for r in starts] == [head, head], starts
     assert (results / "fetchreach-v4.png").stat().st_size > 1000
     # Another fresh clone finds the entry done from the results alone, and runs nothing.
     third = matrix(tmp_path / "third-clone-state", results)
@@ -168,10 +174,15 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     section = "\n".join(matrix.seed_section(runs, tmp_path / "state", tmp_path))
     assert "ab: KER + GER, 3 seeds" in section, section
     assert "| 5,000 | 10,000 |" in section and "15,000" not in section.split("\n- ")[0]
-    assert "| mean [95 % bootstrap] | 0.10 [0.00, 0.20] | 0.67 [0.50, 0.90] |" in section
-    assert "- steps to 0.5: 10,000 (10,000–10,000)" in section
-    assert "- steps to 0.9: 12,500 (10,000–15,000), 1 of 3 not" in section
-    assert "per seed: 0.71, 0.71, 0.71" in section
+    # rliable's IQM of 3 seeds is their mean; its interval spans the resampled means.
+    assert "| IQM [95 % CI] | 0.10 [0.00, 0.20] | 0.67 [0.50, 0.90] |" in section, section
+    assert "| mean [95 % CI] | 0.10 [0.00, 0.20] | 0.67 [0.50, 0.90] |" in section
+    # Only "ab" has three evals averaging 0.5 or more; the others never cross: the median
+    # over all three seeds is beyond the budget.
+    assert "- crossing of 0.5: > 10,000 (5,000 to > 10,000), 2 of 3 never" in section
+    assert "- crossing of 0.9: > 10,000 (none of 3 crossed)" in section
+    assert "per seed: 0.71, 0.71, 0.71; IQM 0.71 [0.71, 0.71], mean 0.71 [0.71, 0.71]" in section
+    assert "- commits (" in section and "seed 0 unknown, seed 1 unknown" in section
     assert (tmp_path / "ab-seeds.png").stat().st_size > 1000
     # A call that runs fewer seeds (--seeds 1) still reports the entry's three.
     trimmed = (
@@ -213,83 +224,104 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert lines[0][0] == [5000, 10000, 15000] and lines[0][1] == pytest.approx([0.05, 0.55, 0.85])
 
 
-def test_an_ablation_is_tabulated_over_finished_seeds_and_its_order_is_judged(
+def test_a_comparison_tabulates_finished_seeds_and_judges_only_what_its_intervals_support(
     tmp_path, monkeypatch
 ):
     sys.path.insert(0, str(ROOT / "scripts"))
     import matrix
 
     state = tmp_path / "state"
-    ker = matrix.ABLATIONS[0]
-    assert [name for _, name in ker.levels] == [
+    ker = matrix.COMPARISONS[0]
+    assert [name for _, name in ker.rows] == [
         "push-ker1",
         "push-ker2",
         "push-ker4",
         "push-ker8",
+        "push-ker-ger",
         "push-default",
     ]
-    # Evals every 20,000 steps to the 60,000 budget; one of push-ker2's seeds has not reached
-    # the budget, so it does not count.
-    write_evals(state / "push-ker1", [0.0, 0.2, 0.4], every=20_000)
-    write_evals(state / "push-ker1-seed1", [0.2, 0.4, 0.6], every=20_000)
+    # Evals every 20,000 steps to the 60,000 budget. push-ker1 has 3 seeds, clearly below
+    # the default's; push-ker2 has 2 (one short of the budget, not counted): too few for a
+    # verdict; push-ker4's 3 seeds overlap the default's.
+    for k, curve in enumerate(([0.0, 0.1, 0.1], [0.1, 0.1, 0.2], [0.0, 0.0, 0.1])):
+        write_evals(state / matrix.Entry("push-ker1", "", "", 0).for_seed(k).name, curve, 20_000)
     write_evals(state / "push-ker2", [0.1, 0.5, 0.9], every=20_000)
     write_evals(state / "push-ker2-seed1", [0.0, 0.0], every=20_000)
-    write_evals(state / "push-default", [0.3, 0.6, 0.9], every=20_000)
-    write_final(state / "push-ker1-seed1", 64)
-    section = "\n".join(matrix.ablation_section(ker, state, tmp_path))
-    assert "1 of 2 not | not reached | –, 0.64 |" in section, "final evals per seed"
-    assert "| 1 | 2 | 0.30 (0.20–0.40) | 0.30 | 60,000 (60,000–60,000), 1 of 2 not |" in section
-    assert "| 2 | 1 | 0.50 (0.50–0.50) |" in section, section
-    assert "| 4 | 0 | not run yet |" in section
-    assert "| 16, the default | 1 | 0.60 (0.60–0.60) | 0.60 |" in section
-    assert "3 of 5 settings have finished; the order is judged once all have." in section
-    assert "100-episode success" not in section, "no verdict on finals while some are missing"
-    assert (tmp_path / "ablation-push-ker1.png").stat().st_size > 1000
-
-    # Once every setting's seeds have final evals at the budget, the order is judged on them too.
-    sample = matrix.ABLATIONS[2]
-    write_evals(state / "push-ker-at-sample", [0.1, 0.2, 0.3], every=20_000)
-    write_final(state / "push-ker-at-sample", 30)
-    section = "\n".join(matrix.ablation_section(sample, state, tmp_path))
-    assert "100-episode success" not in section, "the default's final is missing"
-    write_final(state / "push-default", 90)
-    section = "\n".join(matrix.ablation_section(sample, state, tmp_path))
-    assert (
-        "The final policies' mean 100-episode success: at insert, the default "
-        "0.90, at sample 0.30 (+0.60 for at insert, the default)." in section
-    ), section
-
-    # A default whose runs go on past the budget is cut there, its finals not counted: they
-    # are another budget's. It counts as many seeds as the settings have (2): seed 2 is out.
-    write_evals(state / "push-ker-ger", [0.3, 0.6, 0.9, 1.0], every=20_000)
-    write_evals(state / "push-ker-ger-seed2", [1.0, 1.0, 1.0], every=20_000)
+    for k, curve in enumerate(([0.1, 0.6, 0.9], [0.4, 0.5, 0.5], [0.2, 0.3, 0.4])):
+        write_evals(state / f"push-ker4{f'-seed{k}' if k else ''}", curve, every=20_000)
+    # The default: push-ker-ger's seeds go on to 100,000 and are cut at 60,000.
+    defaults = ([0.3, 0.6, 0.9, 1.0, 1.0], [0.4, 0.5, 0.8, 1.0, 1.0], [0.2, 0.6, 0.7, 0.9, 1.0])
+    for k, curve in enumerate(defaults):
+        write_evals(state / f"push-ker-ger{f'-seed{k}' if k else ''}", curve, every=20_000)
     write_final(state / "push-ker-ger", 95)
-    longer = dataclasses.replace(ker, levels=ker.levels[:-1] + (("16", "push-ker-ger"),))
-    section = "\n".join(matrix.ablation_section(longer, state, tmp_path))
-    assert "| 16 | 1 | 0.60 (0.60–0.60) | 0.60 |" in section, "cut at 60,000"
-    assert "| – (its runs go on to 100,000) |" in section, "the default's final is past 60,000"
+    section = "\n".join(matrix.comparison_section(ker, state, tmp_path))
+    assert (
+        "| 1 trajectory | 3 | 0.08 [0.03, 0.13] | 0.08 [0.03, 0.13] | > 60,000 (none of 3"
+        in section
+    )
+    assert "| 2 trajectories | 1 | 0.50 | 0.50 | 20,000 (20,000–20,000) | – |" in section, section
+    assert "| 4 trajectories | 3 | 0.43 [0.30, 0.53] |" in section
+    assert "| 8 trajectories | 0 | not run yet |" in section
+    assert "| the default, push-ker-ger cut at 60,000 | 3 | 0.56 [0.50, 0.60] |" in section
+    assert "| – (its runs go on to 100,000) |" in section, "the default's finals are past 60,000"
+    assert (
+        "Mean eval over the budget: 1 trajectory is lower than the default by 0.48 "
+        "(difference -0.48 [-0.54, -0.41], P 0.00 [0.00, 0.00]; 3 and 3 seeds)."
+    ) in section
+    assert (
+        "Mean eval over the budget: 2 trajectories against the default is not judged with "
+        "1 and 3 seeds (at least 3 a side; difference -0.06, P 0.17)"
+    ) in section
+    # The bootstrap interval over 3 seeds excludes 0, Welch's t-test does not: no verdict.
+    assert (
+        "Mean eval over the budget: 4 trajectories and the default cannot be told apart with "
+        "3 and 3 seeds (difference -0.12 [-0.24, -0.01], P 0.11 [0.00, 0.44]; the interval "
+        "excludes 0, Welch's t-test does not: p = "
+    ) in section
+    assert "would take about" in section.split("4 trajectories and the default")[1]
+    assert "8 trajectories: waits for its seeds and the default's." in section
+    assert "100-episode success" not in section, "no finals at the budget yet"
+    assert (tmp_path / "comparison-push-ker1.png").stat().st_size > 1000
 
-    scores = [("1", 0.3), ("2", 0.5), ("4", 0.6)]
-    assert "rises with every setting (1 → 2: +0.20, 2 → 4: +0.10)" in matrix.ordering(ker, scores)
-    scores = [("1", 0.3), ("2", 0.5), ("4", 0.4)]
-    assert "not monotonic: it falls from 2 to 4" in matrix.ordering(ker, scores)
-    scores = [("1", 0.3), ("2", 0.5), ("4", 0.501)]
-    assert "never falls, but is flat from 2 to 4" in matrix.ordering(ker, scores)
-    text = matrix.ordering(sample, [("at sample", 0.25), ("at insert, the default", 0.5)])
-    assert "(+0.25 for at insert, the default)" in text
-    text = matrix.ordering(ker, [("1", 0.3), ("2", 0.5)], matrix.FINAL_MEASURE)
-    assert text.startswith("The final policies' mean 100-episode success rises")
+    # Once the setting's and the default's own runs to the budget have finals, they are
+    # set against each other too.
+    sample = matrix.COMPARISONS[2]
+    for k, finals in enumerate((30, 35, 25)):
+        name = f"push-ker-at-sample{f'-seed{k}' if k else ''}"
+        write_final(write_evals(state / name, [0.1, 0.2, 0.3], every=20_000), finals)
+    for k, finals in enumerate((90, 85, 95)):
+        name = f"push-default{f'-seed{k}' if k else ''}"
+        write_final(write_evals(state / name, [0.3, 0.6, 0.9], every=20_000), finals)
+    section = "\n".join(matrix.comparison_section(sample, state, tmp_path))
+    assert (
+        "Final policies' 100-episode success: KER at sample is lower than the default's own "
+        "runs to 60,000 by 0.60 (difference -0.60 ["
+    ) in section, section
+    assert "| the default's own runs to 60,000 | 3 | 0.60 [0.60, 0.60] |" in section
 
-    # Ablation-only entries stay out of the task's plot and list; compute counts every run.
+    # The worker-count comparison also gives the difference of the curves at each step.
+    workers = matrix.COMPARISONS[-1]
+    assert workers.per_step and workers.default[1] == "push-ker-ger"
+    for k, curve in enumerate(([0.3, 0.5, 0.9, 1.0, 1.0], [0.2, 0.5, 0.8, 0.9, 1.0])):
+        folder = state / f"push-ker-ger-actors4{f'-seed{k}' if k else ''}"
+        write_evals(folder, curve, every=20_000)
+    section = "\n".join(matrix.comparison_section(workers, state, tmp_path))
+    assert "4 actor processes minus 1 actor process, mean eval success at each step" in section
+    assert "| step | 20,000 | 40,000 | 60,000 | 80,000 | 100,000 |" in section, section
+    assert "is not judged with 2 and 3 seeds" in section
+
+    # Comparison-only entries stay out of the task's plot and list and the README's table;
+    # compute counts every run.
     (state / "push-ker1" / "progress.csv").write_text("wall_s,env_steps\n1800,60000\n")
     (state / "push-ker-ger" / "progress.csv").write_text("wall_s,env_steps\n5400,80000\n")
     page = matrix.report(state, tmp_path / "results").read_text()
     push = page.split("## FetchPush-v4")[1].split("## The paper's ablations")[0]
     assert "push-ker1/eval.csv" not in push and "push-ker-ger/eval.csv" in push
     assert "push-default/eval.csv" not in push, "the ablations' default is theirs alone"
+    assert "push-ker-ger-actors4/eval.csv" not in push
     assert "Total compute: 2 runs, 2.0 hours" in page and "current learner: 2, 2.0 hours" in page
 
-    # A matrix with the default's entry but none of the settings' has no ablation section.
+    # A matrix with the default's entry but none of the settings' has no comparison section.
     headline_only = [e for e in matrix.MATRIX if e.name == "push-ker-ger"]
     monkeypatch.setattr(matrix, "MATRIX", headline_only)
     page = matrix.report(state, tmp_path / "trimmed").read_text()
@@ -319,10 +351,13 @@ def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_p
     text = readme.read_text()
     assert "old" not in text and text.startswith("# x\n\nbefore\n") and text.endswith("after\n")
     row = next(line for line in text.splitlines() if line.startswith("| FetchPush-v4"))
+    # Crossings over three evals: seed 0 crosses 0.8 and 0.9 at 50,000 (0.8, 0.9, 1.0);
+    # seed 1 crosses 0.8 at 75,000 (0.7, 0.9, 1.0) and never 0.9. Two seeds' IQM has no
+    # interval.
     assert row == (
-        "| FetchPush-v4 | [KER + GER](results/matrix/README.md) | 2 of 5 "
-        "| 75,000 (50,000–100,000) | 87,500 (75,000–100,000) | 0.96, 1.00 | 37, 31 min "
-        "| ITER ~85,000 |"
+        "| FetchPush-v4 | [KER + GER](results/matrix/README.md) | 100,000 | 2 of 5 "
+        "| 62,500 (50,000–75,000) | > 100,000 (50,000 to > 100,000), 1 of 2 never "
+        "| 0.96, 1.00; 0.98 | 37, 31 min | ITER ~85,000 |"
     ), row
     assert "plain HER" not in text, "an entry with no finished seed has no row"
 
@@ -330,7 +365,7 @@ def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_p
     (state / "push-ker-ger-seed1" / "progress.csv").write_text("wall_s,env_steps\n")
     readme.write_text(f"{matrix.HEADLINE_BEGIN}\n{matrix.HEADLINE_END}\n")
     matrix.write_headline(readme, state)
-    assert "| 0.96, 1.00 | 37, – min |" in readme.read_text()
+    assert "| 0.96, 1.00; 0.98 | 37, – min |" in readme.read_text()
 
     for broken in (
         "# a README without the block\n",
@@ -342,13 +377,85 @@ def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_p
         assert readme.read_text() == broken
 
 
-def test_iqm_is_the_mean_of_the_middle_half():
+def test_the_crossing_needs_three_evals_and_the_median_counts_every_seed():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import seeds
+
+    steps = [5000, 10000, 15000, 20000, 25000, 30000]
+    # One lucky eval at 10,000 does not cross 0.8; three evals averaging 0.8 from 20,000 do.
+    curve = (steps, [0.1, 0.9, 0.5, 0.9, 0.9, 0.8])
+    assert seeds.first_eval_at(curve, 0.8) == 10000
+    assert seeds.crossing(curve, 0.8) == 20000
+    # A window must fit before the last eval: two high evals at the end are no crossing.
+    late = (steps, [0.0, 0.0, 0.0, 0.0, 1.0, 1.0])
+    assert seeds.crossing(late, 0.9) is None and seeds.crossing(late, 0.9, window=2) == 25000
+    # Tenths that average to exactly the threshold cross it.
+    assert seeds.crossing(([1, 2, 3], [0.7, 0.8, 0.9]), 0.8) == 1
+
+    assert seeds.censored_median([70_000, 75_000, 85_000], 100_000) == "75,000 (70,000–85,000)"
+    assert seeds.censored_median([70_000, None, 85_000], 100_000) == (
+        "85,000 (70,000 to > 100,000), 1 of 3 never"
+    )
+    # Half or more never crossed: the median is beyond the budget, not the crossers' median.
+    assert seeds.censored_median([135_000, None, None], 150_000) == (
+        "> 150,000 (135,000 to > 150,000), 2 of 3 never"
+    )
+    assert seeds.censored_median([60_000, 70_000, None, None], 100_000).startswith("> 100,000")
+    assert seeds.censored_median([60_000, 70_000, 80_000, None], 100_000).startswith("75,000")
+    assert seeds.censored_median([None, None], 100_000) == "> 100,000 (none of 2 crossed)"
+
+
+@pytest.mark.filterwarnings("ignore:random_state is deprecated")
+def test_the_iqm_and_its_intervals_are_rliables_and_reproducible():
     sys.path.insert(0, str(ROOT / "scripts"))
     import numpy as np
     import seeds
+    from rliable import library, metrics
 
-    assert seeds.iqm(np.array([1.0, 2.0, 3.0, 100.0])) == 2.5
-    # Five values: the middle 50 % is half of the 2nd, the 3rd, half of the 4th.
-    assert seeds.iqm(np.array([0.0, 1.0, 2.0, 3.0, 10.0])) == (0.5 + 2.0 + 1.5) / 2.0
-    lo, hi = seeds.bootstrap_band(np.array([[0.0, 1.0], [1.0, 1.0]]))
-    assert list(lo) == [0.0, 1.0] and list(hi) == [1.0, 1.0]
+    rng = np.random.default_rng(1)
+    table = rng.random((7, 5))
+    point, low, high = seeds.iqm_curve(table)
+    # The one-call IQM per step is rliable's aggregate_iqm at each step.
+    assert point == pytest.approx([metrics.aggregate_iqm(table[:, t]) for t in range(5)])
+    # So are the intervals: rliable's stratified bootstrap, computed the long way (its
+    # resamples come from numpy's global generator, whatever random_state says).
+    np.random.seed(seeds.BOOTSTRAP_SEED)
+    _, ci = library.get_interval_estimates(
+        {"x": table[:, None, :]},
+        lambda x: np.array([metrics.aggregate_iqm(x[..., t]) for t in range(5)]),
+        reps=seeds.BOOTSTRAP,
+        random_state=np.random.RandomState(seeds.BOOTSTRAP_SEED),
+    )
+    assert low == pytest.approx(ci["x"][0]) and high == pytest.approx(ci["x"][1])
+    # rliable's IQM of 3 seeds is their mean (trim_mean cuts no whole seed from 3).
+    assert seeds.iqm([0.48, 0.45, 0.60]).value == pytest.approx(0.51)
+    assert seeds.iqm([1.0, 2.0, 3.0, 100.0]).value == pytest.approx(2.5)
+    # Fewer than 3 seeds: no interval.
+    assert str(seeds.mean([0.2, 0.4])) == "0.30"
+    # The same scores give the same intervals, and numpy's global generator is left alone.
+    np.random.seed(5)
+    expected = np.random.random()
+    np.random.seed(5)
+    first = seeds.contrast("a", [0.5, 0.47, 0.3], "b", [0.6, 0.57, 0.5])
+    assert np.random.random() == expected
+    assert seeds.contrast("a", [0.5, 0.47, 0.3], "b", [0.6, 0.57, 0.5]) == first
+
+
+def test_a_contrast_is_called_only_where_the_interval_and_welchs_test_agree():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import seeds
+
+    far = seeds.contrast("a", [0.1, 0.12, 0.08, 0.11, 0.09], "b", [0.5, 0.55, 0.45, 0.52, 0.48])
+    assert far.separated and far.difference.high < 0 and far.p_value < 0.05
+    assert far.verdict("M").startswith("M: a is lower than b by 0.40 (difference -0.40 [")
+    near = seeds.contrast("a", [0.1, 0.5, 0.3, 0.2, 0.4], "b", [0.2, 0.6, 0.3, 0.4, 0.3])
+    assert not near.separated
+    text = near.verdict("M")
+    assert "a and b cannot be told apart with 5 and 5 seeds" in text, text
+    # The seeds a side to find the difference seen: (z(0.975) + z(0.8))² (0.025 + 0.023) /
+    # 0.06² = 104.6.
+    assert near.seeds_needed == 105 and "would take about 105 seeds a side to find" in text
+    few = seeds.contrast("a", [0.1, 0.12], "b", [0.5, 0.55, 0.45])
+    assert not few.separated and "is not judged with 2 and 3 seeds" in few.verdict("M")
+    same = seeds.contrast("a", [0.2, 0.2, 0.2], "b", [0.2, 0.2, 0.2])
+    assert same.seeds_needed is None and "no count of seeds" in same.verdict("M")
