@@ -404,14 +404,14 @@ COMPARISON_ONLY = {
 }
 
 
-# What the paper's authors report, read off their 1-worker ITER and plain HER curves
-# (docs/DESIGN.md §6): (real env steps, eval success) points of each method, 1 epoch = 5,000
-# steps. The page states them and the task plots mark them.
+# What the paper's authors report, read off their 1-worker ITER curves on its env-step axis
+# and plain HER's in epochs of 5,000 steps (docs/DESIGN.md §6): (real env steps, eval
+# success) points of each method. The page states them and the task plots mark them.
 ANCHORS: dict[str, dict[str, tuple[tuple[int, float], ...]]] = {
-    "FetchPush-v4": {"ITER": ((85_000, 0.8), (140_000, 1.0)), "plain HER": ((1_000_000, 0.8),)},
-    "FetchSlide-v4": {"ITER": ((90_000, 0.8),), "plain HER": ((250_000, 0.8),)},
+    "FetchPush-v4": {"ITER": ((80_000, 0.8), (105_000, 0.9)), "plain HER": ((1_000_000, 0.8),)},
+    "FetchSlide-v4": {"ITER": ((95_000, 0.8), (175_000, 0.9)), "plain HER": ((250_000, 0.8),)},
     "FetchPickAndPlace-v4": {
-        "ITER": ((275_000, 0.8), (350_000, 0.92)),
+        "ITER": ((240_000, 0.8), (340_000, 0.9)),
         "plain HER": ((1_000_000, 0.6),),
     },
 }
