@@ -122,8 +122,13 @@ def _runs(table: np.ndarray) -> np.ndarray:
 
 def iqm_per_step(x: np.ndarray) -> np.ndarray:
     """rliable's `aggregate_iqm` over runs and tasks at each step of a (runs, tasks, steps)
-    array, in one call: it is scipy's `trim_mean(x, 0.25)` over all runs and tasks."""
-    return stats.trim_mean(x.reshape(-1, x.shape[-1]), 0.25, axis=0)
+    array, in one call: scipy's `trim_mean(x, 0.25)` over all runs and tasks, written out
+    (sort, drop a quarter of the values, rounded down, at each end, average) because the
+    bootstrap calls it thousands of times and scipy's wrapper costs more than the work.
+    tests/test_matrix.py checks it against `aggregate_iqm`."""
+    values = np.sort(x.reshape(-1, x.shape[-1]), axis=0)
+    cut = int(0.25 * len(values))
+    return values[cut : len(values) - cut].mean(axis=0)
 
 
 def iqm_curve(table: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -413,9 +413,15 @@ def test_the_iqm_and_its_intervals_are_rliables_and_reproducible():
     from rliable import library, metrics
 
     rng = np.random.default_rng(1)
+    # The one-call IQM per step is rliable's aggregate_iqm at each step, for any count of
+    # runs and tasks.
+    for runs in range(1, 13):
+        for tasks in (1, 3):
+            x = rng.random((runs, tasks, 4))
+            expected = [metrics.aggregate_iqm(x[..., t]) for t in range(4)]
+            assert seeds.iqm_per_step(x) == pytest.approx(expected), (runs, tasks)
     table = rng.random((7, 5))
     point, low, high = seeds.iqm_curve(table)
-    # The one-call IQM per step is rliable's aggregate_iqm at each step.
     assert point == pytest.approx([metrics.aggregate_iqm(table[:, t]) for t in range(5)])
     # So are the intervals: rliable's stratified bootstrap, computed the long way (its
     # resamples come from numpy's global generator, whatever random_state says).
