@@ -133,7 +133,7 @@ class Entry:
 
 
 CURRENT = "current learner"
-# The learners that runs from before issue #23 used (results/README.md): the actor's step
+# The learners that the older runs used (results/README.md): the actor's step
 # after the critic's, and burn's Glorot-drawn biases; or those biases alone.
 ORDER_AND_BIASES = "older learner: update order, biases"
 BIASES = "older learner: biases"
@@ -162,7 +162,7 @@ def plural(n: int, one: str, many: str) -> str:
     return f"{n} {one if n == 1 else many}"
 
 
-# The order issue #8 asks for: the headline first, then the other tasks, baselines where time
+# The order the runs were made in: the headline first, then the other tasks, baselines where time
 # allows.
 MATRIX = [
     Entry(

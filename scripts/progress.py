@@ -70,8 +70,12 @@ class Render:
         parts = [f"eval {self.last_eval}", f"{float(row['updates_per_s']):.0f} updates/s"]
         (w0, s0), (w1, s1) = self.window[0], self.window[-1]
         rate = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
-        if self.max > 0:
-            frac = min(steps / self.max, 1.0)
+        if self.max > 0 and steps >= self.max:
+            # The learner stops at the budget; episodes the actors had under way still arrive.
+            frac = 1.0
+            head = f"{steps:,} env steps: the {self.max:,} budget reached, stopping"
+        elif self.max > 0:
+            frac = steps / self.max
             eta = f"ETA {minutes((self.max - steps) / rate)}" if rate > 0 else "ETA -"
             head = f"{steps:,}/{self.max:,} env steps {100 * frac:3.0f}%"
             parts.append(eta)

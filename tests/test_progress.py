@@ -66,6 +66,16 @@ def test_lines_carry_the_budget_eval_and_eta(tmp_path, monkeypatch):
     assert "\r" not in out
 
 
+def test_a_run_past_its_budget_says_the_budget_was_reached(tmp_path, monkeypatch):
+    csv_path = tmp_path / "progress.csv"
+    rows = [HEADER, row(10, 9000), row(20, 10000), row(30, 10750)]
+    lines = follow(csv_path, "lines", rows, monkeypatch).splitlines()
+    assert lines[0].startswith("9,000/10,000 env steps  90%  "), lines[0]
+    for line in lines[1:]:
+        assert " env steps: the 10,000 budget reached, stopping  " in line, line
+        assert "/10,000" not in line and "ETA" not in line, line
+
+
 def test_a_bar_is_redrawn_in_place_and_old_rows_are_not_shown(tmp_path, monkeypatch):
     csv_path = tmp_path / "progress.csv"
     csv_path.write_text(HEADER + row(10, 1000, "0.2") + row(20, 2000))

@@ -22,6 +22,7 @@ import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import grpc
 import numpy as np
@@ -264,6 +265,22 @@ class BatchStream(Iterator[Batch]):
             self.close()
 
 
+def to_python(message) -> dict[str, Any]:
+    """A protobuf message as plain Python under its fields' proto names: numbers as int and
+    float (not protobuf's JSON strings for 64-bit integers), repeated fields as lists, a
+    message field as a dict, or None where it is unset."""
+    out: dict[str, Any] = {}
+    for field in message.DESCRIPTOR.fields:
+        value = getattr(message, field.name)
+        if field.message_type is None:
+            out[field.name] = list(value) if field.is_repeated else value
+        elif field.is_repeated:
+            out[field.name] = [to_python(v) for v in value]
+        else:
+            out[field.name] = to_python(value) if message.HasField(field.name) else None
+    return out
+
+
 class ReplayClient:
     """A connection to a replay server (``replay serve``). ``token`` is the shared token of
     a server started with ``--token-file``; ``tls_ca`` the CA (PEM bytes or a file's path)
@@ -398,12 +415,16 @@ class ReplayClient:
 
     # -- inspecting
 
-    def stats(self) -> replay_pb2.StatsResponse:
-        """Every table's counters, rates and success rates (see replay.proto's TableStats)."""
+    def stats(self) -> dict[str, Any]:
+        """The server's figures with the names ``replay stats --format json`` gives them
+        (replay.proto's StatsResponse): ``uptime_s``, ``tables`` (one dict per table: its
+        counters, rates and success rates), ``shm`` (its ``service`` empty when the transport
+        is off), ..."""
         try:
-            return self._stub.Stats(replay_pb2.StatsRequest(), metadata=self._access.metadata)
+            reply = self._stub.Stats(replay_pb2.StatsRequest(), metadata=self._access.metadata)
         except grpc.RpcError as e:
             raise ReplayError.from_rpc(e) from None
+        return to_python(reply)
 
     def read_episodes(
         self, env_id: str, after_id: int = 0, limit: int = 0, real_only: bool = False

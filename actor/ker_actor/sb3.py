@@ -298,8 +298,8 @@ class KerReplayBuffer(DictReplayBuffer):
     def _stored_episodes(self) -> int:
         """Real episodes the server holds for this env: a restored store (a resumed run) or
         another writer may have filled it before this buffer inserted anything."""
-        tables = [t for t in self.client.stats().tables if t.env_id == self.env_id]
-        return tables[0].real_episodes if tables else 0
+        tables = [t for t in self.client.stats()["tables"] if t["env_id"] == self.env_id]
+        return tables[0]["real_episodes"] if tables else 0
 
     def _flatten(self, b: Batch, rows: int, env=None) -> DictReplayBufferSamples:
         """The goal copies of ``b`` as rows (copy-major, as served), cut to ``rows``."""

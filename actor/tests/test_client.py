@@ -5,9 +5,13 @@ the field."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+
 import grpc
 import numpy as np
 import pytest
+from conftest import REPLAY_BIN
 from ker_actor import EpisodeArrays, InsertResult, ReplayClient, ReplayError
 from ker_actor.synthetic import push_episode
 from ker_actor.wire import f32, from_f32
@@ -222,3 +226,26 @@ def test_ker_at_sample_stores_real_episodes_only_and_moves_sampled_transitions(r
     assert abs(kept - 1 / 16) < 0.02, kept
     # The gripper's height (observation slot 2) is the same after a vertical-plane move.
     np.testing.assert_array_equal(batch.obs[:, 2], real_obs[:, 2])
+
+
+def test_stats_gives_the_figures_under_the_names_replay_stats_prints(filled):
+    server, client = filled
+    stats = client.stats()
+    printed = json.loads(
+        subprocess.run(
+            [str(REPLAY_BIN), "stats", "--addr", f"http://{server.address}", "--format", "json"],
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        ).stdout
+    )
+    assert stats.keys() == printed.keys(), (stats.keys(), printed.keys())
+    assert stats["shm"] == printed["shm"] and stats["shm"]["service"] == "", "the transport is off"
+    (table,) = stats["tables"]
+    assert table.keys() == printed["tables"][0].keys()
+    assert table["env_id"] == PUSH and table["inserted_real_episodes"] == 8
+    assert isinstance(table["inserted_real_transitions"], int), "64-bit counts stay numbers"
+    for name in ("real_episodes", "augmented_episodes", "inserted_real_transitions"):
+        assert table[name] == printed["tables"][0][name], name
+    assert isinstance(table["actors"], list) and table["actors"][0]["actor_id"] == "test"

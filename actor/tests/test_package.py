@@ -86,8 +86,8 @@ ROUND_TRIP = textwrap.dedent(
         assert all(a.ok for a in acks), acks
         batch = client.sample("FetchPush-v4", batch_size=8, seed=1)
         assert batch.obs.shape == (8, 25) and batch.goals.shape == (8 * batch.goal_copies, 3)
-        table = client.stats().tables[0]
-        print("round trip:", table.env_id, table.inserted_real_episodes, table.sampled_batches)
+        t = client.stats()["tables"][0]
+        print("round trip:", t["env_id"], t["inserted_real_episodes"], t["sampled_batches"])
     """
 )
 
