@@ -91,7 +91,10 @@ if wants ker-prometheus && [ ! -s target/docker/debs/prometheus.deb ]; then
   download() { (cd "$debs" && apt-get download prometheus >/dev/null 2>&1); }
   if ! download; then
     [ "$(id -u)" = 0 ] || { echo "build-images: apt-get download prometheus failed; run apt-get update (as root) and try again" >&2; exit 1; }
-    apt-get update >/dev/null && download || { echo "build-images: apt-get download prometheus failed" >&2; exit 1; }
+    if ! { apt-get update >/dev/null && download; }; then
+      echo "build-images: apt-get download prometheus failed" >&2
+      exit 1
+    fi
   fi
   mv "$debs"/prometheus_*.deb target/docker/debs/prometheus.deb
   rm -rf "$debs"

@@ -25,5 +25,5 @@ for t in "${targets[@]}"; do
     -artifact_prefix="artifacts/$t/" -print_final_stats=1 >"logs/$t.log" 2>&1 || status="FAILED (see fuzz/logs/$t.log, fuzz/artifacts/$t)"
   runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "logs/$t.log" | grep -o '[0-9]*$' || echo "?")
   cov=$(grep -o 'cov: [0-9]*' "logs/$t.log" | tail -1 | grep -o '[0-9]*' || echo "?")
-  printf '%-12s %6ss %12s runs  cov %6s  corpus %5s files  %s\n' "$t" "$seconds" "$runs" "$cov" "$(ls "corpus/$t" | wc -l)" "$status"
+  printf '%-12s %6ss %12s runs  cov %6s  corpus %5s files  %s\n' "$t" "$seconds" "$runs" "$cov" "$(find "corpus/$t" -maxdepth 1 -type f | wc -l)" "$status"
 done

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The project's test command (see README): checks formatting, runs every Rust test (clippy
 # in their build) while it installs what is missing (the actors' venv and its gRPC stubs),
-# then ruff and the actors' pytest suite against the real replay binary. Long learning runs
-# are benchmarks, not tests.
+# then ruff, shellcheck, mypy and the actors' pytest suite against the real replay binary.
+# Long learning runs are benchmarks, not tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 started=$SECONDS
@@ -117,7 +117,7 @@ else
     "($vulkan_record)"
 fi
 
-stage "the venv's set-up: its verdict; ruff"
+stage "the venv's set-up: its verdict; ruff, shellcheck, mypy"
 setup_status=0
 wait "$setup_pid" || setup_status=$?
 forget "$setup_pid"
@@ -129,6 +129,10 @@ fi
 cat "$setup_log"
 .venv/bin/ruff format --check .
 .venv/bin/ruff check .
+# Every shell script of the project (results/ holds records of commands, not scripts).
+git ls-files -z '*.sh' .ci/run ':!results' | xargs -0 .venv/bin/shellcheck
+# The actor package, with its own settings (actor/pyproject.toml).
+(cd actor && ../.venv/bin/mypy ker_actor)
 
 stage "python tests"
 if [ -n "$images_pid" ] && ! wait "$images_pid"; then

@@ -57,10 +57,11 @@ class Access:
         if token is not None and not (token and _printable(token)):
             raise AccessError(f"token: {_TOKEN_RULE}")
         if isinstance(tls_ca, (str, Path)):
+            path = Path(tls_ca)
             try:
-                tls_ca = Path(tls_ca).read_bytes()
+                tls_ca = path.read_bytes()
             except OSError as e:
-                raise AccessError(f"tls_ca: cannot read {tls_ca}: {e.strerror}") from None
+                raise AccessError(f"tls_ca: cannot read {path}: {e.strerror}") from None
         return cls(token, tls_ca)
 
     def channel(self, address: str) -> grpc.Channel:

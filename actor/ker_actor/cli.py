@@ -138,7 +138,7 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
     from .environment_loop import EnvironmentLoop, LearnerWatch
     from .evaluation import EvalSchedule
     from .heartbeat import Heartbeat
-    from .rollout import EnvError, Rollout
+    from .rollout import EnvError, Rollout, env_dims
     from .variable_source import PolicySource
 
     stop = stop or Stop()
@@ -156,8 +156,7 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
         print(f"ker-actor: {e}", file=sys.stderr)
         rollout.close()
         return ExitCode.REPLAY_UNREACHABLE
-    space = rollout.envs[0].observation_space
-    obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
+    obs_dim, goal_dim, _ = env_dims(rollout.envs[0])
     policies = PolicySource(config.learner, obs_dim, goal_dim, access=access)
     # With an eval log or an eval period, rounds are timed by and logged against the replay
     # server's env steps (always over gRPC: Stats is not on the shm path).
@@ -246,7 +245,7 @@ def main(argv: list[str] | None = None) -> None:
     # forwarded, so each child drops its partial episode and flushes its acks. The handler
     # is in place before the first child starts, so a signal during start-up leaves none.
     ctx = mp.get_context("spawn")
-    children = []
+    children: list[mp.process.BaseProcess] = []
     stopping = threading.Event()
 
     def forward(sig, _frame):
@@ -269,7 +268,7 @@ def main(argv: list[str] | None = None) -> None:
         proc = ctx.Process(target=_child, args=(child_config,), name=f"ker-actor-{i}")
         proc.start()
         children.append(proc)
-        if stopping.is_set():
+        if stopping.is_set() and proc.pid is not None:
             # The signal came while this child was starting, before forward could see it.
             os.kill(proc.pid, signal.SIGTERM)
     for c in children:

@@ -235,10 +235,11 @@ class BatchStream(Iterator[Batch]):
         if self._done:
             raise StopIteration
         item = self._queue.get()
-        if item is _END or isinstance(item, Exception):
+        if item is _END:
             self.close()
-            if item is _END:
-                raise StopIteration
+            raise StopIteration
+        if isinstance(item, Exception):
+            self.close()
             raise item
         return item
 

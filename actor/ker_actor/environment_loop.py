@@ -91,12 +91,12 @@ class EnvironmentLoop:
         """Writes the episodes since the last progress line to TensorBoard, and closes it."""
         if self.events is not None:
             if self.counts.episodes > self._events_at:
-                self._write_events(time.monotonic())
+                self._write_events(self.events, time.monotonic())
             self.events.close()
 
-    def _write_events(self, now: float) -> None:
+    def _write_events(self, events: EventWriter, now: float) -> None:
         counts = self.counts
-        self.events.scalars(
+        events.scalars(
             counts.steps,
             {
                 "actor/success": float(np.mean(counts.recent)),
@@ -139,7 +139,7 @@ class EnvironmentLoop:
             returns = self.rollout.last_returns
             if c.episodes:
                 batch = batch[: c.episodes - counts.episodes]
-            if due and len(batch) == c.envs:
+            if due and self.schedule and len(batch) == c.envs:
                 successes = sum(bool(ep.successes[-1]) for ep in batch)
                 self.schedule.record(
                     EvalRow(due[0], due[1], self.actor.version, len(batch), successes)
@@ -158,7 +158,7 @@ class EnvironmentLoop:
                 last_print = now
                 recent = counts.recent
                 if self.events is not None and recent:
-                    self._write_events(now)
+                    self._write_events(self.events, now)
                 print(
                     f"[{c.actor_id}] {counts.episodes} episodes, "
                     f"{counts.steps / (now - started):.0f} steps/s, "

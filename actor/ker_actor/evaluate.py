@@ -152,19 +152,14 @@ def main(argv: list[str] | None = None) -> int:
     env_id = args.env or pf.env_id
     import gymnasium as gym
 
-    from .rollout import EnvError, make_env
+    from .rollout import EnvError, env_dims, make_env
 
     try:
         env = make_env(env_id, render_mode="rgb_array" if args.video is not None else None)
     except EnvError as e:
         print(f"ker-actor evaluate: {e}", file=sys.stderr)
         return 2
-    space = env.observation_space
-    dims = (
-        space["observation"].shape[0],
-        space["desired_goal"].shape[0],
-        env.action_space.shape[0],
-    )
+    dims = env_dims(env)
     if dims != (pf.obs_dim, pf.goal_dim, pf.action_dim):
         env.close()
         print(

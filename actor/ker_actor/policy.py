@@ -7,14 +7,19 @@ goal (clip ±clip), concatenate, then each layer ``x = act(x @ W + b)`` with W s
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from .wire import policy_pb2
 
+Activation = Callable[[np.ndarray], np.ndarray]
+# A layer: weight (in, out), bias (out,), activation.
+Layer = tuple[np.ndarray, np.ndarray, Activation]
+
 # By name as an exported policy file names them (policy_file.py), and by wire enum.
-ACTIVATIONS_BY_NAME = {
+ACTIVATIONS_BY_NAME: dict[str, Activation] = {
     "identity": lambda x: x,
     "relu": lambda x: np.maximum(x, 0.0, out=x),
     "tanh": np.tanh,
@@ -55,14 +60,14 @@ class NumpyPolicy:
     version: int
     obs: Normalizer
     goal: Normalizer
-    layers: tuple[tuple[np.ndarray, np.ndarray, object], ...]
+    layers: tuple[Layer, ...]
     max_action: float
 
     @classmethod
     def from_proto(cls, msg: policy_pb2.Policy, obs_dim: int, goal_dim: int) -> NumpyPolicy:
         if not msg.layers:
             raise ValueError("layers: a policy needs at least one layer")
-        layers = []
+        layers: list[Layer] = []
         inputs = obs_dim + goal_dim
         for i, layer in enumerate(msg.layers):
             if layer.inputs != inputs:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .policy import ACTIVATIONS_BY_NAME, Normalizer, NumpyPolicy
+from .policy import ACTIVATIONS_BY_NAME, Layer, Normalizer, NumpyPolicy
 
 FORMAT = "ker-policy/1"
 
@@ -88,7 +88,7 @@ def load(path: str | Path) -> PolicyFile:
         raise PolicyFileError(
             f"{path}: tensors this layout has no place for: {sorted(set(tensors) - expected)}"
         )
-    layers = []
+    layers: list[Layer] = []
     inputs = obs_dim + goal_dim
     for i, name in enumerate(names):
         if name not in ACTIVATIONS_BY_NAME:

@@ -12,7 +12,7 @@ import numpy as np
 from .config import stream_seed
 from .episode import EpisodeArrays
 
-__all__ = ["EnvError", "EpisodeArrays", "Policy", "Rollout", "make_env"]
+__all__ = ["EnvError", "EpisodeArrays", "Policy", "Rollout", "env_dims", "make_env"]
 
 gym.register_envs(gymnasium_robotics)
 
@@ -31,13 +31,33 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     if not (
         isinstance(space, gym.spaces.Dict)
         and {"observation", "achieved_goal", "desired_goal"} <= set(space.spaces)
+        and all(isinstance(space[k], gym.spaces.Box) for k in ("observation", "desired_goal"))
+        and isinstance(env.action_space, gym.spaces.Box)
     ):
         env.close()
         raise EnvError(
             f"{env_id!r} is not goal-conditioned: its observation must be a dict with "
-            "observation, achieved_goal and desired_goal"
+            "observation, achieved_goal and desired_goal, each a Box, and its actions a Box"
         )
     return env
+
+
+def action_box(env: gym.Env) -> gym.spaces.Box:
+    """The action space of an env from make_env, which checked that it is a Box."""
+    space = env.action_space
+    assert isinstance(space, gym.spaces.Box)
+    return space
+
+
+def env_dims(env: gym.Env) -> tuple[int, int, int]:
+    """(observation, goal, action) widths of an env from make_env."""
+    space = env.observation_space
+    assert isinstance(space, gym.spaces.Dict)
+    return (
+        int(space["observation"].shape[0]),  # type: ignore[index]
+        int(space["desired_goal"].shape[0]),  # type: ignore[index]
+        int(action_box(env).shape[0]),
+    )
 
 
 def succeeded(info: dict) -> bool:
@@ -54,7 +74,7 @@ class Rollout:
 
     def __init__(self, env_id: str, n_envs: int, seed: int):
         self.envs = [make_env(env_id) for _ in range(n_envs)]
-        self.action_space = self.envs[0].action_space
+        self.action_space = action_box(self.envs[0])
         self.episodes_started = 0
         # Env j's first reset is seeded from its own stream of `seed`; later resets go on
         # from the env's generator, so no two envs or processes ever replay one another's
@@ -86,8 +106,8 @@ class Rollout:
         obs = [[o["observation"]] for o in current]
         ag = [[o["achieved_goal"]] for o in current]
         goals = [o["desired_goal"].copy() for o in current]
-        actions = [[] for _ in range(m)]
-        successes = [[] for _ in range(m)]
+        actions: list[list[np.ndarray]] = [[] for _ in range(m)]
+        successes: list[list[bool]] = [[] for _ in range(m)]
         returns = [0.0] * m
         running = list(range(m))
         while running:

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -150,10 +150,9 @@ class KerReplayBuffer(DictReplayBuffer):
                 f"{', '.join(GOAL_KEYS)} (got {keys})"
             )
         for key in GOAL_KEYS:
-            if len(observation_space[key].shape) != 1:
-                raise ValueError(
-                    f"observation_space[{key!r}] must be flat, not {observation_space[key].shape}"
-                )
+            shape = observation_space[key].shape
+            if shape is None or len(shape) != 1:
+                raise ValueError(f"observation_space[{key!r}] must be flat, not {shape}")
         if not (
             isinstance(action_space, spaces.Box)
             and np.all(action_space.low == -1.0)
@@ -319,7 +318,9 @@ class KerReplayBuffer(DictReplayBuffer):
         }
         rewards = b.rewards[:rows].reshape(-1, 1)
         if env is not None:
-            before, after = self._normalize_obs(before, env), self._normalize_obs(after, env)
+            # SB3 hands back the type it was given (its annotation says array or dict).
+            before = cast(dict[str, np.ndarray], self._normalize_obs(before, env))
+            after = cast(dict[str, np.ndarray], self._normalize_obs(after, env))
             rewards = self._normalize_reward(rewards, env)
         t = self.to_torch
         return DictReplayBufferSamples(

@@ -25,6 +25,7 @@ import logging
 import time
 from collections import OrderedDict, deque
 from collections.abc import Callable
+from typing import Any
 
 import iceoryx2 as iox2
 
@@ -91,7 +92,8 @@ class _Pending:
         self.first = first
         self.count = count
         self.data = data
-        self.response = None
+        # iceoryx2's pending response (untyped), None while the request is to be resent.
+        self.response: Any = None
         self.sent_at = 0.0
 
 

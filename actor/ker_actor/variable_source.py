@@ -62,6 +62,8 @@ class PolicySource:
         self._stop.set()
 
     def _run(self) -> None:
+        # Started only with an address (__init__).
+        assert self.address is not None
         warned = False
         while not self._stop.is_set():
             channel = self.access.channel(self.address)
