@@ -247,8 +247,8 @@ eval_cmd=("$venv"/bin/ker-actor --env "$env_id" --replay "$replay_addr" --learne
 mkdir -p "$run_dir/config"
 commit=$(git rev-parse --short=12 HEAD 2>/dev/null || echo unknown)
 # Uncommitted changes to what a run executes (not results, prose, tests or the reports).
-dirty=$(git diff --quiet HEAD -- . ':!results' ':!docs' ':!*.md' ':!tests' ':!scripts/matrix.py' \
-  ':!scripts/seeds.py' ':!scripts/plot.py' 2>/dev/null && echo no || echo yes)
+dirty=$(git diff --quiet HEAD -- . ':!results' ':!docs' ':!*.md' ':(exclude,glob)**/tests/**' \
+  ':!scripts/matrix.py' ':!scripts/seeds.py' ':!scripts/plot.py' 2>/dev/null && echo no || echo yes)
 # One row per start of the run (a resumed run adds one), so its results say which code made
 # them: scripts/matrix.py keeps the file with the run's CSVs.
 [ -s "$run_dir/commits.csv" ] || echo "started_utc,commit,uncommitted_changes" >"$run_dir/commits.csv"

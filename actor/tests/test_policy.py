@@ -43,6 +43,12 @@ def test_forward_pass_on_known_weights():
 
 def test_inputs_are_clipped_after_normalising():
     p = NumpyPolicy.from_proto(small_policy(clip=1.0), obs_dim=2, goal_dim=1)
+    # obs[0] normalises as (x - 1) / 2. Raw 2.0 lies outside the clip of 1 but normalises
+    # inside it, to 0.5, and is kept (clipping first would make it 0); raw 1e6 and -1e6
+    # normalise far outside and are cut to 1 and -1; obs[1] (mean 0, std 1) is cut at 1.
+    raw = np.array([[2.0, 3.0], [1e6, -0.5], [-1e6, 0.0]], np.float32)
+    np.testing.assert_allclose(p.obs(raw), [[0.5, 1.0], [1.0, -0.5], [-1.0, 0.0]])
+    # The forward pass sees the clipped inputs: 1e6 acts as 3.0 (which normalises to 1).
     far = p(np.array([[1e6, 0.0]], np.float32), np.array([[0.5]], np.float32))
     edge = p(np.array([[3.0, 0.0]], np.float32), np.array([[0.5]], np.float32))
     np.testing.assert_allclose(far, edge)

@@ -74,17 +74,42 @@ fn trained(seed: u64, updates: usize) -> (Ddpg, SmallRng) {
 }
 
 #[test]
-fn the_critic_fits_a_fixed_batch() {
+fn the_critic_fits_a_fixed_batch_onto_its_rewards_when_gamma_is_zero() {
+    // With γ = 0 the target is the reward itself (0 or −1), whatever the target networks
+    // say: the critic must regress onto the batch's rewards. A critic that learns from the
+    // wrong target, the wrong sign of its gradient or not at all cannot get there.
     let mut rng = SmallRng::seed_from_u64(1);
     let b = batch(&mut rng, 128);
-    let mut d = Ddpg::new(small(), DIMS, &Device::flex());
-    let first = d.update(&b).critic_loss;
+    let rewards = b.rewards.iter().sum::<f32>() / 128.0;
+    assert!(
+        -1.0 < rewards && rewards < 0.0,
+        "both rewards occur: {rewards}"
+    );
+    let config = DdpgConfig {
+        gamma: 0.0,
+        ..small()
+    };
+    let mut d = Ddpg::new(config, DIMS, &Device::flex());
+    let first = d.update(&b);
+    assert_eq!(first.target_q_mean, rewards, "the target is the reward");
     let mut last = first;
-    for _ in 0..150 {
-        last = d.update(&b).critic_loss;
+    for _ in 0..400 {
+        last = d.update(&b);
     }
-    assert!(last < first * 0.5, "critic loss {first} -> {last}");
-    assert_eq!(d.updates, 151);
+    // The rewards' own variance is what a constant fit leaves; the fit goes far below it.
+    let variance = b.rewards.iter().map(|r| (r - rewards).powi(2)).sum::<f32>() / 128.0;
+    assert!(
+        last.critic_loss < 0.1 * variance,
+        "critic loss {} -> {} against the rewards' variance {variance}",
+        first.critic_loss,
+        last.critic_loss
+    );
+    assert!(
+        (last.q_mean - rewards).abs() < 0.05,
+        "{} vs {rewards}",
+        last.q_mean
+    );
+    assert_eq!(d.updates, 401);
 }
 
 #[test]

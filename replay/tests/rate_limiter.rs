@@ -1,4 +1,6 @@
-//! The samples-per-insert limiter: both sides progress, each waits when ahead.
+//! The samples-per-insert limiter: both sides progress, each waits when ahead. The tests
+//! on one thread wait for a state, not for time: a spawned side runs whenever the test
+//! yields, so each check sees what the limiter holds once the other side has blocked.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -8,6 +10,17 @@ use tokio::time::{Instant, timeout};
 
 fn soon(ms: u64) -> Instant {
     Instant::now() + Duration::from_millis(ms)
+}
+
+/// Yields to the spawned tasks until `ready` holds (they run on this thread only then).
+async fn until(what: &str, ready: impl Fn() -> bool) {
+    for _ in 0..10_000 {
+        if ready() {
+            return;
+        }
+        tokio::task::yield_now().await;
+    }
+    panic!("never came: {what}");
 }
 
 #[tokio::test]
@@ -46,8 +59,8 @@ async fn a_learner_ahead_waits_until_an_insert_lets_it_go() {
         let l = Arc::clone(&l);
         async move { l.sample(10, soon(5_000)).await }
     });
-    tokio::time::sleep(Duration::from_millis(20)).await;
-    assert_eq!(l.state().samples_waiting, 1);
+    until("the sample waits", || l.state().samples_waiting == 1).await;
+    assert!(!waiter.is_finished());
     l.insert(60).await;
     waiter.await.unwrap().unwrap();
     assert_eq!(l.state().samples_waiting, 0);
@@ -63,17 +76,16 @@ async fn actors_ahead_wait_or_are_admitted_as_configured() {
     };
     let l = Arc::new(RateLimiter::new(wait));
     l.insert(50).await; // below min_size before: always admitted
-    let blocked = timeout(Duration::from_millis(30), l.insert(50)).await;
-    assert!(
-        blocked.is_err(),
-        "500 owed to the learner is more than 100 ahead"
-    );
     let insert = tokio::spawn({
         let l = Arc::clone(&l);
         async move { l.insert(50).await }
     });
-    tokio::time::sleep(Duration::from_millis(20)).await;
-    assert_eq!(l.state().inserts_waiting, 1);
+    // 500 owed to the learner is more than 100 ahead: the insert waits, however long.
+    until("the insert waits", || l.state().inserts_waiting == 1).await;
+    for _ in 0..100 {
+        tokio::task::yield_now().await;
+    }
+    assert!(!insert.is_finished() && l.state().inserted == 50);
     l.sample(450, soon(10)).await.unwrap();
     timeout(Duration::from_secs(5), insert)
         .await
