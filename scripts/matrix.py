@@ -154,7 +154,9 @@ ROWS_1280 = (
     "--replay-arg=--spi-tolerance=512000",
 )
 # Seeds a side of the paper's three contrasts (1 KER trajectory against 16, 0 GER copies
-# against 4, KER at sample against at insert); the other ablation settings have 2.
+# against 4, KER at sample against at insert), and of the default's own runs to their
+# budget, whose final policies the contrasts' finals are set against; the other ablation
+# settings have 2.
 CONTRAST_SEEDS = 5
 
 
@@ -270,7 +272,14 @@ MATRIX = [
     ),
     # Every ablation's default setting, to the ablations' budget: push-ker-ger's seeds cut at
     # 60,000 would give its curves, but their final policies are those of 100,000 steps.
-    Entry("push-default", "FetchPush-v4", "ker-ger", 60_000, seeds=2, note="default settings"),
+    Entry(
+        "push-default",
+        "FetchPush-v4",
+        "ker-ger",
+        60_000,
+        seeds=CONTRAST_SEEDS,
+        note="default settings",
+    ),
     # Whether GER's goals or GER's larger batch does the work: KER + GER trains on 256
     # transitions × 5 goals = 1,280 rows an update; these train plain HER, and KER alone, on
     # 1,280 transitions an update at the same updates per real step.
