@@ -703,7 +703,8 @@ def comparison_section(c: Comparison, state: Path, results: Path) -> list[str]:
     default, final_default = c.default, c.final_default or c.default
     for label, name in c.levels:
         if name not in data or default[1] not in data:
-            lines.append(f"- {label}: waits for its seeds and the default's.")
+            missing = "its seeds" if name not in data else "the default's seeds"
+            lines.append(f"- {label}: waits for {missing} to reach {b:,}.")
             continue
         row, base = data[name], data[default[1]]
         said = [
@@ -924,7 +925,7 @@ def seed_label(e: Entry) -> str:
 
 
 def task_curves(group: list[Entry], state: Path) -> list[tuple[list[int], list[float], str]]:
-    """The task plot's lines for one entry's runs: with several finished seeds their mean
+    """The task plot's lines for one entry's runs: with several finished seeds their IQM
     over the steps all of them reached and a line per seed still running; otherwise a line
     per run."""
     finished = [e for e in group if done(e, state / e.name)]
@@ -938,8 +939,9 @@ def task_curves(group: list[Entry], state: Path) -> list[tuple[list[int], list[f
     if finished:
         curves = [plot.read(state / e.name / "eval.csv") for e in finished]
         grid, table = stats.common_grid(curves)
-        label = f"{group[0].label}, mean of {len(curves)} finished seeds"
-        lines.insert(0, (list(grid), list(table.mean(axis=0)), label))
+        label = f"{group[0].label}, IQM of {len(curves)} finished seeds"
+        iqm = stats.iqm_per_step(table[:, None, :])
+        lines.insert(0, (list(grid), list(iqm), label))
     return lines
 
 

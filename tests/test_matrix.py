@@ -218,7 +218,7 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert "| 5,000 | 10,000 | 15,000 |" in section
     lines = matrix.task_curves(runs, running)
     assert [label for *_, label in lines] == [
-        "KER + GER, mean of 2 finished seeds",
+        "KER + GER, IQM of 2 finished seeds",
         "KER + GER, seed 2",
     ]
     assert lines[0][0] == [5000, 10000, 15000] and lines[0][1] == pytest.approx([0.05, 0.55, 0.85])
@@ -279,7 +279,7 @@ def test_a_comparison_tabulates_finished_seeds_and_judges_only_what_its_interval
         "excludes 0, Welch's t-test does not: p = "
     ) in section
     assert "would take about" in section.split("4 trajectories and the default")[1]
-    assert "8 trajectories: waits for its seeds and the default's." in section
+    assert "8 trajectories: waits for its seeds to reach 60,000." in section
     assert "100-episode success" not in section, "no finals at the budget yet"
     assert (tmp_path / "comparison-push-ker1.png").stat().st_size > 1000
 
@@ -357,7 +357,7 @@ def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_p
     assert row == (
         "| FetchPush-v4 | [KER + GER](results/matrix/README.md) | 100,000 | 2 of 5 "
         "| 62,500 (50,000–75,000) | > 100,000 (50,000 to > 100,000), 1 of 2 never "
-        "| 0.96, 1.00; 0.98 | 37, 31 min | ITER ~85,000 |"
+        "| 0.96, 1.00; 0.98 | 37, 31 min | ITER ~80,000 |"
     ), row
     assert "plain HER" not in text, "an entry with no finished seed has no row"
 
