@@ -283,25 +283,18 @@ MATRIX = [
     # Whether GER's goals or GER's larger batch does the work: KER + GER trains on 256
     # transitions × 5 goals = 1,280 rows an update; these train plain HER, and KER alone, on
     # 1,280 transitions an update at the same updates per real step.
-    Entry(
-        "push-her-rows1280",
-        "FetchPush-v4",
-        "her",
-        100_000,
-        seeds=3,
-        flags=ROWS_1280,
-        learner_flags=("--set", "batch_size=1280"),
-        note="1,280-row batches",
-    ),
-    Entry(
-        "push-ker-rows1280",
-        "FetchPush-v4",
-        "ker",
-        100_000,
-        seeds=3,
-        flags=ROWS_1280,
-        learner_flags=("--set", "batch_size=1280"),
-        note="1,280-row batches",
+    *(
+        Entry(
+            f"push-{method}-rows1280",
+            "FetchPush-v4",
+            method,
+            100_000,
+            seeds=3,
+            flags=ROWS_1280,
+            learner_flags=("--set", "batch_size=1280"),
+            note="1,280-row batches",
+        )
+        for method in ("her", "ker")
     ),
     # Learning in env steps should not depend on how many actor processes feed the server:
     # the samples-per-insert limiter holds the ratio (compare push-ker-ger, 1 process).

@@ -165,6 +165,11 @@ def test_seeds_run_with_their_own_seed_and_flags_and_are_summarised(tmp_path):
     assert [c[c.index("--seed") + 1] for c in cmds[1:]] == ["1", "2"]
     assert all("--replay-arg=--ger-copies=1" in c for c in cmds)
     assert [r.name for r in matrix.expand([entry], seeds=2)] == ["ab", "ab-seed1"]
+    # The learner's own flags come last, after run.sh's --, whatever else the command has.
+    control = next(e for e in matrix.MATRIX if e.name == "push-her-rows1280").for_seed(1)
+    cmd = control.command(tmp_path, resume=True)
+    assert cmd[-4:] == ["--resume", "--", "--set", "batch_size=1280"], cmd
+    assert "--replay-arg=--samples-per-insert=1024" in cmd and "--seed" in cmd[: cmd.index("--")]
 
     # Three seeds' eval rounds, all at the budget, one of them without the last round: the
     # summary covers the shared steps.
