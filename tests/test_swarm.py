@@ -88,7 +88,7 @@ def named(kind: str, stack: str) -> list[str]:
 
 def training_actors(client: ReplayClient) -> set[str]:
     stats = client.stats()
-    return {a.actor_id for t in stats.tables for a in t.actors if a.episodes > 0}
+    return {a["actor_id"] for t in stats["tables"] for a in t["actors"] if a["episodes"] > 0}
 
 
 def acknowledged(stack: str) -> int:
@@ -219,9 +219,9 @@ def test_stack_deploys_scales_restarts_updates_and_leaves_nothing(swarm, tmp_pat
             ids = docker("ps", "-q", "--filter", of_replay)
             if not ids or ids == killed:
                 return None
-            tables = client.stats().tables
+            tables = client.stats()["tables"]
             # A tuple, so that an empty store (0) still ends the wait.
-            return (tables[0].real_episodes if tables else 0,)
+            return (tables[0]["real_episodes"] if tables else 0,)
 
         (stored,) = wait_for("the restarted replay server", restored, 240, interval_s=3)
         assert stored >= acked, f"{stored} episodes restored, {acked} acknowledged"

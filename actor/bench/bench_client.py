@@ -172,8 +172,8 @@ def main() -> None:
             wait_for("the replay server", client.stats, 30)
             for i in range(0, len(protos), 100):
                 assert all(r.ok for r in client.insert_many(protos[i : i + 100]))
-            table = client.stats().tables[0]
-            held = f"{table.real_episodes} real + {table.augmented_episodes} KER episodes"
+            table = client.stats()["tables"][0]
+            held = f"{table['real_episodes']} real + {table['augmented_episodes']} KER episodes"
             goal_copies = client.sample(ENV, a.batch_size).goal_copies
             with client.sample_stream(ENV, a.batch_size, prefetch=a.prefetch) as stream:
                 next(stream)  # the call is open and the first batch in
