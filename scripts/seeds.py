@@ -101,17 +101,19 @@ def _bootstrap(func, *samples: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     # random_state: seed that, and put it back after.
     saved = np.random.get_state()
     np.random.seed(BOOTSTRAP_SEED)
-    with warnings.catch_warnings():
-        # rliable hands arch a RandomState through an argument arch has deprecated.
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        point, interval = library.get_interval_estimates(
-            {"x": scores},
-            func,
-            reps=BOOTSTRAP,
-            confidence_interval_size=LEVEL,
-            random_state=np.random.RandomState(BOOTSTRAP_SEED),
-        )
-    np.random.set_state(saved)
+    try:
+        with warnings.catch_warnings():
+            # rliable hands arch a RandomState through an argument arch has deprecated.
+            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+            point, interval = library.get_interval_estimates(
+                {"x": scores},
+                func,
+                reps=BOOTSTRAP,
+                confidence_interval_size=LEVEL,
+                random_state=np.random.RandomState(BOOTSTRAP_SEED),
+            )
+    finally:
+        np.random.set_state(saved)
     return np.asarray(point["x"]), np.asarray(interval["x"][0]), np.asarray(interval["x"][1])
 
 
