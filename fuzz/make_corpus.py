@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import struct
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -62,12 +61,28 @@ def write(target: str, name: str, data: bytes) -> None:
     (folder / f"seed-{name}").write_bytes(data)
 
 
+def crc32c(data: bytes) -> int:
+    """CRC-32C (Castagnoli), as replay/src/record_file.rs checks its frames with."""
+    crc = 0xFFFFFFFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ (0x82F63B78 if crc & 1 else 0)
+    return crc ^ 0xFFFFFFFF
+
+
+def frame(body: bytes) -> bytes:
+    """One record as replay/src/record_file.rs frames it."""
+    head = struct.pack("<II", len(body), crc32c(body))
+    return head + struct.pack("<I", crc32c(head)) + body
+
+
 def wal_segment(records: list[replay_pb2.WalRecord]) -> bytes:
-    out = b"KERWAL\0\0" + struct.pack("<I", 1)
-    for r in records:
-        body = r.SerializeToString()
-        out += struct.pack("<II", len(body), zlib.crc32(body)) + body
-    return out
+    return (
+        b"KERWAL\0\0"
+        + struct.pack("<I", 2)
+        + b"".join(frame(r.SerializeToString()) for r in records)
+    )
 
 
 def varint(n: int) -> bytes:
@@ -79,14 +94,19 @@ def varint(n: int) -> bytes:
             return out
 
 
-def checkpoint(eps: list[replay_pb2.Episode], version: int) -> bytes:
-    """A real episode and two copies: in full (format 1), or as transforms only (format 2)."""
+def checkpoint_records(eps: list[replay_pb2.Episode]) -> bytes:
+    """A table with its parts' records, a real episode and two copies as transforms, each
+    behind a varint length: the fuzz target frames and closes them."""
     records = [
+        replay_pb2.CheckpointRecord(table=replay_pb2.CheckpointTable(env_id="FetchPush-v4")),
         replay_pb2.CheckpointRecord(
-            table=replay_pb2.CheckpointTable(
-                env_id="FetchPush-v4", inserted_transitions=6, sampled_transitions=2
+            rate_limiter=replay_pb2.RateLimiterCheckpoint(
+                inserted_transitions=6, sampled_transitions=2
             )
-        )
+        ),
+        replay_pb2.CheckpointRecord(
+            stats=replay_pb2.TableStatsCheckpoint(inserted_episodes=1, sampled_batches=3)
+        ),
     ]
     records += [
         replay_pb2.CheckpointRecord(
@@ -95,23 +115,12 @@ def checkpoint(eps: list[replay_pb2.Episode], version: int) -> bytes:
                 source_id=1,
                 transform=t,
                 angle=0.3,
-                episode=e if version == 1 or t == 0 else None,
+                episode=e if t == 0 else None,
             )
         )
         for i, (e, t) in enumerate(zip(eps, [0, 1, 2], strict=True))
     ]
-    records.append(
-        replay_pb2.CheckpointRecord(
-            end=replay_pb2.CheckpointEnd(
-                tables=1, episodes=len(records) - 1, next_episode_id=len(eps) + 1
-            )
-        )
-    )
-    return (
-        b"KERRPLY\0"
-        + struct.pack("<I", version)
-        + b"".join(varint(len(b)) + b for b in (r.SerializeToString() for r in records))
-    )
+    return b"".join(varint(len(b)) + b for b in (r.SerializeToString() for r in records))
 
 
 def main() -> None:
@@ -151,8 +160,7 @@ def main() -> None:
     write("restore", "wal", b"\1" + wal_segment([record]))
     write("restore", "wal-record", b"\2" + record.SerializeToString())
     write("restore", "wal-older", b"\3" + wal_segment([record]))
-    write("restore", "checkpoint", b"\0" + checkpoint(push * 3, 1))
-    write("restore", "checkpoint-compact", b"\0" + checkpoint(push * 3, 2))
+    write("restore", "checkpoint-records", b"\4" + checkpoint_records(push * 3))
     print(f"seeds written under {CORPUS}")
 
 

@@ -865,21 +865,19 @@ def has_checkpoint(folder: Path) -> bool:
 
 def pack(entry: Entry, state: Path, results: Path) -> None:
     """Keeps what resuming `entry` needs in `results` (in git): its latest learner checkpoint,
-    the replay store's checkpoint and the two CSVs; drops it once the entry is done."""
+    the replay store's newest checkpoint and the two CSVs; drops it once the entry is done."""
     folder, packed = state / entry.name, results / entry.name / "state"
     shutil.rmtree(packed, ignore_errors=True)
     latest = folder / "checkpoints" / "LATEST"
-    if (
-        done(entry, folder)
-        or not latest.exists()
-        or not (folder / "replay" / "replay.ckpt").exists()
-    ):
+    # The replay server's checkpoints are named for the log segment after them, oldest first.
+    replay = sorted((folder / "replay").glob("replay-*.ckpt"))
+    if done(entry, folder) or not latest.exists() or not replay:
         return
     name = latest.read_text().strip()
     shutil.copytree(folder / "checkpoints" / name, packed / "checkpoints" / name)
     shutil.copyfile(latest, packed / "checkpoints" / "LATEST")
     (packed / "replay").mkdir()
-    shutil.copyfile(folder / "replay" / "replay.ckpt", packed / "replay" / "replay.ckpt")
+    shutil.copyfile(replay[-1], packed / "replay" / replay[-1].name)
     print(f"== {entry.name}: packed into {packed} for resuming elsewhere", flush=True)
 
 

@@ -67,7 +67,7 @@ def test_an_entry_stopped_midway_resumes_from_its_pack_and_is_reported(tmp_path)
     out = first.communicate(timeout=120)[0]
     assert first.returncode == 130, out[-3000:]
     packed = results / "reach" / "state"
-    assert "packed into" in out and (packed / "replay" / "replay.ckpt").exists(), out[-3000:]
+    assert "packed into" in out and any((packed / "replay").glob("replay-*.ckpt")), out[-3000:]
     assert (packed / "checkpoints" / "LATEST").exists()
     before = scheduled(results / "reach" / "eval.csv")
     assert before[-1] < 4000

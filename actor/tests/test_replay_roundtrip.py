@@ -303,8 +303,9 @@ def test_store_survives_a_restart_with_data_dir(replay_server, tmp_path):
     assert r.returncode == 0, r.stderr
     assert server.stop() == 0
     assert (
-        data / "replay.ckpt"
-    ).exists() and "replay checkpoint written" in server.log_path.read_text()
+        any(data.glob("replay-*.ckpt"))
+        and "replay checkpoint written" in server.log_path.read_text()
+    )
 
     again = replay_server("--data-dir", str(data), port=server.port)
     t = again.table("FetchPush-v4")

@@ -185,7 +185,9 @@ pub fn from_checkpoint(dir: &Path, out: &Path) -> Result<pb::Policy, ExportError
     } else {
         dir
     };
-    let ck = checkpoint::load_latest(dir)?.ok_or_else(|| ExportError::NoCheckpoint(dir.into()))?;
+    let ck = checkpoint::load_latest(dir)?
+        .ok_or_else(|| ExportError::NoCheckpoint(dir.into()))?
+        .checkpoint;
     let dims = ck.state.dims;
     let ddpg = Ddpg::restore(
         ck.state,

@@ -301,6 +301,15 @@ impl Resumed {
         } else {
             None
         };
+        let checkpoint = match checkpoint {
+            Some(loaded) => {
+                // Out of the way before the next save prunes, so the good one stays kept.
+                checkpoint::set_aside(&loaded.skipped)?;
+                tracing::info!(path = %loaded.path.display(), "resuming from this checkpoint");
+                Some(loaded.checkpoint)
+            }
+            None => None,
+        };
         if cli.resume && checkpoint.is_none() {
             tracing::warn!(dir = %dir.display(), "--resume: no checkpoint yet; starting fresh");
         }
@@ -549,7 +558,6 @@ mod tests {
         let (actor_optim, critic_optim) = ddpg.optimizer_bytes().unwrap();
         let dir = run_dir.join("checkpoints");
         let ck = Checkpoint {
-            format: checkpoint::FORMAT,
             env_id: "FetchPush-v4".into(),
             policy_version: 1,
             elapsed_s: 0.0,

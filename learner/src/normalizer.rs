@@ -31,6 +31,22 @@ impl Normalizer {
         self.sum.len()
     }
 
+    /// The running sums and the count, as a checkpoint keeps them.
+    pub fn sums(&self) -> (&[f64], &[f64], f64) {
+        (&self.sum, &self.sumsq, self.count)
+    }
+
+    /// These settings with a checkpoint's sums and count (check them with
+    /// [`Normalizer::fits`]).
+    pub fn with_sums(self, sum: Vec<f64>, sumsq: Vec<f64>, count: f64) -> Self {
+        Self {
+            sum,
+            sumsq,
+            count,
+            ..self
+        }
+    }
+
     /// Whether these statistics (from a checkpoint) are of `dim`-wide rows and consistent.
     pub fn fits(&self, dim: usize) -> bool {
         self.sum.len() == dim

@@ -264,7 +264,6 @@ impl Trainer {
         let (actor_optim, critic_optim) =
             self.ddpg.optimizer_bytes().map_err(TrainError::Optimizer)?;
         let ck = Checkpoint {
-            format: checkpoint::FORMAT,
             env_id: self.env_id.clone(),
             policy_version: self.version,
             elapsed_s: self.wall_s(),

@@ -156,7 +156,6 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     let (mut d, mut rng) = trained(2, 7);
     let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
     let ck = Checkpoint {
-        format: checkpoint::FORMAT,
         env_id: "FetchReach-v4".into(),
         policy_version: 3,
         elapsed_s: 12.5,
@@ -168,18 +167,16 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     let _ = std::fs::remove_dir_all(&dir);
     checkpoint::save(&dir, &ck).unwrap();
     checkpoint::save(&dir, &ck).unwrap();
-    let back = checkpoint::load_latest(&dir)
+    let loaded = checkpoint::load_latest(&dir)
         .unwrap()
         .expect("a checkpoint");
+    assert!(loaded.skipped.is_empty());
+    let back = loaded.checkpoint;
     for (name, same) in [
         (
             "meta",
-            (
-                back.format,
-                &back.env_id,
-                back.policy_version,
-                back.elapsed_s,
-            ) == (ck.format, &ck.env_id, ck.policy_version, ck.elapsed_s),
+            (&back.env_id, back.policy_version, back.elapsed_s)
+                == (&ck.env_id, ck.policy_version, ck.elapsed_s),
         ),
         (
             "networks",
@@ -229,6 +226,86 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
             .unwrap()
             .is_none()
     );
+}
+
+/// Every byte of a checkpoint is covered by a digest: a flipped byte in the newest one's
+/// files (or its manifest) falls back to the one before it, saying which was passed over;
+/// with both damaged, the resume is refused naming each.
+#[test]
+fn a_damaged_checkpoint_falls_back_to_the_one_before_or_is_refused() {
+    let (d, _) = trained(2, 3);
+    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
+    let mut ck = Checkpoint {
+        env_id: "FetchReach-v4".into(),
+        policy_version: 1,
+        elapsed_s: 1.0,
+        state: d.state(),
+        actor_optim,
+        critic_optim,
+    };
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ckpt-damaged");
+    let older = {
+        let _ = std::fs::remove_dir_all(&dir);
+        checkpoint::save(&dir, &ck).unwrap()
+    };
+    ck.state.updates += 1;
+    ck.policy_version = 2;
+    let newer = checkpoint::save(&dir, &ck).unwrap();
+    let files = [
+        "state.safetensors",
+        "actor_optim.bin",
+        "critic_optim.bin",
+        "MANIFEST.json",
+    ];
+    for file in files {
+        let path = newer.join(file);
+        let good = std::fs::read(&path).unwrap();
+        for at in [0, good.len() / 3, good.len() / 2, good.len() - 1] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x10;
+            std::fs::write(&path, &bad).unwrap();
+            let loaded = checkpoint::load_latest(&dir)
+                .unwrap()
+                .expect("the older one");
+            assert_eq!(loaded.path, older, "{file} byte {at}");
+            assert_eq!(loaded.checkpoint.policy_version, 1, "{file} byte {at}");
+            assert_eq!(loaded.skipped.len(), 1, "{file} byte {at}");
+            assert_eq!(loaded.skipped[0].0, newer);
+        }
+        std::fs::write(&path, &good).unwrap();
+    }
+    assert_eq!(checkpoint::load_latest(&dir).unwrap().unwrap().path, newer);
+
+    // Both damaged: refused, each named.
+    for folder in [&older, &newer] {
+        let path = folder.join("state.safetensors");
+        let mut bad = std::fs::read(&path).unwrap();
+        bad[40] ^= 1;
+        std::fs::write(&path, &bad).unwrap();
+    }
+    let e = checkpoint::load_latest(&dir).unwrap_err().to_string();
+    for folder in [&older, &newer] {
+        assert!(e.contains(&folder.display().to_string()), "{e}");
+    }
+    assert!(
+        e.contains("SHA-256") && e.contains("fresh --run-dir"),
+        "{e}"
+    );
+
+    // Passed over for good: set aside, the next save keeps the good one.
+    let loaded = {
+        let path = older.join("state.safetensors");
+        let mut fixed = std::fs::read(&path).unwrap();
+        fixed[40] ^= 1;
+        std::fs::write(&path, &fixed).unwrap();
+        checkpoint::load_latest(&dir).unwrap().unwrap()
+    };
+    checkpoint::set_aside(&loaded.skipped).unwrap();
+    assert!(!newer.exists());
+    ck.state.updates += 1;
+    checkpoint::save(&dir, &ck).unwrap();
+    assert!(older.exists(), "the good checkpoint is among the two kept");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A damaged state is refused with the part named, never a panic later in training.

@@ -100,6 +100,9 @@ fn a_batch_of_another_shape_stops_the_run_and_keeps_a_checkpoint() {
     let kept = checkpoint::load_latest(&run_dir.join("checkpoints"))
         .unwrap()
         .expect("a checkpoint written on the way out");
-    assert_eq!(kept.state.updates, 2, "both good batches were trained on");
+    assert_eq!(
+        kept.checkpoint.state.updates, 2,
+        "both good batches were trained on"
+    );
     assert!(run_dir.join("policy.safetensors").is_file());
 }

@@ -132,7 +132,7 @@ fn insert_wal(c: &mut Criterion) {
         let dir =
             std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("bench-wal-{policy:?}"));
         let _ = std::fs::remove_dir_all(&dir);
-        let wal = policy.map(|p| Arc::new(Wal::open(&dir, p).unwrap()));
+        let wal = policy.map(|p| Arc::new(Wal::open(&dir, p, 1).unwrap()));
         if let Some(wal) = &wal {
             if wal.policy() == SyncPolicy::Interval {
                 wal.spawn_syncer(
@@ -151,7 +151,7 @@ fn insert_wal(c: &mut Criterion) {
                     rounds += 1;
                     if let Some(wal) = wal.as_ref().filter(|_| rounds.is_multiple_of(64)) {
                         let old = wal.rotate().unwrap();
-                        wal.remove_through(old).unwrap();
+                        wal.remove_before(old + 1).unwrap();
                     }
                 },
                 |()| {

@@ -101,6 +101,14 @@ pub enum PersistError {
         path: std::path::PathBuf,
         problem: String,
     },
+    #[error(
+        "no checkpoint in {dir} checks out ({faults}); restore a good copy of one, or move \
+         {dir} away to start empty"
+    )]
+    NoGoodCheckpoint {
+        dir: std::path::PathBuf,
+        faults: String,
+    },
 }
 
 impl PersistError {
@@ -117,5 +125,24 @@ impl PersistError {
             path: path.to_owned(),
             problem: problem.to_owned(),
         }
+    }
+
+    /// Damage in a log segment. In the newest one, a record that fails its checksum may be
+    /// one the server was writing when the power went, never acknowledged: the message
+    /// says how to drop it.
+    pub fn damaged_log(
+        path: &std::path::Path,
+        damage: &crate::record_file::Damage,
+        newest: bool,
+    ) -> Self {
+        let problem = match damage {
+            crate::record_file::Damage::Damaged { at, .. } if newest => format!(
+                "{damage} (if the server lost power while writing this, its last record, \
+                 it was never acknowledged, and `truncate -s {at} {}` drops it)",
+                path.display()
+            ),
+            _ => damage.to_string(),
+        };
+        Self::corrupt(path, &problem)
     }
 }

@@ -13,9 +13,9 @@
 //! - [`stats`]: counters, rates and success rates;
 //! - [`metrics`]: the same figures and a few timings for Prometheus (`--metrics-listen`);
 //! - [`server`]: the transport-independent core tying these together per task;
-//! - [`persistence`]: checkpoints of the whole store, written atomically, restored at start;
-//! - [`framing`]: the checkpoint's length-delimited records, and the record bound both
-//!   on-disk formats use;
+//! - [`persistence`]: checkpoints of the whole store, written atomically, checked and
+//!   restored at start, falling back to the one before a damaged one;
+//! - [`record_file`]: the checksummed framed-record file both checkpoints and the log are;
 //! - [`wal`]: the write-ahead log that keeps what was acknowledged since the last checkpoint;
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
 //! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the
@@ -24,11 +24,11 @@
 
 pub mod episode;
 pub mod error;
-pub mod framing;
 pub mod kaleidoscope;
 pub mod metrics;
 pub mod persistence;
 pub mod rate_limiter;
+pub mod record_file;
 pub mod reflection;
 pub mod sampler;
 pub mod server;

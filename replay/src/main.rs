@@ -126,8 +126,9 @@ struct ServeArgs {
     /// Seed for augmentation and unseeded sampling (default: from the OS).
     #[arg(long)]
     seed: Option<u64>,
-    /// Keep the store in this directory: restored from DIR/replay.ckpt at start, checkpointed
-    /// there every --checkpoint-interval-s and at shutdown (default: no persistence).
+    /// Keep the store in this directory: checkpoints (DIR/replay-N.ckpt, the newest two)
+    /// every --checkpoint-interval-s and at shutdown, and the write-ahead log (DIR/wal/)
+    /// between them; restored at start (default: no persistence).
     #[arg(long, env = "REPLAY_DATA_DIR")]
     data_dir: Option<PathBuf>,
     /// Seconds between checkpoints with --data-dir (0: only at shutdown, and the

@@ -126,11 +126,10 @@ impl RateLimiter {
         *self.lock()
     }
 
-    /// The counts as a checkpoint's `table` record for `env_id` holds them.
-    pub fn checkpoint_record(&self, env_id: &str) -> pb::CheckpointTable {
+    /// The counts, as the limiter's checkpoint record.
+    pub fn checkpoint_record(&self) -> pb::RateLimiterCheckpoint {
         let s = self.state();
-        pb::CheckpointTable {
-            env_id: env_id.to_owned(),
+        pb::RateLimiterCheckpoint {
             inserted_transitions: s.inserted,
             sampled_transitions: s.sampled,
         }
@@ -143,8 +142,8 @@ impl RateLimiter {
         self.restore(s.inserted.max(inserted), s.sampled.max(sampled));
     }
 
-    /// Restores the counts of a checkpoint's `table` record.
-    pub fn restore_record(&self, record: &pb::CheckpointTable) {
+    /// Restores the counts of the limiter's checkpoint record.
+    pub fn restore_record(&self, record: &pb::RateLimiterCheckpoint) {
         self.restore(record.inserted_transitions, record.sampled_transitions);
     }
 

@@ -174,12 +174,13 @@ impl EnvTable {
                 }
             },
         };
+        // Evictions while restoring were counted when they first happened.
         self.table.restore(id, stored.source_id, transform, data);
         Ok(())
     }
 
     /// Puts back a logged real episode under `id` and its KER copies after it, rebuilt from
-    /// their logged transforms by the maths that made them.
+    /// their logged transforms by the maths that made them, and counts it as inserted.
     pub fn restore_logged(
         &self,
         id: u64,
@@ -194,10 +195,13 @@ impl EnvTable {
                 Ok((transform, self.rebuild(id, transform, &real)?))
             })
             .collect::<Result<Vec<_>, RestoreError>>()?;
-        self.table.restore(id, id, Transform::Identity, real);
+        let mut evicted = self.table.restore(id, id, Transform::Identity, real);
         for (i, (transform, data)) in copies.into_iter().enumerate() {
-            self.table.restore(id + 1 + i as u64, id, transform, data);
+            evicted += self.table.restore(id + 1 + i as u64, id, transform, data);
         }
+        let c = &self.stats.counters;
+        c.inserted_episodes.fetch_add(1, Ordering::Relaxed);
+        c.evicted_episodes.fetch_add(evicted, Ordering::Relaxed);
         Ok(())
     }
 

@@ -77,6 +77,33 @@ impl TableStats {
         }
     }
 
+    /// The running totals, as the stats' checkpoint record (the recent windows and the
+    /// per-actor counts describe the actors of this run only, and start afresh).
+    pub fn checkpoint_record(&self) -> pb::TableStatsCheckpoint {
+        let c = &self.counters;
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        pb::TableStatsCheckpoint {
+            inserted_episodes: load(&c.inserted_episodes),
+            copies_rejected: load(&c.copies_rejected),
+            evicted_episodes: load(&c.evicted_episodes),
+            eval_episodes: load(&c.eval_episodes),
+            eval_successes: load(&c.eval_successes),
+            sampled_batches: load(&c.sampled_batches),
+        }
+    }
+
+    /// Restores the totals of the stats' checkpoint record.
+    pub fn restore_record(&self, record: &pb::TableStatsCheckpoint) {
+        let c = &self.counters;
+        let store = |a: &AtomicU64, v: u64| a.store(v, Ordering::Relaxed);
+        store(&c.inserted_episodes, record.inserted_episodes);
+        store(&c.copies_rejected, record.copies_rejected);
+        store(&c.evicted_episodes, record.evicted_episodes);
+        store(&c.eval_episodes, record.eval_episodes);
+        store(&c.eval_successes, record.eval_successes);
+        store(&c.sampled_batches, record.sampled_batches);
+    }
+
     /// Records an episode an actor sent (stored or eval): success at its last step.
     pub fn record_episode(
         &self,

@@ -407,9 +407,9 @@ impl Table {
         Inserted { id, evicted }
     }
 
-    /// Puts back one trajectory from a checkpoint, with its id and origin; trajectories
-    /// come oldest first, as they were stored.
-    pub fn restore(&self, id: u64, source_id: u64, transform: Transform, data: EpisodeData) {
+    /// Puts back one trajectory from a checkpoint or the log, with its id and origin;
+    /// trajectories come oldest first, as they were stored. Returns the episodes evicted.
+    pub fn restore(&self, id: u64, source_id: u64, transform: Transform, data: EpisodeData) -> u64 {
         let mut inner = self.exclusive();
         let meta = EpisodeMeta {
             id,
@@ -419,7 +419,7 @@ impl Table {
             steps: data.steps(),
             desired_goal: Goal::new(&data.desired_goal),
         };
-        self.append(&mut inner, meta, &data);
+        self.append(&mut inner, meta, &data)
     }
 
     /// Writes one trajectory at the head (wrapping to row 0 when it does not fit before the

@@ -2,20 +2,19 @@
 //! written here before its ack goes out, so that a server killed between two checkpoints
 //! (`kill -9`, OOM) comes back with every episode it acknowledged.
 //!
-//! Layout, in `DIR/wal/`: segments `wal-NNNNNNNNNN.log`, each the 8 bytes `KERWAL\0\0`, a
-//! little-endian u32 format version, then records framed as a little-endian u32 length, a
-//! little-endian u32 CRC-32 of the bytes and an encoded `ker.v1.WalRecord`. A checkpoint
-//! starts a new segment first and deletes the older ones once it is in place; at start the
-//! server loads the checkpoint, then the records of every segment left, skipping those the
-//! checkpoint already holds. A last record cut short or failing its checksum at the end of
-//! the newest segment (the server died inside the write, before the ack) is ignored; damage
-//! anywhere else refuses the start with the segment's name.
+//! Layout, in `DIR/wal/`: segments `wal-NNNNNNNNNN.log`, each a [`crate::record_file`] of
+//! `ker.v1.WalRecord`s (magic `KERWAL\0\0`). A checkpoint starts a new segment first and
+//! names itself after it; the segments older than the checkpoint before it are deleted, so
+//! that a damaged newest checkpoint can fall back to the older one and this log. At start
+//! the server reads the segments from its checkpoint's on. A newest segment that ends cut
+//! short (the server died inside that write, before its ack) is cut back to its last whole
+//! record; any other damage, in any segment, refuses the start with the segment's name.
 //!
 //! Each record is handed to the kernel with one `write` before the ack, so a killed process
 //! loses nothing; what a power loss may take depends on [`SyncPolicy`].
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{ErrorKind, Read, Write};
+use std::io::{BufReader, ErrorKind, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -25,11 +24,13 @@ use ker_proto::v1 as pb;
 use prost::Message;
 
 use crate::error::PersistError;
+use crate::record_file::{self, Damage, HEADER_BYTES, Kind, ReadError};
 
 /// Bumped whenever the segment layout or the record's meaning changes.
-pub const FORMAT: u32 = 1;
-const MAGIC: &[u8; 8] = b"KERWAL\0\0";
-const HEADER: usize = 12;
+pub const KIND: Kind = Kind {
+    magic: b"KERWAL\0\0",
+    version: 2,
+};
 
 /// When the log is forced to the disk, i.e. what a power loss (not a killed process) may
 /// take.
@@ -70,13 +71,15 @@ struct Segment {
 #[derive(Debug, Clone, Copy)]
 pub struct Ticket(u64);
 
-/// What the segments left in a log hold.
+/// What the segments of a log hold.
 #[derive(Debug, Default)]
 pub struct Recovered {
     pub records: Vec<pb::WalRecord>,
+    /// The segments read.
     pub segments: usize,
-    /// A record cut short at the end of the newest segment.
-    pub torn_tail: bool,
+    /// The newest segment ends in a record cut short: its path, the length of its whole
+    /// records, and what was found.
+    pub torn_tail: Option<(PathBuf, u64, Damage)>,
 }
 
 /// Where the log of a data directory lives.
@@ -84,12 +87,12 @@ pub fn log_dir(dir: &Path) -> PathBuf {
     dir.join("wal")
 }
 
-fn segment_path(dir: &Path, number: u64) -> PathBuf {
+pub fn segment_path(dir: &Path, number: u64) -> PathBuf {
     log_dir(dir).join(format!("wal-{number:010}.log"))
 }
 
 /// The segments in `dir`'s log, oldest first.
-fn segments(dir: &Path) -> Result<Vec<(u64, PathBuf)>, PersistError> {
+pub fn segments(dir: &Path) -> Result<Vec<(u64, PathBuf)>, PersistError> {
     let wal = log_dir(dir);
     let entries = match fs::read_dir(&wal) {
         Ok(e) => e,
@@ -111,100 +114,90 @@ fn segments(dir: &Path) -> Result<Vec<(u64, PathBuf)>, PersistError> {
     Ok(out)
 }
 
-/// Reads every record of the log in `dir` (none when there is no log).
-pub fn recover(dir: &Path) -> Result<Recovered, PersistError> {
-    let found = segments(dir)?;
+/// Reads the records of the segments numbered `from` on in `dir`'s log, which must follow
+/// each other without a gap.
+pub fn recover(dir: &Path, from: u64) -> Result<Recovered, PersistError> {
+    let found: Vec<_> = segments(dir)?
+        .into_iter()
+        .filter(|(n, _)| *n >= from)
+        .collect();
+    if let Some((n, path)) = found
+        .windows(2)
+        .find(|w| w[1].0 != w[0].0 + 1)
+        .map(|w| (w[0].0 + 1, w[1].1.clone()))
+    {
+        return Err(PersistError::corrupt(
+            &path,
+            &format!("segment {n} before it is missing"),
+        ));
+    }
     let mut out = Recovered {
         segments: found.len(),
         ..Recovered::default()
     };
     for (i, (_, path)) in found.iter().enumerate() {
         let newest = i + 1 == found.len();
-        let mut bytes = Vec::new();
-        File::open(path)
-            .and_then(|mut f| f.read_to_end(&mut bytes))
-            .map_err(|e| PersistError::io("read", path, e))?;
-        if bytes.len() < HEADER {
-            // A segment made just before a crash may not have its header yet.
-            if newest {
-                out.torn_tail = !bytes.is_empty();
-                continue;
+        let file = File::open(path).map_err(|e| PersistError::io("open", path, e))?;
+        let read = read_segment(BufReader::new(file), &mut out.records);
+        match read {
+            Ok(()) => {}
+            Err(ReadError::Damage(cut @ Damage::CutShort { at, .. })) if newest => {
+                out.torn_tail = Some((path.clone(), at.max(HEADER_BYTES), cut));
             }
-            return Err(PersistError::corrupt(
-                path,
-                "shorter than its 12-byte header",
-            ));
-        }
-        if &bytes[..8] != MAGIC {
-            return Err(PersistError::corrupt(
-                path,
-                "not a write-ahead log segment (bad magic)",
-            ));
-        }
-        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != FORMAT {
-            return Err(PersistError::corrupt(
-                path,
-                &format!("format {version}, this server reads format {FORMAT}"),
-            ));
-        }
-        let mut at = HEADER;
-        while at < bytes.len() {
-            let torn = |what: &str| {
-                if newest {
-                    Ok(())
-                } else {
-                    Err(PersistError::corrupt(
-                        path,
-                        &format!("{what} at byte {at} of an older segment"),
-                    ))
-                }
-            };
-            let Some(frame) = bytes.get(at..at + 8) else {
-                torn("a record header cut short")?;
-                out.torn_tail = true;
-                break;
-            };
-            let len = u32::from_le_bytes(frame[..4].try_into().expect("4 bytes"));
-            let crc = u32::from_le_bytes(frame[4..].try_into().expect("4 bytes"));
-            if u64::from(len) > crate::framing::MAX_RECORD_BYTES {
-                return Err(PersistError::corrupt(
-                    path,
-                    &format!("a record of {len} bytes at byte {at}"),
-                ));
+            Err(ReadError::Damage(d)) => {
+                return Err(PersistError::damaged_log(path, &d, newest));
             }
-            let Some(body) = bytes.get(at + 8..at + 8 + len as usize) else {
-                torn("a record cut short")?;
-                out.torn_tail = true;
-                break;
-            };
-            if crc32fast::hash(body) != crc {
-                // A power loss can leave the last record's bytes unwritten (zeros) yet counted.
-                if newest && at + 8 + body.len() == bytes.len() {
-                    out.torn_tail = true;
-                    break;
-                }
-                return Err(PersistError::corrupt(
-                    path,
-                    &format!("checksum mismatch in the record at byte {at}"),
-                ));
-            }
-            let record = pb::WalRecord::decode(body).map_err(|e| {
-                PersistError::corrupt(path, &format!("undecodable record at byte {at}: {e}"))
-            })?;
-            out.records.push(record);
-            at += 8 + len as usize;
+            Err(ReadError::Io(e)) => return Err(PersistError::io("read", path, e)),
         }
     }
     Ok(out)
 }
 
+fn read_segment(input: BufReader<File>, records: &mut Vec<pb::WalRecord>) -> Result<(), ReadError> {
+    let mut reader = record_file::Reader::new(input, KIND)?;
+    loop {
+        let at = reader.position();
+        let Some(body) = reader.next_record()? else {
+            return Ok(());
+        };
+        let record = pb::WalRecord::decode(body.as_slice()).map_err(|e| Damage::Damaged {
+            at,
+            problem: format!("a record that checks out but does not decode: {e}"),
+        })?;
+        records.push(record);
+    }
+}
+
+/// Cuts the newest segment back to its whole records, after [`recover`] found it torn, so
+/// that it never lies behind a newer segment as damage.
+pub fn cut_torn_tail(path: &Path, len: u64) -> Result<(), PersistError> {
+    let file = OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(|e| PersistError::io("open", path, e))?;
+    if len <= HEADER_BYTES {
+        // Not even a whole header: write a fresh one.
+        file.set_len(0)
+            .and_then(|_| (&file).write_all(&record_file::header(KIND)))
+            .map_err(|e| PersistError::io("rewrite", path, e))?;
+    } else {
+        file.set_len(len)
+            .map_err(|e| PersistError::io("truncate", path, e))?;
+    }
+    file.sync_all()
+        .map_err(|e| PersistError::io("fsync", path, e))
+}
+
 impl Wal {
-    /// Opens a fresh segment after any left in `dir` (those stay until the next checkpoint).
-    pub fn open(dir: &Path, policy: SyncPolicy) -> Result<Self, PersistError> {
+    /// Opens a fresh segment after any left in `dir` (those stay until a checkpoint no
+    /// longer needs them), numbered `at_least` or more.
+    pub fn open(dir: &Path, policy: SyncPolicy, at_least: u64) -> Result<Self, PersistError> {
         let wal = log_dir(dir);
         fs::create_dir_all(&wal).map_err(|e| PersistError::io("create", &wal, e))?;
-        let number = segments(dir)?.last().map_or(1, |(n, _)| n + 1);
+        let number = segments(dir)?
+            .last()
+            .map_or(1, |(n, _)| n + 1)
+            .max(at_least);
         let file = create_segment(dir, number)?;
         Ok(Self {
             dir: dir.to_owned(),
@@ -213,7 +206,7 @@ impl Wal {
                 number,
                 file: Arc::new(file),
                 written: 0,
-                bytes: HEADER as u64,
+                bytes: HEADER_BYTES,
             }),
             synced: Mutex::new(0),
         })
@@ -225,11 +218,7 @@ impl Wal {
 
     /// Hands one record to the kernel (one `write`); it survives the process from here on.
     pub fn append(&self, record: &pb::WalRecord) -> Result<Ticket, PersistError> {
-        let body = record.encode_to_vec();
-        let mut frame = Vec::with_capacity(8 + body.len());
-        frame.extend_from_slice(&(body.len() as u32).to_le_bytes());
-        frame.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
-        frame.extend_from_slice(&body);
+        let frame = record_file::frame(&record.encode_to_vec());
         let mut segment = lock(&self.segment);
         if let Err(e) = (&*segment.file).write_all(&frame) {
             // A partial frame would read as damage in the middle of the log: cut it off.
@@ -285,7 +274,7 @@ impl Wal {
         let (old_file, written) = {
             let mut segment = lock(&self.segment);
             segment.number = next;
-            segment.bytes = HEADER as u64;
+            segment.bytes = HEADER_BYTES;
             (std::mem::replace(&mut segment.file, file), segment.written)
         };
         timed_sync(&old_file)
@@ -294,11 +283,11 @@ impl Wal {
         Ok(next - 1)
     }
 
-    /// Deletes the segments numbered `through` and below, once a checkpoint holds them.
-    pub fn remove_through(&self, through: u64) -> Result<usize, PersistError> {
+    /// Deletes the segments numbered below `first`, once no checkpoint kept needs them.
+    pub fn remove_before(&self, first: u64) -> Result<usize, PersistError> {
         let mut removed = 0;
         for (n, path) in segments(&self.dir)? {
-            if n <= through {
+            if n < first {
                 fs::remove_file(&path).map_err(|e| PersistError::io("remove", &path, e))?;
                 removed += 1;
             }
@@ -334,9 +323,7 @@ fn create_segment(dir: &Path, number: u64) -> Result<File, PersistError> {
         .append(true)
         .open(&path)
         .map_err(|e| PersistError::io("create", &path, e))?;
-    let mut head = MAGIC.to_vec();
-    head.extend_from_slice(&FORMAT.to_le_bytes());
-    file.write_all(&head)
+    file.write_all(&record_file::header(KIND))
         .map_err(|e| PersistError::io("write", &path, e))?;
     file.sync_all()
         .map_err(|e| PersistError::io("fsync", &path, e))?;

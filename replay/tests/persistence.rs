@@ -1,7 +1,8 @@
 //! Checkpoints and the write-ahead log: a restored server holds exactly the trajectories
-//! (ids, origin, data) and the rate limiter's counts it had, samples at once and
-//! identically, goes on with fresh ids; what was acknowledged after the last checkpoint
-//! comes back from the log; a damaged file is refused with a message that says what is wrong.
+//! (ids, origin, data), the rate limiter's counts and the stats' totals it had, samples at
+//! once and identically, goes on with fresh ids; what was acknowledged after the last
+//! checkpoint comes back from the log; a damaged checkpoint is passed over for the one
+//! before it, and damage nothing can stand in for is refused with the file and the reason.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -10,6 +11,7 @@ use ker_proto::v1 as pb;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::persistence;
+use replay::record_file;
 use replay::server::{Replay, ReplayConfig};
 use replay::wal::{self, SyncPolicy};
 
@@ -92,8 +94,13 @@ async fn a_restored_store_is_the_one_checkpointed() {
     replay.sample(&request(1)).await.unwrap();
     let dir = scratch("roundtrip");
     let written = persistence::write(&replay, &dir).unwrap();
-    assert!(
-        !dir.join("replay.ckpt.tmp").exists(),
+    let names: Vec<_> = fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        ["replay-0000000001.ckpt"],
         "the temporary file was renamed into place"
     );
 
@@ -128,6 +135,12 @@ async fn a_restored_store_is_the_one_checkpointed() {
         (a.inserted_real_transitions, a.sampled_transitions),
         (b.inserted_real_transitions, b.sampled_transitions)
     );
+    assert_eq!(totals(a), totals(b), "the stats' totals");
+    assert!(
+        totals(a).0 == 8 && totals(a).2 > 0 && totals(a).5 == 1,
+        "{:?}",
+        totals(a)
+    );
 
     // Sampling goes on at once and, for a seed, gives the batch the old server would have.
     assert_eq!(
@@ -154,20 +167,42 @@ async fn a_restored_store_is_the_one_checkpointed() {
     fs::remove_dir_all(&dir).unwrap();
 }
 
-/// A checkpoint file of `records` (format `version`), as `persistence::write` lays it out.
-fn checkpoint_file(dir: &Path, version: u32, records: Vec<pb::checkpoint_record::Record>) {
+/// A stats message's running totals: inserted, rejected copies, evicted, evals, eval
+/// successes, sampled batches.
+fn totals(t: &pb::TableStats) -> (u64, u64, u64, u64, u64, u64) {
+    (
+        t.inserted_real_episodes,
+        t.copies_rejected,
+        t.evicted_episodes,
+        t.eval_episodes,
+        t.eval_successes,
+        t.sampled_batches,
+    )
+}
+
+/// A checkpoint file of `records`, laid out and closed as `persistence::write` does, named
+/// for log segment 1.
+fn checkpoint_file(dir: &Path, records: Vec<pb::checkpoint_record::Record>) {
     use prost::Message;
-    let mut bytes = b"KERRPLY\0".to_vec();
-    bytes.extend_from_slice(&version.to_le_bytes());
+    let mut w = record_file::Writer::new(Vec::new(), persistence::KIND).unwrap();
     for r in records {
-        bytes.extend(pb::CheckpointRecord { record: Some(r) }.encode_length_delimited_to_vec());
+        w.append(&pb::CheckpointRecord { record: Some(r) }.encode_to_vec())
+            .unwrap();
     }
+    let end = pb::CheckpointEnd {
+        first_log_segment: 1,
+        digest: w.digest(),
+        ..Default::default()
+    };
+    let end = pb::checkpoint_record::Record::End(end);
+    w.append(&pb::CheckpointRecord { record: Some(end) }.encode_to_vec())
+        .unwrap();
     fs::create_dir_all(dir).unwrap();
-    fs::write(persistence::path(dir), bytes).unwrap();
+    fs::write(persistence::path(dir, 1), w.into_inner()).unwrap();
 }
 
 #[tokio::test]
-async fn copies_are_stored_as_transforms_and_format_1_still_reads() {
+async fn copies_are_stored_as_transforms_and_one_without_its_source_is_refused() {
     use pb::checkpoint_record::Record;
     use prost::Message;
     let replay = filled(8).await;
@@ -181,48 +216,20 @@ async fn copies_are_stored_as_transforms_and_format_1_still_reads() {
         written.bytes
     );
 
-    // The previous format, every copy in full, restores to the same store.
-    let (inserted, sampled) = limiter_counts(&replay);
-    let table = pb::CheckpointTable {
-        env_id: "FetchPush-v4".into(),
-        inserted_transitions: inserted,
-        sampled_transitions: sampled,
-    };
-    let end = pb::CheckpointEnd {
-        tables: 1,
-        episodes: episodes.len() as u64,
-        next_episode_id: episodes.last().unwrap().id + 1,
-    };
-    let mut records = vec![Record::Table(table.clone())];
-    records.extend(episodes.iter().cloned().map(Record::Episode));
-    records.push(Record::End(end));
-    checkpoint_file(&dir, 1, records);
-    let old = Replay::new(small()).unwrap();
-    persistence::restore(&old, &dir).unwrap();
-    assert_eq!(stored(&old), episodes);
-    assert_eq!(
-        old.sample(&request(5)).await.unwrap(),
-        replay.sample(&request(5)).await.unwrap()
-    );
-
     // A copy without data must follow its real episode.
     let copy = episodes.iter().find(|e| e.source_id != e.id).unwrap();
     let orphan = pb::StoredEpisode {
         episode: None,
         ..copy.clone()
     };
-    let end = pb::CheckpointEnd {
-        tables: 1,
-        episodes: 1,
-        next_episode_id: copy.id + 1,
-    };
+    fs::remove_dir_all(&dir).unwrap();
     checkpoint_file(
         &dir,
-        2,
         vec![
-            Record::Table(table),
+            Record::Table(pb::CheckpointTable {
+                env_id: "FetchPush-v4".into(),
+            }),
             Record::Episode(orphan),
-            Record::End(end),
         ],
     );
     let err = persistence::restore(&Replay::new(small()).unwrap(), &dir)
@@ -242,47 +249,184 @@ async fn no_checkpoint_means_an_empty_start() {
 }
 
 #[tokio::test]
-async fn damaged_checkpoints_are_refused_with_the_reason() {
+async fn a_damaged_only_checkpoint_is_refused_with_the_reason() {
     let replay = filled(2).await;
     let dir = scratch("damaged");
     persistence::write(&replay, &dir).unwrap();
-    let file = persistence::path(&dir);
+    let file = persistence::path(&dir, 1);
     let good = fs::read(&file).unwrap();
-    let fresh = || Replay::new(small()).unwrap();
+    let refused = |bytes: &[u8]| {
+        fs::write(&file, bytes).unwrap();
+        let err = persistence::restore(&Replay::new(small()).unwrap(), &dir)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains(&file.display().to_string()) && err.contains("move"),
+            "{err}"
+        );
+        err
+    };
 
-    fs::write(&file, &good[..good.len() - 3]).unwrap();
-    let err = persistence::restore(&fresh(), &dir)
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("truncated"), "{err}");
-
+    let err = refused(&good[..good.len() - 3]);
+    assert!(err.contains("cut short"), "{err}");
+    let err = refused(&good[..good.len() / 2]);
+    assert!(err.contains("cut short"), "{err}");
     let mut bad = good.clone();
     bad[0] = b'X';
-    fs::write(&file, &bad).unwrap();
-    let err = persistence::restore(&fresh(), &dir)
+    assert!(refused(&bad).contains("bad magic"));
+    // An older format (no checksums) is refused by its number, not read.
+    let mut older = good.clone();
+    older[8] = 2;
+    let err = refused(&older);
+    assert!(
+        err.contains("format 2; this server reads format 3 only"),
+        "{err}"
+    );
+    // A length that checks out but is impossible must not become a huge allocation.
+    let mut huge = good[..12].to_vec();
+    huge.extend_from_slice(&record_file::frame(&[])[..]);
+    huge[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+    let head = crc32c(&huge[12..20]);
+    huge[20..24].copy_from_slice(&head.to_le_bytes());
+    assert!(refused(&huge).contains("a record of 4294967295 bytes"));
+    // Records dropped whole keep every frame's checksum; the closing digest catches it.
+    let second = 12 + 12 + u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let len = u32::from_le_bytes(good[second..second + 4].try_into().unwrap()) as usize;
+    let mut dropped = good[..second].to_vec();
+    dropped.extend_from_slice(&good[second + 12 + len..]);
+    let err = refused(&dropped);
+    assert!(err.contains("checksum of the file"), "{err}");
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+fn crc32c(bytes: &[u8]) -> u32 {
+    // The frame's header checksum, as record_file computes it.
+    let framed = record_file::frame(bytes);
+    u32::from_le_bytes(framed[4..8].try_into().unwrap())
+}
+
+/// Two checkpoints and the log after the older: whatever one byte of the newest checkpoint
+/// is flipped to, the restart falls back to the older one and the log, and serves exactly
+/// what was acknowledged; the damaged file is set aside and a fresh checkpoint written.
+#[tokio::test]
+async fn a_damaged_newest_checkpoint_falls_back_to_the_older_and_the_log() {
+    let dir = scratch("fallback");
+    let before = logging(&dir, SyncPolicy::Always);
+    insert(&before, 4, 21).await;
+    let older = persistence::write(&before, &dir).unwrap().path.unwrap();
+    insert(&before, 3, 22).await;
+    before.sample(&request(2)).await.unwrap();
+    let newer = persistence::write(&before, &dir).unwrap().path.unwrap();
+    insert(&before, 2, 23).await;
+    let expected = stored(&before);
+    let good = fs::read(&newer).unwrap();
+    let mut bad = good.clone();
+    bad[good.len() * 7 / 10] ^= 0x04;
+    fs::write(&newer, &bad).unwrap();
+
+    let after = Replay::new(small()).unwrap();
+    let (summary, _log) = persistence::open(&after, &dir, SyncPolicy::Always).unwrap();
+    let summary = summary.unwrap();
+    assert_eq!(summary.path.as_deref(), Some(older.as_path()));
+    assert_eq!(summary.skipped.len(), 1);
+    assert_eq!(summary.skipped[0].0, newer);
+    assert_eq!(summary.logged, 5, "the episodes after the older checkpoint");
+    assert_eq!(stored(&after), expected);
+    assert_eq!(limiter_counts(&after), limiter_counts(&before));
+    assert!(newer.with_extension("ckpt.damaged").exists(), "set aside");
+    let kept = persistence::checkpoints(&dir).unwrap();
+    assert_eq!(kept.len(), 2, "{kept:?}");
+    assert!(kept.iter().all(|(_, p)| *p != newer));
+    drop(after);
+
+    // Without the log that leads past it, falling back would lose episodes: refused.
+    let dir2 = scratch("fallback-no-log");
+    let before = logging(&dir2, SyncPolicy::Always);
+    insert(&before, 3, 24).await;
+    persistence::write(&before, &dir2).unwrap();
+    insert(&before, 2, 25).await;
+    let newer = persistence::write(&before, &dir2).unwrap().path.unwrap();
+    let segment = wal::segment_path(&dir2, persistence::checkpoints(&dir2).unwrap()[1].0);
+    fs::remove_file(&segment).unwrap();
+    fs::write(&newer, &fs::read(&newer).unwrap()[..100]).unwrap();
+    let err = persistence::restore(&Replay::new(small()).unwrap(), &dir2)
         .unwrap_err()
         .to_string();
     assert!(
-        err.contains("bad magic") && err.contains("move it away"),
+        err.contains(&newer.display().to_string()) && err.contains("would lose episodes"),
         "{err}"
     );
+    fs::remove_dir_all(&dir).unwrap();
+    fs::remove_dir_all(&dir2).unwrap();
+}
 
-    // A damaged length prefix must not become a huge allocation (found by fuzz/restore).
-    let mut huge = good[..12].to_vec();
-    huge.extend_from_slice(&[0xff, 0xff, 0xff, 0xff, 0x0f]);
-    fs::write(&file, &huge).unwrap();
-    let err = persistence::restore(&fresh(), &dir)
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("claims 4294967295 bytes"), "{err}");
-
-    let mut newer = good;
-    newer[8] = 99;
-    fs::write(&file, &newer).unwrap();
-    let err = persistence::restore(&fresh(), &dir)
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("format 99"), "{err}");
+/// One byte flipped at random places of every file of a store with two checkpoints and a
+/// log: each start either serves exactly what was acknowledged, or refuses naming the
+/// damaged file. A damaged checkpoint never refuses (the other one stands in for it).
+#[tokio::test]
+async fn a_flipped_byte_anywhere_is_never_served() {
+    use rand::Rng;
+    let dir = scratch("flips");
+    let before = logging(&dir, SyncPolicy::Always);
+    insert(&before, 4, 31).await;
+    persistence::write(&before, &dir).unwrap();
+    insert(&before, 3, 32).await;
+    persistence::write(&before, &dir).unwrap();
+    insert(&before, 3, 33).await;
+    let expected = stored(&before);
+    drop(before);
+    let mut files: Vec<PathBuf> = persistence::checkpoints(&dir)
+        .unwrap()
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
+    files.extend(segments(&dir));
+    assert_eq!(files.len(), 4, "two checkpoints, two segments: {files:?}");
+    let pristine: Vec<Vec<u8>> = files.iter().map(|f| fs::read(f).unwrap()).collect();
+    let mut rng = SmallRng::seed_from_u64(45);
+    let (mut served, mut refused) = (0, 0);
+    for case in 0..240 {
+        let work = scratch("flips-case");
+        fs::create_dir_all(wal::log_dir(&work)).unwrap();
+        let which = case % files.len();
+        let mut target = PathBuf::new();
+        for (i, (f, bytes)) in files.iter().zip(&pristine).enumerate() {
+            let to = work.join(f.strip_prefix(&dir).unwrap());
+            let mut bytes = bytes.clone();
+            if i == which {
+                let at = rng.random_range(0..bytes.len());
+                bytes[at] ^= 1 << rng.random_range(0..8);
+                target = to.clone();
+            }
+            fs::write(&to, bytes).unwrap();
+        }
+        let after = Replay::new(small()).unwrap();
+        match persistence::open(&after, &work, SyncPolicy::Never) {
+            Ok(_) => {
+                assert_eq!(
+                    stored(&after),
+                    expected,
+                    "case {case}: {}",
+                    target.display()
+                );
+                served += 1;
+            }
+            Err(e) => {
+                let e = e.to_string();
+                assert!(
+                    target.extension().is_some_and(|x| x == "log")
+                        && e.contains(&target.display().to_string()),
+                    "case {case}: {e}"
+                );
+                refused += 1;
+            }
+        }
+        fs::remove_dir_all(&work).unwrap();
+    }
+    assert!(
+        served > 120 && refused > 0,
+        "{served} served, {refused} refused"
+    );
     fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -315,7 +459,7 @@ async fn every_acknowledged_episode_survives_a_crash_without_a_checkpoint() {
 }
 
 #[tokio::test]
-async fn a_checkpoint_truncates_the_log_and_a_restore_joins_both() {
+async fn checkpoints_keep_the_log_from_the_older_one_on_and_a_restore_joins_both() {
     let dir = scratch("wal-and-checkpoint");
     let before = logging(&dir, SyncPolicy::Always);
     insert(&before, 5, 8).await;
@@ -324,7 +468,21 @@ async fn a_checkpoint_truncates_the_log_and_a_restore_joins_both() {
     assert_eq!(
         segments(&dir).len(),
         1,
-        "the checkpointed segment is gone, a fresh one takes new records"
+        "with one checkpoint, the segment before it is gone; a fresh one takes new records"
+    );
+    insert(&before, 1, 7).await;
+    persistence::write(&before, &dir).unwrap();
+    persistence::write(&before, &dir).unwrap();
+    let kept: Vec<u64> = persistence::checkpoints(&dir)
+        .unwrap()
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    assert_eq!(kept, [3, 4], "the newest two");
+    assert_eq!(
+        segments(&dir).len(),
+        2,
+        "segments 3 and 4, from the older one on"
     );
     insert(&before, 3, 9).await;
 
@@ -334,7 +492,7 @@ async fn a_checkpoint_truncates_the_log_and_a_restore_joins_both() {
         .expect("something to restore");
     assert_eq!(
         summary.logged, 3,
-        "only the episodes after the checkpoint come from the log"
+        "only the episodes after the newest checkpoint come from the log"
     );
     assert_eq!(stored(&after), stored(&before));
     assert_eq!(limiter_counts(&after), limiter_counts(&before));
@@ -359,7 +517,7 @@ async fn a_crash_after_a_crash_loses_nothing_acknowledged() {
     // Killed while writing a fourth record: its frame is cut short.
     let segment = segments(&dir).pop().unwrap();
     let mut bytes = fs::read(&segment).unwrap();
-    let torn = bytes[12..12 + 8 + 100].to_vec();
+    let torn = bytes[12..12 + 12 + 100].to_vec();
     bytes.extend_from_slice(&torn);
     fs::write(&segment, &bytes).unwrap();
     let second = logging(&dir, SyncPolicy::Always);
@@ -378,7 +536,7 @@ async fn a_crash_after_a_crash_loses_nothing_acknowledged() {
 }
 
 #[tokio::test]
-async fn a_torn_last_record_is_ignored_and_older_damage_refused() {
+async fn a_torn_last_record_is_cut_off_and_other_damage_refused() {
     let dir = scratch("wal-damage");
     let before = logging(&dir, SyncPolicy::Always);
     insert(&before, 3, 10).await;
@@ -386,37 +544,47 @@ async fn a_torn_last_record_is_ignored_and_older_damage_refused() {
     let segment = segments(&dir).pop().unwrap();
     let good = fs::read(&segment).unwrap();
 
-    // Killed in the middle of writing a fourth record: the three acknowledged ones come back.
+    // Killed in the middle of writing a fourth record: the three acknowledged ones come back,
+    // and the segment is cut back to them.
     let mut torn = good.clone();
-    torn.extend_from_slice(&good[12..12 + 8 + 100]);
+    torn.extend_from_slice(&good[12..12 + 12 + 100]);
     fs::write(&segment, &torn).unwrap();
     let after = Replay::new(small()).unwrap();
-    assert_eq!(
-        persistence::restore(&after, &dir).unwrap().unwrap().logged,
-        3
-    );
+    let (summary, _log) = persistence::open(&after, &dir, SyncPolicy::Always).unwrap();
+    assert_eq!(summary.unwrap().logged, 3);
     assert_eq!(stored(&after), full);
+    drop(after);
+    fs::remove_dir_all(&dir).unwrap();
 
+    let dir = scratch("wal-damage");
+    let before = logging(&dir, SyncPolicy::Always);
+    insert(&before, 3, 10).await;
+    drop(before);
     // The same damage in a segment that is not the newest is not a torn write.
     fs::write(&segment, &torn).unwrap();
-    let newer = wal::log_dir(&dir).join("wal-9999999999.log");
-    fs::write(&newer, b"KERWAL\0\0\x01\0\0\0").unwrap();
+    let newer = wal::segment_path(&dir, 2);
+    fs::write(&newer, record_file::header(wal::KIND)).unwrap();
     let err = persistence::restore(&Replay::new(small()).unwrap(), &dir)
         .unwrap_err()
         .to_string();
     assert!(
-        err.contains(&segment.display().to_string()) && err.contains("older segment"),
+        err.contains(&segment.display().to_string()) && err.contains("cut short"),
         "{err}"
     );
-
-    // A flipped bit inside a record fails its checksum.
-    let mut flipped = good;
-    flipped[12 + 8 + 10] ^= 0x40;
-    fs::write(&segment, &flipped).unwrap();
     fs::remove_file(&newer).unwrap();
+
+    // A flipped bit inside the last, acknowledged record fails its checksum: refused, with
+    // how to drop it if it was a write the power cut.
+    let mut flipped = good;
+    let at = flipped.len() - 5;
+    flipped[at] ^= 0x40;
+    fs::write(&segment, &flipped).unwrap();
     let err = persistence::restore(&Replay::new(small()).unwrap(), &dir)
         .unwrap_err()
         .to_string();
-    assert!(err.contains("checksum"), "{err}");
+    assert!(
+        err.contains("checksum") && err.contains("truncate -s"),
+        "{err}"
+    );
     fs::remove_dir_all(&dir).unwrap();
 }
