@@ -10,9 +10,10 @@
 use std::time::Instant;
 
 use burn::prelude::Device;
+use learner::batch::Dims;
 use learner::batch::TrainBatch;
 use learner::config::DdpgConfig;
-use learner::ddpg::{Ddpg, Dims};
+use learner::ddpg::Ddpg;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 

@@ -3,8 +3,15 @@
 
 use ker_proto::floats::{FloatsError, from_bytes};
 use ker_proto::v1 as pb;
+use serde::{Deserialize, Serialize};
 
-use crate::ddpg::Dims;
+/// Sizes of the task, taken from the first batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Dims {
+    pub obs: usize,
+    pub goal: usize,
+    pub action: usize,
+}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainBatch {

@@ -23,8 +23,9 @@ use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::batch::Dims;
 use crate::config::DdpgConfig;
-use crate::ddpg::{DdpgState, Dims};
+use crate::ddpg::DdpgState;
 use crate::networks::LayerParams;
 use crate::normalizer::Normalizer;
 

@@ -7,18 +7,10 @@ use burn::prelude::*;
 use ker_proto::v1 as pb;
 use serde::{Deserialize, Serialize};
 
-use crate::batch::TrainBatch;
+use crate::batch::{Dims, TrainBatch};
 use crate::config::DdpgConfig;
-use crate::networks::{ImportError, LayerParams, Mlp};
+use crate::networks::{ImportError, LayerParams, Mlp, scalar};
 use crate::normalizer::Normalizer;
-
-/// Sizes of the task, taken from the first batch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Dims {
-    pub obs: usize,
-    pub goal: usize,
-    pub action: usize,
-}
 
 /// Losses and diagnostics of one update, for progress output and TensorBoard.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -344,8 +336,4 @@ fn optimizer<E: std::fmt::Debug>(which: &'static str) -> impl Fn(E) -> StateErro
         which,
         reason: format!("{e:?}"),
     }
-}
-
-pub(crate) fn scalar(t: Tensor<1>) -> f32 {
-    t.into_data().try_to_vec::<f32>().expect("f32 scalar")[0]
 }

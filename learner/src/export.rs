@@ -28,8 +28,9 @@ use std::path::{Path, PathBuf};
 use ker_proto::v1 as pb;
 use safetensors::tensor::{Dtype, TensorView};
 
+use crate::batch::Dims;
 use crate::checkpoint::{self, CheckpointError};
-use crate::ddpg::{Ddpg, Dims, StateError};
+use crate::ddpg::{Ddpg, StateError};
 
 pub const FORMAT: &str = "ker-policy/1";
 

@@ -9,9 +9,10 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use ker_proto::access::{ServeError, ServerArgs};
 use ker_proto::metrics::MetricsArgs;
 use ker_proto::v1::replay_service_client::ReplayServiceClient;
+use learner::batch::Dims;
 use learner::checkpoint::{self, Checkpoint};
 use learner::config::DdpgConfig;
-use learner::ddpg::{Ddpg, Dims};
+use learner::ddpg::Ddpg;
 use learner::metrics::MetricsSink;
 use learner::policy_service::{Publisher, serve};
 use learner::prefetch;
@@ -546,7 +547,7 @@ mod tests {
     }
 
     #[test]
-    fn resuming_with_other_hyper_parameters_is_refused() {
+    fn resuming_refuses_other_hyper_parameters_and_passes_over_damage() {
         let run_dir = std::env::temp_dir().join(format!("learner-resume-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&run_dir);
         let dims = Dims {
@@ -580,6 +581,32 @@ mod tests {
             .expect("other hyper-parameters are refused")
             .to_string();
         assert!(err.contains("gamma = 0.98 (asked: 0.9)"), "{err}");
+
+        // A damaged newest checkpoint: the resume takes the one before and sets it aside.
+        let mut newer = ck.clone();
+        newer.state.updates = 5;
+        newer.policy_version = 2;
+        let newest = checkpoint::save(&dir, &newer).unwrap();
+        let state = newest.join("state.safetensors");
+        let mut bytes = std::fs::read(&state).unwrap();
+        bytes[100] ^= 1;
+        std::fs::write(&state, &bytes).unwrap();
+        let loaded = Resumed::load(&same, &dir, &ddpg_config(&same).unwrap()).unwrap();
+        assert_eq!(loaded.checkpoint.unwrap().policy_version, 1);
+        assert!(!newest.exists());
+        assert!(dir.join("damaged-checkpoint-000000000005").exists());
+
+        // Nothing good left: refused, naming the folder.
+        let only = dir.join("checkpoint-000000000000").join("critic_optim.bin");
+        std::fs::write(&only, b"not burn's record").unwrap();
+        let err = Resumed::load(&same, &dir, &ddpg_config(&same).unwrap())
+            .err()
+            .expect("no good checkpoint")
+            .to_string();
+        assert!(
+            err.contains("no checkpoint in") && err.contains("critic_optim.bin"),
+            "{err}"
+        );
         let _ = std::fs::remove_dir_all(&run_dir);
     }
 }

@@ -119,7 +119,7 @@ impl Mlp {
         });
         squares
             .reduce(|a, b| a + b)
-            .map_or(0.0, |total| crate::ddpg::scalar(total).sqrt())
+            .map_or(0.0, |total| scalar(total).sqrt())
     }
 
     /// Every parameter with its id (the optimiser's state is keyed by it), for checkpoints.
@@ -208,4 +208,9 @@ fn floats<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
         .try_to_vec::<f32>()
         .expect("float tensors hold f32")
+}
+
+/// The one value of a one-element tensor.
+pub(crate) fn scalar(t: Tensor<1>) -> f32 {
+    t.into_data().try_to_vec::<f32>().expect("f32 scalar")[0]
 }

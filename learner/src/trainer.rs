@@ -16,9 +16,9 @@ use tokio::runtime::Handle;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-use crate::batch::TrainBatch;
+use crate::batch::{Dims, TrainBatch};
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
-use crate::ddpg::{Ddpg, Dims, StateError, UpdateStats};
+use crate::ddpg::{Ddpg, StateError, UpdateStats};
 use crate::export::{self, ExportError};
 use crate::metrics::UpdateMetrics;
 use crate::policy_service::Publisher;

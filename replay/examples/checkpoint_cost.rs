@@ -49,11 +49,7 @@ async fn main() -> Result<()> {
         .context("FetchPush-v4 in the built-in task table")?;
     // Inserts only: no samples-per-insert ratio to wait for.
     let config = ReplayConfig {
-        rate_limit: RateLimiterConfig {
-            samples_per_insert: 0.0,
-            min_size: 1,
-            ..RateLimiterConfig::default()
-        },
+        rate_limit: RateLimiterConfig::off(),
         ..ReplayConfig::default()
     };
     let capacity = config.capacity;

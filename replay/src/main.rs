@@ -332,7 +332,8 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     let replay = Arc::new(Replay::new(args.config()?)?);
     let shutdown = CancellationToken::new();
     if args.metrics.metrics_listen.is_some() {
-        replay::metrics::spawn_refresh(replay.clone(), shutdown.clone());
+        let replay = replay.clone();
+        replay::metrics::spawn_refresh(move || replay.stats(), shutdown.clone());
     }
     if let Some(dir) = &args.data_dir {
         let (restored, wal) = persistence::open(&replay, dir, args.wal_sync)?;

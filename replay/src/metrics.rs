@@ -3,9 +3,9 @@
 //!
 //! Two kinds, so that no count is kept twice:
 //! - what the Stats RPC reports (inserts, copies rejected, samples, table sizes, waiters,
-//!   per-actor counts, shared memory) is copied from [`Replay::stats`] into the recorder
-//!   every [`REFRESH`] by [`spawn_refresh`]: a scrape sees what `replay stats` printed at
-//!   most that long ago;
+//!   per-actor counts, shared memory) is copied from the server's Stats response into the
+//!   recorder every [`REFRESH`] by [`spawn_refresh`]: a scrape sees what `replay stats`
+//!   printed at most that long ago;
 //! - what only this module measures is recorded where it happens: refusals
 //!   ([`refused`]), KER copies stored and rate-limiter waits ([`TableMetrics`]), the
 //!   write-ahead log's bytes and fsync latency ([`wal_appended`], [`wal_synced`]).
@@ -13,14 +13,11 @@
 //! Every per-table metric carries `table="<env id>"`. `docs/operations.md`, "Prometheus metrics",
 //! lists the names.
 
-use std::sync::Arc;
 use std::time::Duration;
 
 use ker_proto::v1 as pb;
 use metrics::{Counter, Histogram, counter, gauge, histogram};
 use tokio_util::sync::CancellationToken;
-
-use crate::server::Replay;
 
 /// How often the Stats-derived metrics are copied into the recorder.
 pub const REFRESH: Duration = Duration::from_secs(1);
@@ -69,13 +66,18 @@ pub fn wal_synced(took: Duration) {
     histogram!("ker_replay_wal_fsync_seconds").record(took.as_secs_f64());
 }
 
-/// Copies the Stats RPC's figures into the recorder every [`REFRESH`] until `stop`.
-pub fn spawn_refresh(replay: Arc<Replay>, stop: CancellationToken) {
+/// Copies the Stats RPC's figures, as `stats` reads them, into the recorder every
+/// [`REFRESH`] until `stop`. It takes the reading, not the server, so that this module
+/// depends on nothing the server holds.
+pub fn spawn_refresh(
+    stats: impl Fn() -> pb::StatsResponse + Send + 'static,
+    stop: CancellationToken,
+) {
     tokio::spawn(async move {
         let mut ticks = tokio::time::interval(REFRESH);
         loop {
             tokio::select! {
-                _ = ticks.tick() => publish(&replay.stats()),
+                _ = ticks.tick() => publish(&stats()),
                 _ = stop.cancelled() => return,
             }
         }

@@ -37,6 +37,18 @@ pub struct RateLimiterConfig {
     pub insert_policy: InsertPolicy,
 }
 
+impl RateLimiterConfig {
+    /// No ratio, and sampling from the first real transition: nothing ever waits (for
+    /// tests, benchmarks and load scripts that drive inserts and samples themselves).
+    pub fn off() -> Self {
+        Self {
+            min_size: 1,
+            samples_per_insert: 0.0,
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for RateLimiterConfig {
     /// The paper's ratio: 40 batches of 256 per 50-step episode (`docs/DESIGN.md` §5);
     /// a tolerance of 10 such episodes.

@@ -20,11 +20,7 @@ pub fn bench_config() -> ReplayConfig {
             workspace_check: false,
             ..KerConfig::default()
         },
-        rate_limit: RateLimiterConfig {
-            min_size: 1,
-            samples_per_insert: 0.0,
-            ..Default::default()
-        },
+        rate_limit: RateLimiterConfig::off(),
         seed: Some(1),
         ..Default::default()
     }

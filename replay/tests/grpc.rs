@@ -69,11 +69,7 @@ impl TestServer {
 /// No ratio, sampling from the first episode: the tests drive the limiter themselves.
 fn free_config() -> ReplayConfig {
     ReplayConfig {
-        rate_limit: RateLimiterConfig {
-            min_size: 1,
-            samples_per_insert: 0.0,
-            ..Default::default()
-        },
+        rate_limit: RateLimiterConfig::off(),
         seed: Some(7),
         ..Default::default()
     }
@@ -543,8 +539,7 @@ async fn bad_sample_requests_get_clear_statuses() {
     let config = ReplayConfig {
         rate_limit: RateLimiterConfig {
             min_size: 1000,
-            samples_per_insert: 0.0,
-            ..Default::default()
+            ..RateLimiterConfig::off()
         },
         ..free_config()
     };
@@ -691,8 +686,7 @@ async fn shutdown_ends_open_streams() {
     let config = ReplayConfig {
         rate_limit: RateLimiterConfig {
             min_size: 1_000_000,
-            samples_per_insert: 0.0,
-            ..Default::default()
+            ..RateLimiterConfig::off()
         },
         ..free_config()
     };

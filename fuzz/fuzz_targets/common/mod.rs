@@ -16,11 +16,7 @@ pub fn config() -> ReplayConfig {
         capacity: 20_000,
         max_episode_steps: 60,
         max_batch_size: 512,
-        rate_limit: RateLimiterConfig {
-            min_size: 1,
-            samples_per_insert: 0.0,
-            ..RateLimiterConfig::default()
-        },
+        rate_limit: RateLimiterConfig::off(),
         seed: Some(1),
         ..ReplayConfig::default()
     }
