@@ -31,6 +31,23 @@ class ReplayUnreachable(ConnectionError):
     """The replay server did not answer within the connect timeout."""
 
 
+class AckCounts:
+    """What a sink's server answered, counted the one way both transports count it."""
+
+    def __init__(self) -> None:
+        self.acked = 0
+        self.stored_copies = 0
+        self.rejected: list[replay_pb2.InsertAck] = []
+
+    def count_ack(self, ack: replay_pb2.InsertAck) -> None:
+        self.acked += 1
+        if ack.error_code:
+            self.rejected.append(ack)
+            log.error("replay server refused episode %d: %s", ack.sequence, ack.error)
+        else:
+            self.stored_copies += ack.copies_stored
+
+
 @runtime_checkable
 class EpisodeSink(Protocol):
     """Where an actor's episodes go, whichever the transport: :class:`EpisodeAdder` (gRPC)
@@ -91,7 +108,7 @@ def wait_for_server(
         channel.close()
 
 
-class EpisodeAdder:
+class EpisodeAdder(AckCounts):
     """Sends episodes and tracks their acknowledgements, in a background thread."""
 
     def __init__(
@@ -114,9 +131,7 @@ class EpisodeAdder:
         self._closing = False
         # Bumped on every reconnect, so a stale request generator stops.
         self._connection = 0
-        self.acked = 0
-        self.stored_copies = 0
-        self.rejected: list[replay_pb2.InsertAck] = []
+        AckCounts.__init__(self)
         self.reconnects = 0
         self._call = None
         self._thread = threading.Thread(target=self._run, name="episode-adder", daemon=True)
@@ -251,10 +266,5 @@ class EpisodeAdder:
         with self._cond:
             if self._pending.pop(ack.sequence, None) is None:
                 return
-            self.acked += 1
-            if ack.error_code:
-                self.rejected.append(ack)
-                log.error("replay server refused episode %d: %s", ack.sequence, ack.error)
-            else:
-                self.stored_copies += ack.copies_stored
+            self.count_ack(ack)
             self._cond.notify_all()

@@ -29,7 +29,7 @@ from typing import Any
 
 import iceoryx2 as iox2
 
-from .adder import ReplayUnreachable
+from .adder import AckCounts, ReplayUnreachable
 from .shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from .wire import replay_pb2
 
@@ -97,7 +97,7 @@ class _Pending:
         self.sent_at = 0.0
 
 
-class ShmEpisodeAdder:
+class ShmEpisodeAdder(AckCounts):
     """Sends episodes over shared memory and tracks their acknowledgements."""
 
     def __init__(
@@ -154,9 +154,7 @@ class ShmEpisodeAdder:
         # First sequence -> request sent and not yet answered, oldest first.
         self._pending: OrderedDict[int, _Pending] = OrderedDict()
         self._next_sequence = 1
-        self.acked = 0
-        self.stored_copies = 0
-        self.rejected: list[replay_pb2.InsertAck] = []
+        AckCounts.__init__(self)
         self.reconnects = 0
 
     def add(
@@ -292,10 +290,5 @@ class ShmEpisodeAdder:
                 )
                 for s in expected
             ]
-        self.acked += len(acks)
         for ack in acks:
-            if ack.error_code:
-                self.rejected.append(ack)
-                log.error("replay server refused episode %d: %s", ack.sequence, ack.error)
-            else:
-                self.stored_copies += ack.copies_stored
+            self.count_ack(ack)
