@@ -10,7 +10,8 @@
 //! - [`ddpg`]: the training step;
 //! - [`denormals`]: flush-to-zero on the threads that compute (subnormals are slow on x86);
 //! - [`policy_service`]: serves the newest policy to the actors over gRPC;
-//! - [`checkpoint`]: weights, optimisers and normalisers on disk, written atomically;
+//! - [`checkpoint`]: weights, optimisers and normalisers on disk, written atomically with
+//!   a digest of every file, and the fallback past a damaged one;
 //! - [`export`]: the policy as one safetensors file, for use outside the system;
 //! - [`progress`]: eval success against env steps, as CSV and a live line;
 //! - [`tensorboard`]: the same rows, with losses and diagnostics, as TensorBoard events;
