@@ -261,6 +261,19 @@ fn folders(dir: &Path) -> Vec<PathBuf> {
     names.into_iter().map(|n| dir.join(n)).collect()
 }
 
+/// The folders a resume may take, newest first: the one `LATEST` names and those before it
+/// (a newer one beside it is another run's), or all where `LATEST` is missing.
+fn candidates(dir: &Path) -> Vec<PathBuf> {
+    let all = folders(dir);
+    match fs::read_to_string(dir.join("LATEST")) {
+        Ok(name) => {
+            let latest = dir.join(name.trim());
+            all.into_iter().filter(|f| *f <= latest).collect()
+        }
+        Err(_) => all,
+    }
+}
+
 /// Removes all but the newest KEEP checkpoints (best effort).
 fn prune(dir: &Path, latest: &str) {
     let latest = dir.join(latest);
@@ -275,7 +288,7 @@ fn prune(dir: &Path, latest: &str) {
 /// each one's fault.
 pub fn load_latest(dir: &Path) -> Result<Option<Loaded>, CheckpointError> {
     let mut skipped = Vec::new();
-    for folder in folders(dir) {
+    for folder in candidates(dir) {
         match load(&folder) {
             Ok(checkpoint) => {
                 return Ok(Some(Loaded {
@@ -283,6 +296,13 @@ pub fn load_latest(dir: &Path) -> Result<Option<Loaded>, CheckpointError> {
                     path: folder,
                     skipped,
                 }));
+            }
+            // A file that cannot be read for another reason than its absence says nothing
+            // about the checkpoint: no fallback, and nothing set aside.
+            Err(CheckpointError::Io { path, source })
+                if source.kind() != io::ErrorKind::NotFound =>
+            {
+                return Err(CheckpointError::Io { path, source });
             }
             Err(e) => {
                 tracing::error!(path = %folder.display(), error = %e, "learner checkpoint does not check out; trying the one before it");

@@ -96,7 +96,10 @@ pub enum PersistError {
         path: std::path::PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: {problem}; move it away to start empty, or restore a good copy")]
+    #[error(
+        "{path}: {problem}; restore a good copy of the data directory, or move the directory \
+         away to start empty"
+    )]
     Corrupt {
         path: std::path::PathBuf,
         problem: String,

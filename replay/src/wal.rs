@@ -6,9 +6,10 @@
 //! `ker.v1.WalRecord`s (magic `KERWAL\0\0`). A checkpoint starts a new segment first and
 //! names itself after it; the segments older than the checkpoint before it are deleted, so
 //! that a damaged newest checkpoint can fall back to the older one and this log. At start
-//! the server reads the segments from its checkpoint's on. A newest segment that ends cut
-//! short (the server died inside that write, before its ack) is cut back to its last whole
-//! record; any other damage, in any segment, refuses the start with the segment's name.
+//! the server reads the segments from its checkpoint's on. A segment that ends cut short
+//! (the server died inside that write, before its ack) with no record in a later segment is
+//! cut back to its last whole record; any other damage, in any segment, refuses the start
+//! with the segment's name.
 //!
 //! Each record is handed to the kernel with one `write` before the ack, so a killed process
 //! loses nothing; what a power loss may take depends on [`SyncPolicy`].
@@ -55,6 +56,9 @@ pub struct Wal {
     /// Highest record number known to be on disk; held while syncing, so that callers
     /// arriving during one fsync share the next one. Always taken before `segment`.
     synced: Mutex<u64>,
+    /// Set by a failed fsync: the kernel may have dropped those pages, and a later fsync
+    /// that succeeds proves nothing about them, so no record is called durable again.
+    sync_failed: std::sync::atomic::AtomicBool,
 }
 
 #[derive(Debug)]
@@ -131,6 +135,17 @@ pub fn recover(dir: &Path, from: u64) -> Result<Recovered, PersistError> {
             &format!("segment {n} before it is missing"),
         ));
     }
+    // The log after a checkpoint starts at its segment; with none, at the first ever.
+    let first = from.max(1);
+    if let Some((n, path)) = found.first().filter(|(n, _)| *n != first) {
+        return Err(PersistError::corrupt(
+            path,
+            &format!(
+                "the log starts at segment {n}, not {first}: the segments before it are gone \
+                 (removed after a checkpoint that is not here)"
+            ),
+        ));
+    }
     let mut out = Recovered {
         segments: found.len(),
         ..Recovered::default()
@@ -138,10 +153,21 @@ pub fn recover(dir: &Path, from: u64) -> Result<Recovered, PersistError> {
     for (i, (_, path)) in found.iter().enumerate() {
         let newest = i + 1 == found.len();
         let file = File::open(path).map_err(|e| PersistError::io("open", path, e))?;
+        let before = out.records.len();
         let read = read_segment(BufReader::new(file), &mut out.records);
+        // A segment cut short is a write the server died in, before its ack, only when no
+        // later segment holds a record (a checkpoint may have started the next segment
+        // while that write was under way).
+        if out.records.len() > before
+            && let Some((torn, _, cut)) = out.torn_tail.take()
+        {
+            return Err(PersistError::damaged_log(&torn, &cut, false));
+        }
         match read {
             Ok(()) => {}
-            Err(ReadError::Damage(cut @ Damage::CutShort { at, .. })) if newest => {
+            Err(ReadError::Damage(cut @ Damage::CutShort { at, .. }))
+                if out.torn_tail.is_none() =>
+            {
                 out.torn_tail = Some((path.clone(), at.max(HEADER_BYTES), cut));
             }
             Err(ReadError::Damage(d)) => {
@@ -209,6 +235,7 @@ impl Wal {
                 bytes: HEADER_BYTES,
             }),
             synced: Mutex::new(0),
+            sync_failed: Default::default(),
         })
     }
 
@@ -255,11 +282,10 @@ impl Wal {
             let s = lock(&self.segment);
             (s.written, Arc::clone(&s.file), s.number)
         };
-        if *synced >= upto {
+        if *synced >= upto && !self.failed() {
             return Ok(());
         }
-        timed_sync(&file)
-            .map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, number), e))?;
+        self.check_synced(timed_sync(&file), number)?;
         *synced = upto;
         Ok(())
     }
@@ -277,10 +303,34 @@ impl Wal {
             segment.bytes = HEADER_BYTES;
             (std::mem::replace(&mut segment.file, file), segment.written)
         };
-        timed_sync(&old_file)
-            .map_err(|e| PersistError::io("fsync", &segment_path(&self.dir, next - 1), e))?;
+        self.check_synced(timed_sync(&old_file), next - 1)?;
         *synced = (*synced).max(written);
         Ok(next - 1)
+    }
+
+    fn failed(&self) -> bool {
+        self.sync_failed.load(std::sync::atomic::Ordering::SeqCst)
+    }
+
+    /// An fsync's outcome, remembering a failure for good (see `sync_failed`).
+    fn check_synced(&self, result: std::io::Result<()>, segment: u64) -> Result<(), PersistError> {
+        let path = segment_path(&self.dir, segment);
+        if let Err(e) = result {
+            self.sync_failed
+                .store(true, std::sync::atomic::Ordering::SeqCst);
+            return Err(PersistError::io("fsync", &path, e));
+        }
+        if self.failed() {
+            return Err(PersistError::io(
+                "fsync",
+                &path,
+                std::io::Error::other(
+                    "an earlier fsync of the log failed, so nothing since is known to be on \
+                     disk; restart the server",
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Deletes the segments numbered below `first`, once no checkpoint kept needs them.

@@ -560,10 +560,21 @@ async fn a_torn_last_record_is_cut_off_and_other_damage_refused() {
     let before = logging(&dir, SyncPolicy::Always);
     insert(&before, 3, 10).await;
     drop(before);
-    // The same damage in a segment that is not the newest is not a torn write.
+    // Behind a segment that holds only its header (a checkpoint started it during that
+    // write), the same cut is still a torn write: the three come back.
     fs::write(&segment, &torn).unwrap();
     let newer = wal::segment_path(&dir, 2);
     fs::write(&newer, record_file::header(wal::KIND)).unwrap();
+    let after = Replay::new(small()).unwrap();
+    assert_eq!(
+        persistence::restore(&after, &dir).unwrap().unwrap().logged,
+        3
+    );
+    // Behind a segment that holds a record, it is damage.
+    let first_len = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let mut later = record_file::header(wal::KIND).to_vec();
+    later.extend_from_slice(&good[12..12 + 12 + first_len]);
+    fs::write(&newer, &later).unwrap();
     let err = persistence::restore(&Replay::new(small()).unwrap(), &dir)
         .unwrap_err()
         .to_string();
