@@ -300,7 +300,7 @@ async fn a_damaged_only_checkpoint_is_refused_with_the_reason() {
 }
 
 fn crc32c(bytes: &[u8]) -> u32 {
-    // The frame's header checksum, as record_file computes it.
+    // CRC-32C of `bytes`: the body checksum record_file puts in a frame.
     let framed = record_file::frame(bytes);
     u32::from_le_bytes(framed[4..8].try_into().unwrap())
 }
