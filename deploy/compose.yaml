@@ -31,7 +31,7 @@ services:
       # on the host's loopback (KER_BIND); docs/operations.md, "Access", shows TLS and a token.
       - --insecure-remote
       - --capacity=${KER_REPLAY_CAPACITY:-1000000}
-      - --ker-reflections=${KER_REFLECTIONS:-7}
+      - --ker-trajectories=${KER_TRAJECTORIES:-16}
       - --ker-mirror=${KER_MIRROR:-true}
       - --ger-copies=${KER_GER_COPIES:-4}
       - --samples-per-insert=${KER_SAMPLES_PER_INSERT:-204.8}

@@ -137,13 +137,10 @@ CURRENT = "current learner"
 # after the critic's, and burn's Glorot-drawn biases; or those biases alone.
 ORDER_AND_BIASES = "older learner: update order, biases"
 BIASES = "older learner: biases"
-# Trajectories stored per real episode and the run.sh flags that give them: the server keeps
-# 1 + --ker-reflections random reflections and, with --ker-mirror (on), the mirror of each.
+# KER's ablation: trajectories stored per real episode (16 is the default), and the run.sh
+# flags that give them.
 KER_TRAJECTORIES = {
-    1: ("--no-ker",),
-    2: ("--replay-arg=--ker-reflections=0",),
-    4: ("--replay-arg=--ker-reflections=1",),
-    8: ("--replay-arg=--ker-reflections=3",),
+    n: ("--no-ker",) if n == 1 else (f"--replay-arg=--ker-trajectories={n}",) for n in (1, 2, 4, 8)
 }
 # GER's ablation: goal copies per sampled transition besides the HER goal (4 is the default).
 GER_COPIES = (0, 1, 2)

@@ -41,7 +41,7 @@ usage: scripts/run.sh [options] [-- learner options]
                            actors (one stream per process and env) and the eval actor
                            (default 0)
   --replay-arg ARG         one more word for \`replay serve\` (repeatable), e.g.
-                           --replay-arg=--ker-reflections=3 --replay-arg=--ger-radius=0.1
+                           --replay-arg=--ker-trajectories=8 --replay-arg=--ger-radius=0.1
                            --replay-arg=--her-future-p=0.5 (see target/release/replay serve --help)
   --transport grpc|shm     how actors hand episodes to the replay server (default grpc;
                            shm: iceoryx2 shared memory, service ker/run-REPLAYPORT)
@@ -153,7 +153,7 @@ if [ "$transport" = shm ]; then
   actor_transport+=(--shm-service "ker/run-$replay_port")
 fi
 if [ "$ker" = 0 ]; then
-  replay_args+=(--ker-reflections 0 --ker-mirror false)
+  replay_args+=(--ker-trajectories 1)
 fi
 if [ "$ger" = 0 ]; then
   replay_args+=(--ger-copies 0)

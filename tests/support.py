@@ -1,8 +1,8 @@
 """What the Python tests of actor/tests and tests/ share, written once: a free loopback port,
-a wait for a condition, the live processes, a graceful stop of a process, test
-certificates, whether a Docker engine answers, and the images built for the container
-tests. tests/ is on the path of tests/*.py (pytest's rootdir-less import), and
-actor/tests/conftest.py puts it on the actor tests' path."""
+a wait for a condition, the live processes, the harness that starts and stops the
+processes under test, test certificates, whether a Docker engine answers, and the images
+built for the container tests. tests/ is on the path of tests/*.py (pytest's rootdir-less
+import), and actor/tests/conftest.py puts it on the actor tests' path."""
 
 from __future__ import annotations
 
@@ -113,6 +113,52 @@ def stop_process(proc: subprocess.Popen, grace_s: float = 30) -> None:
             proc.wait(10)
 
 
+def spawn(argv: list[str], log: Path, prefix: Iterable[str] = ()) -> subprocess.Popen:
+    """``argv`` (after ``prefix``, e.g. ``ip netns exec NS``, which execs it) from the repo
+    root, its stdout and stderr appended to ``log``."""
+    with log.open("ab") as out:
+        return subprocess.Popen([*prefix, *argv], stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)
+
+
+class Processes:
+    """The processes of one test by name, each logging to ``logdir/NAME.log``; as a context
+    manager, stopped in reverse start order at the end (SIGTERM, then SIGKILL)."""
+
+    def __init__(self, logdir: Path):
+        self.logdir = logdir
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: list[str], prefix: Iterable[str] = ()) -> subprocess.Popen:
+        self.procs[name] = spawn(argv, self.log_path(name), prefix)
+        return self.procs[name]
+
+    def log_path(self, name: str) -> Path:
+        return self.logdir / f"{name}.log"
+
+    def log(self, name: str) -> str:
+        return self.log_path(name).read_text()
+
+    def logs(self) -> list[Path]:
+        return [self.log_path(n) for n in self.procs]
+
+    def kill(self, name: str) -> None:
+        self.procs[name].kill()
+        self.procs[name].wait(10)
+
+    def stop(self, name: str) -> None:
+        stop_process(self.procs[name])
+
+    def stop_all(self) -> None:
+        for proc in reversed(list(self.procs.values())):
+            stop_process(proc)
+
+    def __enter__(self) -> Processes:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
+
+
 def build_images(env: dict[str, str]) -> None:
     """deploy/build-images.sh with ``env`` (its KER_TAG), as a user would run it."""
     build = subprocess.run(
@@ -126,58 +172,16 @@ def build_images(env: dict[str, str]) -> None:
 
 
 def certificates(folder: Path, ip: str = "127.0.0.1") -> tuple[Path, Path, Path]:
-    """A CA and a certificate for ``ip`` signed by it (openssl): ca.pem, server.pem,
-    server.key in ``folder``."""
-
-    def run(*args):
-        subprocess.run(["openssl", *args], cwd=folder, check=True, capture_output=True)
-
-    run(
-        "req",
-        "-x509",
-        "-newkey",
-        "rsa:2048",
-        "-nodes",
-        "-keyout",
-        "ca.key",
-        "-out",
-        "ca.pem",
-        "-days",
-        "1",
-        "-subj",
-        "/CN=ker test CA",
+    """A CA and a certificate for ``ip`` signed by it, made by deploy/tls-files.sh as a
+    user's would be: ca.pem, server.pem, server.key (and a token) in ``folder``/tls."""
+    out = folder / "tls"
+    subprocess.run(
+        [str(ROOT / "deploy" / "tls-files.sh"), "--out", str(out), "--days", "1", ip],
+        check=True,
+        capture_output=True,
+        timeout=120,
     )
-    run(
-        "req",
-        "-newkey",
-        "rsa:2048",
-        "-nodes",
-        "-keyout",
-        "server.key",
-        "-out",
-        "server.csr",
-        "-subj",
-        f"/CN={ip}",
-    )
-    (folder / "ext.cnf").write_text(f"subjectAltName=IP:{ip}\nbasicConstraints=CA:FALSE\n")
-    run(
-        "x509",
-        "-req",
-        "-in",
-        "server.csr",
-        "-CA",
-        "ca.pem",
-        "-CAkey",
-        "ca.key",
-        "-CAcreateserial",
-        "-out",
-        "server.pem",
-        "-days",
-        "1",
-        "-extfile",
-        "ext.cnf",
-    )
-    return folder / "ca.pem", folder / "server.pem", folder / "server.key"
+    return out / "ca.pem", out / "server.pem", out / "server.key"
 
 
 def prometheus_targets(port: int) -> dict[str, str]:

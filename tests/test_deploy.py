@@ -130,10 +130,9 @@ def test_k8s_renders_and_validates(kustomization, tmp_path):
     # flags and reads the files as a start would (a learner on 0.0.0.0 without TLS, a
     # token or --insecure-remote is refused there: the GPU overlay's patch once dropped it).
     # Files under a mounted Secret are stood in for by this test's certificates and token.
-    secrets = tmp_path / "secrets"
-    secrets.mkdir()
-    certificates(secrets)
-    (secrets / "token").write_text("k8s-test-token\n")
+    # deploy/tls-files.sh's folder holds every file the Secret does (ca.pem, server.pem,
+    # server.key, token).
+    secrets = certificates(tmp_path)[0].parent
     for kind, name in docs:
         if kind in ("StatefulSet", "Deployment"):
             c = container(kind, name)

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import re
 import signal
-import subprocess
 import time
 from pathlib import Path
 
 import grpc
 import pytest
 from ker_actor.wire import policy_pb2, policy_pb2_grpc, replay_pb2, replay_pb2_grpc
-from support import ROOT, free_port, stop_process, wait_for
+from support import ROOT, Processes, free_port, wait_for
 
 BIN = ROOT / "target" / "release"
 ENV = "FetchReach-v4"
@@ -23,28 +22,17 @@ ACTORS = 8
 MAX_IN_FLIGHT = 4
 
 
-class Services:
+class Services(Processes):
     """The processes of one run, each logging to its own file."""
 
     def __init__(self, tmp: Path):
+        super().__init__(tmp)
         self.tmp = tmp
         self.replay_port, self.learner_port = free_port(), free_port()
         self.replay_addr, self.learner_addr = (
             f"127.0.0.1:{self.replay_port}",
             f"127.0.0.1:{self.learner_port}",
         )
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(self.tmp / f"{name}.log", "ab")
-        self.procs[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-        return self.procs[name]
-
-    def log(self, name: str) -> str:
-        return (self.tmp / f"{name}.log").read_text()
-
-    def logs(self) -> list[Path]:
-        return sorted(self.tmp.glob("*.log"))
 
     def start_replay(self) -> None:
         # No interval checkpoint: what was acknowledged before the kill lives only in the log.
@@ -113,14 +101,6 @@ class Services:
                 "0",
             ],
         )
-
-    def kill(self, name: str) -> None:
-        self.procs[name].send_signal(signal.SIGKILL)
-        self.procs[name].wait(10)
-
-    def stop_all(self) -> None:
-        for proc in reversed(list(self.procs.values())):
-            stop_process(proc)
 
     def stats(self) -> replay_pb2.TableStats | None:
         with grpc.insecure_channel(self.replay_addr) as ch:

@@ -9,13 +9,12 @@ import re
 import socket
 import subprocess
 import urllib.request
-from pathlib import Path
 
 import numpy as np
 from ker_actor import ReplayClient
 from ker_actor.synthetic import push_episode
 from ker_actor.wire import f32, from_f32
-from support import ROOT, free_port, stop_process, wait_for
+from support import ROOT, Processes, free_port, wait_for
 
 BIN = ROOT / "target" / "release"
 PUSH = "FetchPush-v4"
@@ -43,14 +42,12 @@ def value(metrics: dict, name: str, **labels: str) -> float | None:
     return metrics.get((name, frozenset(labels.items())))
 
 
-def start(argv: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen(argv, stdout=log.open("ab"), stderr=subprocess.STDOUT, cwd=ROOT)
-
-
 def test_replay_and_learner_metrics_count_what_happened(tmp_path):
     replay_port, replay_metrics, learner_port, learner_metrics = (free_port() for _ in range(4))
-    logs = [tmp_path / "replay.log", tmp_path / "learner.log"]
-    replay = start(
+    procs = Processes(tmp_path)
+    logs = [procs.log_path("replay"), procs.log_path("learner")]
+    replay = procs.start(
+        "replay",
         [
             str(BIN / "replay"),
             "serve",
@@ -60,9 +57,7 @@ def test_replay_and_learner_metrics_count_what_happened(tmp_path):
             "--samples-per-insert=0",
             "--min-size=1",
         ],
-        logs[0],
     )
-    learner = None
     try:
         client = wait_for(
             "the replay server",
@@ -109,7 +104,8 @@ def test_replay_and_learner_metrics_count_what_happened(tmp_path):
         assert value(m, "ker_replay_wal_fsync_seconds_count") >= 1
         assert value(m, "ker_replay_rate_limiter_waiting", **table, side="sample") == 0
 
-        learner = start(
+        procs.start(
+            "learner",
             [
                 str(BIN / "learner"),
                 f"--replay=http://127.0.0.1:{replay_port}",
@@ -121,7 +117,6 @@ def test_replay_and_learner_metrics_count_what_happened(tmp_path):
                 "--threads=1",
                 "--no-tensorboard",
             ],
-            logs[1],
         )
 
         def learner_counted():
@@ -152,9 +147,7 @@ def test_replay_and_learner_metrics_count_what_happened(tmp_path):
         )
         client.close()
     finally:
-        if learner:
-            stop_process(learner)
-        stop_process(replay)
+        procs.stop_all()
     assert replay.returncode == 0, logs[0].read_text()[-2000:]
 
 

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from support import ROOT, certificates, stop_process, wait_for
+from support import ROOT, Processes, certificates, wait_for
 
 BIN = ROOT / "target" / "release"
 VENV_BIN = Path(sys.executable).parent
@@ -89,14 +89,9 @@ def hosts():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=30)
 
 
-def in_ns(ns: str, argv: list[str], log: Path) -> subprocess.Popen:
-    # `ip netns exec` execs the program, so the Popen's pid is the program's.
-    return subprocess.Popen(
-        ["ip", "netns", "exec", ns, *argv],
-        stdout=log.open("ab"),
-        stderr=subprocess.STDOUT,
-        cwd=ROOT,
-    )
+def in_ns(ns: str) -> list[str]:
+    """What runs a program in ``ns``: `ip netns exec` execs it, so the pid is the program's."""
+    return ["ip", "netns", "exec", ns]
 
 
 def test_actors_in_another_namespace_over_tls_survive_a_cut_link(hosts, tmp_path):
@@ -108,8 +103,8 @@ def test_actors_in_another_namespace_over_tls_survive_a_cut_link(hosts, tmp_path
     wrong.write_text("not-the-token\n")
     tls = ["--tls-cert", str(cert), "--tls-key", str(key), "--token-file", str(token)]
     replay, learner = f"{addr}:50051", f"{addr}:50052"
-    logs = {n: tmp_path / f"{n}.log" for n in ("replay", "learner", "actor-0", "actor-1")}
-    procs: dict[str, subprocess.Popen] = {}
+    procs = Processes(tmp_path)
+    logs = {n: procs.log_path(n) for n in ("replay", "learner", "actor-0", "actor-1")}
     # The store's count once the actors have stopped, before the server does.
     final = None
 
@@ -132,28 +127,28 @@ def test_actors_in_another_namespace_over_tls_survive_a_cut_link(hosts, tmp_path
         return tables[0]["real_episodes"] if tables else 0
 
     try:
-        procs["replay"] = in_ns(
-            server_ns,
+        procs.start(
+            "replay",
             [str(BIN / "replay"), "serve", "--listen", replay, *tls]
             + ["--data-dir", str(tmp_path / "data"), "--min-size", "100"],
-            logs["replay"],
+            in_ns(server_ns),
         )
         wait_for("the replay server", lambda: stats() is not None, 30, logs=logs.values())
-        procs["learner"] = in_ns(
-            server_ns,
+        procs.start(
+            "learner",
             [str(BIN / "learner"), "--replay", f"https://{replay}", "--listen", learner, *tls]
             + ["--tls-ca", str(ca), "--env", ENV, "--run-dir", str(tmp_path / "run")]
             + ["--threads", "1", "--no-tensorboard"],
-            logs["learner"],
+            in_ns(server_ns),
         )
         actor_argv = [str(VENV_BIN / "ker-actor"), "--env", ENV, "--replay", replay]
         actor_argv += ["--learner", learner, "--tls-ca", str(ca), "--envs", "1"]
         actor_argv += ["--connect-timeout", "60", "--progress-interval", "5"]
         for i in range(2):
-            procs[f"actor-{i}"] = in_ns(
-                actor_ns,
+            procs.start(
+                f"actor-{i}",
                 [*actor_argv, "--token-file", str(token), "--actor-id", f"netns-{i}"],
-                logs[f"actor-{i}"],
+                in_ns(actor_ns),
             )
         wait_for(
             "episodes from both actors",
@@ -209,16 +204,16 @@ def test_actors_in_another_namespace_over_tls_survive_a_cut_link(hosts, tmp_path
         )
         assert stored() > held
         for i in range(2):
-            assert procs[f"actor-{i}"].poll() is None, logs[f"actor-{i}"].read_text()[-2000:]
+            assert procs.procs[f"actor-{i}"].poll() is None, logs[f"actor-{i}"].read_text()[-2000:]
     finally:
         for name in ("actor-0", "actor-1", "learner", "replay"):
-            if name in procs:
+            if name in procs.procs:
                 if name == "replay":
                     try:
                         final = stored()
                     except (AssertionError, subprocess.SubprocessError):
                         pass
-                stop_process(procs[name])
+                procs.stop(name)
     acked = sum(
         int(m)
         for i in range(2)

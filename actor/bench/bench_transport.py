@@ -106,7 +106,7 @@ def episodes_per_request(port: int) -> float:
 
 def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bool) -> dict:
     port, service = free_port(), f"ker/bench/{uuid.uuid4().hex[:8]}"
-    augment = [] if ker else ["--ker-reflections", "0", "--ker-mirror", "false"]
+    augment = [] if ker else ["--ker-trajectories", "1"]
     server = subprocess.Popen(
         [
             str(REPLAY_BIN),

@@ -15,6 +15,7 @@ import sys
 import threading
 from enum import IntEnum
 from importlib.metadata import version
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .config import ActorConfig, ConfigError, add_arguments, from_args, stream_seed
@@ -135,11 +136,11 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
     from .access import Access, AccessError, AccessRefused
     from .actor import Actor
     from .adder import ReplayUnreachable
-    from .environment_loop import EnvironmentLoop, LearnerWatch
+    from .environment_loop import EnvironmentLoop, EvalLog, EventLog, Observer, ProgressLine
     from .evaluation import EvalSchedule
     from .heartbeat import Heartbeat
     from .rollout import EnvError, Rollout, env_dims
-    from .variable_source import PolicySource
+    from .variable_source import LearnerWatch, PolicySource
 
     stop = stop or Stop()
     # Beats from here on, so the wait for the replay server counts as alive too.
@@ -167,8 +168,36 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
         )
     learner = LearnerWatch(config.learner, config.learner_grace_s, policies)
     actor = Actor(config, policies, sink, rollout.action_space)
+
+    def should_stop() -> bool:
+        # Every wait asks it, so it is where the heartbeat beats.
+        if heartbeat is not None:
+            heartbeat.beat()
+        return stop() or learner()
+
+    observers: list[Observer] = [
+        ProgressLine(
+            config.actor_id,
+            config.progress_interval_s,
+            lambda: f"policy v{policies.version}, {sink.unacked} unacked",
+        )
+    ]
+    if config.tensorboard:
+        observers.append(
+            EventLog(Path(config.tensorboard) / config.actor_id, config.progress_interval_s)
+        )
+    if schedule:
+        observers.append(EvalLog(schedule, config.envs))
     loop = EnvironmentLoop(
-        config, rollout, actor, stop, learner, schedule, stop.event.wait, heartbeat
+        rollout,
+        actor,
+        should_stop,
+        interrupted=stop,
+        observers=observers,
+        schedule=schedule,
+        episodes=config.episodes,
+        pause_s=config.pause_s,
+        pause=stop.event.wait,
     )
     refused = None
     try:

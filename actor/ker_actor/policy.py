@@ -41,16 +41,22 @@ class Normalizer:
         return np.clip((x - self.mean) / self.std, -self.clip, self.clip)
 
     @classmethod
+    def checked(cls, mean: np.ndarray, std: np.ndarray, clip: float, dim: int, name: str):
+        """A normaliser of ``dim`` values whose every std is positive; ValueError naming
+        ``name`` if not."""
+        if mean.shape != (dim,) or std.shape != (dim,):
+            raise ValueError(
+                f"{name}: mean and std must have {dim} values, got {mean.size} and {std.size}"
+            )
+        if not np.all(std > 0):
+            raise ValueError(f"{name}.std: every value must be positive")
+        return cls(mean, std, float(clip))
+
+    @classmethod
     def from_proto(cls, msg: policy_pb2.Normalizer, dim: int, field: str) -> Normalizer:
         mean = np.asarray(msg.mean, dtype=np.float32)
         std = np.asarray(msg.std, dtype=np.float32)
-        if mean.shape != (dim,) or std.shape != (dim,):
-            raise ValueError(
-                f"{field}: mean and std must have {dim} values, got {mean.size} and {std.size}"
-            )
-        if not np.all(std > 0):
-            raise ValueError(f"{field}.std: every value must be positive")
-        return cls(mean, std, float(msg.clip))
+        return cls.checked(mean, std, msg.clip, dim, field)
 
 
 @dataclass(frozen=True)
@@ -64,35 +70,57 @@ class NumpyPolicy:
     max_action: float
 
     @classmethod
-    def from_proto(cls, msg: policy_pb2.Policy, obs_dim: int, goal_dim: int) -> NumpyPolicy:
-        if not msg.layers:
+    def assemble(
+        cls,
+        version: int,
+        obs: Normalizer,
+        goal: Normalizer,
+        layers: list[tuple[str, np.ndarray, np.ndarray, Activation]],
+        max_action: float,
+        action_dim: int | None = None,
+    ) -> NumpyPolicy:
+        """The one check that the parts fit together, for the wire's policies and the
+        exported files alike: each (name, weight (inputs, outputs), bias, activation) takes
+        the previous layer's outputs (observation and goal first), and the last gives
+        ``action_dim`` actions when that is given. ValueError naming the part if not."""
+        if not layers:
             raise ValueError("layers: a policy needs at least one layer")
-        layers: list[Layer] = []
-        inputs = obs_dim + goal_dim
-        for i, layer in enumerate(msg.layers):
-            if layer.inputs != inputs:
-                raise ValueError(f"layers[{i}].inputs: {layer.inputs}, expected {inputs}")
-            w = np.asarray(layer.weight, dtype=np.float32)
-            b = np.asarray(layer.bias, dtype=np.float32)
-            if w.size != layer.inputs * layer.outputs or b.size != layer.outputs:
-                raise ValueError(
-                    f"layers[{i}]: weight must be {layer.inputs}x{layer.outputs} "
-                    f"and bias {layer.outputs}"
-                )
-            layers.append(
-                (
-                    w.reshape(layer.inputs, layer.outputs),
-                    b,
-                    _ACTIVATIONS[layer.activation],
-                )
-            )
-            inputs = layer.outputs
+        inputs = obs.mean.size + goal.mean.size
+        for name, w, b, _ in layers:
+            if w.ndim != 2 or w.shape[0] != inputs:
+                raise ValueError(f"{name}.weight: {list(w.shape)}, expected {inputs} inputs")
+            if b.shape != (w.shape[1],):
+                raise ValueError(f"{name}.bias: {list(b.shape)}, expected [{w.shape[1]}]")
+            inputs = w.shape[1]
+        if action_dim is not None and inputs != action_dim:
+            raise ValueError(f"the last layer has {inputs} outputs, action_dim is {action_dim}")
         return cls(
-            version=msg.version,
-            obs=Normalizer.from_proto(msg.obs, obs_dim, "obs"),
-            goal=Normalizer.from_proto(msg.goal, goal_dim, "goal"),
-            layers=tuple(layers),
-            max_action=float(msg.max_action),
+            version=version,
+            obs=obs,
+            goal=goal,
+            layers=tuple((w, b, act) for _, w, b, act in layers),
+            max_action=float(max_action),
+        )
+
+    @classmethod
+    def from_proto(cls, msg: policy_pb2.Policy, obs_dim: int, goal_dim: int) -> NumpyPolicy:
+        layers = []
+        for i, layer in enumerate(msg.layers):
+            w = np.asarray(layer.weight, dtype=np.float32)
+            if w.size != layer.inputs * layer.outputs:
+                raise ValueError(
+                    f"layers[{i}].weight: {w.size} values, "
+                    f"inputs x outputs is {layer.inputs}x{layer.outputs}"
+                )
+            w = w.reshape(layer.inputs, layer.outputs)
+            b = np.asarray(layer.bias, dtype=np.float32)
+            layers.append((f"layers[{i}]", w, b, _ACTIVATIONS[layer.activation]))
+        return cls.assemble(
+            msg.version,
+            Normalizer.from_proto(msg.obs, obs_dim, "obs"),
+            Normalizer.from_proto(msg.goal, goal_dim, "goal"),
+            layers,
+            msg.max_action,
         )
 
     def __call__(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .policy import ACTIVATIONS_BY_NAME, Layer, Normalizer, NumpyPolicy
+from .policy import ACTIVATIONS_BY_NAME, Normalizer, NumpyPolicy
 
 FORMAT = "ker-policy/1"
 
@@ -67,14 +67,12 @@ def load(path: str | Path) -> PolicyFile:
     except ValueError as e:
         raise PolicyFileError(f"{path}: a metadata number does not parse ({e})") from None
 
-    def tensor(name: str, shape: tuple[int, ...]) -> np.ndarray:
+    def tensor(name: str) -> np.ndarray:
         if name not in tensors:
             raise PolicyFileError(f"{path}: no tensor {name!r}")
         t = tensors[name]
-        if t.shape != shape or t.dtype != np.float32:
-            raise PolicyFileError(
-                f"{path}: {name} is {t.dtype}{list(t.shape)}, expected float32{list(shape)}"
-            )
+        if t.dtype != np.float32:
+            raise PolicyFileError(f"{path}: {name} is {t.dtype}, expected float32")
         return t
 
     names = field("activations").split(",")
@@ -88,41 +86,24 @@ def load(path: str | Path) -> PolicyFile:
         raise PolicyFileError(
             f"{path}: tensors this layout has no place for: {sorted(set(tensors) - expected)}"
         )
-    layers: list[Layer] = []
-    inputs = obs_dim + goal_dim
     for i, name in enumerate(names):
         if name not in ACTIVATIONS_BY_NAME:
             raise PolicyFileError(
                 f"{path}: activations[{i}] {name!r} is not one of relu, tanh, identity"
             )
-        w = tensors.get(f"layers.{i}.weight")
-        if w is None or w.ndim != 2:
-            raise PolicyFileError(f"{path}: layers.{i}.weight is missing or not 2-D")
-        outputs = w.shape[1]
-        layers.append(
-            (
-                tensor(f"layers.{i}.weight", (inputs, outputs)),
-                tensor(f"layers.{i}.bias", (outputs,)),
-                ACTIVATIONS_BY_NAME[name],
-            )
+    layers = [
+        (f"layers.{i}", tensor(f"layers.{i}.weight"), tensor(f"layers.{i}.bias"), act)
+        for i, act in enumerate(ACTIVATIONS_BY_NAME[n] for n in names)
+    ]
+    parts = {k: (tensor(f"{k}.mean"), tensor(f"{k}.std")) for k in ("obs", "goal")}
+    try:
+        obs, goal = (
+            Normalizer.checked(*parts[k], clips[f"{k}_clip"], dim, k)
+            for k, dim in (("obs", obs_dim), ("goal", goal_dim))
         )
-        inputs = outputs
-    if inputs != action_dim:
-        raise PolicyFileError(
-            f"{path}: the last layer has {inputs} outputs, action_dim is {action_dim}"
+        policy = NumpyPolicy.assemble(
+            version, obs, goal, layers, clips["max_action"], action_dim=action_dim
         )
-
-    def normalizer(part: str, dim: int, clip: float) -> Normalizer:
-        std = tensor(f"{part}.std", (dim,))
-        if not np.all(std > 0):
-            raise PolicyFileError(f"{path}: {part}.std has a value that is not positive")
-        return Normalizer(tensor(f"{part}.mean", (dim,)), std, clip)
-
-    policy = NumpyPolicy(
-        version=version,
-        obs=normalizer("obs", obs_dim, clips["obs_clip"]),
-        goal=normalizer("goal", goal_dim, clips["goal_clip"]),
-        layers=tuple(layers),
-        max_action=clips["max_action"],
-    )
+    except ValueError as e:
+        raise PolicyFileError(f"{path}: {e}") from None
     return PolicyFile(policy, field("env_id"), obs_dim, goal_dim, action_dim, updates)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 
@@ -107,3 +108,25 @@ class PolicySource:
             finally:
                 channel.close()
             time.sleep(self.retry_s)
+
+
+class LearnerWatch:
+    """True, once and for good, when the learner has been unreachable longer than the grace
+    (``learner_grace_s``; 0: never): a stop condition of the actor's loop."""
+
+    def __init__(self, address: str | None, grace_s: float, policies: PolicySource):
+        self.address = address
+        self.grace_s = grace_s
+        self.policies = policies
+        self.gone = False
+
+    def __call__(self) -> bool:
+        if not self.gone and self.grace_s and self.policies.unreachable_for() > self.grace_s:
+            self.gone = True
+            print(
+                f"ker-actor: the learner at {self.address} has been unreachable for more than "
+                f"{self.grace_s:g} s (--learner-grace); stopping",
+                file=sys.stderr,
+                flush=True,
+            )
+        return self.gone

@@ -15,7 +15,7 @@ from ker_actor.wire import replay_pb2, replay_pb2_grpc
 ROOT = Path(__file__).resolve().parents[2]
 # free_port and wait_for are written once, in tests/support.py, for both test folders.
 sys.path.insert(0, str(ROOT / "tests"))
-from support import free_port, wait_for  # noqa: E402
+from support import free_port, spawn, stop_process, wait_for  # noqa: E402
 
 __all__ = ["REPLAY_BIN", "ROOT", "free_port", "run_actor_cli", "wait_for"]
 REPLAY_BIN = Path(os.environ.get("KER_REPLAY_BIN", ROOT / "target" / "release" / "replay"))
@@ -39,11 +39,8 @@ class ReplayProcess:
                 f"{REPLAY_BIN} is missing: build it with "
                 "`cargo build --release --workspace --all-targets` (tests/run.sh does)"
             )
-        log = open(self.log_path, "ab")
-        self.proc = subprocess.Popen(
-            [str(REPLAY_BIN), "serve", "--listen", self.address, *self.args],
-            stdout=log,
-            stderr=log,
+        self.proc = spawn(
+            [str(REPLAY_BIN), "serve", "--listen", self.address, *self.args], self.log_path
         )
         channel = (
             grpc.secure_channel(
@@ -74,11 +71,8 @@ class ReplayProcess:
 
     def close(self) -> None:
         """Stops a server still running (SIGTERM, so it releases its shared memory), or kills it."""
-        if self.proc and self.proc.poll() is None:
-            try:
-                self.stop()
-            except subprocess.TimeoutExpired:
-                self.kill()
+        if self.proc:
+            stop_process(self.proc, grace_s=10)
 
     def stats(self) -> replay_pb2.StatsResponse:
         with grpc.insecure_channel(self.address) as channel:

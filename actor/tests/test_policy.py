@@ -55,8 +55,16 @@ def test_inputs_are_clipped_after_normalising():
 
 
 def test_policies_that_do_not_fit_are_refused():
-    with pytest.raises(ValueError, match=r"layers\[0\].inputs: 3, expected 4"):
+    with pytest.raises(ValueError, match="obs: mean and std must have 3 values, got 2"):
         NumpyPolicy.from_proto(small_policy(), obs_dim=3, goal_dim=1)
+    wide = small_policy()
+    wide.layers[1].CopyFrom(layer(np.ones((3, 1)), [0.0], policy_pb2.ACTIVATION_TANH))
+    with pytest.raises(ValueError, match=r"layers\[1\].weight: \[3, 1\], expected 2 inputs"):
+        NumpyPolicy.from_proto(wide, obs_dim=2, goal_dim=1)
+    short = small_policy()
+    del short.layers[1].bias[:]
+    with pytest.raises(ValueError, match=r"layers\[1\].bias: \[0\], expected \[1\]"):
+        NumpyPolicy.from_proto(short, obs_dim=2, goal_dim=1)
     bad = small_policy()
     bad.obs.std[0] = 0.0
     with pytest.raises(ValueError, match="obs.std"):

@@ -212,10 +212,8 @@ def test_one_request_stores_each_episode_or_refuses_it_alone(replay_server):
         "--shm",
         "--shm-service",
         service,
-        "--ker-reflections",
-        "0",
-        "--ker-mirror",
-        "false",
+        "--ker-trajectories",
+        "1",
     )
     adder = ShmEpisodeAdder(service, connect_timeout_s=10)
     rng = np.random.default_rng(1)
@@ -292,10 +290,8 @@ def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_thro
         "--shm",
         "--shm-service",
         service,
-        "--ker-reflections",
-        "0",
-        "--ker-mirror",
-        "false",
+        "--ker-trajectories",
+        "1",
         "--min-size",
         "50",
         "--samples-per-insert",

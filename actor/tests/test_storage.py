@@ -22,7 +22,7 @@ from ker_actor.wire import f32, replay_pb2, replay_pb2_grpc
 ENV = "FetchPush-v4"
 STEPS = 50
 # Real episodes only, so a store of many fits the table and a checkpoint is their bytes.
-NO_COPIES = ["--ker-reflections", "0", "--ker-mirror", "false"]
+NO_COPIES = ["--ker-trajectories", "1"]
 
 
 def episodes(n: int, seed: int) -> list[replay_pb2.Episode]:

@@ -1,11 +1,12 @@
-"""The actors' TensorBoard event files, read back with the tensorboard package: the writer's
-framing and values, and a real actor's episode statistics. (The learner's files are read
-back in tests/test_system.py.)"""
+"""The actors' TensorBoard event files (tensorboardX), read back with the tensorboard
+package: the event log's steps and values, and a real actor's episode statistics. (The
+learner's files are read back in tests/test_system.py.)"""
 
 from __future__ import annotations
 
+import pytest
 from conftest import run_actor_cli
-from ker_actor.tensorboard import EventWriter, crc32c
+from ker_actor.environment_loop import Counts, EventLog
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 
@@ -26,19 +27,27 @@ def run_reach_actor(server, logdir, actor_id: str, episodes: int, envs: int, int
     return scalars(logdir / actor_id)
 
 
-def test_the_crc_is_castagnoli():
-    assert crc32c(b"123456789") == 0xE3069283  # the CRC-32C check value (RFC 3720)
-
-
 def test_events_read_back_with_their_steps_and_values(tmp_path):
-    w = EventWriter(tmp_path)
-    w.scalars(100, {"actor/success": 0.0, "actor/return": -37.5})
-    w.scalars(200, {"actor/success": 0.25, "actor/return": float("nan")})
-    w.scalars(-1 + 2**40, {"actor/success": 1.0})
-    w.close()
+    log = EventLog(tmp_path, interval_s=0)
+    counts = Counts(started=0.0)
+    for steps, success, ret in ((100, False, -37.5), (200, True, -12.5), (2**40, True, 0.0)):
+        counts.steps, counts.episodes = steps, counts.episodes + 1
+        counts.recent.append(success)
+        counts.returns.append(ret)
+        counts.lags.append(2)
+        log._write(counts, now=10.0)
+    log.close(counts, now=10.0)  # nothing since the last event: nothing more written
     got = scalars(tmp_path)
-    assert got["actor/success"] == [(100, 0.0), (200, 0.25), (2**40 - 1, 1.0)]
-    assert got["actor/return"] == [(100, -37.5)], "a NaN is left out"
+    want = {
+        "actor/success": [0.0, 0.5, 2 / 3],
+        "actor/return": [-37.5, -25.0, -50 / 3],
+        "actor/policy_lag": [2.0, 2.0, 2.0],
+        "actor/steps_per_s": [10.0, 20.0, 2**40 / 10],
+    }
+    assert set(got) == set(want)
+    for tag, values in want.items():
+        assert [s for s, _ in got[tag]] == [100, 200, 2**40], tag
+        assert [v for _, v in got[tag]] == pytest.approx(values, rel=1e-6), tag
 
 
 def test_an_actor_writes_its_episode_statistics(replay_server, tmp_path):

@@ -72,7 +72,7 @@ services:
       - --tls-key=/run/secrets/ker_tls_key
       - --token-file=/run/secrets/ker_token
       - --capacity=${KER_REPLAY_CAPACITY:-1000000}
-      - --ker-reflections=${KER_REFLECTIONS:-7}
+      - --ker-trajectories=${KER_TRAJECTORIES:-16}
       - --ker-mirror=${KER_MIRROR:-true}
       - --ger-copies=${KER_GER_COPIES:-4}
       - --samples-per-insert=${KER_SAMPLES_PER_INSERT:-204.8}

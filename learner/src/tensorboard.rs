@@ -1,6 +1,6 @@
 //! TensorBoard event files: each progress row's scalars, so that `tensorboard --logdir
-//! runs/` shows a run's curves beside the actors' (`ker_actor/tensorboard.py` writes theirs
-//! in the same format).
+//! runs/` shows a run's curves beside the actors' (which tensorboardX writes in the same
+//! format).
 //!
 //! The format is TensorFlow's record file of `Event` protos (tensorflow's `event.proto`
 //! and `summary.proto`): each record is the payload's length (u64, little-endian), the

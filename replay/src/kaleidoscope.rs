@@ -15,7 +15,7 @@ use crate::task::Symmetry;
 /// θ ~ U(0, θmax), and the θ = 0 mirror of each of those 8 — 16 trajectories in all (the
 /// mirror of a reflection at θ is a rotation by −2θ about the pivot). The paper's text
 /// ("n random symmetries") is `reflections = n, mirror = false`. KER is off with
-/// `reflections = 0, mirror = false`.
+/// `reflections = 0, mirror = false`. Users give the count (`with_trajectories`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KerConfig {
     /// Random reflection planes per real episode.
@@ -36,7 +36,46 @@ impl Default for KerConfig {
     }
 }
 
+/// A count of trajectories per real episode that no set of copies gives (`--ker-trajectories`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrajectoriesError {
+    #[error(
+        "--ker-trajectories 0: the count includes the real episode, so it is at least 1 (1 turns KER off)"
+    )]
+    Zero,
+    #[error(
+        "--ker-trajectories {0} with --ker-mirror true: each trajectory comes with its mirror, so the count is even; \
+         give {even}, or --ker-mirror false for the real episode and {reflections} reflections",
+        even = .0 + 1,
+        reflections = .0 - 1
+    )]
+    OddWithMirror(usize),
+}
+
 impl KerConfig {
+    /// The set that stores `trajectories` per real episode, the real one included, as users
+    /// count them: with `mirror`, the real episode, `trajectories / 2 − 1` reflections and
+    /// the mirror of each of those (so an even count); without, the real episode and
+    /// `trajectories − 1` reflections. 1 is KER off, whatever `mirror` says.
+    pub fn with_trajectories(
+        trajectories: usize,
+        mirror: bool,
+        workspace_check: bool,
+    ) -> Result<Self, TrajectoriesError> {
+        let (reflections, mirror) = match (trajectories, mirror) {
+            (0, _) => return Err(TrajectoriesError::Zero),
+            (1, _) => (0, false),
+            (n, true) if n % 2 == 1 => return Err(TrajectoriesError::OddWithMirror(n)),
+            (n, true) => (n / 2 - 1, true),
+            (n, false) => (n - 1, false),
+        };
+        Ok(Self {
+            reflections,
+            mirror,
+            workspace_check,
+        })
+    }
+
     /// Trajectories stored per real episode when none is refused, the real one included.
     pub fn trajectories(&self) -> usize {
         (1 + self.reflections) * if self.mirror { 2 } else { 1 }

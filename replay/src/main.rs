@@ -86,10 +86,10 @@ struct ServeArgs {
     /// Largest gRPC message, and largest episode over shared memory, accepted, in bytes (a larger episode is refused: RESOURCE_EXHAUSTED over gRPC, an ack that says so over shared memory).
     #[arg(long, default_value_t = 4 << 20)]
     max_message_bytes: usize,
-    /// KER: random reflection planes per real episode, θ ~ U(0, θmax) (authors: 7, i.e. n_KER = 8 with the real one).
-    #[arg(long, default_value_t = 7)]
-    ker_reflections: usize,
-    /// KER: also store the table's θ = 0 mirror of the real episode and of every reflection (the authors' code does).
+    /// KER: trajectories stored per real episode, the real one included (authors: 16, the real episode, 7 reflections at θ ~ U(0, θmax) and the mirror of each); 1 turns KER off.
+    #[arg(long, default_value_t = 16)]
+    ker_trajectories: usize,
+    /// KER: make half the trajectories the table's θ = 0 mirrors of the other half (the authors' code does; the count is then even); false: the real episode and reflections only (the paper's text).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     ker_mirror: bool,
     /// KER: refuse (and count) copies whose object or goal leaves the table where the real one did not.
@@ -212,11 +212,11 @@ impl ServeArgs {
             Some(path) => TaskTable::load(path)?.leak(),
             None => TaskTable::builtin(),
         };
-        let ker = KerConfig {
-            reflections: self.ker_reflections,
-            mirror: self.ker_mirror,
-            workspace_check: self.ker_workspace_check,
-        };
+        let ker = KerConfig::with_trajectories(
+            self.ker_trajectories,
+            self.ker_mirror,
+            self.ker_workspace_check,
+        )?;
         let (stored, at_sample) = match self.ker_at {
             KerAt::Insert => (ker, None),
             KerAt::Sample => (

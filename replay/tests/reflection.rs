@@ -3,7 +3,7 @@
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::episode::{EpisodeData, validate};
-use replay::kaleidoscope::{KerConfig, augment, leaves_workspace};
+use replay::kaleidoscope::{KerConfig, TrajectoriesError, augment, leaves_workspace};
 use replay::reflection::{Isometry, Transform, det, euler_to_mat, mat_mul, mat_to_euler};
 use replay::sampler::reward;
 use replay::synthetic;
@@ -390,4 +390,38 @@ fn a_central_episode_keeps_all_its_copies() {
         &mut SmallRng::seed_from_u64(8),
     );
     assert_eq!((out.rejected, out.copies.len()), (0, 15));
+}
+
+#[test]
+fn a_count_of_trajectories_gives_the_set_that_stores_that_many() {
+    let authors = KerConfig::with_trajectories(16, true, true).unwrap();
+    assert_eq!(authors, KerConfig::default());
+    for n in 1..=33 {
+        let plain = KerConfig::with_trajectories(n, false, true).unwrap();
+        assert_eq!(
+            (plain.trajectories(), plain.mirror),
+            (n, false),
+            "{n} without mirror"
+        );
+        assert_eq!(plain.reflections, n - 1);
+        match KerConfig::with_trajectories(n, true, false) {
+            Ok(mirrored) => {
+                assert!(n == 1 || n % 2 == 0, "{n}");
+                assert_eq!(mirrored.trajectories(), n, "{n} with mirror");
+                assert_eq!((mirrored.mirror, mirrored.workspace_check), (n > 1, false));
+            }
+            Err(e) => {
+                assert_eq!(e, TrajectoriesError::OddWithMirror(n));
+                let message = e.to_string();
+                assert!(
+                    message.contains(&format!("--ker-trajectories {n} with --ker-mirror true"))
+                );
+                assert!(message.contains(&format!("give {}", n + 1)), "{message}");
+            }
+        }
+    }
+    assert_eq!(
+        KerConfig::with_trajectories(0, false, true),
+        Err(TrajectoriesError::Zero)
+    );
 }

@@ -15,11 +15,12 @@ configMapGenerator:
     literals:
       # Task (the actors' env and the learner's table).
       - KER_ENV=FetchPush-v4
-      # KER: reflections per real episode and the θ = 0 mirror (paper: 7 + mirror = 16 copies).
-      - KER_REFLECTIONS=7
+      # KER: trajectories stored per real episode, the real one included, half of them
+      # θ = 0 mirrors (the authors': 16); 1 turns KER off.
+      - KER_TRAJECTORIES=16
       - KER_MIRROR=true
-      # GER: jittered goals per sampled transition (paper: 4); 0 with KER_REFLECTIONS=0 and
-      # KER_MIRROR=false is plain HER.
+      # GER: jittered goals per sampled transition (paper: 4); 0 with KER_TRAJECTORIES=1 is
+      # plain HER.
       - KER_GER_COPIES=4
       # Rate limiter: sampled per real inserted transition (paper: 40 x 256 / 50 = 204.8).
       - KER_SAMPLES_PER_INSERT=204.8

@@ -39,7 +39,7 @@ spec:
             # Reached only through its ClusterIP Service; docs/operations.md, "Access", shows TLS + token.
             - --insecure-remote
             - --capacity=$(KER_REPLAY_CAPACITY)
-            - --ker-reflections=$(KER_REFLECTIONS)
+            - --ker-trajectories=$(KER_TRAJECTORIES)
             - --ker-mirror=$(KER_MIRROR)
             - --ger-copies=$(KER_GER_COPIES)
             - --samples-per-insert=$(KER_SAMPLES_PER_INSERT)

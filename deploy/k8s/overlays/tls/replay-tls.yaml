@@ -17,7 +17,7 @@ spec:
             - --tls-key=/run/secrets/ker/server.key
             - --token-file=/run/secrets/ker/token
             - --capacity=$(KER_REPLAY_CAPACITY)
-            - --ker-reflections=$(KER_REFLECTIONS)
+            - --ker-trajectories=$(KER_TRAJECTORIES)
             - --ker-mirror=$(KER_MIRROR)
             - --ger-copies=$(KER_GER_COPIES)
             - --samples-per-insert=$(KER_SAMPLES_PER_INSERT)
