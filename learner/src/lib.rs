@@ -16,7 +16,11 @@
 //! - [`progress`]: eval success against env steps, as CSV and a live line;
 //! - [`tensorboard`]: the same rows, with losses and diagnostics, as TensorBoard events;
 //! - [`metrics`]: per-update and per-row figures for Prometheus (`--metrics-listen`);
-//! - [`trainer`]: the loop: a step, a checkpoint and a progress row when due, a stop reason.
+//! - [`wiring`]: the trainer's two interfaces, a source of batches and a sink of policies,
+//!   and a source in memory;
+//! - [`trainer`]: the loop: a step, a checkpoint and a progress row when due, a stop reason;
+//! - [`run`]: one learner process (the run folder, the resume point, the policy service,
+//!   the trainer) as the two calls `main` makes.
 
 pub mod batch;
 pub mod checkpoint;
@@ -30,5 +34,7 @@ pub mod normalizer;
 pub mod policy_service;
 pub mod prefetch;
 pub mod progress;
+pub mod run;
 pub mod tensorboard;
 pub mod trainer;
+pub mod wiring;

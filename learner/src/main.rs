@@ -1,26 +1,18 @@
 //! `learner`: trains DDPG + HER on the replay server's batches and serves the policy.
 
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use burn::prelude::Device;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ker_proto::access::{ServeError, ServerArgs};
+use ker_proto::access::ServerArgs;
 use ker_proto::metrics::MetricsArgs;
 use ker_proto::v1::replay_service_client::ReplayServiceClient;
-use learner::batch::Dims;
-use learner::checkpoint::{self, Checkpoint};
 use learner::config::DdpgConfig;
-use learner::ddpg::Ddpg;
-use learner::metrics::MetricsSink;
-use learner::policy_service::{Publisher, serve};
-use learner::prefetch;
-use learner::progress::{CsvLog, EvalWindow, ProgressSink};
-use learner::tensorboard::EventWriter;
-use learner::trainer::{Limits, Schedule, Trainer, Wiring};
+use learner::run::{Learner, RunConfig};
+use learner::trainer::{Limits, Schedule};
 use tokio::runtime::Runtime;
-use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 /// mimalloc keeps freed activation buffers for the next update (see learner/Cargo.toml).
@@ -219,18 +211,41 @@ fn schedule(cli: &Train) -> Result<Schedule> {
     })
 }
 
-/// `--check-config`: what [`start`] reads and refuses, without binding or writing.
-fn check_config(cli: &Train, rt: &Runtime) -> Result<()> {
-    let config = ddpg_config(cli)?;
-    device(cli.device)?;
-    schedule(cli)?;
-    cli.access.resolve(cli.listen)?;
-    let _guard = rt.enter();
-    cli.access
+/// The run's settings from the flags, checked: the hyper-parameters, the device, the
+/// schedule, access. Needs `rt` entered (the replay client's channel).
+fn run_config(cli: &Train) -> Result<RunConfig> {
+    let (channel, token) = cli
+        .access
         .client
         .connect_lazy(&cli.replay)
         .context("--replay")?;
-    Resumed::load(cli, &cli.run_dir.join("checkpoints"), &config)?;
+    Ok(RunConfig {
+        ddpg: ddpg_config(cli)?,
+        device: device(cli.device)?,
+        schedule: schedule(cli)?,
+        access: cli.access.resolve(cli.listen)?,
+        env_id: cli.env.clone(),
+        run_dir: cli.run_dir.clone(),
+        resume: cli.resume,
+        replay: ReplayServiceClient::with_interceptor(channel, token),
+        replay_addr: cli.replay.clone(),
+        prefetch: cli.prefetch,
+        seed: cli.seed,
+        limits: Limits {
+            max_updates: cli.max_updates,
+            max_env_steps: cli.max_env_steps,
+            stop_at_eval_success: cli.stop_at_eval_success,
+        },
+        min_eval_episodes: cli.min_eval_episodes,
+        tensorboard: !cli.no_tensorboard,
+        metrics: cli.metrics.metrics_listen.is_some(),
+    })
+}
+
+/// `--check-config`: what a start reads and refuses, without binding or writing.
+fn check_config(cli: &Train, rt: &Runtime) -> Result<()> {
+    let _guard = rt.enter();
+    Learner::check(&run_config(cli)?)?;
     println!(
         "learner: the configuration would start (--env {}, --listen {}, --replay {})",
         cli.env, cli.listen, cli.replay
@@ -254,18 +269,35 @@ fn main() -> Result<()> {
     if cli.check_config {
         return check_config(&cli, &rt);
     }
-    let Some(Started {
-        mut trainer,
-        server,
-        shutdown,
-    }) = start(&cli, &rt)?
-    else {
-        return Ok(());
-    };
-    let reason = trainer.run(|progress| println!("{progress}"))?;
-    shutdown.cancel();
-    let _ = rt.block_on(server);
-    tracing::info!(%reason, updates = trainer.ddpg().updates, "learner stopped");
+    let _guard = rt.enter();
+    let config = run_config(&cli)?;
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(cli.threads)
+        .start_handler(|_| learner::denormals::flush_to_zero())
+        .build_global()
+        .context("--threads")?;
+    // The training loop runs on this thread, between the pool's parallel parts.
+    learner::denormals::flush_to_zero();
+    let learner = Learner::open(config)?;
+    if let Some(addr) = cli.metrics.metrics_listen {
+        ker_proto::metrics::install(addr)?;
+    }
+    let listener = rt
+        .block_on(tokio::net::TcpListener::bind(cli.listen))
+        .with_context(|| {
+            format!(
+                "cannot listen on {} (pick another with --listen)",
+                cli.listen
+            )
+        })?;
+    tracing::info!(addr = %cli.listen, "policy service listening");
+    let shutdown = CancellationToken::new();
+    ker_proto::process::cancel_on_signal(shutdown.clone(), "stopping: writing a checkpoint");
+    if let Some((reason, updates)) =
+        learner.run(&rt, listener, shutdown, |progress| println!("{progress}"))?
+    {
+        tracing::info!(%reason, updates, "learner stopped");
+    }
     Ok(())
 }
 
@@ -281,220 +313,18 @@ fn export(e: &Export) -> Result<()> {
     Ok(())
 }
 
-/// The trainer, and the policy service it publishes to, stopped through `shutdown`.
-struct Started {
-    trainer: Trainer,
-    server: JoinHandle<Result<(), ServeError>>,
-    shutdown: CancellationToken,
-}
-
-/// What a run continues from: the checkpoint's networks and counters, if any.
-struct Resumed {
-    checkpoint: Option<Checkpoint>,
-}
-
-impl Resumed {
-    /// The run folder's latest checkpoint under --resume; refuses one of another task, or
-    /// one trained with other hyper-parameters than `config` (which would be ignored).
-    fn load(cli: &Train, dir: &Path, config: &DdpgConfig) -> Result<Self> {
-        let checkpoint = if cli.resume {
-            checkpoint::load_latest(dir)?
-        } else {
-            None
-        };
-        let checkpoint = match checkpoint {
-            Some(loaded) => {
-                // Out of the way before the next save prunes, so the good one stays kept.
-                checkpoint::set_aside(&loaded.skipped)?;
-                tracing::info!(path = %loaded.path.display(), "resuming from this checkpoint");
-                Some(loaded.checkpoint)
-            }
-            None => None,
-        };
-        if cli.resume && checkpoint.is_none() {
-            tracing::warn!(dir = %dir.display(), "--resume: no checkpoint yet; starting fresh");
-        }
-        if let Some(ck) = &checkpoint
-            && ck.env_id != cli.env
-        {
-            bail!(
-                "the checkpoint in {} is for {}, not --env {}",
-                dir.display(),
-                ck.env_id,
-                cli.env
-            );
-        }
-        if let Some(ck) = &checkpoint {
-            let changed = ck.state.config.differences(config);
-            if !changed.is_empty() {
-                bail!(
-                    "the checkpoint in {} was trained with other hyper-parameters than \
-                     --config/--set give: {}; resume with the same ones (RUN/config/learner.toml \
-                     holds them), or start a fresh --run-dir",
-                    dir.display(),
-                    changed.join(", ")
-                );
-            }
-        }
-        Ok(Self { checkpoint })
-    }
-
-    /// The learner, its policy version and the wall time before this run.
-    fn into_ddpg(
-        self,
-        config: DdpgConfig,
-        dims: Dims,
-        device: &Device,
-    ) -> Result<(Ddpg, u64, f64)> {
-        let Some(ck) = self.checkpoint else {
-            return Ok((Ddpg::new(config, dims, device), 0, 0.0));
-        };
-        if ck.state.dims != dims {
-            bail!(
-                "the checkpoint's dimensions {:?} do not match the replay server's {:?}",
-                ck.state.dims,
-                dims
-            );
-        }
-        let (version, elapsed) = (ck.policy_version, ck.elapsed_s);
-        let ddpg = Ddpg::restore(ck.state, ck.actor_optim, ck.critic_optim, device)
-            .context("the checkpoint does not restore")?;
-        tracing::info!(updates = ddpg.updates, version, "resumed from checkpoint");
-        Ok((ddpg, version, elapsed))
-    }
-}
-
-/// Writes the hyper-parameters this run trains with, every default resolved, to
-/// RUN/config/learner.toml: a `--config` file that repeats the run.
-fn write_resolved(run_dir: &Path, config: &DdpgConfig) -> Result<()> {
-    let dir = run_dir.join("config");
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let text = format!(
-        "# The learner's resolved hyper-parameters (learner --config accepts this file).\n{}",
-        toml::to_string(config).context("the hyper-parameters as TOML")?
-    );
-    let path = dir.join("learner.toml");
-    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// Starts the policy service, the signal handler and the prefetch task, waits for the first
-/// batch (the task's dimensions) and builds the trainer; None if stopped before that batch.
-fn start(cli: &Train, rt: &Runtime) -> Result<Option<Started>> {
-    let config = ddpg_config(cli)?;
-    let device = device(cli.device)?;
-    let schedule = schedule(cli)?;
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(cli.threads)
-        .start_handler(|_| learner::denormals::flush_to_zero())
-        .build_global()
-        .context("--threads")?;
-    // The training loop runs on this thread, between the pool's parallel parts.
-    learner::denormals::flush_to_zero();
-    std::fs::create_dir_all(&cli.run_dir)
-        .with_context(|| format!("cannot create --run-dir {}", cli.run_dir.display()))?;
-    let checkpoint_dir = cli.run_dir.join("checkpoints");
-    let resumed = Resumed::load(cli, &checkpoint_dir, &config)?;
-    write_resolved(&cli.run_dir, &config)?;
-    let access = cli.access.resolve(cli.listen)?;
-    let _guard = rt.enter();
-    if let Some(addr) = cli.metrics.metrics_listen {
-        ker_proto::metrics::install(addr)?;
-    }
-    let (channel, token) = cli
-        .access
-        .client
-        .connect_lazy(&cli.replay)
-        .context("--replay")?;
-    let replay = ReplayServiceClient::with_interceptor(channel, token);
-    let shutdown = CancellationToken::new();
-    let publisher = Publisher::default();
-    let listener = rt
-        .block_on(tokio::net::TcpListener::bind(cli.listen))
-        .with_context(|| {
-            format!(
-                "cannot listen on {} (pick another with --listen)",
-                cli.listen
-            )
-        })?;
-    tracing::info!(addr = %cli.listen, "policy service listening");
-    let server = rt.spawn(serve(publisher.clone(), listener, access, shutdown.clone()));
-    ker_proto::process::cancel_on_signal(shutdown.clone(), "stopping: writing a checkpoint");
-    let mut batches = prefetch::spawn(
-        replay.clone(),
-        cli.replay.clone(),
-        prefetch::Sampling {
-            env_id: cli.env.clone(),
-            batch_size: config.batch_size,
-            seed: cli.seed,
-        },
-        cli.prefetch,
-        shutdown.clone(),
-    );
-    tracing::info!(replay = %cli.replay, env = %cli.env, "waiting for the first batch");
-    let Some(first) = rt.block_on(async {
-        tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None }
-    }) else {
-        return Ok(None);
-    };
-    let dims = first.dims;
-    if let Some(seed) = cli.seed {
-        device.seed(seed);
-    }
-    let (ddpg, version, elapsed_before) = resumed.into_ddpg(config, dims, &device)?;
-    let csv =
-        CsvLog::open(&cli.run_dir.join("progress.csv")).context("cannot open progress.csv")?;
-    let mut sinks: Vec<Box<dyn ProgressSink>> = vec![Box::new(csv)];
-    if !cli.no_tensorboard {
-        let dir = cli.run_dir.join("tensorboard").join("learner");
-        let events = EventWriter::create(&dir)
-            .with_context(|| format!("cannot create an event file in {}", dir.display()))?;
-        tracing::info!(path = %events.path().display(), "TensorBoard events");
-        sinks.push(Box::new(events));
-    }
-    if cli.metrics.metrics_listen.is_some() {
-        sinks.push(Box::new(MetricsSink));
-    }
-    let wiring = Wiring {
-        rt: rt.handle().clone(),
-        batches,
-        stats: replay,
-        publisher,
-        shutdown: shutdown.clone(),
-        sinks,
-        checkpoint_dir,
-        export: cli.run_dir.join("policy.safetensors"),
-    };
-    let trainer = Trainer::new(
-        ddpg,
-        version,
-        elapsed_before,
-        cli.env.clone(),
-        first,
-        wiring,
-        EvalWindow::new(cli.min_eval_episodes),
-        Limits {
-            max_updates: cli.max_updates,
-            max_env_steps: cli.max_env_steps,
-            stop_at_eval_success: cli.stop_at_eval_success,
-        },
-        schedule,
-    );
-    Ok(Some(Started {
-        trainer,
-        server,
-        shutdown,
-    }))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use learner::batch::Dims;
+    use learner::checkpoint::{self, Checkpoint};
+    use learner::ddpg::Ddpg;
 
     #[test]
     fn export_is_a_subcommand_and_training_flags_do_not_mix_with_it() {
         let cli = Cli::try_parse_from(["learner", "export", "--checkpoint", "runs/x"]).unwrap();
         assert!(
-            matches!(cli.command, Some(Command::Export(ref e)) if e.out == Path::new("policy.safetensors"))
+            matches!(cli.command, Some(Command::Export(ref e)) if e.out == std::path::Path::new("policy.safetensors"))
         );
         assert!(Cli::try_parse_from(["learner", "--env", "FetchReach-v4", "export"]).is_err());
         assert!(
@@ -567,16 +397,21 @@ mod tests {
             critic_optim,
         };
         checkpoint::save(&dir, &ck).unwrap();
-        let cli = |extra: &[&str]| {
-            let mut args = vec!["learner", "--resume"];
+        let rt = tokio::runtime::Runtime::new().unwrap();
+        let _guard = rt.enter();
+        let open = |extra: &[&str]| {
+            let mut args = vec![
+                "learner",
+                "--resume",
+                "--run-dir",
+                run_dir.to_str().unwrap(),
+            ];
             args.extend_from_slice(extra);
-            Cli::try_parse_from(args).unwrap().train
+            Learner::open(run_config(&Cli::try_parse_from(args).unwrap().train).unwrap())
         };
-        let same = cli(&[]);
-        let loaded = Resumed::load(&same, &dir, &ddpg_config(&same).unwrap()).unwrap();
-        assert!(loaded.checkpoint.is_some());
-        let other = cli(&["--set", "gamma=0.9"]);
-        let err = Resumed::load(&other, &dir, &ddpg_config(&other).unwrap())
+        let version = |l: Learner| l.resumed().map(|c| c.policy_version);
+        assert_eq!(version(open(&[]).unwrap()), Some(1));
+        let err = open(&["--set", "gamma=0.9"])
             .err()
             .expect("other hyper-parameters are refused")
             .to_string();
@@ -591,18 +426,14 @@ mod tests {
         let mut bytes = std::fs::read(&state).unwrap();
         bytes[100] ^= 1;
         std::fs::write(&state, &bytes).unwrap();
-        let loaded = Resumed::load(&same, &dir, &ddpg_config(&same).unwrap()).unwrap();
-        assert_eq!(loaded.checkpoint.unwrap().policy_version, 1);
+        assert_eq!(version(open(&[]).unwrap()), Some(1));
         assert!(!newest.exists());
         assert!(dir.join("damaged-checkpoint-000000000005").exists());
 
         // Nothing good left: refused, naming the folder.
         let only = dir.join("checkpoint-000000000000").join("critic_optim.bin");
         std::fs::write(&only, b"not burn's record").unwrap();
-        let err = Resumed::load(&same, &dir, &ddpg_config(&same).unwrap())
-            .err()
-            .expect("no good checkpoint")
-            .to_string();
+        let err = open(&[]).err().expect("no good checkpoint").to_string();
         assert!(
             err.contains("no checkpoint in") && err.contains("critic_optim.bin"),
             "{err}"

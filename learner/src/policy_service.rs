@@ -13,6 +13,8 @@ use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status};
 
+use crate::wiring::PolicySink;
+
 /// The learner's handle for publishing; the service reads from it.
 #[derive(Clone)]
 pub struct Publisher {
@@ -27,11 +29,13 @@ impl Default for Publisher {
     }
 }
 
-impl Publisher {
-    pub fn publish(&self, policy: pb::Policy) {
+impl PolicySink for Publisher {
+    fn publish(&self, policy: pb::Policy) {
         self.tx.send_replace(Arc::new(policy));
     }
+}
 
+impl Publisher {
     pub fn current(&self) -> Arc<pb::Policy> {
         self.tx.borrow().clone()
     }

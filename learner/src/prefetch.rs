@@ -1,17 +1,20 @@
 //! Minibatches from the replay server's SampleStream, decoded in a background task and
 //! queued ahead of the training step, so it never waits on the network while data is
-//! available. Reconnects by itself when the server goes away.
+//! available. Reconnects by itself when the server goes away. [`ReplayBatches`] is the
+//! trainer's `BatchSource` over it.
 
 use std::time::Duration;
 
 use ker_proto::access::Authed;
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
+use tokio::runtime::Handle;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 use tonic::Code;
 
 use crate::batch::TrainBatch;
+use crate::wiring::BatchSource;
 
 /// How long one sample waits on the replay server's rate limiter before the stream is
 /// asked again (waiting is normal: the learner is ahead of the actors).
@@ -28,24 +31,64 @@ pub struct Sampling {
     pub seed: Option<u64>,
 }
 
-/// Starts the prefetch task on `client` (`addr` names it in logs); batches arrive on the
-/// returned channel, `depth` at most queued.
+/// The replay server's minibatches, queued ahead by the prefetch task, and its Stats. The
+/// trainer's thread blocks on `rt` for them; a cancelled `shutdown` ends the batches.
+pub struct ReplayBatches {
+    rt: Handle,
+    batches: mpsc::Receiver<TrainBatch>,
+    client: ReplayServiceClient<Authed>,
+    env_id: String,
+    shutdown: CancellationToken,
+}
+
+/// Starts the prefetch task on `client` (`addr` names it in logs), `depth` batches at most
+/// queued, on `rt`.
 pub fn spawn(
+    rt: &Handle,
     client: ReplayServiceClient<Authed>,
     addr: String,
     sampling: Sampling,
     depth: usize,
     shutdown: CancellationToken,
-) -> mpsc::Receiver<TrainBatch> {
+) -> ReplayBatches {
     let (tx, rx) = mpsc::channel(depth.max(1));
-    tokio::spawn(run(
-        client.max_decoding_message_size(256 << 20),
+    let env_id = sampling.env_id.clone();
+    rt.spawn(run(
+        client.clone().max_decoding_message_size(256 << 20),
         addr,
         sampling,
         tx,
-        shutdown,
+        shutdown.clone(),
     ));
-    rx
+    ReplayBatches {
+        rt: rt.clone(),
+        batches: rx,
+        client,
+        env_id,
+        shutdown,
+    }
+}
+
+impl BatchSource for ReplayBatches {
+    fn next_batch(&mut self) -> Option<TrainBatch> {
+        let (batches, shutdown) = (&mut self.batches, &self.shutdown);
+        self.rt.block_on(async {
+            tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None }
+        })
+    }
+
+    /// None while the server is unreachable (the channel reconnects).
+    fn table_stats(&mut self) -> Option<pb::TableStats> {
+        let (client, env_id) = (&mut self.client, &self.env_id);
+        self.rt.block_on(async {
+            let stats = client.stats(pb::StatsRequest {}).await.ok()?;
+            stats
+                .into_inner()
+                .tables
+                .into_iter()
+                .find(|t| &t.env_id == env_id)
+        })
+    }
 }
 
 async fn run(

@@ -2,27 +2,21 @@
 //! DDPG, publishes a policy when due, writes a checkpoint when due and a progress row when
 //! due; [`Trainer::run`] repeats it until a [`StopReason`].
 //!
-//! The trainer runs on the caller's thread (burn's CPU backend wants it) and reaches the
-//! async parts, the batch queue and the Stats RPC, through a runtime handle.
+//! The trainer runs on the caller's thread (burn's CPU backend wants it); it reads batches
+//! from a `BatchSource` and publishes to a `PolicySink` (`wiring`), whichever transport is
+//! behind them.
 
 use std::fmt;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-
-use ker_proto::access::Authed;
-use ker_proto::v1 as pb;
-use pb::replay_service_client::ReplayServiceClient;
-use tokio::runtime::Handle;
-use tokio::sync::mpsc;
-use tokio_util::sync::CancellationToken;
 
 use crate::batch::{Dims, TrainBatch};
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::ddpg::{Ddpg, StateError, UpdateStats};
 use crate::export::{self, ExportError};
 use crate::metrics::UpdateMetrics;
-use crate::policy_service::Publisher;
 use crate::progress::{EvalWindow, Progress, ProgressSink, Row};
+use crate::wiring::{BatchSource, PolicySink};
 
 /// Why training ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,17 +86,30 @@ pub enum TrainError {
 
 /// Where the trainer's inputs come from and its outputs go.
 pub struct Wiring {
-    pub rt: Handle,
-    pub batches: mpsc::Receiver<TrainBatch>,
-    /// Asked for the table's Stats at each progress row.
-    pub stats: ReplayServiceClient<Authed>,
-    pub publisher: Publisher,
-    pub shutdown: CancellationToken,
+    pub batches: Box<dyn BatchSource>,
+    pub policies: Box<dyn PolicySink>,
     /// Each progress row goes to every sink, in order.
     pub sinks: Vec<Box<dyn ProgressSink>>,
     pub checkpoint_dir: PathBuf,
     /// Where each checkpoint's policy is also exported (RUN/policy.safetensors).
     pub export: PathBuf,
+}
+
+/// What one run trains on and until when.
+pub struct RunSpec {
+    pub env_id: String,
+    pub evals: EvalWindow,
+    pub limits: Limits,
+    pub schedule: Schedule,
+}
+
+/// Where a resumed run goes on from; the default is a fresh run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Resume {
+    /// The last policy version published.
+    pub version: u64,
+    /// Wall time of the runs this one resumes, in seconds.
+    pub elapsed_s: f64,
 }
 
 /// Time and work since the last progress row.
@@ -144,34 +151,24 @@ pub struct Trainer {
 }
 
 impl Trainer {
-    /// `first` is trained on before anything from the queue; `version` and `elapsed_before`
-    /// continue a resumed run (0 for a fresh one).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        ddpg: Ddpg,
-        version: u64,
-        elapsed_before: f64,
-        env_id: String,
-        first: TrainBatch,
-        io: Wiring,
-        evals: EvalWindow,
-        limits: Limits,
-        schedule: Schedule,
-    ) -> Self {
-        if version > 0 {
-            io.publisher.publish(ddpg.policy(version, &env_id));
+    /// `first` is trained on before anything from the source; `resume` continues a resumed
+    /// run (whose newest policy is published at once).
+    pub fn new(ddpg: Ddpg, resume: Resume, first: TrainBatch, run: RunSpec, io: Wiring) -> Self {
+        if resume.version > 0 {
+            io.policies
+                .publish(ddpg.policy(resume.version, &run.env_id));
         }
         let window = Window::new(ddpg.updates);
         Self {
             ddpg,
-            version,
-            env_id,
+            version: resume.version,
+            env_id: run.env_id,
             io,
             pending: Some(first),
-            evals,
-            limits,
-            schedule,
-            elapsed_before,
+            evals: run.evals,
+            limits: run.limits,
+            schedule: run.schedule,
+            elapsed_before: resume.elapsed_s,
             started: Instant::now(),
             last_checkpoint: Instant::now(),
             window,
@@ -212,7 +209,7 @@ impl Trainer {
         {
             self.version += 1;
             self.io
-                .publisher
+                .policies
                 .publish(self.ddpg.policy(self.version, &self.env_id));
         }
         self.metrics
@@ -279,13 +276,7 @@ impl Trainer {
     }
 
     fn next_batch(&mut self) -> Option<TrainBatch> {
-        if let Some(b) = self.pending.take() {
-            return Some(b);
-        }
-        let (batches, shutdown) = (&mut self.io.batches, &self.io.shutdown);
-        self.io.rt.block_on(async {
-            tokio::select! { b = batches.recv() => b, _ = shutdown.cancelled() => None }
-        })
+        self.pending.take().or_else(|| self.io.batches.next_batch())
     }
 
     fn wall_s(&self) -> f64 {
@@ -294,11 +285,7 @@ impl Trainer {
 
     fn progress(&mut self) -> Progress {
         let dt = self.window.since.elapsed().as_secs_f64();
-        let t = self
-            .io
-            .rt
-            .block_on(table_stats(&mut self.io.stats, &self.env_id))
-            .unwrap_or_default();
+        let t = self.io.batches.table_stats().unwrap_or_default();
         let eval = self.evals.observe(&t);
         let busy = (self.window.wait + self.window.compute).as_secs_f64();
         let row = Row {
@@ -322,19 +309,6 @@ impl Trainer {
             losses: self.last_losses,
         }
     }
-}
-
-/// The replay table's stats; None while the server is unreachable (the channel reconnects).
-async fn table_stats(
-    client: &mut ReplayServiceClient<Authed>,
-    env_id: &str,
-) -> Option<pb::TableStats> {
-    let stats = client.stats(pb::StatsRequest {}).await.ok()?;
-    stats
-        .into_inner()
-        .tables
-        .into_iter()
-        .find(|t| t.env_id == env_id)
 }
 
 #[cfg(test)]

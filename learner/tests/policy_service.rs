@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use ker_proto::v1 as pb;
 use learner::policy_service::{Publisher, serve};
+use learner::wiring::PolicySink;
 use pb::policy_service_client::PolicyServiceClient;
 use tokio_util::sync::CancellationToken;
 

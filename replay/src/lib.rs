@@ -17,11 +17,15 @@
 //!   restored at start, falling back to the one before a damaged one;
 //! - [`record_file`]: the checksummed framed-record file both checkpoints and the log are;
 //! - [`wal`]: the write-ahead log that keeps what was acknowledged since the last checkpoint;
+//! - [`checkpointer`]: the interval checkpoint task;
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
 //! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the
 //!   header both languages declare;
+//! - [`run`]: one server process (restore, the transports, the checkpoints, shutdown) as
+//!   the two calls `main` makes;
 //! - [`synthetic`]: Fetch-shaped episodes without MuJoCo, for tests and benchmarks.
 
+pub mod checkpointer;
 pub mod episode;
 pub mod error;
 pub mod kaleidoscope;
@@ -30,6 +34,7 @@ pub mod persistence;
 pub mod rate_limiter;
 pub mod record_file;
 pub mod reflection;
+pub mod run;
 pub mod sampler;
 pub mod server;
 pub mod service;

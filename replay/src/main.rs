@@ -2,7 +2,6 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -12,12 +11,12 @@ use ker_proto::metrics::MetricsArgs;
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use replay::kaleidoscope::KerConfig;
-use replay::persistence;
 use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
+use replay::run::{RunConfig, Server};
 use replay::sampler::SamplerConfig;
 use replay::server::{Replay, ReplayConfig};
-use replay::service::{MessageLimits, serve};
-use replay::shm::{ShmConfig, ShmListener};
+use replay::service::MessageLimits;
+use replay::shm::ShmConfig;
 use replay::shm_payload::EpisodeHeader;
 use replay::task::TaskTable;
 use replay::wal::SyncPolicy;
@@ -251,6 +250,36 @@ impl ServeArgs {
         })
     }
 
+    /// The whole process's settings, checked: the store's, persistence's, the transports'.
+    fn run_config(&self) -> Result<RunConfig> {
+        let checkpoint_every = if self.checkpoint_interval_s == 0.0 {
+            None
+        } else {
+            let every =
+                ker_proto::process::interval("--checkpoint-interval-s", self.checkpoint_interval_s)
+                    .map_err(|e| anyhow::anyhow!("{e}, or 0 for a checkpoint only at shutdown"))?;
+            Some(every)
+        };
+        anyhow::ensure!(
+            self.wal_sync != SyncPolicy::Interval || self.wal_sync_interval_ms > 0,
+            "--wal-sync-interval-ms must be at least 1 with --wal-sync interval"
+        );
+        Ok(RunConfig {
+            access: self.access.resolve(self.listen)?,
+            replay: self.config()?,
+            data_dir: self.data_dir.clone(),
+            wal_sync: self.wal_sync,
+            wal_sync_interval: Duration::from_millis(self.wal_sync_interval_ms),
+            checkpoint_every,
+            limits: MessageLimits {
+                max_decode_bytes: self.max_message_bytes,
+                ..MessageLimits::default()
+            },
+            shm: self.shm.then(|| self.shm_config()),
+            metrics: self.metrics.metrics_listen.is_some(),
+        })
+    }
+
     fn shm_config(&self) -> ShmConfig {
         ShmConfig {
             service: self.shm_service.clone(),
@@ -303,22 +332,10 @@ fn list_tasks(args: TasksArgs) -> Result<()> {
 }
 
 async fn run_server(args: ServeArgs) -> Result<()> {
-    let checkpoint_every = if args.checkpoint_interval_s == 0.0 {
-        None
-    } else {
-        let every =
-            ker_proto::process::interval("--checkpoint-interval-s", args.checkpoint_interval_s)
-                .map_err(|e| anyhow::anyhow!("{e}, or 0 for a checkpoint only at shutdown"))?;
-        Some(every)
-    };
-    anyhow::ensure!(
-        args.wal_sync != SyncPolicy::Interval || args.wal_sync_interval_ms > 0,
-        "--wal-sync-interval-ms must be at least 1 with --wal-sync interval"
-    );
     // Before anything is bound or restored: a remote address without protection is refused.
-    let access = args.access.resolve(args.listen)?;
+    let config = args.run_config()?;
     if args.check_config {
-        Replay::new(args.config()?)?;
+        Replay::new(config.replay)?;
         println!(
             "replay: the configuration would start (--listen {})",
             args.listen
@@ -329,34 +346,7 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     if let Some(addr) = args.metrics.metrics_listen {
         ker_proto::metrics::install(addr)?;
     }
-    let replay = Arc::new(Replay::new(args.config()?)?);
-    let shutdown = CancellationToken::new();
-    if args.metrics.metrics_listen.is_some() {
-        let replay = replay.clone();
-        replay::metrics::spawn_refresh(move || replay.stats(), shutdown.clone());
-    }
-    if let Some(dir) = &args.data_dir {
-        let (restored, wal) = persistence::open(&replay, dir, args.wal_sync)?;
-        if args.wal_sync == SyncPolicy::Interval {
-            wal.spawn_syncer(
-                Duration::from_millis(args.wal_sync_interval_ms),
-                shutdown.clone(),
-            );
-        }
-        match restored {
-            Some(s) => tracing::info!(
-                tables = s.tables,
-                checkpointed = s.episodes,
-                logged = s.logged,
-                "store restored from {}",
-                dir.display()
-            ),
-            None => tracing::info!(
-                "no checkpoint or log in {} yet; starting empty",
-                dir.display()
-            ),
-        }
-    }
+    let server = Server::open(config)?;
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| {
@@ -365,60 +355,9 @@ async fn run_server(args: ServeArgs) -> Result<()> {
                 args.listen
             )
         })?;
-    let local = listener.local_addr()?;
-    tracing::info!(addr = %local, config = ?replay.config(), "replay server listening");
-    let limits = MessageLimits {
-        max_decode_bytes: args.max_message_bytes,
-        ..MessageLimits::default()
-    };
-    let shm = if args.shm {
-        let config = args.shm_config();
-        Some(
-            ShmListener::start(replay.clone(), config, shutdown.clone())
-                .context("cannot start the shared-memory transport (--shm)")?,
-        )
-    } else {
-        None
-    };
+    let shutdown = CancellationToken::new();
     ker_proto::process::cancel_on_signal(shutdown.clone(), "stopping");
-    if let (Some(dir), Some(every)) = (args.data_dir.clone(), checkpoint_every) {
-        let (replay, stop) = (replay.clone(), shutdown.clone());
-        tokio::spawn(async move {
-            let mut ticks = tokio::time::interval_at(tokio::time::Instant::now() + every, every);
-            loop {
-                tokio::select! {
-                    _ = ticks.tick() => {}
-                    _ = stop.cancelled() => return,
-                }
-                let (replay, dir) = (replay.clone(), dir.clone());
-                match tokio::task::spawn_blocking(move || persistence::write(&replay, &dir)).await {
-                    Ok(Ok(_)) => {}
-                    Ok(Err(e)) => {
-                        tracing::error!(error = %e, "replay checkpoint failed; the previous one stays")
-                    }
-                    Err(e) => tracing::error!(error = %e, "replay checkpoint task failed"),
-                }
-            }
-        });
-    }
-    let served = serve(
-        replay.clone(),
-        listener,
-        limits,
-        access,
-        shutdown.clone().cancelled_owned(),
-    )
-    .await;
-    shutdown.cancel();
-    if let Some(shm) = shm {
-        tokio::task::spawn_blocking(move || shm.join()).await?;
-    }
-    if let Some(dir) = args.data_dir.clone() {
-        tokio::task::spawn_blocking(move || persistence::write(&replay, &dir)).await??;
-    }
-    served?;
-    tracing::info!("replay server stopped");
-    Ok(())
+    Ok(server.run(listener, shutdown).await?)
 }
 
 async fn print_stats(args: StatsArgs) -> Result<()> {
