@@ -2,14 +2,14 @@
 # Prints the digest of what the Vulkan learner's check (tests/run.sh) depends on: the
 # toolchain (`rustc -vV`: version, host, LLVM), the check's command line (the arguments),
 # the environment variables that change how cargo and clippy compile, and the working
-# tree's Cargo.toml, Cargo.lock, proto/, learner/ and any cargo, toolchain or clippy
+# tree's Cargo.toml, Cargo.lock, proto/, runtime/, learner/ and any cargo, toolchain or clippy
 # configuration (tracked files and untracked ones git does not ignore). tests/run.sh skips
 # the check while this matches tests/vulkan-checked.sha256. A failure (no git, a tree git
 # refuses) exits non-zero, and the check then runs.
 set -euo pipefail
 export LC_ALL=C # one file order whatever the locale
 cd "$(dirname "$0")/.."
-files=(Cargo.toml Cargo.lock proto learner .cargo rust-toolchain rust-toolchain.toml
+files=(Cargo.toml Cargo.lock proto runtime learner .cargo rust-toolchain rust-toolchain.toml
   clippy.toml .clippy.toml)
 listing=$(git ls-files -z --cached --others --exclude-standard -- "${files[@]}" | tr '\0' '\n')
 {

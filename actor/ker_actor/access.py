@@ -1,5 +1,5 @@
 """How an actor proves itself to servers started with ``--token-file`` (and verifies them
-over TLS with ``--tls-ca``), the Python side of ``proto/src/access.rs``: the token goes in
+over TLS with ``--tls-ca``), the Python side of ``runtime/src/access.rs``: the token goes in
 every call's ``authorization: Bearer <token>`` header; an address is dialled over TLS when a
 CA is given."""
 

@@ -17,6 +17,12 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from .policy_file import PolicyFile
 
 COLUMNS = [
     "policy",
@@ -135,57 +141,94 @@ def append_row(path: Path, row: dict) -> None:
         w.writerow(row)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+class Refused(Exception):
+    """What makes an evaluation impossible to start, said on stderr (exit code USAGE)."""
+
+
+def open_env(args: argparse.Namespace) -> tuple[PolicyFile, gym.Env, str]:
+    """The policy file, and the env it runs on (wrapped to record videos with --video);
+    Refused, saying what to fix, when they do not fit together."""
+    from .policy_file import PolicyFileError, load
+
     if args.episodes < 1:
-        print("ker-actor evaluate: --episodes must be at least 1", file=sys.stderr)
-        return 2
+        raise Refused("--episodes must be at least 1")
     if args.video is not None:
         choose_gl_backend()
-    from .policy_file import PolicyFileError, load
+    # After the GL backend is chosen: MuJoCo reads it when gymnasium-robotics loads it.
+    import gymnasium as gym
 
     try:
         pf = load(args.policy)
     except PolicyFileError as e:
-        print(f"ker-actor evaluate: {e}", file=sys.stderr)
-        return 2
+        raise Refused(str(e)) from None
     env_id = args.env or pf.env_id
-    import gymnasium as gym
-
     from .rollout import EnvError, env_dims, make_env
 
     try:
         env = make_env(env_id, render_mode="rgb_array" if args.video is not None else None)
     except EnvError as e:
-        print(f"ker-actor evaluate: {e}", file=sys.stderr)
-        return 2
+        raise Refused(str(e)) from None
     dims = env_dims(env)
     if dims != (pf.obs_dim, pf.goal_dim, pf.action_dim):
         env.close()
-        print(
-            f"ker-actor evaluate: {env_id} has obs/goal/action dims {dims}; the policy "
-            f"(trained on {pf.env_id}) takes {(pf.obs_dim, pf.goal_dim, pf.action_dim)}",
-            file=sys.stderr,
+        raise Refused(
+            f"{env_id} has obs/goal/action dims {dims}; the policy "
+            f"(trained on {pf.env_id}) takes {(pf.obs_dim, pf.goal_dim, pf.action_dim)}"
         )
-        return 2
-    if args.video is not None:
-        args.video.mkdir(parents=True, exist_ok=True)
-        try:
-            env = gym.wrappers.RecordVideo(
-                env,
-                str(args.video),
-                episode_trigger=lambda e: e < args.video_episodes,
-                name_prefix=f"{env_id}-v{pf.policy.version}",
-                disable_logger=True,
-            )
-        except gym.error.DependencyNotInstalled as e:
-            env.close()
-            print(
-                f"ker-actor evaluate --video: {e}; "
-                "install the extra: pip install 'ker-actor[video]'",
-                file=sys.stderr,
-            )
-            return 2
+    if args.video is None:
+        return pf, env, env_id
+    args.video.mkdir(parents=True, exist_ok=True)
+    try:
+        video = gym.wrappers.RecordVideo(
+            env,
+            str(args.video),
+            episode_trigger=lambda e: e < args.video_episodes,
+            name_prefix=f"{env_id}-v{pf.policy.version}",
+            disable_logger=True,
+        )
+    except gym.error.DependencyNotInstalled as e:
+        env.close()
+        raise Refused(f"--video: {e}; install the extra: pip install 'ker-actor[video]'") from None
+    return pf, video, env_id
+
+
+def report(args: argparse.Namespace, pf: PolicyFile, env_id: str, result: Result) -> None:
+    """The result line on stdout, and its row appended to the CSV."""
+    low, high = wilson_interval(result.successes, result.episodes)
+    print(
+        f"{env_id}: success {result.rate:.3f} ({result.successes}/{result.episodes}), "
+        f"95% interval [{low:.3f}, {high:.3f}], mean return {result.mean_return:.2f}, "
+        f"final distance to the goal {result.mean_final_distance:.4f}"
+    )
+    append_row(
+        args.csv or args.policy.with_name("evaluation.csv"),
+        {
+            "policy": str(args.policy),
+            "env_id": env_id,
+            "policy_version": pf.policy.version,
+            "updates": pf.updates,
+            "episodes": result.episodes,
+            "successes": result.successes,
+            "success_rate": f"{result.rate:.4f}",
+            "ci95_low": f"{low:.4f}",
+            "ci95_high": f"{high:.4f}",
+            "mean_return": f"{result.mean_return:.3f}",
+            "mean_final_distance": f"{result.mean_final_distance:.5f}",
+            "seed": args.seed,
+            "unix_time": f"{time.time():.0f}",
+        },
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .cli import ExitCode
+
+    args = build_parser().parse_args(argv)
+    try:
+        pf, env, env_id = open_env(args)
+    except Refused as e:
+        print(f"ker-actor evaluate: {e}", file=sys.stderr)
+        return ExitCode.USAGE
     every = max(1, args.episodes // 10)
 
     def progress(done: int, successes: int) -> None:
@@ -206,31 +249,7 @@ def main(argv: list[str] | None = None) -> int:
         result = run_episodes(env, pf.policy, args.episodes, args.seed, progress)
     finally:
         env.close()
-    low, high = wilson_interval(result.successes, result.episodes)
-    print(
-        f"{env_id}: success {result.rate:.3f} ({result.successes}/{result.episodes}), "
-        f"95% interval [{low:.3f}, {high:.3f}], mean return {result.mean_return:.2f}, "
-        f"final distance to the goal {result.mean_final_distance:.4f}"
-    )
-    csv_path = args.csv or args.policy.with_name("evaluation.csv")
-    append_row(
-        csv_path,
-        {
-            "policy": str(args.policy),
-            "env_id": env_id,
-            "policy_version": pf.policy.version,
-            "updates": pf.updates,
-            "episodes": result.episodes,
-            "successes": result.successes,
-            "success_rate": f"{result.rate:.4f}",
-            "ci95_low": f"{low:.4f}",
-            "ci95_high": f"{high:.4f}",
-            "mean_return": f"{result.mean_return:.3f}",
-            "mean_final_distance": f"{result.mean_final_distance:.5f}",
-            "seed": args.seed,
-            "unix_time": f"{time.time():.0f}",
-        },
-    )
+    report(args, pf, env_id, result)
     if args.video is not None:
         print(f"videos in {args.video}", file=sys.stderr)
-    return 0
+    return ExitCode.OK

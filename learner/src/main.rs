@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use burn::prelude::Device;
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ker_proto::access::ServerArgs;
-use ker_proto::metrics::MetricsArgs;
 use ker_proto::v1::replay_service_client::ReplayServiceClient;
+use ker_runtime::access::ServerArgs;
+use ker_runtime::metrics::MetricsArgs;
 use learner::config::DdpgConfig;
 use learner::run::{Learner, RunConfig};
 use learner::trainer::{Limits, Schedule};
@@ -204,7 +204,7 @@ fn ddpg_config(cli: &Train) -> Result<DdpgConfig> {
 
 /// How often progress rows and checkpoints are due.
 fn schedule(cli: &Train) -> Result<Schedule> {
-    use ker_proto::process::interval;
+    use ker_runtime::process::interval;
     Ok(Schedule {
         progress_every: interval("--log-interval-s", cli.log_interval_s)?,
         checkpoint_every: interval("--checkpoint-interval-s", cli.checkpoint_interval_s)?,
@@ -254,7 +254,7 @@ fn check_config(cli: &Train, rt: &Runtime) -> Result<()> {
 }
 
 fn main() -> Result<()> {
-    ker_proto::process::init_tracing();
+    ker_runtime::process::init_tracing();
     let cli = match Cli::parse() {
         Cli {
             command: Some(Command::Export(e)),
@@ -280,7 +280,7 @@ fn main() -> Result<()> {
     learner::denormals::flush_to_zero();
     let learner = Learner::open(config)?;
     if let Some(addr) = cli.metrics.metrics_listen {
-        ker_proto::metrics::install(addr)?;
+        ker_runtime::metrics::install(addr)?;
     }
     let listener = rt
         .block_on(tokio::net::TcpListener::bind(cli.listen))
@@ -292,7 +292,7 @@ fn main() -> Result<()> {
         })?;
     tracing::info!(addr = %cli.listen, "policy service listening");
     let shutdown = CancellationToken::new();
-    ker_proto::process::cancel_on_signal(shutdown.clone(), "stopping: writing a checkpoint");
+    ker_runtime::process::cancel_on_signal(shutdown.clone(), "stopping: writing a checkpoint");
     if let Some((reason, updates)) =
         learner.run(&rt, listener, shutdown, |progress| println!("{progress}"))?
     {

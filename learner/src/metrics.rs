@@ -1,5 +1,5 @@
 //! The learner's Prometheus metrics (`learner --metrics-listen ADDR`; the endpoint is
-//! `ker_proto::metrics`): per update, [`UpdateMetrics`], recorded by the trainer's step;
+//! `ker_runtime::metrics`): per update, [`UpdateMetrics`], recorded by the trainer's step;
 //! per progress row, [`MetricsSink`], one more [`ProgressSink`] beside the CSV and
 //! TensorBoard. `docs/operations.md`, "Prometheus metrics", lists the names.
 

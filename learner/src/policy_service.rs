@@ -3,8 +3,8 @@
 use std::pin::Pin;
 use std::sync::Arc;
 
-use ker_proto::access::{ServeError, ServerAccess};
 use ker_proto::v1 as pb;
+use ker_runtime::access::{ServeError, ServerAccess};
 use pb::policy_service_server::{PolicyService, PolicyServiceServer};
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -136,7 +136,7 @@ pub async fn serve(
         .add_service(health)
         .add_service(InterceptedService::new(service, access.token.clone()))
         .serve_with_incoming_shutdown(
-            ker_proto::transport::incoming(listener),
+            ker_runtime::transport::incoming(listener),
             shutdown.cancelled_owned(),
         )
         .await?;

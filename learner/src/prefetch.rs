@@ -5,8 +5,8 @@
 
 use std::time::Duration;
 
-use ker_proto::access::Authed;
 use ker_proto::v1 as pb;
+use ker_runtime::access::Authed;
 use pb::replay_service_client::ReplayServiceClient;
 use tokio::runtime::Handle;
 use tokio::sync::mpsc;

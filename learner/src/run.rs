@@ -8,8 +8,8 @@
 use std::path::{Path, PathBuf};
 
 use burn::prelude::Device;
-use ker_proto::access::{Authed, ServeError, ServerAccess};
 use ker_proto::v1::replay_service_client::ReplayServiceClient;
+use ker_runtime::access::{Authed, ServeError, ServerAccess};
 use tokio::net::TcpListener;
 use tokio::runtime::Runtime;
 use tokio_util::sync::CancellationToken;

@@ -6,9 +6,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ker_proto::access::{ClientArgs, ServerArgs};
-use ker_proto::metrics::MetricsArgs;
 use ker_proto::v1 as pb;
+use ker_runtime::access::{ClientArgs, ServerArgs};
+use ker_runtime::metrics::MetricsArgs;
 use pb::replay_service_client::ReplayServiceClient;
 use replay::kaleidoscope::KerConfig;
 use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
@@ -255,9 +255,11 @@ impl ServeArgs {
         let checkpoint_every = if self.checkpoint_interval_s == 0.0 {
             None
         } else {
-            let every =
-                ker_proto::process::interval("--checkpoint-interval-s", self.checkpoint_interval_s)
-                    .map_err(|e| anyhow::anyhow!("{e}, or 0 for a checkpoint only at shutdown"))?;
+            let every = ker_runtime::process::interval(
+                "--checkpoint-interval-s",
+                self.checkpoint_interval_s,
+            )
+            .map_err(|e| anyhow::anyhow!("{e}, or 0 for a checkpoint only at shutdown"))?;
             Some(every)
         };
         anyhow::ensure!(
@@ -292,7 +294,7 @@ impl ServeArgs {
 
 #[tokio::main]
 async fn main() -> Result<()> {
-    ker_proto::process::init_tracing();
+    ker_runtime::process::init_tracing();
     match Cli::parse().command {
         Command::Serve(args) => run_server(args).await,
         Command::Stats(args) => print_stats(args).await,
@@ -344,7 +346,7 @@ async fn run_server(args: ServeArgs) -> Result<()> {
     }
     // Before the tables exist: they take their metric handles when made.
     if let Some(addr) = args.metrics.metrics_listen {
-        ker_proto::metrics::install(addr)?;
+        ker_runtime::metrics::install(addr)?;
     }
     let server = Server::open(config)?;
     let listener = tokio::net::TcpListener::bind(args.listen)
@@ -356,7 +358,7 @@ async fn run_server(args: ServeArgs) -> Result<()> {
             )
         })?;
     let shutdown = CancellationToken::new();
-    ker_proto::process::cancel_on_signal(shutdown.clone(), "stopping");
+    ker_runtime::process::cancel_on_signal(shutdown.clone(), "stopping");
     Ok(server.run(listener, shutdown).await?)
 }
 

@@ -1,5 +1,5 @@
 //! The replay server's Prometheus metrics (`replay serve --metrics-listen ADDR`; the endpoint
-//! is `ker_proto::metrics`).
+//! is `ker_runtime::metrics`).
 //!
 //! Two kinds, so that no count is kept twice:
 //! - what the Stats RPC reports (inserts, copies rejected, samples, table sizes, waiters,

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-use ker_proto::access::{ServeError, ServerAccess};
+use ker_runtime::access::{ServeError, ServerAccess};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 

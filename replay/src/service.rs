@@ -5,8 +5,8 @@ use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
 
-use ker_proto::access::{ServeError, ServerAccess};
 use ker_proto::v1 as pb;
+use ker_runtime::access::{ServeError, ServerAccess};
 use pb::replay_service_server::{ReplayService, ReplayServiceServer};
 use tokio::net::TcpListener;
 use tokio::sync::mpsc;
@@ -212,7 +212,7 @@ impl Default for MessageLimits {
 
 /// Serves `replay` on `listener` with health and reflection until `shutdown` resolves; then
 /// ends open streams (acks already computed are flushed) and returns. `access` says who may
-/// call (see [`ker_proto::access`]).
+/// call (see [`ker_runtime::access`]).
 pub async fn serve(
     replay: Arc<Replay>,
     listener: TcpListener,
@@ -247,7 +247,7 @@ pub async fn serve(
         .add_service(health)
         .add_service(InterceptedService::new(reflection, access.token.clone()))
         .add_service(InterceptedService::new(service, access.token.clone()))
-        .serve_with_incoming_shutdown(ker_proto::transport::incoming(listener), signal)
+        .serve_with_incoming_shutdown(ker_runtime::transport::incoming(listener), signal)
         .await?;
     Ok(())
 }

@@ -8,8 +8,8 @@ use std::process::Command;
 use std::sync::Arc;
 use std::time::Duration;
 
-use ker_proto::access::{AccessError, ClientArgs, ServerAccess, ServerArgs};
 use ker_proto::v1 as pb;
+use ker_runtime::access::{AccessError, ClientArgs, ServerAccess, ServerArgs};
 use pb::replay_service_client::ReplayServiceClient;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};

@@ -24,7 +24,7 @@ use tonic::transport::Channel;
 struct TestServer {
     addr: String,
     stop: Option<oneshot::Sender<()>>,
-    handle: JoinHandle<Result<(), ker_proto::access::ServeError>>,
+    handle: JoinHandle<Result<(), ker_runtime::access::ServeError>>,
 }
 
 impl TestServer {
