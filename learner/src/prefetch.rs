@@ -91,6 +91,16 @@ impl BatchSource for ReplayBatches {
     }
 }
 
+/// Why a stream could not be opened, and how long to wait before the next try.
+enum Refused {
+    /// The server is not there (yet): back off, warn once.
+    Unavailable(tonic::Status),
+    /// The server answered and said no: retry after a pause, logging each time.
+    Other,
+}
+
+/// Opens sample streams one after another (one per reconnect, each with its own seed) and
+/// drains each into `tx`, until `shutdown` or until the trainer is gone.
 async fn run(
     client: ReplayServiceClient<Authed>,
     addr: String,
@@ -114,67 +124,94 @@ async fn run(
                 .max(1)
         });
         streams += 1;
-        let stream = async {
-            let req = pb::SampleStreamRequest {
-                request: Some(request.clone()),
-                count: 0,
-            };
-            client
-                .clone()
-                .sample_stream(req)
-                .await
-                .map(|r| r.into_inner())
-        };
-        let mut stream = tokio::select! {
+        let opened = tokio::select! {
             _ = shutdown.cancelled() => return,
-            s = stream => match s {
-                Ok(s) => s,
-                Err(e) if e.code() == Code::Unauthenticated => {
-                    tracing::error!(addr, error = %e.message(), "the replay server refuses this learner; check --token-file");
-                    tokio::time::sleep(Duration::from_secs(5)).await;
-                    continue;
+            s = open(&client, &addr, &request) => s,
+        };
+        let pause = match opened {
+            Ok(stream) => {
+                (warned, backoff) = (false, Duration::from_millis(200));
+                match drain(stream, &addr, &tx, &shutdown).await {
+                    Drained::Ended => continue,
+                    Drained::Done => return,
                 }
-                Err(e) if e.code() != Code::Unavailable => {
-                    tracing::error!(addr, status = %e, "the replay server refused the sample stream; retrying");
-                    tokio::time::sleep(Duration::from_secs(5)).await;
-                    continue;
+            }
+            Err(Refused::Other) => Duration::from_secs(5),
+            Err(Refused::Unavailable(e)) => {
+                if !warned {
+                    tracing::warn!(addr, error = %e.message(), "replay server unavailable; retrying");
+                    warned = true;
+                }
+                let pause = backoff;
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                pause
+            }
+        };
+        tokio::time::sleep(pause).await;
+    }
+}
+
+/// One sample stream, or why not (logged here, except an unavailable server's).
+async fn open(
+    client: &ReplayServiceClient<Authed>,
+    addr: &str,
+    request: &pb::SampleRequest,
+) -> Result<tonic::Streaming<pb::Batch>, Refused> {
+    let req = pb::SampleStreamRequest {
+        request: Some(request.clone()),
+        count: 0,
+    };
+    match client.clone().sample_stream(req).await {
+        Ok(r) => Ok(r.into_inner()),
+        Err(e) if e.code() == Code::Unauthenticated => {
+            tracing::error!(addr, error = %e.message(), "the replay server refuses this learner; check --token-file");
+            Err(Refused::Other)
+        }
+        Err(e) if e.code() != Code::Unavailable => {
+            tracing::error!(addr, status = %e, "the replay server refused the sample stream; retrying");
+            Err(Refused::Other)
+        }
+        Err(e) => Err(Refused::Unavailable(e)),
+    }
+}
+
+/// How a stream's draining ended.
+enum Drained {
+    /// The stream ended or broke: open another.
+    Ended,
+    /// Shutdown, or the trainer dropped its end of the queue.
+    Done,
+}
+
+/// Decodes the stream's batches into `tx` until it ends, breaks or is no longer wanted.
+async fn drain(
+    mut stream: tonic::Streaming<pb::Batch>,
+    addr: &str,
+    tx: &mpsc::Sender<TrainBatch>,
+    shutdown: &CancellationToken,
+) -> Drained {
+    loop {
+        let next = tokio::select! {
+            _ = shutdown.cancelled() => return Drained::Done,
+            m = stream.message() => m,
+        };
+        match next {
+            Ok(Some(batch)) => match TrainBatch::from_proto(&batch) {
+                Ok(b) => {
+                    if tx.send(b).await.is_err() {
+                        return Drained::Done;
+                    }
                 }
                 Err(e) => {
-                    if !warned {
-                        tracing::warn!(addr, error = %e.message(), "replay server unavailable; retrying");
-                        warned = true;
-                    }
-                    tokio::time::sleep(backoff).await;
-                    backoff = (backoff * 2).min(Duration::from_secs(5));
-                    continue;
+                    tracing::error!(error = %e, "malformed batch from the replay server; skipped")
                 }
             },
-        };
-        warned = false;
-        backoff = Duration::from_millis(200);
-        loop {
-            let next = tokio::select! {
-                _ = shutdown.cancelled() => return,
-                m = stream.message() => m,
-            };
-            match next {
-                Ok(Some(batch)) => match TrainBatch::from_proto(&batch) {
-                    Ok(b) => {
-                        if tx.send(b).await.is_err() {
-                            return;
-                        }
-                    }
-                    Err(e) => {
-                        tracing::error!(error = %e, "malformed batch from the replay server; skipped")
-                    }
-                },
-                Ok(None) => break,
-                // The rate limiter held the batch back: the actors are behind. Ask again.
-                Err(s) if s.code() == Code::DeadlineExceeded => break,
-                Err(s) => {
-                    tracing::warn!(addr, status = %s, "sample stream broke; reconnecting");
-                    break;
-                }
+            Ok(None) => return Drained::Ended,
+            // The rate limiter held the batch back: the actors are behind. Ask again.
+            Err(s) if s.code() == Code::DeadlineExceeded => return Drained::Ended,
+            Err(s) => {
+                tracing::warn!(addr, status = %s, "sample stream broke; reconnecting");
+                return Drained::Ended;
             }
         }
     }

@@ -6,8 +6,8 @@ use rand::Rng;
 
 use crate::kaleidoscope::{KerConfig, reflect_transition};
 use crate::reflection::TransitionMut;
-use crate::table::{Table, Widths};
-use crate::task::{GoalAugment, RewardConvention, Task};
+use crate::table::{Table, View, Widths};
+use crate::task::{GoalAugment, RewardConvention, Symmetry, Task};
 
 /// Relabelling settings. Defaults are the authors' (replay_k = 4, n_GER = 4, and the task's
 /// GER radius, which is its success threshold unless its entry says otherwise).
@@ -157,6 +157,163 @@ pub fn build_batch(
     }
 }
 
+/// A batch's arrays as they are filled, one transition after another: the rows copied out
+/// of the table, the goal each is relabelled with (GER's copies appended after the batch's
+/// own), and where each transition came from.
+struct Columns {
+    observations: Vec<f32>,
+    next_observations: Vec<f32>,
+    achieved: Vec<f32>,
+    next_achieved: Vec<f32>,
+    actions: Vec<f32>,
+    goals: Vec<f32>,
+    her_relabelled: Vec<bool>,
+    episode_ids: Vec<u64>,
+    steps: Vec<u32>,
+}
+
+impl Columns {
+    fn with_capacity(size: usize, (d, g, a): (usize, usize, usize), copies: usize) -> Self {
+        Self {
+            observations: Vec::with_capacity(size * d),
+            next_observations: Vec::with_capacity(size * d),
+            achieved: Vec::with_capacity(size * g),
+            next_achieved: Vec::with_capacity(size * g),
+            actions: Vec::with_capacity(size * a),
+            goals: Vec::with_capacity(copies * size * g),
+            her_relabelled: Vec::with_capacity(size),
+            episode_ids: Vec::with_capacity(size),
+            steps: Vec::with_capacity(size),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.episode_ids.len()
+    }
+
+    /// Copies a drawn transition's rows, and its goal, out of the table.
+    #[inline(always)]
+    fn push<const D: usize, const G: usize, const A: usize>(
+        &mut self,
+        view: &View<'_>,
+        w: Widths<D, G, A>,
+        p: &Pick,
+    ) {
+        let rows = view.transition(w, p.row);
+        self.observations.extend_from_slice(rows.observation);
+        self.achieved.extend_from_slice(rows.achieved_goal);
+        self.actions.extend_from_slice(rows.action);
+        self.next_observations
+            .extend_from_slice(rows.next_observation);
+        self.next_achieved
+            .extend_from_slice(rows.next_achieved_goal);
+        self.goals.extend_from_slice(match p.goal_row {
+            Some(r) => view.achieved_goal_at(w, r),
+            None => view.meta(p.episode).desired_goal.as_slice(),
+        });
+        self.her_relabelled.push(p.goal_row.is_some());
+        self.episode_ids.push(view.meta(p.episode).id);
+        self.steps.push(p.t as u32);
+    }
+
+    /// KER at sample time: each transition moved by one transform of the set, its goal
+    /// with it (before GER appends its copies).
+    fn reflect(
+        &mut self,
+        symmetry: &Symmetry,
+        ker: &KerConfig,
+        (d, g, a): (usize, usize, usize),
+        rng: &mut impl Rng,
+    ) {
+        let mut scratch = Vec::with_capacity(d);
+        for i in 0..self.len() {
+            let rows = TransitionMut {
+                observation: &mut self.observations[i * d..(i + 1) * d],
+                next_observation: &mut self.next_observations[i * d..(i + 1) * d],
+                achieved_goal: &mut self.achieved[i * g..(i + 1) * g],
+                next_achieved_goal: &mut self.next_achieved[i * g..(i + 1) * g],
+                action: &mut self.actions[i * a..(i + 1) * a],
+                goal: &mut self.goals[i * g..(i + 1) * g],
+            };
+            reflect_transition(symmetry, ker, rows, &mut scratch, rng);
+        }
+    }
+
+    /// Every goal copy's reward, copy by copy, so that each goal meets its achieved goal
+    /// without a division per row; then the wire batch.
+    fn into_batch(self, task: &Task, (d, g, a): (usize, usize, usize), copies: usize) -> pb::Batch {
+        let size = self.len();
+        let mut rewards = Vec::with_capacity(copies * size);
+        for copy in self.goals.chunks_exact(size * g) {
+            rewards.extend(
+                copy.chunks_exact(g)
+                    .zip(self.next_achieved.chunks_exact(g))
+                    .map(|(goal, achieved)| reward(task, achieved, goal)),
+            );
+        }
+        pb::Batch {
+            env_id: task.env_id.clone(),
+            size: size as u32,
+            goal_copies: copies as u32,
+            obs_dim: d as u32,
+            goal_dim: g as u32,
+            action_dim: a as u32,
+            achieved_goals: to_bytes(self.achieved),
+            reward_convention: match task.reward {
+                RewardConvention::MinusOneZero => pb::RewardConvention::MinusOneZero,
+                RewardConvention::ZeroOne => pb::RewardConvention::ZeroOne,
+            } as i32,
+            observations: to_bytes(self.observations),
+            next_observations: to_bytes(self.next_observations),
+            next_achieved_goals: to_bytes(self.next_achieved),
+            actions: to_bytes(self.actions),
+            goals: to_bytes(self.goals),
+            rewards: to_bytes(rewards),
+            her_relabelled: self.her_relabelled,
+            episode_ids: self.episode_ids,
+            steps: self.steps,
+        }
+    }
+}
+
+/// Draws `n` transitions into `picks`, in two passes so that their random reads are in
+/// flight together: candidates with their episodes' metadata prefetched; then each accepted
+/// (or redrawn), its HER goal picked and its rows prefetched.
+#[inline(always)]
+fn draw_chunk(
+    view: &View<'_>,
+    future_p: f64,
+    n: usize,
+    candidates: &mut Vec<(usize, usize)>,
+    picks: &mut Vec<Pick>,
+    rng: &mut impl Rng,
+) {
+    candidates.clear();
+    for _ in 0..n {
+        let (episode, t) = view.candidate(rng);
+        view.prefetch_meta(episode);
+        candidates.push((episode, t));
+    }
+    picks.clear();
+    for &(episode, t) in candidates.iter() {
+        let (episode, t) = if view.accepts(episode, t) {
+            (episode, t)
+        } else {
+            view.draw(rng)
+        };
+        let ep = view.meta(episode);
+        let future = (rng.random::<f64>() < future_p).then(|| rng.random_range(t + 1..=ep.steps));
+        let pick = Pick {
+            row: ep.start + t,
+            goal_row: future.map(|f| ep.start + f),
+            episode,
+            t,
+        };
+        view.prefetch_rows(pick.row, pick.goal_row);
+        picks.push(pick);
+    }
+}
+
 #[inline(always)]
 fn batch<const D: usize, const G: usize, const A: usize>(
     w: Widths<D, G, A>,
@@ -166,121 +323,37 @@ fn batch<const D: usize, const G: usize, const A: usize>(
     size: usize,
     rng: &mut impl Rng,
 ) -> Option<pb::Batch> {
-    let (d, g, a) = (w.obs(), w.goal(), w.action());
+    let dims @ (_, g, _) = (w.obs(), w.goal(), w.action());
     let copies = config.goal_copies(task);
-    let mut observations = Vec::with_capacity(size * d);
-    let mut next_observations = Vec::with_capacity(size * d);
-    let mut achieved = Vec::with_capacity(size * g);
-    let mut next_achieved = Vec::with_capacity(size * g);
-    let mut actions = Vec::with_capacity(size * a);
-    let mut goals = Vec::with_capacity(copies * size * g);
-    let mut her_relabelled = Vec::with_capacity(size);
-    let mut episode_ids = Vec::with_capacity(size);
-    let mut steps = Vec::with_capacity(size);
+    let mut columns = Columns::with_capacity(size, dims, copies);
     // GER copy c's offsets (c = 1 .. copies) are `offsets[(c - 1) * size * g ..][.. size * g]`.
     let mut offsets = vec![0i32; (copies - 1) * size * g];
     let mut candidates = Vec::with_capacity(CHUNK.min(size));
     let mut picks = Vec::with_capacity(CHUNK.min(size));
-    while episode_ids.len() < size {
+    while columns.len() < size {
         let view = table.view();
         if view.is_empty() {
             return None;
         }
-        let done = episode_ids.len();
+        let done = columns.len();
         let n = CHUNK.min(size - done);
-        candidates.clear();
-        for _ in 0..n {
-            let (episode, t) = view.candidate(rng);
-            view.prefetch_meta(episode);
-            candidates.push((episode, t));
-        }
-        picks.clear();
-        for &(episode, t) in &candidates {
-            let (episode, t) = if view.accepts(episode, t) {
-                (episode, t)
-            } else {
-                view.draw(rng)
-            };
-            let ep = view.meta(episode);
-            let future =
-                (rng.random::<f64>() < config.future_p).then(|| rng.random_range(t + 1..=ep.steps));
-            let pick = Pick {
-                row: ep.start + t,
-                goal_row: future.map(|f| ep.start + f),
-                episode,
-                t,
-            };
-            view.prefetch_rows(pick.row, pick.goal_row);
-            picks.push(pick);
-        }
+        draw_chunk(&view, config.future_p, n, &mut candidates, &mut picks, rng);
+        // While the rows' loads are on their way: the chunk's GER offsets (arithmetic only).
         for copy in offsets.chunks_exact_mut(size * g) {
             fill_ball(g, &mut copy[done * g..(done + n) * g], rng);
         }
         for p in &picks {
-            let rows = view.transition(w, p.row);
-            observations.extend_from_slice(rows.observation);
-            achieved.extend_from_slice(rows.achieved_goal);
-            actions.extend_from_slice(rows.action);
-            next_observations.extend_from_slice(rows.next_observation);
-            next_achieved.extend_from_slice(rows.next_achieved_goal);
-            goals.extend_from_slice(match p.goal_row {
-                Some(r) => view.achieved_goal_at(w, r),
-                None => view.meta(p.episode).desired_goal.as_slice(),
-            });
-            her_relabelled.push(p.goal_row.is_some());
-            episode_ids.push(view.meta(p.episode).id);
-            steps.push(p.t as u32);
+            columns.push(&view, w, p);
         }
     }
     if let (Some(ker), Some(symmetry)) = (&config.ker, &task.ker) {
-        let mut scratch = Vec::with_capacity(d);
-        for i in 0..size {
-            let rows = TransitionMut {
-                observation: &mut observations[i * d..(i + 1) * d],
-                next_observation: &mut next_observations[i * d..(i + 1) * d],
-                achieved_goal: &mut achieved[i * g..(i + 1) * g],
-                next_achieved_goal: &mut next_achieved[i * g..(i + 1) * g],
-                action: &mut actions[i * a..(i + 1) * a],
-                goal: &mut goals[i * g..(i + 1) * g],
-            };
-            reflect_transition(symmetry, ker, rows, &mut scratch, rng);
-        }
+        columns.reflect(symmetry, ker, dims, rng);
     }
     let scale = config.ger_radius(task) / ONE as f64;
     for copy in offsets.chunks_exact(size * g) {
-        jitter(w, task.goal_augment, scale, &mut goals, size, copy);
+        jitter(w, task.goal_augment, scale, &mut columns.goals, size, copy);
     }
-    // Copy by copy, so that each goal meets its achieved goal without a division per row.
-    let mut rewards = Vec::with_capacity(copies * size);
-    for copy in goals.chunks_exact(size * g) {
-        rewards.extend(
-            copy.chunks_exact(g)
-                .zip(next_achieved.chunks_exact(g))
-                .map(|(goal, achieved)| reward(task, achieved, goal)),
-        );
-    }
-    Some(pb::Batch {
-        env_id: task.env_id.clone(),
-        size: size as u32,
-        goal_copies: copies as u32,
-        obs_dim: d as u32,
-        goal_dim: g as u32,
-        action_dim: a as u32,
-        achieved_goals: to_bytes(achieved),
-        reward_convention: match task.reward {
-            RewardConvention::MinusOneZero => pb::RewardConvention::MinusOneZero,
-            RewardConvention::ZeroOne => pb::RewardConvention::ZeroOne,
-        } as i32,
-        observations: to_bytes(observations),
-        next_observations: to_bytes(next_observations),
-        next_achieved_goals: to_bytes(next_achieved),
-        actions: to_bytes(actions),
-        goals: to_bytes(goals),
-        rewards: to_bytes(rewards),
-        her_relabelled,
-        episode_ids,
-        steps,
-    })
+    Some(columns.into_batch(task, dims, copies))
 }
 
 /// Appends one GER copy to `goals`: the batch's own goals (its first `size`), each moved by

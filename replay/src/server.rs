@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use tonic::Code;
 
-use crate::episode::{EpisodeData, validate};
+use crate::episode::{EpisodeData, ValidEpisode, validate};
 use crate::error::{EpisodeError, RequestError};
 use crate::kaleidoscope::{KerConfig, augment};
 use crate::metrics::{self, TableMetrics};
@@ -329,13 +329,35 @@ impl Replay {
     /// bad episode is answered by an ack that carries the error.
     pub async fn insert(&self, episode: pb::Episode) -> pb::InsertAck {
         let sequence = episode.sequence;
-        let claimed = (episode.env_id.clone(), episode.successes.len() as u64);
-        let valid = match validate(episode, self.config.tasks, self.config.max_episode_steps) {
-            Ok(v) => v,
-            Err(e) => {
-                return self.refuse_counted(&claimed.0, claimed.1, sequence, e.to_string());
-            }
+        let (env, valid) = match self.admit(episode) {
+            Ok(admitted) => admitted,
+            Err(answered) => return answered,
         };
+        let asked = Instant::now();
+        if env.limiter.insert(valid.data.steps() as u64).await == Waited::Yes {
+            env.metrics.insert_wait.record(asked.elapsed());
+        }
+        let (mut ack, unlogged) = self.store(&env, valid, sequence);
+        if let Some((wal, record)) = unlogged
+            && let Err(e) = log(wal, record).await
+        {
+            tracing::error!(error = %e, episode_id = ack.episode_id, "episode stored but not logged; a crash would lose it");
+            ack.error_code = Code::Unavailable as i32;
+            ack.error = format!(
+                "stored as episode {} but not made durable: {e}",
+                ack.episode_id
+            );
+        }
+        ack
+    }
+
+    /// Validates an episode and counts it in its table's stats. A training episode goes on
+    /// to be stored; a bad one, or an eval episode (counted, never stored), is answered here.
+    fn admit(&self, episode: pb::Episode) -> Result<(Arc<EnvTable>, ValidEpisode), pb::InsertAck> {
+        let sequence = episode.sequence;
+        let claimed = (episode.env_id.clone(), episode.successes.len() as u64);
+        let valid = validate(episode, self.config.tasks, self.config.max_episode_steps)
+            .map_err(|e| self.refuse_counted(&claimed.0, claimed.1, sequence, e.to_string()))?;
         let env = self.table(valid.task);
         let steps = valid.data.steps();
         let success = valid.data.successes[steps - 1];
@@ -346,24 +368,27 @@ impl Replay {
             valid.eval,
             valid.policy_version,
         );
-        if valid.eval {
-            env.stats
-                .counters
-                .eval_episodes
-                .fetch_add(1, Ordering::Relaxed);
-            env.stats
-                .counters
-                .eval_successes
-                .fetch_add(success as u64, Ordering::Relaxed);
-            return pb::InsertAck {
-                sequence,
-                ..Default::default()
-            };
+        if !valid.eval {
+            return Ok((env, valid));
         }
-        let asked = Instant::now();
-        if env.limiter.insert(steps as u64).await == Waited::Yes {
-            env.metrics.insert_wait.record(asked.elapsed());
-        }
+        let c = &env.stats.counters;
+        c.eval_episodes.fetch_add(1, Ordering::Relaxed);
+        c.eval_successes
+            .fetch_add(success as u64, Ordering::Relaxed);
+        Err(pb::InsertAck {
+            sequence,
+            ..Default::default()
+        })
+    }
+
+    /// Makes the KER copies and stores the episode with them (the rate limiter has let it
+    /// in); its ack, and with a log the record still to be written to it.
+    fn store(
+        &self,
+        env: &EnvTable,
+        valid: ValidEpisode,
+        sequence: u64,
+    ) -> (pb::InsertAck, Option<(Arc<Wal>, pb::WalRecord)>) {
         let augmented = augment(
             valid.task.ker.as_ref(),
             &self.config.ker,
@@ -393,14 +418,14 @@ impl Replay {
             .fetch_add(augmented.rejected as u64, Ordering::Relaxed);
         c.evicted_episodes
             .fetch_add(inserted.evicted, Ordering::Relaxed);
-        let mut ack = pb::InsertAck {
+        let ack = pb::InsertAck {
             sequence,
             episode_id: inserted.id,
             copies_stored: stored as u32,
             copies_rejected: augmented.rejected as u32,
             ..Default::default()
         };
-        if let Some((wal, data, copies)) = logged {
+        let unlogged = logged.map(|(wal, data, copies)| {
             let counts = env.limiter.state();
             let record = pb::WalRecord {
                 episode_id: inserted.id,
@@ -409,16 +434,9 @@ impl Replay {
                 sampled_transitions: counts.sampled,
                 inserted_transitions: counts.inserted,
             };
-            if let Err(e) = log(wal, record).await {
-                tracing::error!(error = %e, episode_id = inserted.id, "episode stored but not logged; a crash would lose it");
-                ack.error_code = Code::Unavailable as i32;
-                ack.error = format!(
-                    "stored as episode {} but not made durable: {e}",
-                    inserted.id
-                );
-            }
-        }
-        ack
+            (wal, record)
+        });
+        (ack, unlogged)
     }
 
     /// Checks a sample request without waiting: the table it names and its batch size.
