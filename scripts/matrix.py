@@ -937,123 +937,135 @@ def fmt_steps(steps: int | None) -> str:
     return f"{steps:,}" if steps is not None else "not reached"
 
 
+# The results page's prose, filled in by report().
+PAGE_HEAD = """\
+# Learning results: KER + GER against plain HER
+
+Written by `scripts/matrix.py` (do not edit by hand). Each run: `scripts/run.sh` on this
+2-core machine, one training actor process (2 envs) and one eval actor; eval success is
+the mean of 10 deterministic episodes every {epoch:,} real env steps (the paper's epoch);
+the replay server's rate limiter holds 204.8 sampled transitions per real one (the
+paper's 40 batches of 256 per 50-step episode, docs/DESIGN.md §5). Runs marked
+"older learner" predate the current learner's update order or its zero biases
+([results/README.md](../README.md) says which); the multi-seed entries run the
+current one.
+
+**The crossing of X** is the first eval step from which the mean of that eval and the \
+next {later} ({episodes} episodes) is at least X. One 10-episode \
+eval is too noisy to time a policy by (one whose true success is 0.7 scores 0.8 or more \
+in a single eval 38 % of the time, over three evals 16 %); the first single eval at or \
+above X is given only under that name. Over seeds, a crossing is the **median over all \
+seeds**, a seed that never crossed counting as beyond the budget ("> 100,000" once \
+half or more miss). IQMs, means and their **95 % intervals** are rliable's \
+(`rliable` 1.2.0: its IQM, `trim_mean(x, 0.25)`, and its stratified bootstrap over \
+seeds, {bootstrap:,} resamples); with 3 seeds the IQM is the mean.
+
+| run | method | real env steps | last eval | mean of last 3 | crossing of 0.5 | of 0.8 \
+| of 0.9 | first single eval ≥ 0.9 | target | wall time | sampled per real transition |
+| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"""
+
+COMMANDS_HEAD = """
+`.venv/bin/python scripts/matrix.py` runs what is left; each entry is this command (with
+`--resume` when it goes on from a checkpoint):
+
+```"""
+
+COMPARISONS_HEAD = """\
+## The paper's ablations and the controls it lacks
+
+Each setting's seeds to the budget (only seeds that reached it count) against the
+default's. Every verdict below is one its interval supports: where the interval of
+a difference holds 0 the two cannot be told apart with the seeds run, and the
+sentence says how many seeds a side a true difference of the size seen would need.
+"""
+
+
+def run_row(entry: Entry, folder: Path, results: Path) -> str:
+    """One run's row of the page's table, its CSVs copied into `results`."""
+    if not (folder / "eval.csv").exists():
+        return (
+            f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) "
+            "| | | | | | | | | |"
+        )
+    out = results / entry.name
+    out.mkdir(exist_ok=True)
+    for name in KEPT:
+        if (folder / name).exists():
+            shutil.copyfile(folder / name, out / name)
+    points = evals(folder)
+    curve = ([x for x, _ in points], [v for _, v in points])
+    progress = rows(folder / "progress.csv")
+    last = progress[-1] if progress else {}
+    steps = max(int(last.get("env_steps", 0) or 0), points[-1][0] if points else 0)
+    status = f"{steps:,} of {entry.budget:,}" + ("" if done(entry, folder) else " (in progress)")
+    last3 = [s for _, s in points[-3:]]
+    wall = float(last.get("wall_s", 0) or 0)
+    return (
+        f"| {entry.name} | {entry.label} | {status} | {points[-1][1]:.2f} "
+        f"| {sum(last3) / len(last3):.2f} | "
+        + " | ".join(fmt_steps(stats.crossing(curve, t)) for t in THRESHOLDS)
+        + f" | {fmt_steps(stats.first_eval_at(curve, 0.9))} "
+        f"| {'; '.join(target_verdicts(entry, [curve], done(entry, folder)))} "
+        f"| {wall / 60:.0f} min "
+        f"| {float(last.get('samples_per_insert', 0) or 0):.1f} |"
+    )
+
+
+def task_section(env: str, matrix: list[Entry], state: Path, results: Path) -> list[str]:
+    """One task's curves (a PNG), its entries' seed summaries and every run's evals; empty
+    while none of its runs has started."""
+    entries = [e for e in matrix if e.env == env and e.name not in COMPARISON_ONLY]
+    groups = [[r for r in expand([e]) if (state / r.name / "eval.csv").exists()] for e in entries]
+    if not any(groups):
+        return []
+    png = results / f"{env.lower()}.png"
+    plot.draw(
+        [curve for g in groups if g for curve in task_curves(g, state)],
+        png,
+        env,
+        ANCHORS.get(env),
+    )
+    lines = [f"## {env}", "", f"![{env}]({png.name})", ""]
+    if env in ANCHORS:
+        lines += [f"The paper (its 1-worker curves, read by eye): {anchor_text(env)}.", ""]
+    for entry in entries:
+        lines += seed_section(expand([entry]), state, results)
+    for e in (r for g in groups for r in g):
+        per_epoch = ", ".join(f"{s:.1f}" for _, s in evals(state / e.name))
+        lines += [
+            f"- {e.label}{seed_label(e)} ([eval.csv]({e.name}/eval.csv), "
+            f"[progress.csv]({e.name}/progress.csv)), "
+            f"every {e.epoch:,} steps from 0: {per_epoch}",
+            "",
+        ]
+    return lines
+
+
 def report(state: Path, results: Path, readme: Path | None = None) -> Path:
     """Copies each entry's CSVs into `results` and writes its README.md and one PNG per task;
     with `readme`, also that file's multi-seed table (write_headline). Each entry is reported
     over its own count of seeds, or over more where more ran (reported)."""
     results.mkdir(parents=True, exist_ok=True)
-    lines = [
-        "# Learning results: KER + GER against plain HER",
-        "",
-        "Written by `scripts/matrix.py` (do not edit by hand). Each run: `scripts/run.sh` on this",
-        "2-core machine, one training actor process (2 envs) and one eval actor; eval success is",
-        f"the mean of 10 deterministic episodes every {EPOCH:,} real env steps "
-        "(the paper's epoch);",
-        "the replay server's rate limiter holds 204.8 sampled transitions per real one (the",
-        "paper's 40 batches of 256 per 50-step episode, docs/DESIGN.md §5). Runs marked",
-        '"older learner" predate the current learner\'s update order or its zero biases',
-        "([results/README.md](../README.md) says which); the multi-seed entries run the",
-        "current one.",
-        "",
-        f"**The crossing of X** is the first eval step from which the mean of that eval and the "
-        f"next {stats.WINDOW - 1} ({10 * stats.WINDOW} episodes) is at least X. One 10-episode "
-        "eval is too noisy to time a policy by (one whose true success is 0.7 scores 0.8 or more "
-        "in a single eval 38 % of the time, over three evals 16 %); the first single eval at or "
-        "above X is given only under that name. Over seeds, a crossing is the **median over all "
-        'seeds**, a seed that never crossed counting as beyond the budget ("> 100,000" once '
-        "half or more miss). IQMs, means and their **95 % intervals** are rliable's "
-        "(`rliable` 1.2.0: its IQM, `trim_mean(x, 0.25)`, and its stratified bootstrap over "
-        f"seeds, {stats.BOOTSTRAP:,} resamples); with 3 seeds the IQM is the mean.",
-        "",
-        "| run | method | real env steps | last eval | mean of last 3 | crossing of 0.5 | of 0.8 "
-        "| of 0.9 | first single eval ≥ 0.9 | target | wall time | sampled per real transition |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    commands = []
+    head = PAGE_HEAD.format(
+        epoch=EPOCH, later=stats.WINDOW - 1, episodes=10 * stats.WINDOW, bootstrap=stats.BOOTSTRAP
+    )
+    lines = head.split("\n")
     matrix = reported(state)
+    shown = state.relative_to(ROOT) if state.is_relative_to(ROOT) else state
+    commands = []
     for entry in expand(matrix):
-        folder = state / entry.name
-        if not (folder / "eval.csv").exists():
-            lines.append(
-                f"| {entry.name} | {entry.label} | not started ({entry.budget:,} planned) "
-                "| | | | | | | | | |"
-            )
-            continue
-        out = results / entry.name
-        out.mkdir(exist_ok=True)
-        for name in KEPT:
-            if (folder / name).exists():
-                shutil.copyfile(folder / name, out / name)
-        points = evals(folder)
-        curve = ([x for x, _ in points], [v for _, v in points])
-        progress = rows(folder / "progress.csv")
-        last = progress[-1] if progress else {}
-        steps = max(int(last.get("env_steps", 0) or 0), points[-1][0] if points else 0)
-        status = f"{steps:,} of {entry.budget:,}" + (
-            "" if done(entry, folder) else " (in progress)"
-        )
-        last3 = [s for _, s in points[-3:]]
-        wall = float(last.get("wall_s", 0) or 0)
-        lines.append(
-            f"| {entry.name} | {entry.label} | {status} | {points[-1][1]:.2f} "
-            f"| {sum(last3) / len(last3):.2f} | "
-            + " | ".join(fmt_steps(stats.crossing(curve, t)) for t in THRESHOLDS)
-            + f" | {fmt_steps(stats.first_eval_at(curve, 0.9))} "
-            f"| {'; '.join(target_verdicts(entry, [curve], done(entry, folder)))} "
-            f"| {wall / 60:.0f} min "
-            f"| {float(last.get('samples_per_insert', 0) or 0):.1f} |"
-        )
-        shown = state.relative_to(ROOT) if state.is_relative_to(ROOT) else state
-        commands.append(f"{entry.name}: {' '.join(entry.command(shown, resume=False))}")
-    lines += [
-        "",
-        "`.venv/bin/python scripts/matrix.py` runs what is left; each entry is this command (with",
-        "`--resume` when it goes on from a checkpoint):",
-        "",
-        "```",
-    ]
+        lines.append(run_row(entry, state / entry.name, results))
+        if (state / entry.name / "eval.csv").exists():
+            commands.append(f"{entry.name}: {' '.join(entry.command(shown, resume=False))}")
+    lines += COMMANDS_HEAD.split("\n")
     lines += commands + ["```", "", compute_line(state), ""]
     for env in dict.fromkeys(e.env for e in matrix):
-        entries = [e for e in matrix if e.env == env and e.name not in COMPARISON_ONLY]
-        groups = [
-            [r for r in expand([e]) if (state / r.name / "eval.csv").exists()] for e in entries
-        ]
-        if not any(groups):
-            continue
-        png = results / f"{env.lower()}.png"
-        plot.draw(
-            [curve for g in groups if g for curve in task_curves(g, state)],
-            png,
-            env,
-            ANCHORS.get(env),
-        )
-        lines += [f"## {env}", "", f"![{env}]({png.name})", ""]
-        if env in ANCHORS:
-            lines += [f"The paper (its 1-worker curves, read by eye): {anchor_text(env)}.", ""]
-        for entry in entries:
-            lines += seed_section(expand([entry]), state, results)
-        for e in (r for g in groups for r in g):
-            pts = evals(state / e.name)
-            per_epoch = ", ".join(f"{s:.1f}" for _, s in pts)
-            lines += [
-                f"- {e.label}{seed_label(e)} ([eval.csv]({e.name}/eval.csv), "
-                f"[progress.csv]({e.name}/progress.csv)), "
-                f"every {e.epoch:,} steps from 0: {per_epoch}",
-                "",
-            ]
+        lines += task_section(env, matrix, state, results)
     # A trimmed MATRIX (tests, a user's own) may leave out the comparisons' entries.
     names = {e.name for e in MATRIX}
     comparisons = [c for c in COMPARISONS if any(n in names for _, n in c.levels)]
     if comparisons:
-        lines += [
-            "## The paper's ablations and the controls it lacks",
-            "",
-            "Each setting's seeds to the budget (only seeds that reached it count) against the",
-            "default's. Every verdict below is one its interval supports: where the interval of",
-            "a difference holds 0 the two cannot be told apart with the seeds run, and the",
-            "sentence says how many seeds a side a true difference of the size seen would need.",
-            "",
-        ]
+        lines += COMPARISONS_HEAD.split("\n")
     for comparison in comparisons:
         lines += comparison_section(comparison, state, results)
     page = results / "README.md"
