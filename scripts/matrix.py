@@ -216,7 +216,7 @@ MATRIX = [
         note=f"MuJoCo 2.3.7; {BIASES}",
         mujoco="2.3.7",
     ),
-    # Issue #23: several seeds each, all with the current learner.
+    # Several seeds each, all with the current learner.
     Entry(
         "push-ker-ger",
         "FetchPush-v4",
