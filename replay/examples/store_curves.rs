@@ -1,0 +1,238 @@
+//! How the replay store's costs grow with its size: for each size, in a process of its own
+//! (so that each resident-memory figure is that size's alone), a FetchPush table is filled
+//! with synthetic 50-step episodes and measured: resident bytes per stored transition
+//! against the raw float bytes of one (observation, achieved goal, action, goal), the
+//! insert time per real episode, and in-process sampling of 256-batches, HER + GER (1,280
+//! rows) and HER alone, as batches/s and each batch's latency p50 and p99.
+//!
+//! Each size is measured twice: KER at insert (the size is the stored transitions, 16
+//! trajectories per real episode) and KER at sample over the same real episodes (only
+//! those stored, one transform drawn per sampled transition).
+//!
+//!     cargo run --release --example store_curves -- [--sizes 1e4,1e5,1e6,1e7] [--seconds 3]
+//!
+//! One JSON object a line on stdout; progress on stderr. A benchmark: run it with nothing
+//! else on the machine, and commit its output under `results/bench/`.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use ker_proto::v1 as pb;
+use rand::SeedableRng;
+use rand::rngs::SmallRng;
+use replay::kaleidoscope::KerConfig;
+use replay::sampler::SamplerConfig;
+use replay::server::{Replay, ReplayConfig};
+use replay::synthetic;
+use replay::task::TaskTable;
+
+const ENV: &str = "FetchPush-v4";
+const STEPS: usize = 50;
+const BATCH: u32 = 256;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum KerAt {
+    Insert,
+    Sample,
+}
+
+impl KerAt {
+    fn name(self) -> &'static str {
+        match self {
+            KerAt::Insert => "insert",
+            KerAt::Sample => "sample",
+        }
+    }
+}
+
+/// How the replay store's costs grow with its size (docs/benchmarks.md).
+#[derive(clap::Parser)]
+struct Options {
+    /// Stored transitions to measure at, KER's copies included (1e4, 250000, ...).
+    #[arg(long, value_delimiter = ',', value_parser = count, default_value = "1e4,1e5,1e6,1e7")]
+    sizes: Vec<u64>,
+    /// Seconds of sampling for each figure.
+    #[arg(long, default_value_t = 3.0, value_parser = positive)]
+    seconds: f64,
+    /// Measure one size in this process, SIZE:insert or SIZE:sample (what the parent runs
+    /// each child with).
+    #[arg(long, value_parser = one, hide = true)]
+    one: Option<(u64, KerAt)>,
+}
+
+/// A count such as 1e6, 3e5 or 250000, from 1 to 1e9.
+fn count(text: &str) -> Result<u64, String> {
+    let value: f64 = text.parse().map_err(|_| format!("cannot read {text:?}"))?;
+    if !(1.0..=1e9).contains(&value) {
+        return Err(format!("{text} is outside 1 ..= 1e9"));
+    }
+    Ok(value as u64)
+}
+
+fn positive(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s > 0.0 => Ok(s),
+        _ => Err(format!("{text:?} is not a positive number of seconds")),
+    }
+}
+
+fn one(text: &str) -> Result<(u64, KerAt), String> {
+    let (size, at) = text.split_once(':').ok_or("SIZE:insert or SIZE:sample")?;
+    let at = match at {
+        "insert" => KerAt::Insert,
+        "sample" => KerAt::Sample,
+        _ => return Err(format!("{at:?} is neither insert nor sample")),
+    };
+    Ok((count(size)?, at))
+}
+
+/// This process's resident set, in bytes (Linux's /proc/self/statm).
+fn resident_bytes() -> u64 {
+    let statm = std::fs::read_to_string("/proc/self/statm").expect("/proc/self/statm");
+    let pages: u64 = statm
+        .split_whitespace()
+        .nth(1)
+        .and_then(|p| p.parse().ok())
+        .expect("statm's resident pages");
+    pages * 4096
+}
+
+/// The p-th quantile (0 ..= 1) of sorted durations, in microseconds.
+fn quantile_us(sorted: &[Duration], p: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i].as_secs_f64() * 1e6
+}
+
+/// Samples 256-batches for `seconds`: batches/s, p50 and p99 of a batch's latency (µs).
+async fn sampling(replay: &Replay, seconds: f64) -> (f64, f64, f64) {
+    let request = pb::SampleRequest {
+        env_id: ENV.into(),
+        batch_size: BATCH,
+        ..Default::default()
+    };
+    let mut times = Vec::new();
+    let started = Instant::now();
+    while started.elapsed().as_secs_f64() < seconds {
+        let t = Instant::now();
+        std::hint::black_box(replay.sample(&request).await.expect("a batch"));
+        times.push(t.elapsed());
+    }
+    let rate = times.len() as f64 / started.elapsed().as_secs_f64();
+    times.sort();
+    (rate, quantile_us(&times, 0.5), quantile_us(&times, 0.99))
+}
+
+/// One size in this process: fill, measure, print one JSON line.
+fn measure(size: u64, at: KerAt, seconds: f64) {
+    let task = TaskTable::builtin()
+        .find(ENV)
+        .expect("FetchPush is built in");
+    let ker = KerConfig {
+        workspace_check: false,
+        ..KerConfig::default()
+    };
+    let per_episode = (STEPS * ker.trajectories()) as u64;
+    // The real episodes that fill `size` stored transitions with KER at insert; at sample
+    // the same real episodes, stored alone.
+    let real = size.div_ceil(per_episode);
+    let capacity = match at {
+        KerAt::Insert => size,
+        KerAt::Sample => real * STEPS as u64,
+    };
+    let mut rows = Vec::new();
+    for ger_copies in [4u32, 0] {
+        let stored_ker = match at {
+            KerAt::Insert => ker,
+            KerAt::Sample => KerConfig {
+                reflections: 0,
+                mirror: false,
+                ..ker
+            },
+        };
+        let config = ReplayConfig {
+            capacity,
+            max_episode_steps: STEPS,
+            ker: stored_ker,
+            sampler: SamplerConfig {
+                ger_copies: ger_copies as usize,
+                ker: (at == KerAt::Sample).then_some(ker),
+                ..Default::default()
+            },
+            ..synthetic::bench_config()
+        };
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .expect("a runtime");
+        let before = resident_bytes();
+        let replay = Replay::new(config).unwrap_or_else(|e| {
+            eprintln!("store_curves: size {size}: {e}");
+            std::process::exit(2)
+        });
+        let mut rng = SmallRng::seed_from_u64(3);
+        let filled = Instant::now();
+        rt.block_on(async {
+            for _ in 0..real {
+                replay
+                    .insert(synthetic::episode(task, STEPS, &mut rng))
+                    .await;
+            }
+        });
+        let insert_us = filled.elapsed().as_secs_f64() * 1e6 / real as f64;
+        let resident = resident_bytes().saturating_sub(before);
+        let t = replay.stats().tables.into_iter().next().expect("one table");
+        let stored = t.real_transitions + t.augmented_transitions;
+        let (rate, p50, p99) = rt.block_on(sampling(&replay, seconds));
+        rows.push((ger_copies, rate, p50, p99));
+        if ger_copies == 4 {
+            let raw = (task.obs_dim + 2 * task.goal_dim + task.action_dim) as u64 * 4;
+            println!(
+                r#"{{"kind": "store", "ker_at": "{}", "size": {size}, "real_episodes": {real}, "stored_transitions": {stored}, "resident_bytes": {resident}, "bytes_per_stored_transition": {:.1}, "raw_bytes_per_transition": {raw}, "ratio_to_raw": {:.2}, "table_memory_bytes": {}, "insert_us_per_real_episode": {insert_us:.1}}}"#,
+                at.name(),
+                resident as f64 / stored as f64,
+                resident as f64 / (stored * raw) as f64,
+                t.memory_bytes,
+            );
+        }
+        drop(replay);
+    }
+    for (ger_copies, rate, p50, p99) in rows {
+        let rows = BATCH as usize * (1 + ger_copies as usize);
+        println!(
+            r#"{{"kind": "sampling", "ker_at": "{}", "size": {size}, "rows": {rows}, "batches_per_s": {rate:.1}, "p50_us": {p50:.1}, "p99_us": {p99:.1}}}"#,
+            at.name()
+        );
+    }
+}
+
+fn main() {
+    let o = <Options as clap::Parser>::parse();
+    if let Some((size, at)) = o.one {
+        return measure(size, at, o.seconds);
+    }
+    let exe = std::env::current_exe().expect("this example's path");
+    for &size in &o.sizes {
+        for at in [KerAt::Insert, KerAt::Sample] {
+            eprintln!(
+                "store_curves: {size} stored transitions, KER at {}",
+                at.name()
+            );
+            let mut child = Command::new(&exe)
+                .args(["--one", &format!("{size}:{}", at.name())])
+                .args(["--seconds", &o.seconds.to_string()])
+                .stdout(Stdio::piped())
+                .spawn()
+                .expect("a child process");
+            for line in BufReader::new(child.stdout.take().expect("piped")).lines() {
+                println!("{}", line.expect("the child's output"));
+            }
+            if !child.wait().is_ok_and(|status| status.success()) {
+                eprintln!(
+                    "store_curves: the measurement of {size} (KER at {}) failed",
+                    at.name()
+                );
+                std::process::exit(1);
+            }
+        }
+    }
+}
