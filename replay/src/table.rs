@@ -92,7 +92,8 @@ pub struct Occupancy {
     pub real_transitions: u64,
     pub augmented_episodes: u64,
     pub augmented_transitions: u64,
-    /// Bytes of the row arrays allocated so far (they grow to the ring's size, then stay).
+    /// Bytes of the row arrays written so far (the ring is reserved whole; pages never
+    /// written cost no memory): they grow to the ring's size, then stay.
     pub bytes: u64,
 }
 
@@ -449,17 +450,13 @@ impl Table {
         let w = self.dims.width();
         let end = start + rows;
         if inner.successes.len() < end {
-            // Room grows geometrically (doubling what is allocated, not what is used: a
-            // reallocation copies every row), but never past the ring's size.
-            let allocated = inner.successes.capacity();
-            let room = if allocated < end {
-                end.max(2 * allocated).min(self.ring_rows)
-            } else {
-                allocated
-            };
-            grow(&mut inner.rows, room * w, end * w);
-            grow(&mut inner.successes, room, end);
-            inner.occupancy.bytes = (4 * inner.rows.capacity() + inner.successes.capacity()) as u64;
+            // The whole ring is reserved at the first insert: pages never written cost no
+            // memory, and an allocation that never moves keeps its huge pages whole (a
+            // growing one is remapped to addresses of another alignment, which splits
+            // them, and then most random row reads also miss the TLB).
+            grow(&mut inner.rows, self.ring_rows * w, end * w);
+            grow(&mut inner.successes, self.ring_rows, end);
+            inner.occupancy.bytes = (4 * inner.rows.len() + inner.successes.len()) as u64;
         }
         for (t, row) in inner.rows[start * w..end * w]
             .chunks_exact_mut(w)

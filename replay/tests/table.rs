@@ -104,15 +104,17 @@ fn the_ring_wraps_and_read_back_matches_what_was_stored() {
     assert!(table.occupancy().transitions() > 500 - 2 * 60);
 }
 
-/// The row arrays double what they hold, so a table filled episode by episode reallocates
-/// a handful of times, not once per insert (each reallocation copies every row).
+/// The ring is reserved whole (pages never written cost nothing), so the memory figure
+/// counts the rows written: each 50-step episode adds its 51 rows of 32 floats and their
+/// 51 success flags, and nothing jumps ahead to an allocation's size.
 #[test]
-fn the_rows_grow_geometrically() {
+fn the_memory_figure_counts_the_rows_written() {
     let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
     let mut rng = SmallRng::seed_from_u64(3);
     let table = Table::new(1_000_000, task, 1000, Default::default());
-    let mut sizes = vec![table.occupancy().bytes];
-    for _ in 0..2_000 {
+    assert_eq!(table.occupancy().bytes, 0);
+    let row = (4 * (task.obs_dim + task.goal_dim + task.action_dim) + 1) as u64;
+    for k in 1..=2_000u64 {
         let data = validate(
             replay::synthetic::episode(task, 50, &mut rng),
             TaskTable::builtin(),
@@ -121,16 +123,6 @@ fn the_rows_grow_geometrically() {
         .unwrap()
         .data;
         table.insert(data, vec![]);
-        let bytes = table.occupancy().bytes;
-        if bytes != *sizes.last().unwrap() {
-            sizes.push(bytes);
-        }
+        assert_eq!(table.occupancy().bytes, k * 51 * row, "after {k} episodes");
     }
-    // 102,000 rows from a first 51: 11 doublings.
-    assert!(
-        sizes.len() <= 13,
-        "{} reallocations: {sizes:?}",
-        sizes.len() - 1
-    );
-    assert!(sizes.windows(2).all(|w| w[1] >= 2 * w[0] || w[0] == 0));
 }
