@@ -133,15 +133,13 @@ class EnvironmentLoop:
 
 
 class Every:
-    """True once each ``interval_s`` seconds (0: never), counted from the first call."""
+    """True once each ``interval_s`` seconds (0: never), counted from when it is made."""
 
     def __init__(self, interval_s: float):
         self.interval_s = interval_s
-        self._last: float | None = None
+        self._last = time.monotonic()
 
     def __call__(self, now: float) -> bool:
-        if self._last is None:
-            self._last = now
         if not self.interval_s or now - self._last < self.interval_s:
             return False
         self._last = now
@@ -156,7 +154,6 @@ class ProgressLine:
         self.actor_id = actor_id
         self.due = Every(interval_s)
         self.status = status
-        self.due(time.monotonic())
 
     def observe(self, round: Round, counts: Counts, now: float) -> None:
         if not self.due(now):
@@ -183,7 +180,6 @@ class EventLog:
     def __init__(self, logdir: str | Path, interval_s: float):
         self.writer = SummaryWriter(str(logdir), max_queue=1, flush_secs=1)
         self.due = Every(interval_s)
-        self.due(time.monotonic())
         self._written_at = 0
 
     def _write(self, counts: Counts, now: float) -> None:

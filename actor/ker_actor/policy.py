@@ -41,7 +41,9 @@ class Normalizer:
         return np.clip((x - self.mean) / self.std, -self.clip, self.clip)
 
     @classmethod
-    def checked(cls, mean: np.ndarray, std: np.ndarray, clip: float, dim: int, name: str):
+    def checked(
+        cls, mean: np.ndarray, std: np.ndarray, clip: float, dim: int, name: str
+    ) -> Normalizer:
         """A normaliser of ``dim`` values whose every std is positive; ValueError naming
         ``name`` if not."""
         if mean.shape != (dim,) or std.shape != (dim,):

@@ -136,7 +136,6 @@ def test_the_progress_line_prints_once_an_interval(capsys):
     counts.recent.extend([True, False, True, True])
     r = Round([], [], 0, None)
     start = line.due._last
-    assert start is not None
     line.observe(r, counts, start + 5)
     line.observe(r, counts, start + 10)
     line.observe(r, counts, start + 15)

@@ -128,10 +128,9 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
     let task = TaskTable::builtin()
         .find(ENV)
         .expect("FetchPush is built in");
-    let ker = KerConfig {
-        workspace_check: false,
-        ..KerConfig::default()
-    };
+    // The benchmarks' server: every synthetic copy kept, nothing waiting, a fixed seed.
+    let base = synthetic::bench_config();
+    let ker = base.ker;
     let per_episode = (STEPS * ker.trajectories()) as u64;
     // The real episodes that fill `size` stored transitions with KER at insert; at sample
     // the same real episodes, stored alone.
@@ -140,7 +139,7 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
         KerAt::Insert => size,
         KerAt::Sample => real * STEPS as u64,
     };
-    let mut rows = Vec::new();
+    let mut sampled = Vec::new();
     for ger_copies in [4u32, 0] {
         let stored_ker = match at {
             KerAt::Insert => ker,
@@ -159,7 +158,7 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
                 ker: (at == KerAt::Sample).then_some(ker),
                 ..Default::default()
             },
-            ..synthetic::bench_config()
+            ..base.clone()
         };
         let rt = tokio::runtime::Builder::new_current_thread()
             .build()
@@ -183,7 +182,7 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
         let t = replay.stats().tables.into_iter().next().expect("one table");
         let stored = t.real_transitions + t.augmented_transitions;
         let (rate, p50, p99) = rt.block_on(sampling(&replay, seconds));
-        rows.push((ger_copies, rate, p50, p99));
+        sampled.push((ger_copies, rate, p50, p99));
         if ger_copies == 4 {
             let raw = (task.obs_dim + 2 * task.goal_dim + task.action_dim) as u64 * 4;
             println!(
@@ -194,9 +193,8 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
                 t.memory_bytes,
             );
         }
-        drop(replay);
     }
-    for (ger_copies, rate, p50, p99) in rows {
+    for (ger_copies, rate, p50, p99) in sampled {
         let rows = BATCH as usize * (1 + ger_copies as usize);
         println!(
             r#"{{"kind": "sampling", "ker_at": "{}", "size": {size}, "rows": {rows}, "batches_per_s": {rate:.1}, "p50_us": {p50:.1}, "p99_us": {p99:.1}}}"#,
