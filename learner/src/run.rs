@@ -147,8 +147,10 @@ impl Learner {
         shutdown.cancel();
         let served = rt.block_on(server);
         let trained = trained?;
-        if let Ok(served) = served {
-            served?;
+        match served {
+            Ok(served) => served?,
+            // The checkpoint is written by then; only the policy service's end is lost.
+            Err(e) => tracing::error!(error = %e, "the policy service's task failed"),
         }
         Ok(trained)
     }
