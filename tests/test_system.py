@@ -21,7 +21,9 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 LEARNER_BIN = ROOT / "target" / "release" / "learner"
 
 
-def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -> None:
+def run_reach(
+    run_dir: Path, replay_port: int, learner_port: int, *extra: str, learner: tuple = ()
+) -> None:
     r = subprocess.run(
         [
             str(ROOT / "scripts" / "run.sh"),
@@ -43,6 +45,7 @@ def run_reach(run_dir: Path, replay_port: int, learner_port: int, *extra: str) -
             "--",
             "--log-interval-s",
             "5",
+            *learner,
         ],
         capture_output=True,
         text=True,
@@ -140,6 +143,37 @@ def test_fetch_reach_learns_end_to_end_and_resumes(tmp_path):
     assert len(more) > len(rows)
     assert float(more[-1]["wall_s"]) > float(rows[-1]["wall_s"])
     assert int(more[-1]["policy_version"]) > int(rows[-1]["policy_version"])
+
+
+def test_tqc_learns_fetch_reach_through_the_same_system(tmp_path):
+    """`learner --algo tqc` behind the same actors, replay server and tools: the actors
+    sample the policy's distribution, the eval actor and ker-actor evaluate act with its
+    mean, and the exported file says which algorithm made it."""
+    run_dir = tmp_path / "reach-tqc"
+    ports = free_port(), free_port()
+    run_reach(run_dir, *ports, "--seed", "3", "--final-eval", "20", learner=("--algo", "tqc"))
+    learner = tomllib.loads((run_dir / "config" / "learner.toml").read_text())
+    assert (learner["algo"], learner["critics"], learner["quantiles"]) == ("tqc", 2, 25)
+    rows = list(csv.DictReader(open(run_dir / "progress.csv")))
+    assert max(float(r["eval_success"]) for r in rows if r["eval_success"]) >= 0.95, rows
+    final = list(csv.DictReader(open(run_dir / "final-eval.csv")))
+    assert float(final[0]["success_rate"]) >= 0.5, final
+    from safetensors import safe_open
+
+    with safe_open(str(run_dir / "policy.safetensors"), framework="np") as f:
+        assert f.metadata()["algorithm"] == "tqc"
+        assert f.get_tensor("log_std.weight").shape == (256, 4)
+    events = EventAccumulator(str(run_dir / "tensorboard" / "learner"))
+    events.Reload()
+    assert {"entropy/alpha", "entropy/log_prob_mean"} <= set(events.Tags()["scalars"])
+    # Resuming it as DDPG is refused, naming the algorithm.
+    r = subprocess.run(
+        [str(LEARNER_BIN), "--resume", "--run-dir", str(run_dir), "--env", "FetchReach-v4"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode != 0 and 'algo = "tqc" (asked: "ddpg")' in r.stderr, r.stderr
 
 
 def test_a_mujoco_release_that_is_no_version_number_is_refused_before_anything_starts(

@@ -18,9 +18,10 @@ from .variable_source import PolicySource
 
 class Actor:
     """Acts with the learner's policy (random actions until there is one): a training actor
-    takes the newest policy at every step and explores around it; an eval actor acts
-    deterministically with the policy its round began with. Episodes go to the sink tagged
-    with that round's policy version."""
+    takes the newest policy at every step and explores with it (DDPG's noise around a
+    deterministic policy; a draw from a SAC or TQC policy's own distribution); an eval
+    actor acts deterministically with the policy its round began with. Episodes go to the
+    sink tagged with that round's policy version."""
 
     def __init__(
         self,
@@ -52,9 +53,12 @@ class Actor:
         if policy is None:
             shape = (obs.shape[0],) + self._low.shape
             return self._rng.uniform(self._low, self._high, size=shape).astype(np.float32)
-        u = policy(obs, goal)
         if self.config.eval:
-            return u
+            return policy(obs, goal)
+        if policy.log_std is not None:
+            # SAC and TQC explore by sampling their own distribution; no noise is added.
+            return policy.sample(obs, goal, self._rng)
+        u = policy(obs, goal)
         return explore(u, self._rng, self.config.noise_eps, self.config.random_eps, self._max_u)
 
     def observe(self, episode: EpisodeArrays, should_stop: Callable[[], bool]) -> None:

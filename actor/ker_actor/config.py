@@ -123,7 +123,12 @@ class ActorConfig:
         action="store_true",
     )
     # Baselines' random_eps = 0.3.
-    random_eps: float = setting(0.3, "--random-eps", "probability of a uniform random action")
+    random_eps: float = setting(
+        0.3,
+        "--random-eps",
+        "probability of a uniform random action (DDPG policies; SAC and TQC policies sample "
+        "their own distribution instead)",
+    )
     # Times max_u (baselines' noise_eps = 0.2).
     noise_eps: float = setting(
         0.2, "--noise-eps", "std of the Gaussian noise added to the policy's action"

@@ -2,11 +2,13 @@
 checkpoints as ``RUN/policy.safetensors``), loaded as the numpy forward pass the actors
 use.
 
-The layout is ``ker-policy/1`` (``learner/src/export.rs`` writes it; docs/operations.md
+The layout is ``ker-policy/2`` (``learner/src/export.rs`` writes it; docs/operations.md
 documents it): tensors ``obs.mean``, ``obs.std``, ``goal.mean``, ``goal.std`` and
-``layers.{i}.weight`` ``[inputs, outputs]``, ``layers.{i}.bias``; metadata ``format``,
-``env_id``, the dims, ``activations``, ``obs_clip``, ``goal_clip``, ``max_action``,
-``policy_version`` and ``updates``. Any safetensors reader opens it:
+``layers.{i}.weight`` ``[inputs, outputs]``, ``layers.{i}.bias``, and for SAC and TQC
+``log_std.weight``, ``log_std.bias``; metadata ``format``, ``algorithm``, ``env_id``, the
+dims, ``activations``, ``obs_clip``, ``goal_clip``, ``max_action``, ``policy_version``,
+``updates`` and for SAC and TQC ``log_std_min``, ``log_std_max``. ``ker-policy/1`` files,
+which have no ``algorithm``, are DDPG's. Any safetensors reader opens it:
 ``safetensors.numpy.load_file(path)`` or ``safetensors.torch.load_file(path)``.
 """
 
@@ -17,13 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .policy import ACTIVATIONS_BY_NAME, Normalizer, NumpyPolicy
+from .policy import ACTIVATIONS_BY_NAME, ALGORITHMS, LogStdHead, Normalizer, NumpyPolicy
 
-FORMAT = "ker-policy/1"
+FORMAT = "ker-policy/2"
+# Formats this reader reads: the current one, and DDPG's before SAC and TQC.
+FORMATS = (FORMAT, "ker-policy/1")
 
 
 class PolicyFileError(ValueError):
-    """The file is not a ``ker-policy/1`` safetensors file, or does not fit together."""
+    """The file is not a ``ker-policy/2`` (or ``/1``) safetensors file, or does not fit
+    together."""
 
 
 @dataclass(frozen=True)
@@ -56,14 +61,21 @@ def load(path: str | Path) -> PolicyFile:
             raise PolicyFileError(f"{path}: metadata has no {key!r}")
         return meta[key]
 
-    if field("format") != FORMAT:
-        raise PolicyFileError(f"{path}: format {meta['format']!r}, this reader reads {FORMAT!r}")
+    if field("format") not in FORMATS:
+        raise PolicyFileError(f"{path}: format {meta['format']!r}, this reader reads {FORMATS}")
+    algorithm = meta.get("algorithm", "ddpg") if meta["format"] == FORMAT else "ddpg"
+    if algorithm not in ALGORITHMS.values():
+        raise PolicyFileError(f"{path}: algorithm {algorithm!r} is not one of ddpg, sac, tqc")
+    stochastic = algorithm != "ddpg"
     try:
         obs_dim, goal_dim, action_dim, count = (
             int(field(k)) for k in ("obs_dim", "goal_dim", "action_dim", "layers")
         )
         clips = {k: float(field(k)) for k in ("obs_clip", "goal_clip", "max_action")}
         version, updates = int(field("policy_version")), int(field("updates"))
+        log_std_range = (
+            (float(field("log_std_min")), float(field("log_std_max"))) if stochastic else None
+        )
     except ValueError as e:
         raise PolicyFileError(f"{path}: a metadata number does not parse ({e})") from None
 
@@ -82,6 +94,8 @@ def load(path: str | Path) -> PolicyFile:
         )
     expected = {f"{part}.{kind}" for part in ("obs", "goal") for kind in ("mean", "std")}
     expected |= {f"layers.{i}.{kind}" for i in range(count) for kind in ("weight", "bias")}
+    if stochastic:
+        expected |= {"log_std.weight", "log_std.bias"}
     if set(tensors) - expected:
         raise PolicyFileError(
             f"{path}: tensors this layout has no place for: {sorted(set(tensors) - expected)}"
@@ -101,8 +115,20 @@ def load(path: str | Path) -> PolicyFile:
             Normalizer.checked(*parts[k], clips[f"{k}_clip"], dim, k)
             for k, dim in (("obs", obs_dim), ("goal", goal_dim))
         )
+        head = (
+            LogStdHead(tensor("log_std.weight"), tensor("log_std.bias"), *log_std_range)
+            if log_std_range is not None
+            else None
+        )
         policy = NumpyPolicy.assemble(
-            version, obs, goal, layers, clips["max_action"], action_dim=action_dim
+            version,
+            obs,
+            goal,
+            layers,
+            clips["max_action"],
+            action_dim=action_dim,
+            algorithm=algorithm,
+            log_std=head,
         )
     except ValueError as e:
         raise PolicyFileError(f"{path}: {e}") from None

@@ -77,11 +77,18 @@ def test_the_grpc_adder_is_an_episode_sink():
 
 
 class Policy:
-    def __init__(self, version: int, action: float):
-        self.version, self.action = version, action
+    """A DDPG-like policy (no distribution); with ``sampled``, a SAC-like one whose draws
+    are that value."""
+
+    def __init__(self, version: int, action: float, sampled: float | None = None):
+        self.version, self.action, self.sampled = version, action, sampled
+        self.log_std = None if sampled is None else "a head"
 
     def __call__(self, obs, goal):
         return np.full((obs.shape[0], 4), self.action, dtype=np.float32)
+
+    def sample(self, obs, goal, rng):
+        return np.full((obs.shape[0], 4), self.sampled, dtype=np.float32)
 
 
 class Policies:
@@ -134,3 +141,16 @@ def test_an_eval_round_acts_with_the_policy_it_began_with_and_training_with_the_
     actor.observe(episode(), lambda: False)
     (sent,) = sink.added
     assert sent.policy_version == 1 and sent.eval == eval and sent.actor_id == config.actor_id
+
+
+@pytest.mark.parametrize("eval", [True, False])
+def test_a_sac_policy_explores_by_its_own_draws_and_evaluates_by_its_mean(eval):
+    """No DDPG noise on top: with every action meant to be random for DDPG, a training actor
+    still acts with the policy's draw."""
+    space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+    policies = Policies()
+    actor = Actor(ActorConfig(eval=eval, random_eps=1.0, noise_eps=1.0), policies, Sink(), space)
+    policies.policy = Policy(3, 0.25, sampled=-0.75)
+    actor.begin_round()
+    obs, goal = np.zeros((5, 10), np.float32), np.zeros((5, 3), np.float32)
+    assert np.all(actor.select_action(obs, goal) == (0.25 if eval else -0.75))

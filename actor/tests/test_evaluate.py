@@ -1,4 +1,5 @@
-"""``ker-actor evaluate`` on policy files in the documented ``ker-policy/1`` layout: the
+"""``ker-actor evaluate`` on policy files in the documented ``ker-policy/2`` layout (and
+DDPG's ``ker-policy/1``, which has no ``algorithm``): the
 result row, an MP4 whose frames show the scene, and the refusals that name what is wrong.
 (The learner's own files go through the same command in tests/test_system.py.)"""
 
@@ -19,8 +20,10 @@ from safetensors.numpy import load_file, save_file
 DIMS = (10, 3, 4)
 
 
-def write_policy(path, hidden=16, seed=0, **meta_overrides):
-    """A random policy for FetchReach-v4 in the layout learner/src/export.rs writes."""
+def write_policy(path, hidden=16, seed=0, algo=None, **meta_overrides):
+    """A random policy for FetchReach-v4 in the layout learner/src/export.rs writes: DDPG's
+    in ``ker-policy/1`` without ``algorithm``, else ``ker-policy/2`` (with the log-std head
+    for sac and tqc)."""
     obs, goal, action = DIMS
     rng = np.random.default_rng(seed)
     sizes = [obs + goal, hidden, hidden, action]
@@ -34,7 +37,7 @@ def write_policy(path, hidden=16, seed=0, **meta_overrides):
         tensors[f"layers.{i}.weight"] = rng.normal(0, 1, (n_in, n_out)).astype(np.float32)
         tensors[f"layers.{i}.bias"] = np.zeros(n_out, np.float32)
     meta = {
-        "format": "ker-policy/1",
+        "format": "ker-policy/1" if algo is None else "ker-policy/2",
         "env_id": "FetchReach-v4",
         "obs_dim": str(obs),
         "goal_dim": str(goal),
@@ -47,6 +50,12 @@ def write_policy(path, hidden=16, seed=0, **meta_overrides):
         "policy_version": "12",
         "updates": "480",
     }
+    if algo is not None:
+        meta["algorithm"] = algo
+    if algo in ("sac", "tqc"):
+        tensors["log_std.weight"] = rng.normal(0, 1, (hidden, action)).astype(np.float32)
+        tensors["log_std.bias"] = np.zeros(action, np.float32)
+        meta |= {"log_std_min": "-20", "log_std_max": "2"}
     meta.update(meta_overrides)
     save_file(tensors, str(path), metadata=meta)
     return path
@@ -93,8 +102,11 @@ def test_an_evaluation_writes_its_row_and_a_video_of_the_scene(tmp_path):
     assert len(list(csv.DictReader(open(tmp_path / "evaluation.csv")))) == 2
 
 
-def test_a_deterministic_policy_scores_the_same_twice(tmp_path):
-    policy = write_policy(tmp_path / "p.safetensors", seed=3)
+@pytest.mark.parametrize("algorithm", [None, "ddpg", "sac", "tqc"])
+def test_a_deterministic_policy_scores_the_same_twice(tmp_path, algorithm):
+    """Every algorithm's file is evaluated by its deterministic action (SAC's and TQC's mean):
+    the same scene twice."""
+    policy = write_policy(tmp_path / "p.safetensors", seed=3, algo=algorithm)
     out = [
         evaluate("--policy", policy, "--episodes", "3", "--csv", tmp_path / f"{k}.csv")
         for k in range(2)
@@ -106,6 +118,29 @@ def test_a_deterministic_policy_scores_the_same_twice(tmp_path):
 
 
 @pytest.mark.parametrize(
+    "algorithm, drop, message",
+    [
+        ("sac", "log_std.bias", "no tensor 'log_std.bias'"),
+        ("tqc", "log_std_max", "metadata has no 'log_std_max'"),
+    ],
+)
+def test_a_sac_or_tqc_file_without_its_log_std_head_is_refused(tmp_path, algorithm, drop, message):
+    path = write_policy(tmp_path / "p.safetensors", algo=algorithm)
+    tensors, meta = load_file(str(path)), safe_open(str(path), framework="np").metadata()
+    tensors.pop(drop, None)
+    meta.pop(drop, None)
+    save_file(tensors, str(path), metadata=meta)
+    r = evaluate("--policy", path, "--episodes", "1")
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+
+
+def test_a_ddpg_file_with_a_log_std_head_is_refused(tmp_path):
+    path = write_policy(tmp_path / "p.safetensors", algo="sac", algorithm="ddpg")
+    r = evaluate("--policy", path, "--episodes", "1")
+    assert r.returncode == 2 and "no place for: ['log_std.bias', 'log_std.weight']" in r.stderr
+
+
+@pytest.mark.parametrize(
     "meta, message",
     [
         ({"format": "ker-policy/0"}, "format"),
@@ -113,6 +148,8 @@ def test_a_deterministic_policy_scores_the_same_twice(tmp_path):
         ({"action_dim": "5"}, "action_dim"),
         ({"obs_dim": "ten"}, "does not parse"),
         ({"layers": "2"}, "layers is 2"),
+        ({"format": "ker-policy/2", "algorithm": "ppo"}, "algorithm 'ppo'"),
+        ({"format": "ker-policy/2", "algorithm": "sac"}, "metadata has no 'log_std_min'"),
     ],
 )
 def test_a_bad_policy_file_is_refused_naming_the_part(tmp_path, meta, message):

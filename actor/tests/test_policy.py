@@ -81,3 +81,42 @@ def test_exploration_adds_noise_and_randomises_the_configured_share():
     # Noise of std 0.2 almost never passes 0.8; uniform random actions do a fifth of the time.
     assert abs((np.abs(u[:, 0]) > 0.8).mean() - 0.3 * 0.2) < 0.01
     np.testing.assert_array_equal(explore(zero + 2.0, rng, 0.0, 0.0), zero + 1.0)
+
+
+def sac_policy(log_std_min=-20.0, log_std_max=2.0, bias=0.0):
+    """small_policy with a log-std head on its 2 hidden units (SAC)."""
+    p = small_policy()
+    p.algorithm = policy_pb2.ALGORITHM_SAC
+    p.log_std.CopyFrom(layer([[0.0], [0.0]], [bias], policy_pb2.ACTIVATION_IDENTITY))
+    p.log_std_min, p.log_std_max = log_std_min, log_std_max
+    return p
+
+
+def test_a_sac_policy_samples_a_squashed_gaussian_around_its_mean_action():
+    obs = np.array([[3.0, 1.0]] * 20000, dtype=np.float32)
+    goal = np.array([[1.0]] * 20000, dtype=np.float32)
+    rng = np.random.default_rng(0)
+    # log_std clipped to log(0.5): pre-tanh draws are 1.2 + 0.5·ε (see the forward pass test).
+    p = NumpyPolicy.from_proto(sac_policy(log_std_max=np.log(0.5), bias=3.0), 2, 1)
+    assert p.algorithm == "sac"
+    np.testing.assert_allclose(p(obs[:1], goal[:1]), [[2.0 * np.tanh(1.2)]], rtol=1e-6)
+    pre_tanh = np.arctanh(p.sample(obs, goal, rng) / 2.0)
+    assert abs(pre_tanh.mean() - 1.2) < 0.02 and abs(pre_tanh.std() - 0.5) < 0.02
+    # A vanishing std draws the mean action itself.
+    tight = NumpyPolicy.from_proto(sac_policy(log_std_max=-20.0), 2, 1)
+    np.testing.assert_allclose(tight.sample(obs[:3], goal[:3], rng), tight(obs[:3], goal[:3]))
+
+
+def test_a_policy_whose_head_does_not_fit_its_algorithm_is_refused():
+    with pytest.raises(ValueError, match="log_std: a ddpg policy has one"):
+        p = sac_policy()
+        p.algorithm = policy_pb2.ALGORITHM_DDPG
+        NumpyPolicy.from_proto(p, 2, 1)
+    with pytest.raises(ValueError, match="log_std: a tqc policy has none"):
+        p = small_policy()
+        p.algorithm = policy_pb2.ALGORITHM_TQC
+        NumpyPolicy.from_proto(p, 2, 1)
+    wide = sac_policy()
+    wide.log_std.CopyFrom(layer([[0.0], [0.0], [0.0]], [0.0], policy_pb2.ACTIVATION_IDENTITY))
+    with pytest.raises(ValueError, match=r"log_std: weight \[3, 1\]"):
+        NumpyPolicy.from_proto(wide, 2, 1)

@@ -12,7 +12,7 @@ use std::time::Instant;
 use burn::prelude::Device;
 use learner::batch::Dims;
 use learner::batch::TrainBatch;
-use learner::config::DdpgConfig;
+use learner::config::LearnerConfig;
 use learner::ddpg::Ddpg;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
@@ -69,7 +69,7 @@ fn main() {
     let (device, name) = device();
     let mut rng = SmallRng::seed_from_u64(1);
     for rows in [256, 1280] {
-        let mut ddpg = Ddpg::new(DdpgConfig::default(), DIMS, &device);
+        let mut ddpg = Ddpg::new(LearnerConfig::default(), DIMS, &device);
         let batches: Vec<TrainBatch> = (0..4).map(|_| batch(rows, &mut rng)).collect();
         let (warmup, measured) = if full {
             (20, if rows == 256 { 400 } else { 100 })

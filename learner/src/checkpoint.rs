@@ -1,13 +1,16 @@
-//! Checkpoints: networks, target networks, normalisers and both Adam states, written to a
-//! fresh folder and published by renaming, every file covered by a digest that is checked
-//! before anything is read, so a crash never leaves a torn checkpoint and damage is never
-//! resumed from.
+//! Checkpoints: an agent's networks, target networks, loose parameters, normalisers and
+//! optimiser states ([`AgentState`]), written to a fresh folder and published by renaming,
+//! every file covered by a digest that is checked before anything is read, so a crash never
+//! leaves a torn checkpoint and damage is never resumed from.
 //!
 //! Layout (format 2): `DIR/checkpoint-<updates>/` holding
-//! - `state.safetensors`: tensors `{actor,critic,target_actor,target_critic}.{i}.weight`
-//!   `[inputs, outputs]` and `.bias` `[outputs]` (f32), `{obs,goal}_norm.{sum,sumsq}`
-//!   `[dim]` and `.count` `[1]` (f64); metadata `checkpoint`, the JSON of [`Meta`];
-//! - `actor_optim.bin`, `critic_optim.bin`: burn's records of the Adam states;
+//! - `state.safetensors`: for each network (DDPG: `actor`, `critic`, `target_actor`,
+//!   `target_critic`; SAC/TQC: see [`crate::agent`]) tensors `{network}.{i}.weight`
+//!   `[inputs, outputs]` and `.bias` `[outputs]` (f32), loose parameters `{name}` (f32),
+//!   `{obs,goal}_norm.{sum,sumsq}` `[dim]` and `.count` `[1]` (f64); metadata
+//!   `checkpoint`, the JSON of [`Meta`] (with the hyper-parameters, so the algorithm);
+//! - `{name}_optim.bin` for each of the algorithm's optimisers (DDPG: `actor`, `critic`;
+//!   SAC/TQC also `alpha`): burn's records of the Adam states;
 //! - `MANIFEST.json`, written last: the format and each file's size and SHA-256.
 //!
 //! `DIR/LATEST` names the newest folder, for other tools; a resume takes the newest folder
@@ -23,9 +26,9 @@ use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::agent::{AgentState, VectorParams, optimizer_names};
 use crate::batch::Dims;
-use crate::config::DdpgConfig;
-use crate::ddpg::DdpgState;
+use crate::config::LearnerConfig;
 use crate::networks::LayerParams;
 use crate::normalizer::Normalizer;
 
@@ -36,10 +39,11 @@ const KEEP: usize = 2;
 const PREFIX: &str = "checkpoint-";
 const MANIFEST: &str = "MANIFEST.json";
 const STATE: &str = "state.safetensors";
-const ACTOR_OPTIM: &str = "actor_optim.bin";
-const CRITIC_OPTIM: &str = "critic_optim.bin";
-/// The four networks, by their tensor-name prefix.
-const NETWORKS: [&str; 4] = ["actor", "critic", "target_actor", "target_critic"];
+
+/// The file of the optimiser `name`.
+fn optim_file(name: &str) -> String {
+    format!("{name}_optim.bin")
+}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Checkpoint {
@@ -47,9 +51,7 @@ pub struct Checkpoint {
     pub policy_version: u64,
     /// Training wall time before this checkpoint, so a resumed run's clock continues.
     pub elapsed_s: f64,
-    pub state: DdpgState,
-    pub actor_optim: Vec<u8>,
-    pub critic_optim: Vec<u8>,
+    pub state: AgentState,
 }
 
 /// What a checkpoint holds besides its tensors (the `checkpoint` metadata of
@@ -60,11 +62,17 @@ struct Meta {
     policy_version: u64,
     elapsed_s: f64,
     updates: u64,
-    config: DdpgConfig,
+    config: LearnerConfig,
     dims: Dims,
     /// Per network, each layer's burn parameter ids (weight, bias), which the Adam states
     /// are keyed by.
     ids: BTreeMap<String, Vec<(u64, u64)>>,
+    /// Each loose parameter's burn id.
+    #[serde(default)]
+    vector_ids: BTreeMap<String, u64>,
+    /// The agent's own seed (SAC's and TQC's noise).
+    #[serde(default)]
+    seed: u64,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -161,11 +169,7 @@ fn state_bytes(ck: &Checkpoint) -> Result<Vec<u8>, CheckpointError> {
     let s = &ck.state;
     let mut entries = Vec::new();
     let mut ids = BTreeMap::new();
-    for (name, layers) in
-        NETWORKS
-            .iter()
-            .zip([&s.actor, &s.critic, &s.target_actor, &s.target_critic])
-    {
+    for (name, layers) in &s.networks {
         for (i, l) in layers.iter().enumerate() {
             let outputs = l.bias.len();
             let inputs = l.weight.len().checked_div(outputs).unwrap_or(0);
@@ -185,6 +189,11 @@ fn state_bytes(ck: &Checkpoint) -> Result<Vec<u8>, CheckpointError> {
             layers.iter().map(|l| (l.weight_id, l.bias_id)).collect(),
         );
     }
+    let mut vector_ids = BTreeMap::new();
+    for (name, v) in &s.vectors {
+        entries.push(f32_entry(name.clone(), vec![v.values.len()], &v.values));
+        vector_ids.insert(name.clone(), v.id);
+    }
     for (name, norm) in [("obs_norm", &s.obs_norm), ("goal_norm", &s.goal_norm)] {
         let (sum, sumsq, count) = norm.sums();
         entries.push(f64_entry(format!("{name}.sum"), sum));
@@ -199,6 +208,8 @@ fn state_bytes(ck: &Checkpoint) -> Result<Vec<u8>, CheckpointError> {
         config: s.config.clone(),
         dims: s.dims,
         ids,
+        vector_ids,
+        seed: s.seed,
     };
     let meta = serde_json::to_string(&meta).expect("the metadata serialises");
     let views = entries
@@ -222,15 +233,16 @@ pub fn save(dir: &Path, ck: &Checkpoint) -> Result<PathBuf, CheckpointError> {
         format: FORMAT,
         files: BTreeMap::new(),
     };
-    for (file, bytes) in [
-        (STATE, state.as_slice()),
-        (ACTOR_OPTIM, ck.actor_optim.as_slice()),
-        (CRITIC_OPTIM, ck.critic_optim.as_slice()),
-    ] {
-        write_synced(&tmp.join(file), bytes)?;
+    let optimizers = ck
+        .state
+        .optimizers
+        .iter()
+        .map(|(name, bytes)| (optim_file(name), bytes.as_slice()));
+    for (file, bytes) in std::iter::once((STATE.to_owned(), state.as_slice())).chain(optimizers) {
+        write_synced(&tmp.join(&file), bytes)?;
         manifest
             .files
-            .insert(file.to_owned(), (bytes.len() as u64, sha256(bytes)));
+            .insert(file, (bytes.len() as u64, sha256(bytes)));
     }
     let manifest = serde_json::to_vec_pretty(&manifest).expect("the manifest serialises");
     write_synced(&tmp.join(MANIFEST), &manifest)?;
@@ -356,8 +368,7 @@ fn load(folder: &Path) -> Result<Checkpoint, CheckpointError> {
             found: manifest.format,
         });
     }
-    let mut files = BTreeMap::new();
-    for name in [STATE, ACTOR_OPTIM, CRITIC_OPTIM] {
+    let read = |name: &str| -> Result<Vec<u8>, CheckpointError> {
         let path = folder.join(name);
         let (len, digest) = manifest
             .files
@@ -373,22 +384,26 @@ fn load(folder: &Path) -> Result<Checkpoint, CheckpointError> {
                 ),
             ));
         }
-        files.insert(name, bytes);
+        Ok(bytes)
+    };
+    let (meta, mut state) =
+        parse_state(&read(STATE)?).map_err(|p| damaged(&folder.join(STATE), p))?;
+    // The algorithm (in the checked state) says which optimisers there must be.
+    for name in optimizer_names(state.config.algo) {
+        state
+            .optimizers
+            .insert((*name).to_owned(), read(&optim_file(name))?);
     }
-    let state = folder.join(STATE);
-    let (meta, state) = parse_state(&files[STATE]).map_err(|p| damaged(&state, p))?;
     Ok(Checkpoint {
         env_id: meta.env_id,
         policy_version: meta.policy_version,
         elapsed_s: meta.elapsed_s,
         state,
-        actor_optim: files.remove(ACTOR_OPTIM).expect("read above"),
-        critic_optim: files.remove(CRITIC_OPTIM).expect("read above"),
     })
 }
 
 /// The networks and normalisers of a `state.safetensors` whose digest checked out.
-fn parse_state(bytes: &[u8]) -> Result<(Meta, DdpgState), String> {
+fn parse_state(bytes: &[u8]) -> Result<(Meta, AgentState), String> {
     let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
     let meta: Meta = header
         .metadata()
@@ -449,14 +464,27 @@ fn parse_state(bytes: &[u8]) -> Result<(Meta, DdpgState), String> {
             ),
         )
     };
-    let state = DdpgState {
+    let networks = meta
+        .ids
+        .keys()
+        .map(|name| Ok((name.clone(), network(name)?)))
+        .collect::<Result<_, String>>()?;
+    let vectors = meta
+        .vector_ids
+        .iter()
+        .map(|(name, &id)| {
+            let values = f32s(name)?;
+            Ok((name.clone(), VectorParams { id, values }))
+        })
+        .collect::<Result<_, String>>()?;
+    let state = AgentState {
         config: meta.config.clone(),
         dims: meta.dims,
         updates: meta.updates,
-        actor: network("actor")?,
-        critic: network("critic")?,
-        target_actor: network("target_actor")?,
-        target_critic: network("target_critic")?,
+        seed: meta.seed,
+        networks,
+        vectors,
+        optimizers: BTreeMap::new(),
         obs_norm: normalizer("obs_norm", meta.dims.obs)?,
         goal_norm: normalizer("goal_norm", meta.dims.goal)?,
     };

@@ -1,12 +1,43 @@
-//! The learner's hyper-parameters in one struct. Defaults are OpenAI baselines' DDPG+HER
-//! for Fetch, as the ITER paper used them (`docs/DESIGN.md` §5); a TOML file and the CLI
-//! override them.
+//! The learner's hyper-parameters in one struct. Each algorithm has its defaults
+//! ([`LearnerConfig::defaults`]): DDPG's are OpenAI baselines' DDPG+HER for Fetch, as the
+//! ITER paper used them (`docs/DESIGN.md` §5); SAC's and TQC's are Stable-Baselines3's,
+//! with rl-baselines3-zoo's settings for the Fetch tasks where the zoo sets them. A TOML
+//! file and the CLI override them.
 
 use serde::{Deserialize, Serialize};
 
+/// The training step a learner runs (`--algo`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    /// DDPG (Lillicrap et al. 2016) as baselines' HER runs it: a deterministic actor.
+    #[default]
+    Ddpg,
+    /// Soft actor-critic (Haarnoja et al. 2018) with automatic entropy tuning: a squashed
+    /// Gaussian actor and twin critics.
+    Sac,
+    /// Truncated quantile critics (Kuznetsov et al. 2020): SAC's actor over an ensemble of
+    /// distributional critics whose top quantiles are dropped from the target.
+    Tqc,
+}
+
+impl Algo {
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Ddpg => "ddpg",
+            Algo::Sac => "sac",
+            Algo::Tqc => "tqc",
+        }
+    }
+}
+
+/// Fields marked "SAC/TQC" or "TQC" are read only by those algorithms; those marked "DDPG"
+/// only by DDPG.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct DdpgConfig {
+pub struct LearnerConfig {
+    /// The training step (DDPG for checkpoints written before SAC and TQC existed).
+    pub algo: Algo,
     /// Hidden layers of the actor and the critic (baselines: 3).
     pub layers: usize,
     /// Units per hidden layer (baselines: 256).
@@ -17,15 +48,18 @@ pub struct DdpgConfig {
     pub critic_lr: f64,
     /// Adam's epsilon (TensorFlow's, which baselines used: 1e-8; burn's default is 1e-5).
     pub adam_epsilon: f32,
-    /// Target networks move as target ← polyak·target + (1 − polyak)·main (baselines: 0.95).
+    /// Target networks move as target ← polyak·target + (1 − polyak)·main (baselines: 0.95;
+    /// SB3's SAC/TQC: τ = 1 − polyak, the zoo's Fetch settings τ = 0.05).
     pub polyak: f32,
-    /// Updates between target-network moves (baselines: once per cycle of 40 batches).
+    /// Updates between target-network moves (baselines: once per cycle of 40 batches; SB3's
+    /// SAC/TQC: every update).
     pub target_every: u64,
-    /// Discount (baselines: 0.98).
+    /// Discount (baselines: 0.98; the zoo's Fetch settings for SAC/TQC: 0.95).
     pub gamma: f32,
-    /// Targets are clipped to [−clip_return, 0] (baselines: 1 / (1 − γ) = 50).
+    /// DDPG: targets are clipped to [−clip_return, 0] (baselines: 1 / (1 − γ) = 50). SAC and
+    /// TQC do not clip (SB3 does not): their targets carry the entropy bonus.
     pub clip_return: f32,
-    /// Weight of the L2 penalty on the actor's (normalised) actions (baselines: 1.0).
+    /// DDPG: weight of the L2 penalty on the actor's (normalised) actions (baselines: 1.0).
     pub action_l2: f32,
     /// Actions are tanh · max_u (Fetch: 1).
     pub max_u: f32,
@@ -39,11 +73,38 @@ pub struct DdpgConfig {
     pub batch_size: u32,
     /// Updates between policy publications to the actors (one baselines cycle: 40).
     pub publish_every: u64,
+    /// SAC/TQC: the entropy coefficient α at the start (SB3's `ent_coef="auto"`: 1.0).
+    pub initial_alpha: f32,
+    /// SAC/TQC: Adam learning rate of log α (SB3: the learning rate of the networks).
+    pub alpha_lr: f64,
+    /// SAC/TQC: the target entropy per action dimension; α is tuned so the policy's entropy
+    /// tracks target_entropy_per_dim · action_dim (SB3's default −dim(A): −1).
+    pub target_entropy_per_dim: f32,
+    /// SAC/TQC: the actor's log standard deviations are clamped to [log_std_min,
+    /// log_std_max] (SB3: −20, 2).
+    pub log_std_min: f32,
+    pub log_std_max: f32,
+    /// SAC/TQC: critics in the ensemble (SAC: 2, the twin critics; TQC: the zoo's Fetch
+    /// settings use 2, the TQC paper 5).
+    pub critics: usize,
+    /// TQC: quantiles each critic outputs (sb3-contrib and the TQC paper: 25).
+    pub quantiles: usize,
+    /// TQC: the top quantiles dropped per critic from the pooled target (sb3-contrib and
+    /// the TQC paper's Fetch-like tasks: 2).
+    pub drop_quantiles: usize,
 }
 
-impl Default for DdpgConfig {
+impl Default for LearnerConfig {
     fn default() -> Self {
-        Self {
+        Self::defaults(Algo::Ddpg)
+    }
+}
+
+impl LearnerConfig {
+    /// Every hyper-parameter's default for `algo`.
+    pub fn defaults(algo: Algo) -> Self {
+        let ddpg = Self {
+            algo: Algo::Ddpg,
             layers: 3,
             hidden: 256,
             actor_lr: 1e-3,
@@ -60,14 +121,51 @@ impl Default for DdpgConfig {
             norm_eps: 0.01,
             batch_size: 256,
             publish_every: 40,
+            initial_alpha: 1.0,
+            alpha_lr: 1e-3,
+            target_entropy_per_dim: -1.0,
+            log_std_min: -20.0,
+            log_std_max: 2.0,
+            critics: 2,
+            quantiles: 25,
+            drop_quantiles: 2,
+        };
+        match algo {
+            Algo::Ddpg => ddpg,
+            // The zoo's Fetch settings (hyperparams/tqc.yml, her.yml): γ 0.95, τ 0.05,
+            // learning rate 1e-3, targets moved every update. Its [512, 512, 512] networks
+            // and 2,048-transition batches are left to --set: on two cores the 256-unit
+            // networks of DDPG are what a run can afford.
+            Algo::Sac | Algo::Tqc => Self {
+                algo,
+                gamma: 0.95,
+                target_every: 1,
+                ..ddpg
+            },
         }
     }
-}
 
-impl DdpgConfig {
-    /// Reads a TOML file of overrides (any subset of the fields).
-    pub fn from_toml(text: &str) -> Result<Self, toml::de::Error> {
-        toml::from_str(text)
+    /// Reads a TOML file of overrides (any subset of the fields) over the defaults of the
+    /// algorithm that `algo` names, else the file's own `algo`, else DDPG; a file whose
+    /// `algo` is not `algo` is refused.
+    pub fn from_toml(text: &str, algo: Option<Algo>) -> Result<Self, ConfigError> {
+        let table: toml::Table = text.parse().map_err(ConfigError::Toml)?;
+        let named: Option<Algo> = match table.get("algo") {
+            Some(v) => Some(v.clone().try_into().map_err(ConfigError::Toml)?),
+            None => None,
+        };
+        let algo = match (algo, named) {
+            (Some(a), Some(b)) if a != b => {
+                return Err(ConfigError::OtherAlgo {
+                    asked: a.name(),
+                    file: b.name(),
+                });
+            }
+            (a, b) => a.or(b).unwrap_or_default(),
+        };
+        let mut merged = Self::defaults(algo).table();
+        merged.extend(table);
+        merged.try_into().map_err(ConfigError::Toml)
     }
 
     fn table(&self) -> toml::Table {
@@ -83,6 +181,34 @@ impl DdpgConfig {
                 format!("{key} = {} (asked: {})", shown(value), shown(&theirs[key]))
             })
             .collect()
+    }
+
+    /// The first setting no training step can run with, named with the fix.
+    pub fn check(&self) -> Result<(), InvalidConfig> {
+        let refuse = |why: &str| Err(InvalidConfig(why.to_owned()));
+        if self.batch_size == 0 || self.publish_every == 0 || self.target_every == 0 {
+            return refuse("batch_size, publish_every and target_every must be positive");
+        }
+        if self.algo == Algo::Ddpg {
+            return Ok(());
+        }
+        if self.critics == 0 {
+            return refuse("critics must be at least 1");
+        }
+        if self.algo == Algo::Tqc && (self.quantiles == 0 || self.drop_quantiles >= self.quantiles)
+        {
+            return refuse("drop_quantiles must be below quantiles, so that a target is left");
+        }
+        if self.log_std_min.is_nan()
+            || self.log_std_max.is_nan()
+            || self.log_std_min > self.log_std_max
+        {
+            return refuse("log_std_min must not be above log_std_max");
+        }
+        if self.initial_alpha.is_nan() || self.initial_alpha <= 0.0 {
+            return refuse("initial_alpha must be positive (α is tuned through its logarithm)");
+        }
+        Ok(())
     }
 
     /// Applies `key=value` overrides, values in TOML syntax.
@@ -121,6 +247,21 @@ fn shown(value: &toml::Value) -> String {
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
+#[error("{0}")]
+pub struct InvalidConfig(String);
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error(transparent)]
+    Toml(toml::de::Error),
+    #[error("--algo {asked} was given, but the file is for algo = \"{file}\"; drop one")]
+    OtherAlgo {
+        asked: &'static str,
+        file: &'static str,
+    },
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
 pub enum OverrideError {
     #[error("{0:?} is not KEY=VALUE with a TOML value (e.g. gamma=0.95)")]
     Syntax(String),
@@ -136,21 +277,64 @@ mod tests {
 
     #[test]
     fn toml_overrides_only_what_it_names() {
-        let c = DdpgConfig::from_toml("gamma = 0.9\nhidden = 64\n").unwrap();
+        let c = LearnerConfig::from_toml("gamma = 0.9\nhidden = 64\n", None).unwrap();
         assert_eq!((c.gamma, c.hidden, c.polyak), (0.9, 64, 0.95));
-        let err = DdpgConfig::from_toml("gama = 0.9").unwrap_err().to_string();
+        let err = LearnerConfig::from_toml("gama = 0.9", None)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("gama"), "{err}");
     }
 
     #[test]
+    fn a_file_takes_the_defaults_of_its_algorithm_and_refuses_another() {
+        let sac = LearnerConfig::from_toml("algo = \"sac\"\nhidden = 64\n", None).unwrap();
+        assert_eq!((sac.algo, sac.gamma, sac.hidden), (Algo::Sac, 0.95, 64));
+        let tqc = LearnerConfig::from_toml("critics = 5", Some(Algo::Tqc)).unwrap();
+        assert_eq!((tqc.algo, tqc.target_every, tqc.critics), (Algo::Tqc, 1, 5));
+        let resolved = toml::to_string(&tqc).unwrap();
+        assert_eq!(LearnerConfig::from_toml(&resolved, None).unwrap(), tqc);
+        let err = LearnerConfig::from_toml(&resolved, Some(Algo::Sac)).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ConfigError::OtherAlgo {
+                    asked: "sac",
+                    file: "tqc"
+                }
+            ),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn settings_no_step_can_run_with_are_refused() {
+        let tqc = LearnerConfig::defaults(Algo::Tqc);
+        assert_eq!(tqc.check(), Ok(()));
+        for (bad, fix) in [
+            ("drop_quantiles=25", "below quantiles"),
+            ("critics=0", "at least 1"),
+            ("log_std_min=3.0", "log_std_min"),
+            ("initial_alpha=0.0", "initial_alpha"),
+            ("target_every=0", "must be positive"),
+        ] {
+            let c = tqc.with_overrides(&[bad.into()]).unwrap();
+            let e = c.check().unwrap_err().to_string();
+            assert!(e.contains(fix), "{bad}: {e}");
+        }
+        // DDPG reads none of SAC's and TQC's fields.
+        let ddpg = LearnerConfig::default().with_overrides(&["critics=0".into()]);
+        assert_eq!(ddpg.unwrap().check(), Ok(()));
+    }
+
+    #[test]
     fn differences_name_each_changed_field() {
-        let asked = DdpgConfig {
+        let asked = LearnerConfig {
             gamma: 0.9,
             hidden: 64,
-            ..DdpgConfig::default()
+            ..LearnerConfig::default()
         };
         assert_eq!(
-            DdpgConfig::default().differences(&asked),
+            LearnerConfig::default().differences(&asked),
             vec!["gamma = 0.98 (asked: 0.9)", "hidden = 256 (asked: 64)"]
         );
         assert!(asked.differences(&asked.clone()).is_empty());
@@ -158,23 +342,23 @@ mod tests {
 
     #[test]
     fn cli_overrides_name_fields_and_check_types() {
-        let c = DdpgConfig::default()
+        let c = LearnerConfig::default()
             .with_overrides(&["batch_size=1280".into(), "polyak = 0.9".into()])
             .unwrap();
         assert_eq!((c.batch_size, c.polyak, c.gamma), (1280, 0.9, 0.98));
-        let unknown = DdpgConfig::default()
+        let unknown = LearnerConfig::default()
             .with_overrides(&["batchsize=1".into()])
             .unwrap_err();
         assert!(
             matches!(&unknown, OverrideError::UnknownKey { fields, .. } if fields.contains("batch_size"))
         );
         assert!(
-            DdpgConfig::default()
+            LearnerConfig::default()
                 .with_overrides(&["gamma".into()])
                 .is_err()
         );
         assert!(
-            DdpgConfig::default()
+            LearnerConfig::default()
                 .with_overrides(&["batch_size=\"big\"".into()])
                 .is_err()
         );

@@ -7,10 +7,11 @@ use burn::prelude::*;
 use ker_proto::v1 as pb;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::{Agent, AgentState};
 use crate::batch::{Dims, TrainBatch};
-use crate::config::DdpgConfig;
+use crate::config::LearnerConfig;
 use crate::networks::{ImportError, LayerParams, Mlp, scalar};
-use crate::normalizer::Normalizer;
+use crate::normalizer::{Normalizer, network_inputs};
 
 /// Losses and diagnostics of one update, for progress output and TensorBoard.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -23,10 +24,14 @@ pub struct UpdateStats {
     /// L2 norms of each network's gradients over all its parameters, before Adam.
     pub critic_grad_norm: f32,
     pub actor_grad_norm: f32,
+    /// SAC/TQC: the entropy coefficient this update weighed the entropy with.
+    pub alpha: Option<f32>,
+    /// SAC/TQC: the mean log-density of the policy's actions on the batch (−entropy).
+    pub log_prob_mean: Option<f32>,
 }
 
 pub struct Ddpg {
-    pub config: DdpgConfig,
+    pub config: LearnerConfig,
     pub dims: Dims,
     /// The autodiff device the main networks train on.
     device: Device,
@@ -45,7 +50,7 @@ pub struct Ddpg {
 /// Network parameters and normalisers, for checkpoints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DdpgState {
-    pub config: DdpgConfig,
+    pub config: LearnerConfig,
     pub dims: Dims,
     pub updates: u64,
     pub actor: Vec<LayerParams>,
@@ -58,7 +63,7 @@ pub struct DdpgState {
 
 impl Ddpg {
     /// `device` is a plain device; the networks train on its autodiff decoration.
-    pub fn new(config: DdpgConfig, dims: Dims, device: &Device) -> Self {
+    pub fn new(config: LearnerConfig, dims: Dims, device: &Device) -> Self {
         let device = device.clone().autodiff();
         let inputs = dims.obs + dims.goal;
         let actor = Mlp::new(inputs, config.hidden, config.layers, dims.action, &device);
@@ -91,26 +96,8 @@ impl Ddpg {
         }
     }
 
-    /// Normalised network inputs [o, g] for each set of observation rows, all paired with
-    /// the same goal rows.
     fn inputs<const N: usize>(&self, observations: [&[f32]; N], goals: &[f32]) -> [Vec<f32>; N] {
-        let (om, os) = (self.obs_norm.mean(), self.obs_norm.std());
-        let (gm, gs) = (self.goal_norm.mean(), self.goal_norm.std());
-        let mut goals = goals.to_vec();
-        self.goal_norm.apply(&mut goals, &gm, &gs);
-        observations.map(|obs| {
-            let mut o = obs.to_vec();
-            self.obs_norm.apply(&mut o, &om, &os);
-            let mut x = Vec::with_capacity(o.len() + goals.len());
-            for (orow, grow) in o
-                .chunks_exact(self.dims.obs)
-                .zip(goals.chunks_exact(self.dims.goal))
-            {
-                x.extend_from_slice(orow);
-                x.extend_from_slice(grow);
-            }
-            x
-        })
+        network_inputs(&self.obs_norm, &self.goal_norm, observations, goals)
     }
 
     /// One update of the critic and the actor on a batch; moves the targets every
@@ -209,6 +196,8 @@ impl Ddpg {
             target_q_mean,
             critic_grad_norm,
             actor_grad_norm,
+            alpha: None,
+            log_prob_mean: None,
         }
     }
 
@@ -222,6 +211,7 @@ impl Ddpg {
             layers: self.actor.valid().to_proto_layers(),
             max_action: self.config.max_u,
             updates: self.updates,
+            ..Default::default()
         }
     }
 
@@ -274,7 +264,12 @@ impl Ddpg {
         }
         let mut d = Self::new(state.config.clone(), state.dims, device);
         let plain = d.device.clone().inner();
-        let network = |network: &'static str| move |source| StateError::Network { network, source };
+        let network = |network: &'static str| {
+            move |source| StateError::Network {
+                network: network.to_owned(),
+                source,
+            }
+        };
         d.actor = d
             .actor
             .import(&state.actor, &d.device)
@@ -316,24 +311,96 @@ impl Ddpg {
     }
 }
 
+impl Ddpg {
+    /// A learner from an agent state of DDPG's names (see [`crate::agent`]).
+    pub fn from_agent_state(state: AgentState, device: &Device) -> Result<Self, StateError> {
+        let actor_optim = state.optimizer("actor")?;
+        let critic_optim = state.optimizer("critic")?;
+        let network = |name| state.network(name).map(<[LayerParams]>::to_vec);
+        let ddpg = DdpgState {
+            actor: network("actor")?,
+            critic: network("critic")?,
+            target_actor: network("target_actor")?,
+            target_critic: network("target_critic")?,
+            config: state.config,
+            dims: state.dims,
+            updates: state.updates,
+            obs_norm: state.obs_norm,
+            goal_norm: state.goal_norm,
+        };
+        Self::restore(ddpg, actor_optim, critic_optim, device)
+    }
+}
+
+impl Agent for Ddpg {
+    fn config(&self) -> &LearnerConfig {
+        &self.config
+    }
+
+    fn dims(&self) -> Dims {
+        self.dims
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn update(&mut self, batch: &TrainBatch) -> UpdateStats {
+        Ddpg::update(self, batch)
+    }
+
+    fn policy(&self, version: u64, env_id: &str) -> pb::Policy {
+        Ddpg::policy(self, version, env_id)
+    }
+
+    fn snapshot(&self) -> Result<AgentState, StateError> {
+        let (actor_optim, critic_optim) = self.optimizer_bytes()?;
+        let s = self.state();
+        Ok(AgentState {
+            networks: [
+                ("actor", s.actor),
+                ("critic", s.critic),
+                ("target_actor", s.target_actor),
+                ("target_critic", s.target_critic),
+            ]
+            .into_iter()
+            .map(|(name, layers)| (name.to_owned(), layers))
+            .collect(),
+            vectors: Default::default(),
+            optimizers: [("actor", actor_optim), ("critic", critic_optim)]
+                .into_iter()
+                .map(|(name, bytes)| (name.to_owned(), bytes))
+                .collect(),
+            config: s.config,
+            dims: s.dims,
+            updates: s.updates,
+            seed: 0,
+            obs_norm: s.obs_norm,
+            goal_norm: s.goal_norm,
+        })
+    }
+}
+
 /// Why a learner's state cannot be restored or saved.
 #[derive(Debug, thiserror::Error)]
 pub enum StateError {
+    #[error("the state has no {0}")]
+    Missing(String),
     #[error("the {network}'s parameters: {source}")]
     Network {
-        network: &'static str,
+        network: String,
         source: ImportError,
     },
     /// burn's optimiser records give only a Debug form, kept here as text.
     #[error("the {which} optimiser's state: {reason}")]
-    Optimizer { which: &'static str, reason: String },
+    Optimizer { which: String, reason: String },
     #[error("the {which} normaliser's statistics are not {dim} wide, or its count is not a count")]
     Normalizer { which: &'static str, dim: usize },
 }
 
 fn optimizer<E: std::fmt::Debug>(which: &'static str) -> impl Fn(E) -> StateError {
     move |e| StateError::Optimizer {
-        which,
+        which: which.to_owned(),
         reason: format!("{e:?}"),
     }
 }

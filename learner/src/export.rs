@@ -3,18 +3,24 @@
 //!
 //! It holds exactly what the policy service sends the actors (`pb::Policy`), so an
 //! exported policy acts as the actors' copy of the same version does. Layout, format
-//! `ker-policy/1`, all tensors f32:
+//! `ker-policy/2`, all tensors f32:
 //! - `obs.mean`, `obs.std` `[obs_dim]`, `goal.mean`, `goal.std` `[goal_dim]`: the
 //!   normalisers (std already floored); normalised inputs are clipped to ±`obs_clip`,
 //!   ±`goal_clip`;
 //! - `layers.{i}.weight` `[inputs, outputs]` (x @ W, as burn's Linear keeps it) and
 //!   `layers.{i}.bias` `[outputs]`, for i in 0..`layers`, each followed by the
 //!   activation named in `activations`;
-//! - actions are `max_action` · the last layer's output.
+//! - actions are `max_action` · the last layer's output: the deterministic policy, which
+//!   evaluation runs;
+//! - SAC and TQC only: `log_std.weight` `[hidden, action_dim]` and `log_std.bias`
+//!   `[action_dim]`, the log standard deviation head on the last hidden layer's output,
+//!   clamped to [`log_std_min`, `log_std_max`]: sampling max_action · tanh(m + σ·ε), m the
+//!   last layer's output before its tanh, is how the training actors explore with it.
 //!
-//! Metadata (strings): `format`, `env_id`, `obs_dim`, `goal_dim`, `action_dim`, `layers`,
-//! `activations` (comma-separated: relu, tanh, identity), `obs_clip`, `goal_clip`,
-//! `max_action`, `policy_version`, `updates`.
+//! Metadata (strings): `format`, `algorithm` (ddpg, sac, tqc), `env_id`, `obs_dim`,
+//! `goal_dim`, `action_dim`, `layers`, `activations` (comma-separated: relu, tanh,
+//! identity), `obs_clip`, `goal_clip`, `max_action`, `policy_version`, `updates`; SAC and
+//! TQC add `log_std_min`, `log_std_max`. Format `ker-policy/1` (no `algorithm`) is DDPG's.
 //!
 //! The `safetensors` crate is the one burn's own store uses; it is called directly
 //! because the file also holds the normalisers and the metadata, which are not part of a
@@ -28,11 +34,12 @@ use std::path::{Path, PathBuf};
 use ker_proto::v1 as pb;
 use safetensors::tensor::{Dtype, TensorView};
 
+use crate::agent;
 use crate::batch::Dims;
 use crate::checkpoint::{self, CheckpointError};
-use crate::ddpg::{Ddpg, StateError};
+use crate::ddpg::StateError;
 
-pub const FORMAT: &str = "ker-policy/1";
+pub const FORMAT: &str = "ker-policy/2";
 
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
@@ -80,6 +87,14 @@ impl Entry {
             shape,
             bytes: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
         })
+    }
+}
+
+fn algorithm_name(a: pb::Algorithm) -> &'static str {
+    match a {
+        pb::Algorithm::Ddpg => "ddpg",
+        pb::Algorithm::Sac => "sac",
+        pb::Algorithm::Tqc => "tqc",
     }
 }
 
@@ -138,8 +153,10 @@ pub fn to_safetensors(policy: &pb::Policy, dims: Dims) -> Result<Vec<u8>, Export
         .iter()
         .map(|l| activation_name(l.activation))
         .collect();
-    let metadata = HashMap::from([
+    let algorithm = policy.algorithm();
+    let mut metadata = HashMap::from([
         ("format".to_owned(), FORMAT.to_owned()),
+        ("algorithm".to_owned(), algorithm_name(algorithm).to_owned()),
         ("env_id".to_owned(), policy.env_id.clone()),
         ("obs_dim".to_owned(), dims.obs.to_string()),
         ("goal_dim".to_owned(), dims.goal.to_string()),
@@ -152,6 +169,32 @@ pub fn to_safetensors(policy: &pb::Policy, dims: Dims) -> Result<Vec<u8>, Export
         ("policy_version".to_owned(), policy.version.to_string()),
         ("updates".to_owned(), policy.updates.to_string()),
     ]);
+    if algorithm != pb::Algorithm::Ddpg {
+        let head = policy
+            .log_std
+            .as_ref()
+            .ok_or(ExportError::Missing("log_std head"))?;
+        let hidden = policy.layers[policy.layers.len() - 1].inputs as usize;
+        if head.inputs as usize != hidden || head.outputs as usize != dims.action {
+            return Err(ExportError::Shape {
+                field: "log_std's inputs x outputs".into(),
+                found: (head.inputs * head.outputs) as usize,
+                expected: hidden * dims.action,
+            });
+        }
+        entries.push(Entry::new(
+            "log_std.weight".into(),
+            vec![hidden, dims.action],
+            &head.weight,
+        )?);
+        entries.push(Entry::new(
+            "log_std.bias".into(),
+            vec![dims.action],
+            &head.bias,
+        )?);
+        metadata.insert("log_std_min".into(), policy.log_std_min.to_string());
+        metadata.insert("log_std_max".into(), policy.log_std_max.to_string());
+    }
     let views = entries
         .iter()
         .map(|e| {
@@ -190,14 +233,8 @@ pub fn from_checkpoint(dir: &Path, out: &Path) -> Result<pb::Policy, ExportError
         .ok_or_else(|| ExportError::NoCheckpoint(dir.into()))?
         .checkpoint;
     let dims = ck.state.dims;
-    let ddpg = Ddpg::restore(
-        ck.state,
-        ck.actor_optim,
-        ck.critic_optim,
-        &burn::prelude::Device::flex(),
-    )
-    .map_err(ExportError::Restore)?;
-    let policy = ddpg.policy(ck.policy_version, &ck.env_id);
+    let agent = agent::restore(ck.state, &burn::prelude::Device::flex())?;
+    let policy = agent.policy(ck.policy_version, &ck.env_id);
     write(out, &policy, dims)?;
     Ok(policy)
 }
@@ -231,6 +268,7 @@ mod tests {
             ],
             max_action: 1.0,
             updates: 280,
+            ..Default::default()
         }
     }
 

@@ -1,4 +1,4 @@
-//! `learner`: trains DDPG + HER on the replay server's batches and serves the policy.
+//! `learner`: trains DDPG, SAC or TQC on the replay server's batches and serves the policy.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -9,7 +9,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use ker_proto::v1::replay_service_client::ReplayServiceClient;
 use ker_runtime::access::ServerArgs;
 use ker_runtime::metrics::MetricsArgs;
-use learner::config::DdpgConfig;
+use learner::config::{Algo, LearnerConfig};
 use learner::run::{Learner, RunConfig};
 use learner::trainer::{Limits, Schedule};
 use tokio::runtime::Runtime;
@@ -32,7 +32,7 @@ enum DeviceKind {
 #[derive(Parser)]
 #[command(
     version,
-    about = "DDPG + HER learner: trains on HER + GER batches from the replay server and serves policy weights to the actors",
+    about = "DDPG, SAC or TQC learner: trains on HER + GER batches from the replay server and serves policy weights to the actors",
     args_conflicts_with_subcommands = true
 )]
 struct Cli {
@@ -82,7 +82,11 @@ struct Train {
     /// Folder for progress.csv and checkpoints/.
     #[arg(long, default_value = "runs/learner")]
     run_dir: PathBuf,
-    /// TOML file overriding any DDPG hyper-parameter (see learner/src/config.rs for the fields).
+    /// The training step: its hyper-parameters' defaults are this algorithm's (default:
+    /// the --config file's `algo`, else ddpg).
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    /// TOML file overriding any hyper-parameter (see learner/src/config.rs for the fields).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Override one hyper-parameter after --config, in TOML syntax: `--set gamma=0.95`,
@@ -184,21 +188,20 @@ fn answering(device: Device, failed: &str, hint: &str) -> Result<Device> {
     }
 }
 
-fn ddpg_config(cli: &Train) -> Result<DdpgConfig> {
+fn learner_config(cli: &Train) -> Result<LearnerConfig> {
     let mut c = match &cli.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("cannot read --config {}", path.display()))?;
-            DdpgConfig::from_toml(&text).with_context(|| format!("--config {}", path.display()))?
+            LearnerConfig::from_toml(&text, cli.algo)
+                .with_context(|| format!("--config {}", path.display()))?
         }
-        None => DdpgConfig::default(),
+        None => LearnerConfig::defaults(cli.algo.unwrap_or_default()),
     };
     if !cli.set.is_empty() {
         c = c.with_overrides(&cli.set).context("--set")?;
     }
-    if c.batch_size == 0 || c.publish_every == 0 || c.target_every == 0 {
-        bail!("batch_size, publish_every and target_every must be positive");
-    }
+    c.check().context("the hyper-parameters")?;
     Ok(c)
 }
 
@@ -220,7 +223,7 @@ fn run_config(cli: &Train) -> Result<RunConfig> {
         .connect_lazy(&cli.replay)
         .context("--replay")?;
     Ok(RunConfig {
-        ddpg: ddpg_config(cli)?,
+        hparams: learner_config(cli)?,
         device: device(cli.device)?,
         schedule: schedule(cli)?,
         access: cli.access.resolve(cli.listen)?,
@@ -316,6 +319,7 @@ fn export(e: &Export) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use learner::agent::Agent;
     use learner::batch::Dims;
     use learner::checkpoint::{self, Checkpoint};
     use learner::ddpg::Ddpg;
@@ -339,7 +343,7 @@ mod tests {
             Cli::try_parse_from(["learner", "--set", "batch_size=1280", "--set", "gamma=0.9"])
                 .unwrap()
                 .train;
-        let c = ddpg_config(&cli).unwrap();
+        let c = learner_config(&cli).unwrap();
         assert_eq!((c.batch_size, c.gamma, c.polyak), (1280, 0.9, 0.95));
         assert_eq!(cli.env, "FetchPush-v4");
     }
@@ -349,16 +353,12 @@ mod tests {
         let cli = Cli::try_parse_from(["learner", "--set", "batch_size=0"])
             .unwrap()
             .train;
-        assert!(
-            ddpg_config(&cli)
-                .unwrap_err()
-                .to_string()
-                .contains("must be positive")
-        );
+        let err = format!("{:#}", learner_config(&cli).unwrap_err());
+        assert!(err.contains("must be positive"), "{err}");
         let cli = Cli::try_parse_from(["learner", "--set", "lr=0.1"])
             .unwrap()
             .train;
-        let err = format!("{:#}", ddpg_config(&cli).unwrap_err());
+        let err = format!("{:#}", learner_config(&cli).unwrap_err());
         assert!(err.contains("actor_lr"), "{err}");
         #[cfg(not(feature = "cuda"))]
         assert!(
@@ -385,16 +385,13 @@ mod tests {
             goal: 2,
             action: 2,
         };
-        let ddpg = Ddpg::new(DdpgConfig::default(), dims, &Device::flex());
-        let (actor_optim, critic_optim) = ddpg.optimizer_bytes().unwrap();
+        let ddpg = Ddpg::new(LearnerConfig::default(), dims, &Device::flex());
         let dir = run_dir.join("checkpoints");
         let ck = Checkpoint {
             env_id: "FetchPush-v4".into(),
             policy_version: 1,
             elapsed_s: 0.0,
-            state: ddpg.state(),
-            actor_optim,
-            critic_optim,
+            state: ddpg.snapshot().unwrap(),
         };
         checkpoint::save(&dir, &ck).unwrap();
         let rt = tokio::runtime::Runtime::new().unwrap();

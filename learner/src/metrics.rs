@@ -22,6 +22,8 @@ pub struct UpdateMetrics {
     target_q_mean: Gauge,
     critic_grad_norm: Gauge,
     actor_grad_norm: Gauge,
+    /// SAC/TQC only: the entropy coefficient.
+    alpha: Gauge,
     policy_version: Gauge,
 }
 
@@ -38,6 +40,7 @@ impl UpdateMetrics {
             target_q_mean: gauge!("ker_learner_target_q_mean"),
             critic_grad_norm: gauge!("ker_learner_grad_norm", "net" => "critic"),
             actor_grad_norm: gauge!("ker_learner_grad_norm", "net" => "actor"),
+            alpha: gauge!("ker_learner_entropy_alpha"),
             policy_version: gauge!("ker_learner_policy_version"),
         }
     }
@@ -54,6 +57,9 @@ impl UpdateMetrics {
         self.target_q_mean.set(s.target_q_mean as f64);
         self.critic_grad_norm.set(s.critic_grad_norm as f64);
         self.actor_grad_norm.set(s.actor_grad_norm as f64);
+        if let Some(alpha) = s.alpha {
+            self.alpha.set(alpha as f64);
+        }
         self.policy_version.set(version as f64);
     }
 }

@@ -1,5 +1,6 @@
 //! The actor and critic MLPs: `layers` hidden ReLU layers of `hidden` units and a linear
-//! output; the actor ends in tanh.
+//! output; DDPG's actor ends in tanh. [`Ensemble`]: SAC's and TQC's critics, several MLPs
+//! trained by one optimiser.
 
 use burn::module::{Param, ParamId};
 use burn::nn::{Initializer, Linear, LinearConfig};
@@ -43,14 +44,17 @@ impl Mlp {
 
     /// ReLU between layers; the output is linear.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let last = self.layers.len() - 1;
-        self.layers.iter().enumerate().fold(x, |x, (i, l)| {
-            if i < last {
-                relu(l.forward(x))
-            } else {
-                l.forward(x)
-            }
-        })
+        self.output_layer().forward(self.features(x))
+    }
+
+    /// The last hidden layer's output: every layer but the last, each followed by ReLU.
+    pub fn features(&self, x: Tensor<2>) -> Tensor<2> {
+        let hidden = &self.layers[..self.layers.len() - 1];
+        hidden.iter().fold(x, |x, l| relu(l.forward(x)))
+    }
+
+    pub fn output_layer(&self) -> &Linear {
+        self.layers.last().expect("an MLP has an output layer")
     }
 
     /// The actor's action: tanh of the output, times max_u.
@@ -108,6 +112,11 @@ impl Mlp {
     /// The L2 norm of this network's gradients in `grads`, over every weight and bias;
     /// summed on the device, read back once.
     pub fn grad_norm(&self, grads: &GradientsParams) -> f32 {
+        grad_norm(std::slice::from_ref(self), grads)
+    }
+
+    /// The sum of squares of this network's gradients, on the device.
+    fn grad_squares(&self, grads: &GradientsParams) -> Option<Tensor<1>> {
         let squares = self.layers.iter().flat_map(|l| {
             let w = grads.get::<2>(l.weight.id).map(|g| g.square().sum());
             let b = l
@@ -117,9 +126,7 @@ impl Mlp {
                 .map(|g| g.square().sum());
             [w, b].into_iter().flatten()
         });
-        squares
-            .reduce(|a, b| a + b)
-            .map_or(0.0, |total| scalar(total).sqrt())
+        squares.reduce(|a, b| a + b)
     }
 
     /// Every parameter with its id (the optimiser's state is keyed by it), for checkpoints.
@@ -180,7 +187,60 @@ impl Mlp {
     }
 }
 
-/// One layer's parameters as a checkpoint stores them.
+/// The L2 norm of the gradients in `grads` over every parameter of `networks`.
+pub fn grad_norm(networks: &[Mlp], grads: &GradientsParams) -> f32 {
+    networks
+        .iter()
+        .filter_map(|n| n.grad_squares(grads))
+        .reduce(|a, b| a + b)
+        .map_or(0.0, |total| scalar(total).sqrt())
+}
+
+/// Critics that train together under one optimiser: SAC's twin Q networks, TQC's
+/// quantile critics. Each member sees the same input.
+#[derive(Module, Debug)]
+pub struct Ensemble {
+    pub members: Vec<Mlp>,
+}
+
+impl Ensemble {
+    pub fn new(
+        count: usize,
+        inputs: usize,
+        hidden: usize,
+        layers: usize,
+        outputs: usize,
+        device: &Device,
+    ) -> Self {
+        Self {
+            members: (0..count)
+                .map(|_| Mlp::new(inputs, hidden, layers, outputs, device))
+                .collect(),
+        }
+    }
+
+    /// Each member's output, stacked: [rows, members, outputs].
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<3> {
+        let outputs = self.members.iter().map(|m| m.forward(x.clone())).collect();
+        Tensor::stack(outputs, 1)
+    }
+
+    pub fn polyak_from(self, source: &Ensemble, polyak: f32) -> Ensemble {
+        Ensemble {
+            members: self
+                .members
+                .into_iter()
+                .zip(&source.members)
+                .map(|(t, s)| t.polyak_from(s, polyak))
+                .collect(),
+        }
+    }
+
+    pub fn grad_norm(&self, grads: &GradientsParams) -> f32 {
+        grad_norm(&self.members, grads)
+    }
+}
+
 /// Why saved parameters do not fit a network.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ImportError {
@@ -195,6 +255,7 @@ pub enum ImportError {
     },
 }
 
+/// One layer's parameters as a checkpoint stores them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LayerParams {
     pub weight_id: u64,

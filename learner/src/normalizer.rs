@@ -116,6 +116,33 @@ impl Normalizer {
     }
 }
 
+/// Normalised network inputs [o, g] for each set of observation rows, all paired with the
+/// same goal rows: one row of `obs.dim() + goal.dim()` values per goal row.
+pub fn network_inputs<const N: usize>(
+    obs: &Normalizer,
+    goal: &Normalizer,
+    observations: [&[f32]; N],
+    goals: &[f32],
+) -> [Vec<f32>; N] {
+    let (om, os) = (obs.mean(), obs.std());
+    let (gm, gs) = (goal.mean(), goal.std());
+    let mut goals = goals.to_vec();
+    goal.apply(&mut goals, &gm, &gs);
+    observations.map(|rows| {
+        let mut o = rows.to_vec();
+        obs.apply(&mut o, &om, &os);
+        let mut x = Vec::with_capacity(o.len() + goals.len());
+        for (orow, grow) in o
+            .chunks_exact(obs.dim())
+            .zip(goals.chunks_exact(goal.dim()))
+        {
+            x.extend_from_slice(orow);
+            x.extend_from_slice(grow);
+        }
+        x
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

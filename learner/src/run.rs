@@ -14,10 +14,11 @@ use tokio::net::TcpListener;
 use tokio::runtime::Runtime;
 use tokio_util::sync::CancellationToken;
 
+use crate::agent::{self, Agent};
 use crate::batch::Dims;
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
-use crate::config::DdpgConfig;
-use crate::ddpg::{Ddpg, StateError};
+use crate::config::LearnerConfig;
+use crate::ddpg::StateError;
 use crate::metrics::MetricsSink;
 use crate::policy_service::{Publisher, serve};
 use crate::prefetch;
@@ -28,7 +29,8 @@ use crate::wiring::BatchSource;
 
 /// Everything a learner process runs with.
 pub struct RunConfig {
-    pub ddpg: DdpgConfig,
+    /// The hyper-parameters, the algorithm among them.
+    pub hparams: LearnerConfig,
     pub device: Device,
     /// The replay table trained on.
     pub env_id: String,
@@ -110,7 +112,7 @@ impl Learner {
         std::fs::create_dir_all(&config.run_dir)
             .map_err(io("create --run-dir", &config.run_dir))?;
         let resumed = resume_point(&config)?;
-        write_resolved(&config.run_dir, &config.ddpg)?;
+        write_resolved(&config.run_dir, &config.hparams)?;
         Ok(Self { config, resumed })
     }
 
@@ -176,7 +178,7 @@ fn train(
         config.replay_addr.clone(),
         prefetch::Sampling {
             env_id: config.env_id.clone(),
-            batch_size: config.ddpg.batch_size,
+            batch_size: config.hparams.batch_size,
             seed: config.seed,
         },
         config.prefetch,
@@ -189,7 +191,7 @@ fn train(
     if let Some(seed) = config.seed {
         config.device.seed(seed);
     }
-    let (ddpg, resume) = restore(config, resumed, first.dims)?;
+    let (agent, resume) = restore(config, resumed, first.dims)?;
     let wiring = Wiring {
         batches: Box::new(batches),
         policies: Box::new(publisher),
@@ -203,9 +205,9 @@ fn train(
         limits: config.limits,
         schedule: config.schedule,
     };
-    let mut trainer = Trainer::new(ddpg, resume, first, run, wiring);
+    let mut trainer = Trainer::new(agent, resume, first, run, wiring);
     let reason = trainer.run(on_progress)?;
-    Ok(Some((reason, trainer.ddpg().updates)))
+    Ok(Some((reason, trainer.agent().updates())))
 }
 
 /// Where progress rows go: progress.csv, and TensorBoard and Prometheus when asked.
@@ -250,7 +252,7 @@ fn resume_point(config: &RunConfig) -> Result<Option<Checkpoint>, RunError> {
             env: config.env_id.clone(),
         });
     }
-    let changed = ck.state.config.differences(&config.ddpg);
+    let changed = ck.state.config.differences(&config.hparams);
     if !changed.is_empty() {
         return Err(RunError::OtherConfig { dir, changed });
     }
@@ -262,10 +264,11 @@ fn restore(
     config: &RunConfig,
     resumed: Option<Checkpoint>,
     dims: Dims,
-) -> Result<(Ddpg, Resume), RunError> {
+) -> Result<(Box<dyn Agent>, Resume), RunError> {
     let Some(ck) = resumed else {
-        let ddpg = Ddpg::new(config.ddpg.clone(), dims, &config.device);
-        return Ok((ddpg, Resume::default()));
+        let seed = config.seed.unwrap_or_else(rand::random);
+        let agent = agent::fresh(config.hparams.clone(), dims, &config.device, seed);
+        return Ok((agent, Resume::default()));
     };
     if ck.state.dims != dims {
         return Err(RunError::OtherDims {
@@ -277,18 +280,18 @@ fn restore(
         version: ck.policy_version,
         elapsed_s: ck.elapsed_s,
     };
-    let ddpg = Ddpg::restore(ck.state, ck.actor_optim, ck.critic_optim, &config.device)?;
+    let agent = agent::restore(ck.state, &config.device)?;
     tracing::info!(
-        updates = ddpg.updates,
+        updates = agent.updates(),
         version = resume.version,
         "resumed from checkpoint"
     );
-    Ok((ddpg, resume))
+    Ok((agent, resume))
 }
 
 /// Writes the hyper-parameters this run trains with, every default resolved, to
 /// RUN/config/learner.toml: a `--config` file that repeats the run.
-fn write_resolved(run_dir: &Path, config: &DdpgConfig) -> Result<(), RunError> {
+fn write_resolved(run_dir: &Path, config: &LearnerConfig) -> Result<(), RunError> {
     let dir = run_dir.join("config");
     std::fs::create_dir_all(&dir).map_err(io("create", &dir))?;
     let text = format!(

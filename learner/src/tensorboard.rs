@@ -147,6 +147,10 @@ impl ProgressSink for EventWriter {
         if let Some(e) = r.eval_success {
             scalars.push(("success/eval", e));
         }
+        if let (Some(alpha), Some(log_prob)) = (l.alpha, l.log_prob_mean) {
+            scalars.push(("entropy/alpha", alpha as f64));
+            scalars.push(("entropy/log_prob_mean", log_prob as f64));
+        }
         self.scalars(r.env_steps, &scalars)
     }
 }

@@ -10,9 +10,10 @@ use std::fmt;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use crate::agent::Agent;
 use crate::batch::{Dims, TrainBatch};
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
-use crate::ddpg::{Ddpg, StateError, UpdateStats};
+use crate::ddpg::{StateError, UpdateStats};
 use crate::export::{self, ExportError};
 use crate::metrics::UpdateMetrics;
 use crate::progress::{EvalWindow, Progress, ProgressSink, Row};
@@ -73,7 +74,7 @@ pub enum TrainError {
     Checkpoint(#[from] CheckpointError),
     #[error("cannot export the policy: {0}")]
     Export(#[from] ExportError),
-    #[error("cannot serialise the optimiser state: {0}")]
+    #[error("cannot take the learner's state for a checkpoint: {0}")]
     Optimizer(#[source] StateError),
     #[error("cannot write a progress row (progress.csv, tensorboard/): {0}")]
     Progress(#[source] std::io::Error),
@@ -132,7 +133,7 @@ impl Window {
 }
 
 pub struct Trainer {
-    ddpg: Ddpg,
+    agent: Box<dyn Agent>,
     version: u64,
     env_id: String,
     io: Wiring,
@@ -153,14 +154,20 @@ pub struct Trainer {
 impl Trainer {
     /// `first` is trained on before anything from the source; `resume` continues a resumed
     /// run (whose newest policy is published at once).
-    pub fn new(ddpg: Ddpg, resume: Resume, first: TrainBatch, run: RunSpec, io: Wiring) -> Self {
+    pub fn new(
+        agent: Box<dyn Agent>,
+        resume: Resume,
+        first: TrainBatch,
+        run: RunSpec,
+        io: Wiring,
+    ) -> Self {
         if resume.version > 0 {
             io.policies
-                .publish(ddpg.policy(resume.version, &run.env_id));
+                .publish(agent.policy(resume.version, &run.env_id));
         }
-        let window = Window::new(ddpg.updates);
+        let window = Window::new(agent.updates());
         Self {
-            ddpg,
+            agent,
             version: resume.version,
             env_id: run.env_id,
             io,
@@ -177,8 +184,8 @@ impl Trainer {
         }
     }
 
-    pub fn ddpg(&self) -> &Ddpg {
-        &self.ddpg
+    pub fn agent(&self) -> &dyn Agent {
+        self.agent.as_ref()
     }
 
     /// One update, then whatever is due. `on_progress` sees each progress row (already in
@@ -191,30 +198,27 @@ impl Trainer {
         let Some(batch) = self.next_batch() else {
             return Ok(Some(StopReason::Stopped));
         };
-        if batch.dims != self.ddpg.dims {
+        if batch.dims != self.agent.dims() {
             return Err(TrainError::Dims {
-                expected: self.ddpg.dims,
+                expected: self.agent.dims(),
                 got: batch.dims,
             });
         }
         let t1 = Instant::now();
-        self.last_losses = self.ddpg.update(&batch);
+        self.last_losses = self.agent.update(&batch);
         let (wait, compute) = (t1 - t0, t1.elapsed());
         self.window.wait += wait;
         self.window.compute += compute;
-        if self
-            .ddpg
-            .updates
-            .is_multiple_of(self.ddpg.config.publish_every)
-        {
+        let updates = self.agent.updates();
+        if updates.is_multiple_of(self.agent.config().publish_every) {
             self.version += 1;
             self.io
                 .policies
-                .publish(self.ddpg.policy(self.version, &self.env_id));
+                .publish(self.agent.policy(self.version, &self.env_id));
         }
         self.metrics
             .record(wait, compute, &self.last_losses, self.version);
-        if self.limits.max_updates > 0 && self.ddpg.updates >= self.limits.max_updates {
+        if self.limits.max_updates > 0 && updates >= self.limits.max_updates {
             return Ok(Some(StopReason::MaxUpdates));
         }
         if self.last_checkpoint.elapsed() >= self.schedule.checkpoint_every {
@@ -227,7 +231,7 @@ impl Trainer {
                 sink.write(&progress).map_err(TrainError::Progress)?;
             }
             on_progress(&progress);
-            self.window = Window::new(self.ddpg.updates);
+            self.window = Window::new(updates);
             return Ok(self.limits.reached_by(&progress.row));
         }
         Ok(None)
@@ -258,20 +262,16 @@ impl Trainer {
     /// Writes a checkpoint of everything a resume needs, and the policy's export beside it;
     /// returns the checkpoint's folder.
     pub fn checkpoint(&self) -> Result<PathBuf, TrainError> {
-        let (actor_optim, critic_optim) =
-            self.ddpg.optimizer_bytes().map_err(TrainError::Optimizer)?;
         let ck = Checkpoint {
             env_id: self.env_id.clone(),
             policy_version: self.version,
             elapsed_s: self.wall_s(),
-            state: self.ddpg.state(),
-            actor_optim,
-            critic_optim,
+            state: self.agent.snapshot().map_err(TrainError::Optimizer)?,
         };
         let path = checkpoint::save(&self.io.checkpoint_dir, &ck)?;
-        let policy = self.ddpg.policy(self.version, &self.env_id);
-        export::write(&self.io.export, &policy, self.ddpg.dims)?;
-        tracing::info!(path = %path.display(), updates = self.ddpg.updates, "checkpoint written");
+        let policy = self.agent.policy(self.version, &self.env_id);
+        export::write(&self.io.export, &policy, self.agent.dims())?;
+        tracing::info!(path = %path.display(), updates = self.agent.updates(), "checkpoint written");
         Ok(path)
     }
 
@@ -291,7 +291,7 @@ impl Trainer {
         let row = Row {
             wall_s: self.wall_s(),
             env_steps: t.inserted_real_transitions,
-            updates: self.ddpg.updates,
+            updates: self.agent.updates(),
             policy_version: self.version,
             eval_episodes: eval.map_or(0, |e| e.0),
             eval_success: eval.map(|e| e.1),
@@ -301,7 +301,7 @@ impl Trainer {
                 t.train_success_rate
             },
             samples_per_insert: t.samples_per_insert,
-            updates_per_s: (self.ddpg.updates - self.window.updates_at_start) as f64 / dt,
+            updates_per_s: (self.agent.updates() - self.window.updates_at_start) as f64 / dt,
             wait_fraction: self.window.wait.as_secs_f64() / busy.max(1e-9),
         };
         Progress {

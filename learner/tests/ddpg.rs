@@ -8,59 +8,27 @@ use std::path::PathBuf;
 use burn::prelude::Device;
 use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;
-use learner::batch::Dims;
+use learner::agent::Agent;
 use learner::batch::TrainBatch;
 use learner::checkpoint::{self, Checkpoint};
-use learner::config::DdpgConfig;
+use learner::config::LearnerConfig;
 use learner::ddpg::{Ddpg, UpdateStats};
-use learner::networks::{LayerParams, Mlp};
+use learner::networks::Mlp;
+use rand::SeedableRng;
 use rand::rngs::SmallRng;
-use rand::{Rng, SeedableRng};
 
-const DIMS: Dims = Dims {
-    obs: 10,
-    goal: 3,
-    action: 4,
+mod common;
+use common::{
+    BATCH_1, BATCH_2, DIMS, Net, REFERENCE_DIMS, assert_close, assert_net, batch, reference_batch,
+    write_parity_vector,
 };
 
-/// A batch where reaching is rewarded exactly when the goal is close to the first three
-/// observation values.
-fn batch(rng: &mut SmallRng, n: usize) -> TrainBatch {
-    let mut f = |k: usize, scale: f32| {
-        (0..k)
-            .map(|_| (rng.random::<f32>() * 2.0 - 1.0) * scale)
-            .collect::<Vec<f32>>()
-    };
-    let observations = f(n * DIMS.obs, 1.0);
-    let goals = f(n * DIMS.goal, 1.0);
-    let actions = f(n * DIMS.action, 1.0);
-    let next_observations = f(n * DIMS.obs, 1.0);
-    let rewards = (0..n)
-        .map(|i| {
-            let d: f32 = (0..3)
-                .map(|k| (next_observations[i * DIMS.obs + k] - goals[i * 3 + k]).powi(2))
-                .sum();
-            if d.sqrt() < 0.5 { 0.0 } else { -1.0 }
-        })
-        .collect();
-    TrainBatch {
-        rows: n,
-        dims: DIMS,
-        observations,
-        next_observations,
-        goals,
-        actions,
-        rewards,
-        positive_rewards: false,
-    }
-}
-
-fn small() -> DdpgConfig {
-    DdpgConfig {
+fn small() -> LearnerConfig {
+    LearnerConfig {
         hidden: 32,
         layers: 2,
         target_every: 5,
-        ..DdpgConfig::default()
+        ..LearnerConfig::default()
     }
 }
 
@@ -86,7 +54,7 @@ fn the_critic_fits_a_fixed_batch_onto_its_rewards_when_gamma_is_zero() {
         -1.0 < rewards && rewards < 0.0,
         "both rewards occur: {rewards}"
     );
-    let config = DdpgConfig {
+    let config = LearnerConfig {
         gamma: 0.0,
         ..small()
     };
@@ -155,14 +123,11 @@ fn zero_one_rewards_clip_the_targets_to_the_positive_range() {
 #[test]
 fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     let (mut d, mut rng) = trained(2, 7);
-    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
     let ck = Checkpoint {
         env_id: "FetchReach-v4".into(),
         policy_version: 3,
         elapsed_s: 12.5,
-        state: d.state(),
-        actor_optim,
-        critic_optim,
+        state: d.snapshot().unwrap(),
     };
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ckpt-test");
     let _ = std::fs::remove_dir_all(&dir);
@@ -180,22 +145,14 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
                 == (&ck.env_id, ck.policy_version, ck.elapsed_s),
         ),
         (
-            "networks",
-            back.state.actor == ck.state.actor && back.state.critic == ck.state.critic,
-        ),
-        (
-            "targets",
-            back.state.target_actor == ck.state.target_actor
-                && back.state.target_critic == ck.state.target_critic,
+            "networks and targets",
+            back.state.networks == ck.state.networks,
         ),
         (
             "normalisers",
             back.state.obs_norm == ck.state.obs_norm && back.state.goal_norm == ck.state.goal_norm,
         ),
-        (
-            "optimisers",
-            back.actor_optim == ck.actor_optim && back.critic_optim == ck.critic_optim,
-        ),
+        ("optimisers", back.state.optimizers == ck.state.optimizers),
         (
             "config",
             back.state.config == ck.state.config && back.state.updates == ck.state.updates,
@@ -203,13 +160,7 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     ] {
         assert!(same, "the checkpoint's {name} did not come back");
     }
-    let mut restored = Ddpg::restore(
-        back.state,
-        back.actor_optim,
-        back.critic_optim,
-        &Device::flex(),
-    )
-    .unwrap();
+    let mut restored = Ddpg::from_agent_state(back.state, &Device::flex()).unwrap();
     let probe = batch(&mut rng, 16);
     assert_eq!(
         d.act(&probe.observations, &probe.goals),
@@ -235,14 +186,11 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
 #[test]
 fn a_damaged_checkpoint_falls_back_to_the_one_before_or_is_refused() {
     let (d, _) = trained(2, 3);
-    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
     let mut ck = Checkpoint {
         env_id: "FetchReach-v4".into(),
         policy_version: 1,
         elapsed_s: 1.0,
-        state: d.state(),
-        actor_optim,
-        critic_optim,
+        state: d.snapshot().unwrap(),
     };
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ckpt-damaged");
     let older = {
@@ -401,11 +349,6 @@ fn a_wire_batch_trains_through_the_same_path() {
     assert_eq!(d.state(), twin.state());
 }
 
-/// A network of the reference: (weight [inputs, outputs] row-major, bias) per layer.
-type Net = &'static [(&'static [f64], &'static [f64])];
-/// Observations, goals, actions, next observations and rewards of 4 transitions.
-type RefBatch = [&'static [f64]; 5];
-
 // The fixed networks and batches of learner/tests/ddpg_reference.py, and the numbers it
 // works out in numpy from them, independently of burn: the statistics (critic loss, actor
 // loss, mean Q) of each of two updates and every network after it.
@@ -431,20 +374,6 @@ const TARGET_CRITIC_0: Net = &[
         &[0.1, 0.2],
     ),
     (&[40.0, -45.0], &[-20.0]),
-];
-const BATCH_1: RefBatch = [
-    &[0.1, 0.5, 0.3, -0.2, -0.4, 0.1, 0.2, 0.6],
-    &[0.5, -0.3, 0.2, 0.0],
-    &[0.3, -0.6, -0.9, 0.2, 0.5, 0.5, 0.0, -0.1],
-    &[0.2, 0.4, 0.1, -0.1, -0.5, 0.3, 0.4, 0.5],
-    &[-1.0, 0.0, -1.0, -1.0],
-];
-const BATCH_2: RefBatch = [
-    &[-0.2, 0.3, 0.5, 0.1, 0.0, -0.4, 0.3, 0.2],
-    &[0.1, 0.4, -0.2, 0.3],
-    &[-0.5, 0.4, 0.2, 0.8, -0.1, -0.7, 0.6, 0.0],
-    &[-0.1, 0.2, 0.6, 0.0, 0.1, -0.5, 0.2, 0.4],
-    &[0.0, -1.0, -1.0, 0.0],
 ];
 // Update 1: r + γ·Q' = [-94.8088185, -12.3763834, -120.549171, 51.1861542] before the clip;
 // the critic loss would be 6571.43079 without it,
@@ -567,19 +496,12 @@ const TARGET_CRITIC_2: Net = &[
 /// The reference learner: 2 observation, 1 goal and 2 action values, one hidden layer of 2
 /// ReLU units, baselines' hyper-parameters, targets moved every second update, every
 /// network set from the reference's weights and the optimisers fresh.
-/// The reference learner's task sizes.
-const REFERENCE_DIMS: Dims = Dims {
-    obs: 2,
-    goal: 1,
-    action: 2,
-};
-
 fn reference_learner() -> Ddpg {
-    let config = DdpgConfig {
+    let config = LearnerConfig {
         layers: 1,
         hidden: 2,
         target_every: 2,
-        ..DdpgConfig::default()
+        ..LearnerConfig::default()
     };
     let fresh = Ddpg::new(config, REFERENCE_DIMS, &Device::flex());
     let (actor_optim, critic_optim) = fresh.optimizer_bytes().unwrap();
@@ -598,20 +520,6 @@ fn reference_learner() -> Ddpg {
         }
     }
     Ddpg::restore(state, actor_optim, critic_optim, &Device::flex()).unwrap()
-}
-
-fn reference_batch(b: &RefBatch) -> TrainBatch {
-    let f = |i: usize| b[i].iter().map(|&v| v as f32).collect::<Vec<f32>>();
-    TrainBatch {
-        rows: b[4].len(),
-        dims: REFERENCE_DIMS,
-        observations: f(0),
-        goals: f(1),
-        actions: f(2),
-        next_observations: f(3),
-        rewards: f(4),
-        positive_rewards: false,
-    }
 }
 
 fn assert_stats(got: UpdateStats, expect: [f64; 3], update: usize, which: &[usize]) {
@@ -634,28 +542,6 @@ fn assert_diagnostics(got: UpdateStats, expect: [f64; 3], update: usize) {
     .enumerate()
     {
         assert_close(got[k], expect[k], update, name);
-    }
-}
-
-fn assert_close(got: f32, expect: f64, update: usize, name: &str) {
-    assert!(
-        (got as f64 - expect).abs() <= 1e-5 * expect.abs().max(1.0),
-        "update {update}: {name} {got} where the reference has {expect}",
-    );
-}
-
-fn assert_net(got: &[LayerParams], expect: Net, what: &str) {
-    assert_eq!(got.len(), expect.len(), "{what}: layers");
-    for (layer, (p, (w, b))) in got.iter().zip(expect).enumerate() {
-        for (kind, got, expect) in [("weight", &p.weight, w), ("bias", &p.bias, b)] {
-            assert_eq!(got.len(), expect.len(), "{what}, layer {layer}: {kind}s");
-            for (i, (&g, &e)) in got.iter().zip(expect.iter()).enumerate() {
-                assert!(
-                    (g as f64 - e).abs() <= 1e-6 * e.abs().max(1.0),
-                    "{what}, layer {layer} {kind} {i}: {g} where the reference has {e}"
-                );
-            }
-        }
     }
 }
 
@@ -796,7 +682,7 @@ fn networks_start_with_zero_biases_and_glorot_weights() {
 #[test]
 fn writes_the_policy_parity_vector() {
     let mut rng = SmallRng::seed_from_u64(3);
-    let mut d = Ddpg::new(DdpgConfig::default(), DIMS, &Device::flex());
+    let mut d = Ddpg::new(LearnerConfig::default(), DIMS, &Device::flex());
     for _ in 0..3 {
         d.update(&batch(&mut rng, 256));
     }
@@ -811,15 +697,5 @@ fn writes_the_policy_parity_vector() {
         "goals": probe.goals,
         "actions": actions,
     });
-    let path = parity_path();
-    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-    std::fs::write(&path, serde_json::to_vec(&vector).unwrap()).unwrap();
-}
-
-/// `target/policy-parity.json`, where actor/tests/test_parity.py reads it.
-fn parity_path() -> PathBuf {
-    PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .parent()
-        .unwrap()
-        .join("policy-parity.json")
+    write_parity_vector("policy-parity.json", &vector);
 }

@@ -13,7 +13,7 @@ m̂ / (√v̂ + ε), β = 0.9, 0.999), and the polyak step of the targets on the
     .venv/bin/python learner/tests/ddpg_reference.py
 
 prints the Rust constants that the test holds (the targets only after the update that
-moves them).
+moves them; the batches, which learner/tests/sac.rs shares, in learner/tests/common/mod.rs).
 """
 
 from __future__ import annotations
@@ -144,6 +144,27 @@ def grad_norm(grads):
     return np.sqrt(sum(float((g**2).sum()) for pair in grads for g in pair))
 
 
+def floats(values):
+    """Rust f64 literals of a result."""
+    return ", ".join(f"{v:.9}" for v in np.ravel(values))
+
+
+def inputs(values):
+    """float32 values, each as the shortest decimal that reads back as itself."""
+    return ", ".join(np.format_float_positional(np.float32(v), trim="0") for v in np.ravel(values))
+
+
+def layers(layers, show=floats):
+    """A network as the Rust tests' `Net`: (weight, bias) per layer."""
+    return ", ".join(f"(&[{show(w)}], &[{show(b)}])" for w, b in layers)
+
+
+def print_batches():
+    """The batches as learner/tests/common/mod.rs holds them."""
+    for t, batch in enumerate(BATCHES, start=1):
+        print(f"pub const BATCH_{t}: RefBatch = [{', '.join(f'&[{inputs(v)}]' for v in batch)}];")
+
+
 def main():
     actor, critic = net(ACTOR), net(CRITIC)
     target_actor, target_critic = net(TARGET_ACTOR), net(TARGET_CRITIC)
@@ -199,18 +220,6 @@ def main():
             )
         )
 
-    def floats(values):
-        return ", ".join(f"{v:.9}" for v in np.ravel(values))
-
-    def inputs(values):
-        """float32 values, each as the shortest decimal that reads back as itself."""
-        return ", ".join(
-            np.format_float_positional(np.float32(v), trim="0") for v in np.ravel(values)
-        )
-
-    def layers(layers, show=floats):
-        return ", ".join(f"(&[{show(w)}], &[{show(b)}])" for w, b in layers)
-
     print("// Printed by learner/tests/ddpg_reference.py.")
     for name, value in (
         ("actor", ACTOR),
@@ -219,8 +228,8 @@ def main():
         ("target_critic", TARGET_CRITIC),
     ):
         print(f"const {name.upper()}_0: Net = &[{layers(value, inputs)}];")
-    for t, batch in enumerate(BATCHES, start=1):
-        print(f"const BATCH_{t}: RefBatch = [{', '.join(f'&[{inputs(v)}]' for v in batch)}];")
+    print("// The batches, for learner/tests/common/mod.rs:")
+    print_batches()
     for t, res in enumerate(results, start=1):
         print(f"// Update {t}: r + γ·Q' = [{floats(res['targets'])}] before the clip;")
         print(f"// the critic loss would be {res['unclipped_critic_loss']:.9} without it,")

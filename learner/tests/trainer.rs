@@ -13,7 +13,7 @@ use ker_proto::v1 as pb;
 use learner::batch::Dims;
 use learner::batch::TrainBatch;
 use learner::checkpoint;
-use learner::config::DdpgConfig;
+use learner::config::LearnerConfig;
 use learner::ddpg::Ddpg;
 use learner::policy_service::Publisher;
 use learner::progress::{EvalWindow, Progress, ProgressSink};
@@ -41,12 +41,12 @@ fn batch(dims: Dims, rows: usize) -> TrainBatch {
     }
 }
 
-fn config() -> DdpgConfig {
-    DdpgConfig {
+fn config() -> LearnerConfig {
+    LearnerConfig {
         hidden: 8,
         layers: 1,
         publish_every: 3,
-        ..DdpgConfig::default()
+        ..LearnerConfig::default()
     }
 }
 
@@ -118,7 +118,7 @@ fn the_loop_publishes_when_due_reports_the_sources_stats_and_stops_at_its_limit(
         ..Limits::default()
     };
     let mut trainer = Trainer::new(
-        Ddpg::new(config(), DIMS, &Device::flex()),
+        Box::new(Ddpg::new(config(), DIMS, &Device::flex())),
         Resume::default(),
         batch(DIMS, 8),
         spec(limits, Duration::ZERO),
@@ -127,7 +127,7 @@ fn the_loop_publishes_when_due_reports_the_sources_stats_and_stops_at_its_limit(
     let mut seen = 0;
     let reason = trainer.run(|_| seen += 1).unwrap();
     assert_eq!(reason, StopReason::MaxUpdates);
-    assert_eq!(trainer.ddpg().updates, 10);
+    assert_eq!(trainer.agent().updates(), 10);
     let versions: Vec<u64> = published
         .0
         .lock()
@@ -151,7 +151,7 @@ fn a_resumed_run_publishes_its_policy_at_once_and_counts_on_from_it() {
     let dir = run_dir("trainer-resume");
     let publisher = Publisher::default();
     let mut trainer = Trainer::new(
-        Ddpg::new(config(), DIMS, &Device::flex()),
+        Box::new(Ddpg::new(config(), DIMS, &Device::flex())),
         Resume {
             version: 7,
             elapsed_s: 100.0,
@@ -186,7 +186,7 @@ fn a_batch_of_another_shape_stops_the_run_and_keeps_a_checkpoint() {
     let source = QueuedBatches::from(vec![batch(DIMS, 8), batch(other, 8)]);
     let hour = Duration::from_secs(3600);
     let mut trainer = Trainer::new(
-        Ddpg::new(config(), DIMS, &Device::flex()),
+        Box::new(Ddpg::new(config(), DIMS, &Device::flex())),
         Resume::default(),
         batch(DIMS, 8),
         spec(Limits::default(), hour),
