@@ -1,16 +1,19 @@
-"""Env steps/s of one actor process: raw stepping against the actor's loop with batched
-policy inference (a 3x256 network, as the learner publishes) and exploration, and with
-episodes streamed to a real replay server when --replay is given.
+"""Env steps/s of one actor process against the number of envs it steps together: the
+actor's loop with batched policy inference (a 3x256 network, as the learner publishes) and
+exploration, and with episodes streamed to a real replay server when --replay is given, each
+against raw stepping of one env with random actions.
 
     .venv/bin/python actor/bench/bench_actor.py [--env FetchPush-v4] [--steps 5000] \
-        [--replay HOST:PORT]
+        [--envs 1,2,3,4,6,8] [--replay HOST:PORT]
 
-Prints a table; the target is >= 90 % of raw stepping.
+Prints one JSON line per measurement as it is made (for plot_actor_envs.py), then a markdown
+table, one row per envs count; the target is >= 90 % of raw stepping.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import numpy as np
@@ -79,6 +82,26 @@ def actor_steps_per_s(env_id: str, n_envs: int, steps: int, replay: str | None) 
     return rate
 
 
+def envs_list(text: str) -> list[int]:
+    """--envs: comma-separated positive integers, each once."""
+    try:
+        counts = [int(t) for t in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a comma-separated list of integers, e.g. 1,2,4"
+        ) from None
+    if any(m < 1 for m in counts):
+        raise argparse.ArgumentTypeError(f"{text!r}: every envs count must be at least 1")
+    if len(set(counts)) != len(counts):
+        raise argparse.ArgumentTypeError(f"{text!r} names an envs count twice")
+    return counts
+
+
+def emit(row: dict) -> None:
+    # Flushed as each is measured, so a long run killed part-way still leaves its rows.
+    print(json.dumps(row), flush=True)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -87,25 +110,40 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=5000, help="env steps per measurement")
     p.add_argument(
         "--envs",
-        type=int,
-        nargs="+",
-        default=[1, 2, 4],
-        help="envs per process to measure",
+        type=envs_list,
+        default=[1, 2, 3, 4, 6, 8],
+        help="envs per process to measure, comma-separated (default 1,2,3,4,6,8)",
     )
     p.add_argument("--replay", default=None, help="also stream to this replay server")
     a = p.parse_args()
+    # Raw stepping is one env in a plain loop, so it does not depend on the envs count: it is
+    # measured once and is the 100 % of every row.
     raw = raw_steps_per_s(a.env, a.steps)
-    print(f"{a.env}, {a.steps} steps each, one process")
-    print(f"{'loop':<40} {'steps/s':>9} {'of raw':>7}")
-    print(f"{'raw env.step, random actions':<40} {raw:>9.0f} {1.0:>7.0%}")
+    emit({"kind": "raw", "env": a.env, "steps": a.steps, "steps_per_s": raw})
+    rows = []
     for m in a.envs:
-        rate = actor_steps_per_s(a.env, m, a.steps, None)
-        print(f"{f'actor, {m} envs, policy + exploration':<40} {rate:>9.0f} {rate / raw:>7.0%}")
+        row = {"kind": "actor", "env": a.env, "steps": a.steps, "envs": m}
+        row["policy_steps_per_s"] = actor_steps_per_s(a.env, m, a.steps, None)
+        row["policy_of_raw"] = row["policy_steps_per_s"] / raw
         if a.replay:
-            rate = actor_steps_per_s(a.env, m, a.steps, a.replay)
-            print(
-                f"{f'actor, {m} envs, + streaming to replay':<40} {rate:>9.0f} {rate / raw:>7.0%}"
-            )
+            row["replay_steps_per_s"] = actor_steps_per_s(a.env, m, a.steps, a.replay)
+            row["replay_of_raw"] = row["replay_steps_per_s"] / raw
+        emit(row)
+        rows.append(row)
+    print()
+    print(f"{a.env}, {a.steps} steps a measurement, one process")
+    print(f"raw env.step, one env, random actions (measured once, the 100 %): {raw:.0f} steps/s")
+    print()
+    head = ["envs", "policy + exploration, steps/s", "of raw"]
+    if a.replay:
+        head += ["+ streaming to replay, steps/s", "of raw"]
+    print("| " + " | ".join(head) + " |")
+    print("| " + " | ".join("---:" for _ in head) + " |")
+    for r in rows:
+        cells = [str(r["envs"]), f"{r['policy_steps_per_s']:.0f}", f"{r['policy_of_raw']:.0%}"]
+        if a.replay:
+            cells += [f"{r['replay_steps_per_s']:.0f}", f"{r['replay_of_raw']:.0%}"]
+        print("| " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

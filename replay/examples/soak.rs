@@ -6,21 +6,20 @@
 //!
 //! `cargo build --release && cargo run --release --example soak -- --minutes 10`
 
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Parser;
 use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
-use rand::SeedableRng;
-use rand::rngs::SmallRng;
 use replay::synthetic;
-use replay::task::TaskTable;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
+
+mod common;
+use common::Serve;
 
 #[derive(Parser)]
 #[command(
@@ -54,16 +53,6 @@ struct Args {
     serve_args: Vec<String>,
 }
 
-/// Kills the server however the soak ends.
-struct Server(Child);
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn rss_mb(pid: u32) -> f64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
     let kb: f64 = status
@@ -82,16 +71,7 @@ async fn actor(
     stop: Arc<AtomicBool>,
 ) -> Result<()> {
     let mut client = ReplayServiceClient::connect(addr).await?;
-    let push = TaskTable::builtin()
-        .find("FetchPush-v4")
-        .expect("a known task");
-    let mut rng = SmallRng::seed_from_u64(id as u64);
-    let pool: Vec<pb::Episode> = (0..8)
-        .map(|_| pb::Episode {
-            actor_id: format!("soak-{id}"),
-            ..synthetic::episode(push, 50, &mut rng)
-        })
-        .collect();
+    let pool = synthetic::actor_pool(&format!("soak-{id}"), id as u64);
     let (tx, rx) = mpsc::channel(in_flight);
     let mut acks = client.insert(ReceiverStream::new(rx)).await?.into_inner();
     let mut sent = 0u64;
@@ -157,40 +137,12 @@ async fn learner(
 #[tokio::main]
 async fn main() -> Result<()> {
     let args = Args::parse();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let listen = format!("127.0.0.1:{port}");
-    let child = Command::new(&args.replay_bin)
-        .args([
-            "serve",
-            "--listen",
-            &listen,
-            "--capacity",
-            &args.capacity.to_string(),
-            "--samples-per-insert",
-            "0",
-        ])
-        .args(&args.serve_args)
-        .stderr(Stdio::null())
-        .spawn()
-        .with_context(|| {
-            format!(
-                "cannot start {} (build it with `cargo build --release`, or pass --replay-bin)",
-                args.replay_bin
-            )
-        })?;
-    let server = Server(child);
-    let pid = server.0.id();
-    let addr = format!("http://{listen}");
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while ReplayServiceClient::connect(addr.clone()).await.is_err() {
-        anyhow::ensure!(
-            Instant::now() < deadline,
-            "the server did not come up on {listen}"
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    let mut serve_args = vec!["--capacity".to_owned(), args.capacity.to_string()];
+    serve_args.extend(args.serve_args.iter().cloned());
+    let server = Serve::start(&args.replay_bin, &serve_args).await?;
+    let pid = server.pid();
+    let addr = server.addr.clone();
+    let listen = addr.trim_start_matches("http://").to_owned();
 
     let (acked, batches, stop) = (
         Arc::new(AtomicU64::new(0)),

@@ -2,8 +2,10 @@
 //! (so that each resident-memory figure is that size's alone), a FetchPush table is filled
 //! with synthetic 50-step episodes and measured: resident bytes per stored transition
 //! against the raw float bytes of one (observation, achieved goal, action, goal), the
-//! insert time per real episode, and in-process sampling of 256-batches, HER + GER (1,280
-//! rows) and HER alone, as batches/s and each batch's latency p50 and p99.
+//! insert time per real episode, and sampling of 256-batches, HER + GER (1,280 rows) and
+//! HER alone, as batches/s and each batch's latency p50 and p99: in process, and over one
+//! SampleStream from the real gRPC service on loopback (a client in the same process,
+//! decoding every batch; its latency is the time between two batches).
 //!
 //! Each size is measured twice: KER at insert (the size is the stored transitions, 16
 //! trajectories per real episode) and KER at sample over the same real episodes (only
@@ -16,14 +18,18 @@
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use ker_proto::v1 as pb;
+use ker_runtime::access::ServerAccess;
+use pb::replay_service_client::ReplayServiceClient;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use replay::kaleidoscope::KerConfig;
 use replay::sampler::SamplerConfig;
 use replay::server::{Replay, ReplayConfig};
+use replay::service::{self, MessageLimits};
 use replay::synthetic;
 use replay::task::TaskTable;
 
@@ -123,6 +129,56 @@ async fn sampling(replay: &Replay, seconds: f64) -> (f64, f64, f64) {
     (rate, quantile_us(&times, 0.5), quantile_us(&times, 0.99))
 }
 
+/// Samples 256-batches over one SampleStream from the gRPC service serving `replay` on a
+/// loopback port, for `seconds`: batches/s, p50 and p99 of the time between two batches
+/// (µs), every batch decoded.
+async fn streamed(replay: Arc<Replay>, seconds: f64) -> (f64, f64, f64) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("a loopback port");
+    let addr = listener.local_addr().expect("its address");
+    let stop = tokio_util::sync::CancellationToken::new();
+    let done = stop.clone();
+    let server = tokio::spawn(service::serve(
+        replay,
+        listener,
+        MessageLimits::default(),
+        ServerAccess::default(),
+        async move { done.cancelled().await },
+    ));
+    let mut client = ReplayServiceClient::connect(format!("http://{addr}"))
+        .await
+        .expect("the service answers")
+        .max_decoding_message_size(64 << 20);
+    let request = pb::SampleRequest {
+        env_id: ENV.into(),
+        batch_size: BATCH,
+        ..Default::default()
+    };
+    let mut stream = client
+        .sample_stream(pb::SampleStreamRequest {
+            request: Some(request),
+            count: 0,
+        })
+        .await
+        .expect("a stream")
+        .into_inner();
+    let mut times = Vec::new();
+    let started = Instant::now();
+    let mut last = Instant::now();
+    while started.elapsed().as_secs_f64() < seconds {
+        std::hint::black_box(stream.message().await.expect("a batch").expect("no end"));
+        times.push(last.elapsed());
+        last = Instant::now();
+    }
+    let rate = times.len() as f64 / started.elapsed().as_secs_f64();
+    drop(stream);
+    stop.cancel();
+    let _ = server.await;
+    times.sort();
+    (rate, quantile_us(&times, 0.5), quantile_us(&times, 0.99))
+}
+
 /// One size in this process: fill, measure, print one JSON line.
 fn measure(size: u64, at: KerAt, seconds: f64) {
     let task = TaskTable::builtin()
@@ -160,7 +216,11 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
             },
             ..base.clone()
         };
-        let rt = tokio::runtime::Builder::new_current_thread()
+        // Two workers: the service and its client share the machine's two cores, as a
+        // server and a learner on one host do; the in-process figures use one.
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
             .build()
             .expect("a runtime");
         let before = resident_bytes();
@@ -182,7 +242,10 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
         let t = replay.stats().tables.into_iter().next().expect("one table");
         let stored = t.real_transitions + t.augmented_transitions;
         let (rate, p50, p99) = rt.block_on(sampling(&replay, seconds));
-        sampled.push((ger_copies, rate, p50, p99));
+        sampled.push(("in_process", ger_copies, rate, p50, p99));
+        let replay = Arc::new(replay);
+        let (rate, p50, p99) = rt.block_on(streamed(replay.clone(), seconds));
+        sampled.push(("grpc_stream", ger_copies, rate, p50, p99));
         if ger_copies == 4 {
             let raw = (task.obs_dim + 2 * task.goal_dim + task.action_dim) as u64 * 4;
             println!(
@@ -194,10 +257,10 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
             );
         }
     }
-    for (ger_copies, rate, p50, p99) in sampled {
+    for (path, ger_copies, rate, p50, p99) in sampled {
         let rows = BATCH as usize * (1 + ger_copies as usize);
         println!(
-            r#"{{"kind": "sampling", "ker_at": "{}", "size": {size}, "rows": {rows}, "batches_per_s": {rate:.1}, "p50_us": {p50:.1}, "p99_us": {p99:.1}}}"#,
+            r#"{{"kind": "sampling", "path": "{path}", "ker_at": "{}", "size": {size}, "rows": {rows}, "batches_per_s": {rate:.1}, "p50_us": {p50:.1}, "p99_us": {p99:.1}}}"#,
             at.name()
         );
     }

@@ -4,7 +4,7 @@
 
 use ker_proto::floats::to_bytes;
 use ker_proto::v1 as pb;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 
 use crate::kaleidoscope::KerConfig;
 use crate::rate_limiter::RateLimiterConfig;
@@ -32,6 +32,21 @@ pub fn bench_config() -> ReplayConfig {
 /// is always 0.015 further open), so that a mirror's swap of them shows.
 pub fn episode(task: &Task, steps: usize, rng: &mut impl Rng) -> pb::Episode {
     build(task, steps, false, rng)
+}
+
+/// Eight FetchPush episodes of 50 steps tagged `actor_id`, drawn from `seed`: what a load
+/// script's synthetic actor cycles through (setting each one's sequence number).
+pub fn actor_pool(actor_id: &str, seed: u64) -> Vec<pb::Episode> {
+    let push = crate::task::TaskTable::builtin()
+        .find("FetchPush-v4")
+        .expect("FetchPush-v4 is built in");
+    let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+    (0..8)
+        .map(|_| pb::Episode {
+            actor_id: actor_id.to_owned(),
+            ..episode(push, 50, &mut rng)
+        })
+        .collect()
 }
 
 /// As [`episode`], but the object (for object tasks) moves with the gripper at every step,
