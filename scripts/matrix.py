@@ -315,6 +315,22 @@ MATRIX = [
         note=CURRENT,
     ),
     Entry("pickandplace-her-300k", "FetchPickAndPlace-v4", "her", 300_000, seeds=3, note=CURRENT),
+    # Past the paper's learner: SAC and TQC (learner --algo) with KER + GER, a screen of 2
+    # seeds on FetchPush first, targets stated before the runs (the crossing of 0.9 at or
+    # before 60,000 steps), at the paper's samples-per-insert ratio and 1,280-row batches.
+    *(
+        Entry(
+            f"push-{algo}-ker-ger",
+            "FetchPush-v4",
+            "ker-ger",
+            100_000,
+            targets=((0.9, 60_000),),
+            seeds=2,
+            learner_flags=("--algo", algo),
+            note=algo.upper(),
+        )
+        for algo in ("sac", "tqc")
+    ),
 ]
 
 
@@ -980,6 +996,14 @@ sentence says how many seeds a side a true difference of the size seen would nee
 """
 
 
+def last_steps(progress: Path) -> int:
+    """The env steps of a progress.csv's last row; 0 without one."""
+    if not progress.exists():
+        return 0
+    last = rows(progress)[-1:] or [{}]
+    return int(last[0].get("env_steps", 0) or 0)
+
+
 def run_row(entry: Entry, folder: Path, results: Path) -> str:
     """One run's row of the page's table, its CSVs copied into `results`."""
     if not (folder / "eval.csv").exists():
@@ -989,9 +1013,15 @@ def run_row(entry: Entry, folder: Path, results: Path) -> str:
         )
     out = results / entry.name
     out.mkdir(exist_ok=True)
+    # A run folder unpacked from older results (a resumed entry since finished elsewhere)
+    # must not overwrite the newer results: refresh it from them instead.
+    source, target = folder, out
+    if last_steps(out / "progress.csv") > last_steps(folder / "progress.csv"):
+        source, target = out, folder
+        print(f"== {entry.name}: {folder} is older than {out}; refreshed from it", flush=True)
     for name in KEPT:
-        if (folder / name).exists():
-            shutil.copyfile(folder / name, out / name)
+        if (source / name).exists():
+            shutil.copyfile(source / name, target / name)
     points = evals(folder)
     curve = ([x for x, _ in points], [v for _, v in points])
     progress = rows(folder / "progress.csv")

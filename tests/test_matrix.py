@@ -114,6 +114,24 @@ def test_an_entry_on_another_mujoco_runs_its_actors_on_that_release_and_the_rest
     )
 
 
+def test_a_stale_run_folder_never_overwrites_newer_results(tmp_path):
+    """A run folder unpacked from results at 4,000 steps, while the results were brought up
+    to 8,000 from another machine: the page keeps 8,000, and the folder catches up."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import matrix
+
+    entry = matrix.Entry("x", "FetchReach-v4", "ker-ger", 10_000)
+    folder, results = tmp_path / "state" / "x", tmp_path / "results"
+    header = "wall_s,env_steps,updates,eval_success\n"
+    for where, steps in ((folder, 4000), (results / "x", 8000)):
+        write_evals(where, [0.1] * (steps // 2000), every=2000)
+        (where / "progress.csv").write_text(header + f"1.0,{steps},10,0.1\n")
+    row = matrix.run_row(entry, folder, results)
+    assert "8,000 of 10,000" in row, row
+    for where in (folder, results / "x"):
+        assert matrix.last_steps(where / "progress.csv") == 8000, where
+
+
 def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
     sys.path.insert(0, str(ROOT / "scripts"))
     import plot
