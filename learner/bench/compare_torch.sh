@@ -13,7 +13,7 @@ root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"
 venv=.bench-venv
 gpu=0
-plan=(--algos ddpg,sac,tqc --rows 256,1280 --seconds 3)
+plan=(--algos "ddpg,sac,tqc" --rows "256,1280" --seconds 3)
 while [ $# -gt 0 ]; do
   case "$1" in
     --gpu) gpu=1; shift ;;
