@@ -13,9 +13,6 @@
 //!    their step: min over the twins (SAC), the mean of every quantile (TQC);
 //! 5. the target critics move by polyak every `target_every` updates.
 //!
-//! Steps 1 and 2 read only the parameters from before the update, so they run side by side
-//! on rayon's pool; the rest is sequential, as the order above needs.
-//!
 //! Unlike DDPG's, nothing is clipped (SB3 does not clip): the targets carry the entropy
 //! bonus. The noise of update k is drawn from a generator seeded by (seed, k), so a resumed
 //! run draws what the unbroken run would have drawn.
@@ -167,66 +164,56 @@ impl Sac {
         );
         let x = matrix(x, [n, width], &self.device);
 
-        // 1 and 2 read the parameters before any step, so they run side by side: the
-        // policy's actions on o and α's gradient, and the target without gradients.
+        // 1. The policy's actions on o; α's step, on the log-densities held constant.
+        let pi = self.actor.sample(
+            x.clone(),
+            matrix(noise.current.clone(), [n, a], &self.device),
+            range,
+        );
+        let log_prob = matrix(
+            pi.log_prob
+                .clone()
+                .into_data()
+                .try_to_vec::<f32>()
+                .expect("f32"),
+            [n, 1],
+            &self.device,
+        );
+        let log_prob_mean = scalar(log_prob.clone().mean());
         let log_alpha = self.temperature.log_alpha.val();
         let alpha = scalar(log_alpha.clone()).exp();
-        let (actor, temperature, target_critics) =
-            (&self.actor, &self.temperature, &self.target_critics);
-        let device = &self.device;
-        let policy_and_alpha = || {
-            // 1. The policy's actions on o; α's loss on the log-densities held constant.
-            let pi = actor.sample(
-                x.clone(),
-                matrix(noise.current.clone(), [n, a], device),
-                range,
-            );
-            let log_prob = matrix(
-                pi.log_prob
-                    .clone()
-                    .into_data()
-                    .try_to_vec::<f32>()
-                    .expect("f32"),
-                [n, 1],
-                device,
-            );
-            let log_prob_mean = scalar(log_prob.clone().mean());
-            let target_entropy = c.target_entropy_per_dim * a as f32;
-            let alpha_loss = (log_alpha.reshape([1, 1]).expand([n, 1])
-                * log_prob.add_scalar(target_entropy))
-            .mean()
-            .neg();
-            let grads = GradientsParams::from_grads(alpha_loss.backward(), temperature);
-            (pi, log_prob_mean, grads)
-        };
-        let target = || {
-            // 2. The target, from the policy's next action and the target critics.
-            let x2 = matrix(x2.clone(), [n, width], &plain);
-            let next = actor.valid().sample(
-                x2.clone(),
-                matrix(noise.next.clone(), [n, a], &plain),
-                range,
-            );
-            let next_q = target_critics.forward(Tensor::cat(vec![x2, next.actions], 1));
-            let r = matrix(batch.rewards.clone(), [n, 1], &plain);
-            let bonus = next.log_prob.mul_scalar(alpha);
-            let y = match c.algo {
-                Algo::Tqc => {
-                    let atoms = truncated(next_q, c.drop_quantiles);
-                    let width = atoms.dims()[1];
-                    r.expand([n, width]) + (atoms - bonus.expand([n, width])).mul_scalar(c.gamma)
-                }
-                _ => r + (next_q.reshape([n, c.critics]).min_dim(1) - bonus).mul_scalar(c.gamma),
-            };
-            let target_q_mean = scalar(y.clone().mean());
-            (y.into_data(), target_q_mean)
-        };
-        let ((pi, log_prob_mean, alpha_grads), (y, target_q_mean)) =
-            rayon::join(policy_and_alpha, target);
+        let target_entropy = c.target_entropy_per_dim * a as f32;
+        let alpha_loss = (log_alpha.reshape([1, 1]).expand([n, 1])
+            * log_prob.add_scalar(target_entropy))
+        .mean()
+        .neg();
+        let grads = GradientsParams::from_grads(alpha_loss.backward(), &self.temperature);
         self.temperature = self
             .alpha_optim
-            .step(c.alpha_lr, self.temperature.clone(), alpha_grads);
-        let y = Tensor::<2>::from_data(y, &self.device);
+            .step(c.alpha_lr, self.temperature.clone(), grads);
+
+        // 2. The target, without gradients.
+        let x2 = matrix(x2, [n, width], &plain);
+        let next = self.actor.valid().sample(
+            x2.clone(),
+            matrix(noise.next.clone(), [n, a], &plain),
+            range,
+        );
+        let next_q = self
+            .target_critics
+            .forward(Tensor::cat(vec![x2, next.actions], 1));
+        let r = matrix(batch.rewards.clone(), [n, 1], &plain);
+        let bonus = next.log_prob.mul_scalar(alpha);
+        let y = match c.algo {
+            Algo::Tqc => {
+                let atoms = truncated(next_q, c.drop_quantiles);
+                let width = atoms.dims()[1];
+                r.expand([n, width]) + (atoms - bonus.expand([n, width])).mul_scalar(c.gamma)
+            }
+            _ => r + (next_q.reshape([n, c.critics]).min_dim(1) - bonus).mul_scalar(c.gamma),
+        };
+        let target_q_mean = scalar(y.clone().mean());
+        let y = Tensor::<2>::from_data(y.into_data(), &self.device);
 
         // 3. The critics' step.
         let u: Vec<f32> = batch.actions.iter().map(|v| v / c.max_u).collect();
