@@ -93,14 +93,6 @@ pub fn fresh(config: LearnerConfig, dims: Dims, device: &Device, seed: u64) -> B
 
 /// The agent a checkpoint's state describes.
 pub fn restore(state: AgentState, device: &Device) -> Result<Box<dyn Agent>, StateError> {
-    for (which, norm, dim) in [
-        ("observation", &state.obs_norm, state.dims.obs),
-        ("goal", &state.goal_norm, state.dims.goal),
-    ] {
-        if !norm.fits(dim) {
-            return Err(StateError::Normalizer { which, dim });
-        }
-    }
     Ok(match state.config.algo {
         Algo::Ddpg => Box::new(Ddpg::from_agent_state(state, device)?),
         Algo::Sac | Algo::Tqc => Box::new(Sac::restore(state, device)?),

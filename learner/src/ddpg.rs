@@ -254,14 +254,7 @@ impl Ddpg {
         critic_optim: Vec<u8>,
         device: &Device,
     ) -> Result<Self, StateError> {
-        for (which, norm, dim) in [
-            ("observation", &state.obs_norm, state.dims.obs),
-            ("goal", &state.goal_norm, state.dims.goal),
-        ] {
-            if !norm.fits(dim) {
-                return Err(StateError::Normalizer { which, dim });
-            }
-        }
+        check_normalizers(&state.obs_norm, &state.goal_norm, state.dims)?;
         let mut d = Self::new(state.config.clone(), state.dims, device);
         let plain = d.device.clone().inner();
         let network = |network: &'static str| {
@@ -396,6 +389,20 @@ pub enum StateError {
     Optimizer { which: String, reason: String },
     #[error("the {which} normaliser's statistics are not {dim} wide, or its count is not a count")]
     Normalizer { which: &'static str, dim: usize },
+}
+
+/// Refuses a checkpoint's normaliser statistics that are not of the task's widths.
+pub(crate) fn check_normalizers(
+    obs: &Normalizer,
+    goal: &Normalizer,
+    dims: Dims,
+) -> Result<(), StateError> {
+    for (which, norm, dim) in [("observation", obs, dims.obs), ("goal", goal, dims.goal)] {
+        if !norm.fits(dim) {
+            return Err(StateError::Normalizer { which, dim });
+        }
+    }
+    Ok(())
 }
 
 fn optimizer<E: std::fmt::Debug>(which: &'static str) -> impl Fn(E) -> StateError {

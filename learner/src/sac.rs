@@ -29,7 +29,7 @@ use rand::{Rng, SeedableRng};
 use crate::agent::{Agent, AgentState, VectorParams};
 use crate::batch::{Dims, TrainBatch};
 use crate::config::{Algo, LearnerConfig};
-use crate::ddpg::{StateError, UpdateStats};
+use crate::ddpg::{StateError, UpdateStats, check_normalizers};
 use crate::gaussian_actor::GaussianActor;
 use crate::networks::{Ensemble, scalar};
 use crate::normalizer::{Normalizer, network_inputs};
@@ -328,6 +328,7 @@ impl Sac {
 impl Sac {
     /// Rebuilds a learner from a checkpoint's state (see [`crate::agent`] for the names).
     pub fn restore(state: AgentState, device: &Device) -> Result<Self, StateError> {
+        check_normalizers(&state.obs_norm, &state.goal_norm, state.dims)?;
         let mut s = Self::new(state.config.clone(), state.dims, device, state.seed);
         let plain = s.device.clone().inner();
         let network = |network: &str| {
