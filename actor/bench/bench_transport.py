@@ -10,7 +10,12 @@ the server's CPU is the transport's and the store's, not the augmentation's (whi
 the same on both transports). Throughput runs keep 4 episodes in flight per actor (over shm
 4 requests, behind which up to 16 more episodes queue and go together in the next
 request; a wider gRPC window barely moves its server's CPU per episode); latency runs
-keep 1, so the figure is one round trip under the load of N actors. CPU is counted
+keep 1, so the figure is one round trip under the load of N actors. Each actor's first
+round trip, made before the common start, is given apart (the median over the actors):
+its one-off setup is not the steady state. For the slowest 1 %
+of round trips the table gives the median share of their time that the sending thread
+spent runnable but waiting for a core (the scheduler's own count), and the seconds the
+server's threads together spent so waiting per second of the run. CPU is counted
 from the common start until every actor has its acks, with all actors connected: the steady
 state (with iceoryx2 0.10, an actor joining or leaving costs the server a one-off scan; see
 replay/src/shm.rs). Prints a Markdown table.
@@ -34,8 +39,16 @@ ROOT = Path(__file__).resolve().parents[2]
 REPLAY_BIN = ROOT / "target" / "release" / "replay"
 
 
+def run_queue_wait_s() -> float:
+    """Time this thread has spent runnable but waiting for a core, from the scheduler."""
+    with open("/proc/thread-self/schedstat") as f:
+        return int(f.read().split()[1]) / 1e9
+
+
 def sender(args: argparse.Namespace) -> None:
-    """One actor process: waits for the common start time, sends, prints its figures."""
+    """One actor process: waits for the common start time, sends, prints its figures (in
+    latency runs, each round trip's time and how much of it the sending thread spent
+    waiting for a core)."""
     import numpy as np
     from ker_actor.adder import EpisodeAdder
     from ker_actor.shm import ShmEpisodeAdder
@@ -47,22 +60,30 @@ def sender(args: argparse.Namespace) -> None:
         adder = ShmEpisodeAdder(args.target, max_in_flight=args.in_flight, connect_timeout_s=30)
     else:
         adder = EpisodeAdder(args.target, max_in_flight=args.in_flight)
+    # One round trip before the common start: an actor's first costs both sides a one-off
+    # setup (over shm, mapping the other's memory), which is timed apart from the rest.
+    first = time.perf_counter()
+    adder.add(episodes[0])
+    adder.flush(60)
+    first, warm = time.perf_counter() - first, adder.acked
     time.sleep(max(0.0, args.start_at - time.time()))
     cpu0, t0 = time.process_time(), time.perf_counter()
     latencies = []
     for i in range(args.episodes):
         ep = episodes[i % len(episodes)]
         if args.in_flight == 1:
-            sent = time.perf_counter()
+            sent, waited = time.perf_counter(), run_queue_wait_s()
             adder.add(ep)
             adder.flush(30)
-            latencies.append(time.perf_counter() - sent)
+            latencies.append((time.perf_counter() - sent, run_queue_wait_s() - waited))
         else:
             adder.add(ep)
     ok = adder.flush(60)
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
-    lat = ",".join(f"{x:.6f}" for x in latencies)
-    print(f"RESULT {int(ok)} {adder.acked} {wall:.6f} {cpu:.6f} {lat}", flush=True)
+    lat = ",".join(f"{x:.6f}:{w:.6f}" for x, w in latencies)
+    print(
+        f"RESULT {int(ok)} {adder.acked - warm} {wall:.6f} {cpu:.6f} {first:.6f} {lat}", flush=True
+    )
     # Connected until the parent has read the server's CPU: leaving is not part of the steady state.
     sys.stdin.read()
     adder.close(5)
@@ -74,15 +95,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def proc_cpu_s(pid: int) -> float:
-    """CPU time of every thread of a process, from the scheduler's nanosecond counters."""
-    return (
-        sum(
-            int(open(f"/proc/{pid}/task/{t}/schedstat").read().split()[0])
-            for t in os.listdir(f"/proc/{pid}/task")
-        )
-        / 1e9
-    )
+def proc_sched_s(pid: int) -> tuple[float, float]:
+    """Time every thread of a process has spent on a core, and runnable but waiting for
+    one, from the scheduler's nanosecond counters."""
+    counters = [
+        open(f"/proc/{pid}/task/{t}/schedstat").read().split()[:2]
+        for t in os.listdir(f"/proc/{pid}/task")
+    ]
+    return tuple(sum(int(c[i]) for c in counters) / 1e9 for i in (0, 1))
 
 
 def episodes_per_request(port: int) -> float:
@@ -102,6 +122,10 @@ def episodes_per_request(port: int) -> float:
     ).stdout
     shm = json.loads(out)["shm"]
     return int(shm["episodes"]) / int(shm["requests"])
+
+
+# What a latency run adds to its case's row.
+LATENCY = ("first_ms", "p50_ms", "p99_ms", "tail_waiting", "server_waiting")
 
 
 def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bool) -> dict:
@@ -155,7 +179,7 @@ def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bo
             for _ in range(actors)
         ]
         time.sleep(max(0.0, start_at - time.time()))
-        server_cpu0, t0 = proc_cpu_s(server.pid), time.perf_counter()
+        (server_cpu0, server_wait0), t0 = proc_sched_s(server.pid), time.perf_counter()
         results = []
         for s in senders:
             line = ""
@@ -163,9 +187,10 @@ def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bo
                 line = s.stdout.readline()
                 if not line:
                     raise RuntimeError(f"a {transport} sender died before it finished")
-            results.append(line.strip().split(" ", 5)[1:])
+            results.append(line.strip().split(" ", 6)[1:])
         wall = time.perf_counter() - t0
-        server_cpu = proc_cpu_s(server.pid) - server_cpu0
+        server_cpu, server_wait = proc_sched_s(server.pid)
+        server_cpu, server_wait = server_cpu - server_cpu0, server_wait - server_wait0
         batching = episodes_per_request(port) if transport == "shm" else None
         for s in senders:
             s.communicate(timeout=60)
@@ -176,13 +201,23 @@ def run_case(transport: str, actors: int, in_flight: int, episodes: int, ker: bo
     assert all(r[0] == "1" for r in results) and acked == actors * episodes, (
         f"{transport}: lost episodes: {results}"
     )
-    latencies = sorted(float(x) for r in results if len(r) > 4 and r[4] for x in r[4].split(","))
+    latencies = sorted(
+        tuple(float(v) for v in x.split(":"))
+        for r in results
+        if len(r) > 5 and r[5]
+        for x in r[5].split(",")
+    )
+    # The slowest 1 %: how much of their time the sender waited for a core.
+    tail = latencies[int(0.99 * (len(latencies) - 1)) :]
     return {
         "episodes_per_s": acked / wall,
         "server_us_per_episode": 1e6 * server_cpu / acked,
+        "server_waiting": server_wait / wall,
         "actor_us_per_episode": 1e6 * sum(float(r[3]) for r in results) / acked,
-        "p50_ms": 1e3 * statistics.median(latencies) if latencies else None,
-        "p99_ms": 1e3 * latencies[int(0.99 * (len(latencies) - 1))] if latencies else None,
+        "p50_ms": 1e3 * statistics.median(x for x, _ in latencies) if latencies else None,
+        "p99_ms": 1e3 * tail[0][0] if latencies else None,
+        "tail_waiting": statistics.median(w / x for x, w in tail) if latencies else None,
+        "first_ms": 1e3 * statistics.median(float(r[4]) for r in results),
         "episodes_per_request": batching,
     }
 
@@ -238,16 +273,18 @@ def main() -> None:
     )
     print(
         "| actors | transport | episodes/s | server CPU µs/episode | actor CPU µs/episode "
-        "| latency p50 ms | p99 ms | episodes per shm request |"
+        "| first round trip ms | latency p50 ms | p99 ms | slowest 1 %: share waiting for a core "
+        "| server threads waiting for a core | episodes per shm request |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for n in args.actors:
         runs = {"grpc": [], "shm": []}
         for _ in range(args.repeats):
             for transport in runs:
                 tp = run_case(transport, n, 4, max(1, args.episodes // n), args.ker)
                 lat = run_case(transport, n, 1, max(1, args.episodes // 4 // n), args.ker)
-                runs[transport].append({**tp, "p50_ms": lat["p50_ms"], "p99_ms": lat["p99_ms"]})
+                latency = {k: lat[k] for k in LATENCY}
+                runs[transport].append({**tp, **latency})
         median = {
             t: {
                 k: statistics.median(r[k] for r in rs) if rs[0][k] is not None else None
@@ -260,7 +297,9 @@ def main() -> None:
             print(
                 f"| {n} | {transport} | {m['episodes_per_s']:.0f} "
                 f"| {m['server_us_per_episode']:.0f} | {m['actor_us_per_episode']:.0f} "
-                f"| {m['p50_ms']:.2f} | {m['p99_ms']:.2f} | {batching} |",
+                f"| {m['first_ms']:.1f} | {m['p50_ms']:.2f} | {m['p99_ms']:.2f} "
+                f"| {m['tail_waiting']:.0%} "
+                f"| {m['server_waiting']:.2f} | {batching} |",
                 flush=True,
             )
         ratio = median["grpc"]["server_us_per_episode"] / median["shm"]["server_us_per_episode"]
@@ -268,7 +307,7 @@ def main() -> None:
             f"{g['server_us_per_episode'] / s['server_us_per_episode']:.1f}"
             for g, s in zip(runs["grpc"], runs["shm"], strict=True)
         )
-        print(f"| {n} | grpc / shm | | {ratio:.1f}x | | | | runs: {each} |", flush=True)
+        print(f"| {n} | grpc / shm | | {ratio:.1f}x | | | | | | | runs: {each} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,8 @@ server; nothing on either side busy-polls while idle.
 
 All iceoryx2 calls happen on the thread that made the adder (its objects are not
 thread-safe), so the adder has no thread of its own: ``add`` collects acks as it goes, and
-while it waits for room it sleeps in growing steps of at most ``MAX_NAP_S``.
+while it waits for room it sleeps in growing steps of at most ``MAX_NAP_S``, or a tenth
+of the last round trip when round trips are long (see :func:`longest_nap`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,11 @@ log = logging.getLogger(__name__)
 
 # Longest sleep between looks at the acks while waiting; short, since acks come fast.
 MAX_NAP_S = 0.002
+# When acks come slowly (many actors queue at one server, each served in turn), naps may
+# grow to this share of the last round trip, up to LONGEST_NAP_S: looking every MAX_NAP_S
+# would then cost the actors more CPU than the server they wait for has to spare.
+NAP_SHARE_OF_ROUND_TRIP = 0.1
+LONGEST_NAP_S = 0.02
 # How long a request whose server went away waits before it is sent again.
 RESEND_AFTER_S = 0.5
 # First guess of an episode's encoded size, room for a Fetch episode of 50 steps;
@@ -44,6 +50,11 @@ RESEND_AFTER_S = 0.5
 INITIAL_SLICE_BYTES = 16 << 10
 
 iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+
+
+def longest_nap(round_trip_s: float) -> float:
+    """The longest sleep between two looks at the acks, given the last round trip."""
+    return min(LONGEST_NAP_S, max(MAX_NAP_S, NAP_SHARE_OF_ROUND_TRIP * round_trip_s))
 
 
 # What :func:`answer` returns while the server still holds the request.
@@ -156,6 +167,8 @@ class ShmEpisodeAdder(AckCounts):
         self._next_sequence = 1
         AckCounts.__init__(self)
         self.reconnects = 0
+        # Send to ack of the last request answered, which sets how long naps may grow.
+        self._round_trip_s = 0.0
 
     def add(
         self,
@@ -204,7 +217,7 @@ class ShmEpisodeAdder(AckCounts):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(nap)
-            nap = min(nap * 2, MAX_NAP_S)
+            nap = min(nap * 2, longest_nap(self._round_trip_s))
 
     def _send_queued(self) -> None:
         """Sends what is queued, in requests of up to MAX_EPISODES_PER_REQUEST, while fewer
@@ -278,6 +291,7 @@ class ShmEpisodeAdder(AckCounts):
         response.delete()
         p.response.delete()
         del self._pending[seq]
+        self._round_trip_s = time.monotonic() - p.sent_at
         expected = range(p.first, p.first + p.count)
         if [a.sequence for a in acks] != list(expected):
             # Only a server that breaks the protocol answers this way; never count such

@@ -1,8 +1,8 @@
 """The iceoryx2 shared-memory transport against the real replay binary: the header layout
 matches across languages, episodes round-trip with acks, episodes queued while requests
-are in flight go together in one request, bad payloads are refused and counted, a killed
-actor is reclaimed while the server keeps serving, 16 and 64 actors at once lose nothing, and an
-idle server sleeps."""
+are in flight go together in one request, actors with requests waiting are served in turn,
+bad payloads are refused and counted, a killed actor is reclaimed while the server keeps
+serving, 16 and 64 actors at once lose nothing, and an idle server sleeps."""
 
 from __future__ import annotations
 
@@ -21,7 +21,14 @@ import numpy as np
 import pytest
 from conftest import REPLAY_BIN, ROOT, free_port, run_actor_cli, wait_for
 from ker_actor.adder import EpisodeSink, ReplayUnreachable
-from ker_actor.shm import WAITING, ShmEpisodeAdder, answer
+from ker_actor.shm import (
+    LONGEST_NAP_S,
+    MAX_NAP_S,
+    WAITING,
+    ShmEpisodeAdder,
+    answer,
+    longest_nap,
+)
 from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from ker_actor.wire import f32, replay_pb2, replay_pb2_grpc
 
@@ -237,6 +244,17 @@ def test_one_request_stores_each_episode_or_refuses_it_alone(replay_server):
     assert server.table("FetchReach-v4").real_episodes == 2
 
 
+def stop_and_wait(proc: subprocess.Popen) -> None:
+    """SIGSTOPs a server and waits until the kernel says it is stopped."""
+    proc.send_signal(signal.SIGSTOP)
+    wait_for(
+        "the server stopped",
+        lambda: open(f"/proc/{proc.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "T",
+        timeout_s=20,
+        interval_s=0.1,
+    )
+
+
 def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_server):
     service = service_name()
     server = replay_server("--shm", "--shm-service", service)
@@ -248,15 +266,7 @@ def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_s
         # Stopped, the server cannot answer the first request, so the next ones queue, up to
         # max_unacked in all. (The stop also interrupts the listener's sleep, which must
         # not end it.)
-        server.proc.send_signal(signal.SIGSTOP)
-        wait_for(
-            "the server stopped",
-            lambda: (
-                open(f"/proc/{server.proc.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "T"
-            ),
-            timeout_s=20,
-            interval_s=0.1,
-        )
+        stop_and_wait(server.proc)
         try:
             for _ in range(total):
                 adder.add(episode(rng))
@@ -278,6 +288,40 @@ def test_episodes_queued_while_a_request_is_in_flight_go_in_one_request(replay_s
         total + 1,
     )
     assert server.table("FetchReach-v4").real_episodes == total + 1
+
+
+def test_actors_with_requests_waiting_are_served_in_turn(replay_server):
+    """Each actor with a request waiting is served once before any is served again, whatever
+    its place among the server's clients: an actor answered early cannot go ahead of the
+    others (iceoryx2 looks at its clients in the same order every time)."""
+    service = service_name()
+    server = replay_server("--shm", "--shm-service", service)
+    # What the server stores of an episode tells the actors apart: their goals.
+    goals = {"a": 1.25, "b": 1.35}
+    actors = {
+        name: ShmEpisodeAdder(service, max_in_flight=3, connect_timeout_s=10) for name in goals
+    }
+    rng = np.random.default_rng(4)
+    try:
+        stop_and_wait(server.proc)
+        try:
+            # Three requests from each, all waiting when the server goes on.
+            for name, adder in actors.items():
+                for _ in range(3):
+                    adder.add(episode(rng, desired_goal=f32([goals[name], 0.7, 0.5])))
+        finally:
+            server.proc.send_signal(signal.SIGCONT)
+        assert all(adder.flush(10) for adder in actors.values())
+    finally:
+        for adder in actors.values():
+            adder.close(5)
+    with grpc.insecure_channel(server.address) as channel:
+        stored = replay_pb2_grpc.ReplayServiceStub(channel).ReadEpisodes(
+            replay_pb2.ReadEpisodesRequest(env_id="FetchReach-v4", real_only=True), timeout=60
+        )
+        by_goal = {f32([g, 0.7, 0.5]): name for name, g in goals.items()}
+        order = "".join(by_goal[s.episode.desired_goal] for s in stored)
+    assert order in ("ababab", "bababa"), f"stored in the order {order}"
 
 
 def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_through(
@@ -375,6 +419,14 @@ class SilentResponse:
 
     def receive(self):
         return None
+
+
+def test_naps_grow_with_slow_round_trips_within_bounds():
+    """An actor waiting for acks looks often while round trips are short, and at a tenth of
+    the round trip, up to a bound, while they are long (many actors queued at one server)."""
+    assert longest_nap(0.0) == longest_nap(0.005) == MAX_NAP_S
+    assert longest_nap(0.1) == pytest.approx(0.01)
+    assert longest_nap(10.0) == LONGEST_NAP_S
 
 
 def test_an_answer_that_lands_with_the_disconnect_is_taken_not_resent():

@@ -5,13 +5,17 @@
 //! insert time per real episode, and sampling of 256-batches, HER + GER (1,280 rows) and
 //! HER alone, as batches/s and each batch's latency p50 and p99: in process, and over one
 //! SampleStream from the real gRPC service on loopback (a client in the same process,
-//! decoding every batch; its latency is the time between two batches).
+//! decoding every batch; its latency is the time between two batches, and the batches
+//! arrive in bursts, so the stream's lines also give the median batches between two gaps
+//! over `GAP` and the share of the stream's time spent in such gaps). `--stream-window`
+//! sets the client's HTTP/2 stream window, which bounds how far the server runs ahead.
 //!
 //! Each size is measured twice: KER at insert (the size is the stored transitions, 16
 //! trajectories per real episode) and KER at sample over the same real episodes (only
 //! those stored, one transform drawn per sampled transition).
 //!
 //!     cargo run --release --example store_curves -- [--sizes 1e4,1e5,1e6,1e7] [--seconds 3]
+//!         [--stream-window BYTES]
 //!
 //! One JSON object a line on stdout; progress on stderr. A benchmark: run it with nothing
 //! else on the machine, and commit its output under `results/bench/`.
@@ -36,6 +40,9 @@ use replay::task::TaskTable;
 const ENV: &str = "FetchPush-v4";
 const STEPS: usize = 50;
 const BATCH: u32 = 256;
+/// A wait between two streamed batches counted as a gap between bursts: many times the
+/// time a client takes to decode one batch, and still far below a learner's update.
+const GAP: Duration = Duration::from_micros(300);
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum KerAt {
@@ -61,6 +68,10 @@ struct Options {
     /// Seconds of sampling for each figure.
     #[arg(long, default_value_t = 3.0, value_parser = positive)]
     seconds: f64,
+    /// The stream client's HTTP/2 stream window in bytes (its connection window twice
+    /// that); unset, tonic's default.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(65_535..=1 << 30))]
+    stream_window: Option<u32>,
     /// Measure one size in this process, SIZE:insert or SIZE:sample (what the parent runs
     /// each child with).
     #[arg(long, value_parser = one, hide = true)]
@@ -129,10 +140,28 @@ async fn sampling(replay: &Replay, seconds: f64) -> (f64, f64, f64) {
     (rate, quantile_us(&times, 0.5), quantile_us(&times, 0.99))
 }
 
+/// How a stream's batches bunch: the median count of batches between two gaps longer than
+/// `GAP`, and the share of the time spent in those gaps.
+fn bursts(between: &[Duration]) -> (f64, f64) {
+    let gaps: Vec<usize> = (0..between.len()).filter(|&i| between[i] > GAP).collect();
+    let mut runs: Vec<usize> = gaps.windows(2).map(|w| w[1] - w[0]).collect();
+    runs.sort_unstable();
+    let median = runs
+        .get(runs.len() / 2)
+        .map_or(between.len() as f64, |&r| r as f64);
+    let total: Duration = between.iter().sum();
+    let waiting: Duration = gaps.iter().map(|&i| between[i]).sum();
+    (median, waiting.as_secs_f64() / total.as_secs_f64())
+}
+
 /// Samples 256-batches over one SampleStream from the gRPC service serving `replay` on a
 /// loopback port, for `seconds`: batches/s, p50 and p99 of the time between two batches
-/// (µs), every batch decoded.
-async fn streamed(replay: Arc<Replay>, seconds: f64) -> (f64, f64, f64) {
+/// (µs), every batch decoded, its `bursts`, and the encoded bytes of its first batch.
+async fn streamed(
+    replay: Arc<Replay>,
+    seconds: f64,
+    window: Option<u32>,
+) -> (f64, f64, f64, (f64, f64), usize) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .expect("a loopback port");
@@ -146,10 +175,14 @@ async fn streamed(replay: Arc<Replay>, seconds: f64) -> (f64, f64, f64) {
         ServerAccess::default(),
         async move { done.cancelled().await },
     ));
-    let mut client = ReplayServiceClient::connect(format!("http://{addr}"))
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+        .expect("a loopback address")
+        .initial_stream_window_size(window)
+        .initial_connection_window_size(window.map(|w| w.saturating_mul(2)))
+        .connect()
         .await
-        .expect("the service answers")
-        .max_decoding_message_size(64 << 20);
+        .expect("the service answers");
+    let mut client = ReplayServiceClient::new(channel).max_decoding_message_size(64 << 20);
     let request = pb::SampleRequest {
         env_id: ENV.into(),
         batch_size: BATCH,
@@ -164,10 +197,15 @@ async fn streamed(replay: Arc<Replay>, seconds: f64) -> (f64, f64, f64) {
         .expect("a stream")
         .into_inner();
     let mut times = Vec::new();
+    let mut bytes = 0;
     let started = Instant::now();
     let mut last = Instant::now();
     while started.elapsed().as_secs_f64() < seconds {
-        std::hint::black_box(stream.message().await.expect("a batch").expect("no end"));
+        let batch = stream.message().await.expect("a batch").expect("no end");
+        if times.is_empty() {
+            bytes = prost::Message::encoded_len(&batch);
+        }
+        std::hint::black_box(batch);
         times.push(last.elapsed());
         last = Instant::now();
     }
@@ -175,12 +213,19 @@ async fn streamed(replay: Arc<Replay>, seconds: f64) -> (f64, f64, f64) {
     drop(stream);
     stop.cancel();
     let _ = server.await;
+    let bunching = bursts(&times);
     times.sort();
-    (rate, quantile_us(&times, 0.5), quantile_us(&times, 0.99))
+    (
+        rate,
+        quantile_us(&times, 0.5),
+        quantile_us(&times, 0.99),
+        bunching,
+        bytes,
+    )
 }
 
 /// One size in this process: fill, measure, print one JSON line.
-fn measure(size: u64, at: KerAt, seconds: f64) {
+fn measure(size: u64, at: KerAt, seconds: f64, window: Option<u32>) {
     let task = TaskTable::builtin()
         .find(ENV)
         .expect("FetchPush is built in");
@@ -242,10 +287,15 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
         let t = replay.stats().tables.into_iter().next().expect("one table");
         let stored = t.real_transitions + t.augmented_transitions;
         let (rate, p50, p99) = rt.block_on(sampling(&replay, seconds));
-        sampled.push(("in_process", ger_copies, rate, p50, p99));
+        sampled.push(("in_process", ger_copies, rate, p50, p99, String::new()));
         let replay = Arc::new(replay);
-        let (rate, p50, p99) = rt.block_on(streamed(replay.clone(), seconds));
-        sampled.push(("grpc_stream", ger_copies, rate, p50, p99));
+        let (rate, p50, p99, (burst, share), bytes) =
+            rt.block_on(streamed(replay.clone(), seconds, window));
+        let bunching = format!(
+            r#", "batch_bytes": {bytes}, "batches_between_gaps": {burst:.0}, "time_in_gaps": {share:.2}, "stream_window": {}"#,
+            window.map_or("null".into(), |w| w.to_string())
+        );
+        sampled.push(("grpc_stream", ger_copies, rate, p50, p99, bunching));
         if ger_copies == 4 {
             let raw = (task.obs_dim + 2 * task.goal_dim + task.action_dim) as u64 * 4;
             println!(
@@ -257,10 +307,10 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
             );
         }
     }
-    for (path, ger_copies, rate, p50, p99) in sampled {
+    for (path, ger_copies, rate, p50, p99, bunching) in sampled {
         let rows = BATCH as usize * (1 + ger_copies as usize);
         println!(
-            r#"{{"kind": "sampling", "path": "{path}", "ker_at": "{}", "size": {size}, "rows": {rows}, "batches_per_s": {rate:.1}, "p50_us": {p50:.1}, "p99_us": {p99:.1}}}"#,
+            r#"{{"kind": "sampling", "path": "{path}", "ker_at": "{}", "size": {size}, "rows": {rows}, "batches_per_s": {rate:.1}, "p50_us": {p50:.1}, "p99_us": {p99:.1}{bunching}}}"#,
             at.name()
         );
     }
@@ -269,7 +319,7 @@ fn measure(size: u64, at: KerAt, seconds: f64) {
 fn main() {
     let o = <Options as clap::Parser>::parse();
     if let Some((size, at)) = o.one {
-        return measure(size, at, o.seconds);
+        return measure(size, at, o.seconds, o.stream_window);
     }
     let exe = std::env::current_exe().expect("this example's path");
     for &size in &o.sizes {
@@ -281,6 +331,11 @@ fn main() {
             let mut child = Command::new(&exe)
                 .args(["--one", &format!("{size}:{}", at.name())])
                 .args(["--seconds", &o.seconds.to_string()])
+                .args(
+                    o.stream_window
+                        .map(|w| vec!["--stream-window".to_string(), w.to_string()])
+                        .unwrap_or_default(),
+                )
                 .stdout(Stdio::piped())
                 .spawn()
                 .expect("a child process");

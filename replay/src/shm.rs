@@ -17,7 +17,8 @@
 //! which finishes them unless the rate limiter holds one back; then they finish on the
 //! tokio runtime, which wakes this thread through an eventfd, and the request waits for its
 //! acks, so one actor held back (or its eval episodes) never stalls the others, as with
-//! gRPC streams.
+//! gRPC streams. Requests are served in rounds, each actor's first before anyone's second
+//! (see `Session::take_requests`), so no actor starves behind others that send again.
 
 use std::collections::HashMap;
 use std::future::Future;
@@ -320,16 +321,29 @@ impl<'a> Session<'a> {
         }
     }
 
-    /// Handles every request queued now.
+    /// Handles every request queued now, in rounds: all that are queued are taken first,
+    /// then handled each actor's first before anyone's second. iceoryx2's `receive` looks
+    /// at the clients from the first on every call, so taking and handling one at a time
+    /// lets an actor that is answered early send again and be served again before those
+    /// further down are served once: under load, the last actors would starve.
     fn take_requests(&mut self) {
         loop {
-            match self.endpoint.server.receive() {
-                Ok(Some(request)) => self.handle(request),
-                Ok(None) => return,
-                Err(e) => {
-                    tracing::warn!(error = ?e, "cannot receive a shared-memory request");
-                    return;
+            let mut round = Vec::new();
+            loop {
+                match self.endpoint.server.receive() {
+                    Ok(Some(request)) => round.push(request),
+                    Ok(None) => break,
+                    Err(e) => {
+                        tracing::warn!(error = ?e, "cannot receive a shared-memory request");
+                        break;
+                    }
                 }
+            }
+            if round.is_empty() {
+                return;
+            }
+            for request in interleaved(round, |r| r.origin()) {
+                self.handle(request);
             }
         }
     }
@@ -397,6 +411,23 @@ impl<'a> Session<'a> {
             );
         }
     }
+}
+
+/// `items` reordered so that each key's first comes before any key's second, and so on,
+/// each key's items keeping their order.
+fn interleaved<T, K: std::hash::Hash + Eq>(items: Vec<T>, key: impl Fn(&T) -> K) -> Vec<T> {
+    let mut seen: HashMap<K, usize> = HashMap::new();
+    let mut ranked: Vec<(usize, T)> = items
+        .into_iter()
+        .map(|item| {
+            let rank = seen.entry(key(&item)).or_insert(0);
+            *rank += 1;
+            (*rank, item)
+        })
+        .collect();
+    // Stable, so equal ranks keep the order they arrived in.
+    ranked.sort_by_key(|(rank, _)| *rank);
+    ranked.into_iter().map(|(_, item)| item).collect()
 }
 
 /// How inserts the rate limiter held back hand their acks to the listener.
@@ -663,6 +694,15 @@ mod tests {
                 && error.starts_with("episode: ")
                 && error.contains("--max-message-bytes"),
             "{error}"
+        );
+    }
+
+    #[test]
+    fn interleaving_serves_each_first_before_any_second() {
+        let queued = vec![("a", 1), ("a", 2), ("a", 3), ("b", 1), ("c", 1), ("c", 2)];
+        assert_eq!(
+            interleaved(queued, |&(actor, _)| actor),
+            vec![("a", 1), ("b", 1), ("c", 1), ("a", 2), ("c", 2), ("a", 3)]
         );
     }
 
