@@ -84,7 +84,7 @@ def checkpoint(text: str, out: Path) -> None:
         sys.exit("plot_bench: a checkpoint_cost output has two tables (fills, then logs)")
     fills, logs = tables[0], tables[1]
     col = {name: i for i, name in enumerate(fills[0])}
-    x = [number(r[col["trajectories"]]) * 50 for r in fills[1:]]
+    x = [number(r[col["trajectories"]]) for r in fills[1:]]
     fig, (size, time, log) = plt.subplots(1, 3, figsize=(13, 4))
     size.plot(x, [number(r[col["checkpoint (MB)"]]) for r in fills[1:]], "o-", label="checkpoint")
     size.plot(x, [number(r[col["store (MB in memory)"]]) for r in fills[1:]], "s--", label="store")
@@ -95,7 +95,7 @@ def checkpoint(text: str, out: Path) -> None:
     time.set_ylabel("s")
     time.legend()
     for ax in (size, time):
-        ax.set_xlabel("stored transitions (KER's copies included)")
+        ax.set_xlabel("stored trajectories (KER's copies included)")
     lcol = {name: i for i, name in enumerate(logs[0])}
     episodes = [number(r[lcol["real episodes in the log"]]) for r in logs[1:]]
     log.plot(episodes, [number(r[lcol["restore: checkpoint + log (s)"]]) for r in logs[1:]], "o-")

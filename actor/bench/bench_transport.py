@@ -8,17 +8,16 @@ Each actor process sends pre-encoded synthetic FetchPush episodes (50 steps) as 
 acks allow; the server runs with the rate limiter off and, unless --ker, KER off, so that
 the server's CPU is the transport's and the store's, not the augmentation's (which costs
 the same on both transports). Throughput runs keep 4 episodes in flight per actor (over shm
-4 requests, behind which up to 16 more episodes queue and go together in the next
-request; a wider gRPC window barely moves its server's CPU per episode); latency runs
-keep 1, so the figure is one round trip under the load of N actors. Each actor's first
-round trip, made before the common start, is given apart (the median over the actors):
-its one-off setup is not the steady state. For the slowest 1 %
-of round trips the table gives the median share of their time that the sending thread
-spent runnable but waiting for a core (the scheduler's own count), and the seconds the
-server's threads together spent so waiting per second of the run. CPU is counted
-from the common start until every actor has its acks, with all actors connected: the steady
-state (with iceoryx2 0.10, an actor joining or leaving costs the server a one-off scan; see
-replay/src/shm.rs). Prints a Markdown table.
+4 requests, behind which up to 16 more episodes queue and go together in the next request;
+a wider gRPC window barely moves its server's CPU per episode); latency runs keep 1, so the
+figure is one round trip under the load of N actors. Each actor's first round trip, made
+before the common start, is given apart (the median over the actors): its one-off setup is
+not the steady state. For the slowest 1 % of round trips the table gives the median share
+of their time that the sending thread spent runnable but waiting for a core (the
+scheduler's own count), and the seconds the server's threads together spent so waiting per
+second of the run. CPU is counted from the common start until every actor has its acks,
+with all actors connected: the steady state (with iceoryx2 0.10, an actor joining or
+leaving costs the server a one-off scan; see replay/src/shm.rs). Prints a Markdown table.
 """
 
 from __future__ import annotations
