@@ -10,6 +10,8 @@
 {
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
+# --run-dir and --tasks name paths from where the script was called, not from the root.
+caller=$PWD
 cd "$root"
 
 usage() {
@@ -32,7 +34,8 @@ usage: scripts/run.sh [options] [-- learner options]
   --final-eval N           when the learner stops by itself, N deterministic episodes of the
                            final policy (RUN/policy.safetensors) by \`ker-actor evaluate\`,
                            into RUN/final-eval.csv (default 100; 0: none)
-  --run-dir DIR            run folder (default runs/ENV-DATE)
+  --run-dir DIR            run folder (default runs/ENV-DATE in the repository; a relative
+                           DIR is from the folder run.sh is called in, as is --tasks FILE)
   --resume                 continue the learner from the run folder's checkpoint (needs
                            --run-dir; a run folder with checkpoints needs --resume)
   --replay-port N          replay server port (default 50051)
@@ -50,6 +53,12 @@ usage: scripts/run.sh [options] [-- learner options]
                            for comparing physics versions)
 Everything after -- goes to the learner (see target/release/learner --help).
 EOF
+}
+# The option $1 takes a value: there is one after it ($# counts the option itself).
+need_value() {
+  if [ "$2" -lt 2 ]; then
+    echo "run.sh: $1 takes a value" >&2; usage >&2; exit 2
+  fi
 }
 
 env_id=FetchPush-v4
@@ -74,37 +83,52 @@ learner_extra=()
 command_line=("$0" "$@")
 while [ $# -gt 0 ]; do
   case "$1" in
-    --env) env_id=$2; shift 2 ;;
-    --actors) actors=$2; shift 2 ;;
-    --envs) envs=$2; shift 2 ;;
-    --max-env-steps) max_env_steps=$2; shift 2 ;;
-    --stop-at-eval-success) stop_at=$2; shift 2 ;;
-    --eval-every) eval_every=$2; shift 2 ;;
-    --final-eval) final_eval=$2; shift 2 ;;
+    --env) need_value "$1" $#; env_id=$2; shift 2 ;;
+    --actors) need_value "$1" $#; actors=$2; shift 2 ;;
+    --envs) need_value "$1" $#; envs=$2; shift 2 ;;
+    --max-env-steps) need_value "$1" $#; max_env_steps=$2; shift 2 ;;
+    --stop-at-eval-success) need_value "$1" $#; stop_at=$2; shift 2 ;;
+    --eval-every) need_value "$1" $#; eval_every=$2; shift 2 ;;
+    --final-eval) need_value "$1" $#; final_eval=$2; shift 2 ;;
     --plain-her) ker=0; ger=0; shift ;;
     --no-ker) ker=0; shift ;;
     --no-ger) ger=0; shift ;;
-    --run-dir) run_dir=$2; shift 2 ;;
+    --run-dir) need_value "$1" $#; run_dir=$2; shift 2 ;;
     --resume) resume=(--resume); shift ;;
-    --replay-port) replay_port=$2; shift 2 ;;
-    --learner-port) learner_port=$2; shift 2 ;;
-    --seed) seed=$2; shift 2 ;;
-    --tasks) tasks=$2; shift 2 ;;
-    --replay-arg) replay_extra+=("$2"); shift 2 ;;
+    --replay-port) need_value "$1" $#; replay_port=$2; shift 2 ;;
+    --learner-port) need_value "$1" $#; learner_port=$2; shift 2 ;;
+    --seed) need_value "$1" $#; seed=$2; shift 2 ;;
+    --tasks) need_value "$1" $#; tasks=$2; shift 2 ;;
+    --replay-arg) need_value "$1" $#; replay_extra+=("$2"); shift 2 ;;
     --replay-arg=*) replay_extra+=("${1#--replay-arg=}"); shift ;;
-    --transport) transport=$2; shift 2 ;;
-    --mujoco) mujoco=$2; shift 2 ;;
+    --transport) need_value "$1" $#; transport=$2; shift 2 ;;
+    --mujoco) need_value "$1" $#; mujoco=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     --) shift; learner_extra=("$@"); break ;;
     *) echo "run.sh: unknown option $1" >&2; usage >&2; exit 2 ;;
   esac
 done
-if ! [[ "$seed" =~ ^[0-9]+$ ]]; then
-  echo "run.sh: --seed takes a non-negative integer, not $seed" >&2; exit 2
+# Numbers are checked here, before the build and the servers start: a mistake is told at
+# once, not as a process that stops minutes later.
+# The option $1's value $2 must be a whole number from $3 to $4; $5 says what it counts.
+need_count() {
+  if ! [[ "$2" =~ ^[0-9]+$ ]] || [ "${#2}" -gt 9 ] || [ "$2" -lt "$3" ] || [ "$2" -gt "$4" ]; then
+    echo "run.sh: $1 takes $5, a whole number from $3 to $4, not $2" >&2; exit 2
+  fi
+}
+need_count --seed "$seed" 0 999999999 "a seed"
+need_count --final-eval "$final_eval" 0 999999999 "a number of episodes (0: none)"
+need_count --actors "$actors" 1 4096 "a number of training actor processes"
+need_count --envs "$envs" 1 4096 "a number of envs per actor process"
+need_count --max-env-steps "$max_env_steps" 0 999999999 "a number of real env steps (0: until Ctrl-C)"
+need_count --eval-every "$eval_every" 0 999999999 "a number of real env steps (0: back to back)"
+need_count --replay-port "$replay_port" 1 65535 "a port"
+need_count --learner-port "$learner_port" 1 65535 "a port"
+if [ "$replay_port" = "$learner_port" ]; then
+  echo "run.sh: the replay and learner ports must differ (--replay-port and --learner-port are both $replay_port)" >&2; exit 2
 fi
-if ! [[ "$final_eval" =~ ^[0-9]+$ ]]; then
-  echo "run.sh: --final-eval takes a number of episodes (0: none), not $final_eval" >&2; exit 2
-fi
+[ -n "$tasks" ] && [[ "$tasks" != /* ]] && tasks=$caller/$tasks
+[ -n "$run_dir" ] && [[ "$run_dir" != /* ]] && run_dir=$caller/$run_dir
 if [ -n "$tasks" ] && [ ! -f "$tasks" ]; then
   echo "run.sh: --tasks $tasks: no such file (replay/tasks/ has examples)" >&2; exit 2
 fi
@@ -170,7 +194,12 @@ stop_in_order() {
     [ "$alive" = 0 ] && return 0  # explicit: a bare return in a trap handler returns the interrupted wait's status
     sleep 0.1
   done
-  for p in "$@"; do kill -KILL "$p" 2>/dev/null || true; done
+  # Killed, a process cannot stop its own children (the actors' processes, which go on
+  # retrying a replay server that is gone): they are killed with it.
+  for p in "$@"; do
+    pkill -KILL -P "$p" 2>/dev/null || true
+    kill -KILL "$p" 2>/dev/null || true
+  done
 }
 # Every pid stop_all reads is set before the traps, so a signal at any stage of the start
 # finds them (empty until their process starts) under set -u.
@@ -227,6 +256,16 @@ wait_listening() {
     sleep 0.1
   done
 }
+
+# A port that already answers is another process's (often another run's): a server started
+# on it would fail to bind while the probe above found the other one, and this run's
+# actors would feed that other run.
+for flag in "--replay-port $replay_port" "--learner-port $learner_port"; do
+  if (exec 3<>"/dev/tcp/127.0.0.1/${flag#* }") 2>/dev/null; then
+    echo "run.sh: port ${flag#* } is in use (another run?): give ${flag% *} another number" >&2
+    exit 2
+  fi
+done
 
 replay_addr=127.0.0.1:$replay_port
 learner_addr=127.0.0.1:$learner_port
@@ -286,7 +325,25 @@ actor_pids+=($!)
   replay="$replay_pid" learner="$learner_pid" actors="${actor_pids[0]}" eval="${actor_pids[1]}" &
 cpu_pid=$!
 
+# The learner ends the run. A replay server or actors that stop first would leave it waiting
+# for batches or episodes that never come: that stops the run, naming the process and showing
+# the end of its log.
 status=0
+while kill -0 "$learner_pid" 2>/dev/null; do
+  for part in "replay server:$replay_pid:replay.log" "training actors:${actor_pids[0]}:actors.log" \
+    "eval actor:${actor_pids[1]}:eval.log"; do
+    IFS=: read -r name pid log <<<"$part"
+    kill -0 "$pid" 2>/dev/null && continue
+    # Gone at the same time as the learner: the learner's own end, handled below.
+    kill -0 "$learner_pid" 2>/dev/null || break 2
+    code=0
+    wait "$pid" || code=$?
+    echo "run.sh: the $name stopped (exit $code) before the learner; the end of $run_dir/$log:" >&2
+    tail -n 20 "$run_dir/$log" >&2
+    exit 1
+  done
+  sleep 1
+done
 wait "$learner_pid" || status=$?
 # The learner stops at --max-env-steps; the eval actor still holds its last policy, so the
 # eval due at the budget is waited for (up to 2 min) before everything stops.

@@ -9,10 +9,12 @@ import importlib.util
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import time
 from pathlib import Path
 
+import pytest
 import tomllib
 from safetensors.numpy import load_file
 from support import ROOT, free_port, listening
@@ -196,6 +198,80 @@ def test_a_mujoco_release_that_is_no_version_number_is_refused_before_anything_s
     assert r.returncode == 2
     assert "--mujoco takes a release number such as 2.3.7, not ../3.11" in r.stderr
     assert not run_dir.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--actors", "0"], "--actors takes a number of training actor processes, a whole"),
+        (["--envs", "two"], "--envs takes a number of envs per actor process, a whole number"),
+        (["--max-env-steps", "1e5"], "--max-env-steps takes a number of real env steps"),
+        (["--replay-port", "70000"], "--replay-port takes a port, a whole number from 1 to 65535"),
+        (["--replay-port", "50061", "--learner-port", "50061"], "ports must differ"),
+        (["--env"], "run.sh: --env takes a value"),
+    ],
+)
+def test_a_mistaken_option_is_refused_by_name_before_anything_starts(tmp_path, args, message):
+    run_dir = tmp_path / "never"
+    # Ports of its own (the case's own come after them and win) and no build, so that an
+    # option the checks let through fails alone.
+    ports = ["--replay-port", str(free_port()), "--learner-port", str(free_port())]
+    r = subprocess.run(
+        [str(ROOT / "scripts" / "run.sh"), "--run-dir", str(run_dir), *ports, *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        env={**os.environ, "KER_SKIP_BUILD": "1"},
+    )
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+    assert not run_dir.exists()
+
+
+def test_relative_run_folder_and_task_file_are_from_the_callers_folder(tmp_path):
+    (tmp_path / "old" / "checkpoints" / "checkpoint-000000001000").mkdir(parents=True)
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [str(ROOT / "scripts" / "run.sh"), *args],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=tmp_path,
+            env={**os.environ, "KER_SKIP_BUILD": "1"},
+        )
+
+    r = run("--run-dir", "old")
+    assert r.returncode == 2 and f"{tmp_path}/old holds a run's checkpoints" in r.stderr, r.stderr
+    r = run("--tasks", "mine.toml", "--run-dir", "new")
+    assert r.returncode == 2 and f"--tasks {tmp_path}/mine.toml: no such file" in r.stderr
+    assert not (tmp_path / "new").exists() and not (ROOT / "new").exists()
+
+
+def test_a_port_in_use_is_refused_before_the_run_would_feed_another_run(tmp_path):
+    with socket.create_server(("127.0.0.1", 0)) as other:
+        port = other.getsockname()[1]
+        r = subprocess.run(
+            [
+                str(ROOT / "scripts" / "run.sh"),
+                "--env",
+                "FetchReach-v4",
+                "--run-dir",
+                str(tmp_path / "run"),
+                "--replay-port",
+                str(free_port()),
+                "--learner-port",
+                str(port),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+            env={**os.environ, "KER_SKIP_BUILD": "1"},
+        )
+    assert r.returncode == 2, r.stderr
+    assert f"port {port} is in use (another run?): give --learner-port another number" in r.stderr
+    assert not (tmp_path / "run" / "replay.log").exists(), "no server was started"
 
 
 def test_resuming_needs_a_run_folder_and_a_run_folder_with_checkpoints_needs_resume(tmp_path):
