@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs every fuzz target for SECONDS each (default 600, the minimum), one after the
+# Runs every fuzz target for SECONDS each (default 600), one after the
 # other, on the corpus kept in fuzz/corpus/<target> (new inputs are added there; crashes
 # land in fuzz/artifacts/<target>). cargo-fuzz is installed if missing; the stable
 # toolchain builds with sanitizers through RUSTC_BOOTSTRAP=1. Prints one line per target.

@@ -163,6 +163,19 @@ def plural(n: int, one: str, many: str) -> str:
 
 # The order the runs were made in: the headline first, then the other tasks, baselines where time
 # allows.
+# What the paper's authors report, read off their 1-worker ITER curves on its env-step axis
+# and plain HER's in epochs of 5,000 steps (docs/DESIGN.md §6): (real env steps, eval
+# success) points of each method. The page states them and the task plots mark them.
+ANCHORS: dict[str, dict[str, tuple[tuple[int, float], ...]]] = {
+    "FetchPush-v4": {"ITER": ((80_000, 0.8), (105_000, 0.9)), "plain HER": ((1_000_000, 0.8),)},
+    "FetchSlide-v4": {"ITER": ((95_000, 0.8), (175_000, 0.9)), "plain HER": ((250_000, 0.8),)},
+    "FetchPickAndPlace-v4": {
+        "ITER": ((240_000, 0.8), (340_000, 0.9)),
+        "plain HER": ((1_000_000, 0.6),),
+    },
+}
+
+
 MATRIX = [
     Entry(
         "fetchpush-ker-ger",
@@ -310,7 +323,7 @@ MATRIX = [
         "FetchPickAndPlace-v4",
         "ker-ger",
         300_000,
-        targets=((0.8, 240_000), (0.9, 340_000)),
+        targets=tuple((x, by) for by, x in ANCHORS["FetchPickAndPlace-v4"]["ITER"]),
         seeds=5,
         note=CURRENT,
     ),
@@ -416,19 +429,6 @@ COMPARISON_ONLY = {
     for c in COMPARISONS
     for _, name in c.rows
     if next(e for e in MATRIX if e.name == name).note != CURRENT
-}
-
-
-# What the paper's authors report, read off their 1-worker ITER curves on its env-step axis
-# and plain HER's in epochs of 5,000 steps (docs/DESIGN.md §6): (real env steps, eval
-# success) points of each method. The page states them and the task plots mark them.
-ANCHORS: dict[str, dict[str, tuple[tuple[int, float], ...]]] = {
-    "FetchPush-v4": {"ITER": ((80_000, 0.8), (105_000, 0.9)), "plain HER": ((1_000_000, 0.8),)},
-    "FetchSlide-v4": {"ITER": ((95_000, 0.8), (175_000, 0.9)), "plain HER": ((250_000, 0.8),)},
-    "FetchPickAndPlace-v4": {
-        "ITER": ((240_000, 0.8), (340_000, 0.9)),
-        "plain HER": ((1_000_000, 0.6),),
-    },
 }
 
 
@@ -544,14 +544,21 @@ def finals_text(finals: list[float | None]) -> str:
 
 
 def target_verdicts(entry: Entry, curves: list[stats.Curve], finished: bool) -> list[str]:
-    """Each of the entry's targets judged on the median crossing over its seeds."""
+    """Each of the entry's targets judged on the median crossing over its seeds: met, missed,
+    open (the runs go on), or not decided where the runs, finished, stop before the last
+    step at which a crossing by the target's step could be seen (a crossing needs the
+    window's later evals, so a budget of B sees crossings up to B less WINDOW - 1 epochs)."""
     out = []
+    # The last eval step from which the curves (as far as they go) could show a crossing.
+    seen_to = max(c[0][-1] for c in curves) - (stats.WINDOW - 1) * entry.epoch
     for x, by in entry.targets:
         median = stats.median_crossing([stats.crossing(c, x) for c in curves])
         if median <= by:
             verdict = "met"
-        elif finished or max(c[0][-1] for c in curves) >= by + (stats.WINDOW - 1) * entry.epoch:
+        elif seen_to >= by:
             verdict = "missed"
+        elif finished:
+            verdict = f"not decided (the runs show no crossing after {seen_to:,})"
         else:
             verdict = "open"
         what = "median crossing" if len(curves) > 1 else "crossing"

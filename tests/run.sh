@@ -54,7 +54,7 @@ cargo fmt --all --check
 # crates compile with clippy's lints and -D warnings, and no separate check pass rebuilds
 # the metadata of every dependency. The wrapper is part of the hash of the workspace's
 # crates only, so builds without it (scripts/run.sh's) keep their own copies of those
-# three crates beside these, and no dependency is built twice. The driver compiles those
+# four crates beside these, and no dependency is built twice. The driver compiles those
 # crates as clippy does (`--cfg clippy`, MIR optimisations off; LLVM's are on): the
 # binaries tested are those, and scripts/run.sh builds and runs its own.
 stage "rust tests, with clippy -D warnings in their build"
@@ -89,7 +89,7 @@ RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS="$clippy_args" \
 # The Vulkan learner's check (burn's wgpu backend, the GPU build that needs no download:
 # learner/bench/gpu_check.sh builds it) checks every dependency of the learner again, with
 # burn's GPU features: the costliest pass left. Its verdict depends only on the toolchain,
-# the lock file and the learner's and proto crate's files, so it runs only when their
+# the lock file and the learner's, runtime's and proto crate's files, so it runs only when their
 # digest (tests/check-inputs.sh) differs from tests/vulkan-checked.sha256, which a pass
 # rewrites (commit it with the change that needed the check; KER_VULKAN_CHECK=1 runs it
 # anyway). When it runs, it runs beside the Python tests at a lower priority and its

@@ -428,6 +428,41 @@ def test_the_crossing_needs_three_evals_and_the_median_counts_every_seed():
     assert seeds.censored_median([None, None], 100_000) == "> 100,000 (none of 2 crossed)"
 
 
+def test_a_target_past_what_the_runs_can_show_is_not_decided_rather_than_missed():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import matrix
+
+    # Budget 30,000, evals every 5,000: a crossing needs two later evals, so the runs can
+    # show crossings up to 20,000 and no later.
+    entry = matrix.Entry("t", "FetchPush-v4", "ker-ger", 30_000, targets=((0.8, 15_000),))
+    steps = [5000, 10000, 15000, 20000, 25000, 30000]
+    never = (steps, [0.0] * 6)
+    early = (steps, [0.0, 0.9, 0.9, 0.9, 0.9, 0.9])
+
+    def verdict(by: int, curves, finished=True) -> str:
+        return matrix.target_verdicts(
+            matrix.dataclasses.replace(entry, targets=((0.8, by),)), curves, finished
+        )[0]
+
+    assert verdict(15_000, [early, early, never]) == "median crossing of 0.8 by 15,000: met"
+    assert verdict(15_000, [early, never, never]).endswith(": missed")
+    assert verdict(20_000, [never, never]).endswith(": missed")
+    # A target at 25,000 or later lies past what 30,000 steps can show.
+    assert verdict(25_000, [never, never]) == (
+        "median crossing of 0.8 by 25,000: not decided (the runs show no crossing after 20,000)"
+    )
+    assert verdict(25_000, [early, never]).endswith(
+        ": not decided (the runs show no crossing after 20,000)"
+    )
+    assert verdict(25_000, [early, early]).endswith(": met")
+    # Runs still going whose curves do not yet reach the target's step: open.
+    short = (steps[:3], [0.0] * 3)
+    assert verdict(15_000, [short, short], finished=False).endswith(": open")
+    # The PickAndPlace entry's targets are ITER's points, written once (ANCHORS).
+    pick = next(e for e in matrix.MATRIX if e.name == "pickandplace-ker-ger-300k")
+    assert pick.targets == ((0.8, 240_000), (0.9, 340_000))
+
+
 @pytest.mark.filterwarnings("ignore:random_state is deprecated")
 def test_the_iqm_and_its_intervals_are_rliables_and_reproducible():
     sys.path.insert(0, str(ROOT / "scripts"))

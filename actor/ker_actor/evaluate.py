@@ -51,7 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--policy", type=Path, required=True, help="a ker-policy/1 safetensors file")
+    p.add_argument(
+        "--policy",
+        type=Path,
+        required=True,
+        help="a ker-policy/2 (or /1) safetensors file from `learner export`",
+    )
     p.add_argument("--env", help="the gymnasium env id (default: the one the policy names)")
     p.add_argument("--episodes", type=int, default=100, help="episodes to run")
     p.add_argument("--seed", type=int, default=0, help="episode e resets with seed + e")
