@@ -135,6 +135,14 @@ class Share:
         return self.cpu_s / self.wall_s if self.wall_s else 0.0
 
 
+def at_least_one(text: str) -> int:
+    """argparse's type for a count of cores."""
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"a machine has at least one core, not {n}")
+    return n
+
+
 def summarise(path: Path, cores: int) -> tuple[float, list[Share]]:
     """The wall time over all segments and each role's CPU seconds over them."""
     last: dict[tuple[str, str], float] = {}
@@ -179,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     m.add_argument("csv", type=Path, help="a run's cpu.csv (RUN/cpu.csv)")
     m.add_argument(
         "--cores",
-        type=int,
+        type=at_least_one,
         default=os.cpu_count(),
         help="the machine's cores (default: this one's)",
     )

@@ -18,13 +18,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+# The column that holds a CSV's eval success, one per kind of CSV read() knows.
+SUCCESS_COLUMNS = ("success_rate", "test_success", "eval_success")
+
 
 def read(path: Path) -> tuple[list[int], list[float]]:
     """(env steps, eval success) from an eval.csv, a progress.csv, a reference CSV or an
-    SB3 eval.csv."""
+    SB3 eval.csv; ValueError, naming the file, for a CSV of none of these kinds."""
     steps, success = [], []
     with open(path) as f:
-        for row in csv.DictReader(f):
+        rows = csv.DictReader(f)
+        if not set(SUCCESS_COLUMNS) & set(rows.fieldnames or ()):
+            raise ValueError(
+                f"{path} has none of the columns {', '.join(SUCCESS_COLUMNS)}: give a run's "
+                "eval.csv or progress.csv"
+            )
+        for row in rows:
             if "success_rate" in row:
                 # The eval actor's rounds are scheduled; SB3's evals land on the step.
                 steps.append(int(row.get("scheduled_steps") or row["env_steps"]))
@@ -113,8 +122,12 @@ def main() -> None:
     labels = a.label or [c.parent.name for c in a.csv]
     if len(labels) != len(a.csv):
         p.error(f"give one --label per csv ({len(a.csv)} csv files, {len(labels)} labels)")
+    try:
+        series = [(*read(path), label) for path, label in zip(a.csv, labels, strict=True)]
+    except (OSError, ValueError) as e:
+        p.error(str(e))
     draw(
-        [(*read(path), label) for path, label in zip(a.csv, labels, strict=True)],
+        series,
         a.output,
         a.title or ", ".join(labels),
     )

@@ -76,3 +76,21 @@ def test_sigterm_takes_a_last_sample_and_the_summary_adds_segments(tmp_path):
 def test_a_role_that_is_not_role_equals_pid_is_refused():
     with pytest.raises(SystemExit, match="ROLE=PID"):
         cpu_share.parse_roles(["learner:12"])
+
+
+def test_a_core_count_below_one_is_refused_by_the_command_line(tmp_path):
+    # Once a ZeroDivisionError in the summary.
+    (tmp_path / "cpu.csv").write_text("segment,role,pid,cpu_s,wall_s\n1,replay,1,0.5,5\n")
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "cpu_share.py"),
+            "summary",
+            str(tmp_path / "cpu.csv"),
+            "--cores",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "at least one core, not 0" in r.stderr, r.stderr

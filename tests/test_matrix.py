@@ -148,6 +148,19 @@ def test_the_plot_reads_every_curve_format_it_is_given(tmp_path):
     for name, text in formats.items():
         (tmp_path / name).write_text(text)
         assert plot.read(tmp_path / name) == ([5000], [0.3]), name
+    # A CSV of another kind (a run's cpu.csv) is refused naming the file, from the command
+    # line without a traceback.
+    (tmp_path / "cpu.csv").write_text("segment,role,pid,cpu_s,wall_s\n1,replay,1,0.5,5\n")
+    with pytest.raises(ValueError, match="cpu.csv has none of the columns success_rate"):
+        plot.read(tmp_path / "cpu.csv")
+    r = subprocess.run(
+        [str(PYTHON), str(ROOT / "scripts" / "plot.py"), str(tmp_path / "cpu.csv"), "-o", "x.png"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2 and "cpu.csv has none of the columns" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "x.png").exists()
 
 
 def write_evals(folder: Path, successes: list[float], every: int = 5000) -> Path:

@@ -47,6 +47,9 @@ class ExitCode(IntEnum):
     LEARNER_LOST = 5
     # A server refused the token (--token-file).
     ACCESS_REFUSED = 6
+    # An unexpected error (its traceback is logged), or a process killed: not 1, which is
+    # Python's own code for an uncaught exception and would read as "some refused".
+    FAILED = 7
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -238,8 +241,17 @@ def run_actor(config: ActorConfig, stop: Stop | None = None) -> ExitCode:
     return ExitCode.EPISODES_REFUSED if sink.rejected else ExitCode.OK
 
 
+def run_guarded(config: ActorConfig) -> ExitCode:
+    """run_actor, with an unexpected error logged and told by its own exit code."""
+    try:
+        return run_actor(config)
+    except Exception:
+        log.exception("[%s] failed: an unexpected error", config.actor_id)
+        return ExitCode.FAILED
+
+
 def _child(config: ActorConfig) -> None:
-    sys.exit(run_actor(config))
+    sys.exit(run_guarded(config))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -269,7 +281,7 @@ def main(argv: list[str] | None = None) -> None:
         config.envs,
     )
     if processes == 1:
-        sys.exit(run_actor(config))
+        sys.exit(run_guarded(config))
     # SIGINT from a terminal reaches the whole process group; SIGTERM to the parent is
     # forwarded, so each child drops its partial episode and flushes its acks. The handler
     # is in place before the first child starts, so a signal during start-up leaves none.
@@ -302,7 +314,10 @@ def main(argv: list[str] | None = None) -> None:
             os.kill(proc.pid, signal.SIGTERM)
     for c in children:
         c.join()
-    codes = (c.exitcode if c.exitcode is not None and c.exitcode >= 0 else 1 for c in children)
+    codes = (
+        c.exitcode if c.exitcode is not None and c.exitcode >= 0 else ExitCode.FAILED
+        for c in children
+    )
     sys.exit(max(codes, default=ExitCode.OK))
 
 

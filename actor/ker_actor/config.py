@@ -15,6 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from .output_file import unwritable
+
 
 class ConfigError(ValueError):
     """A setting out of range; the message names the flag, the field and the fix."""
@@ -241,6 +243,15 @@ class ActorConfig:
             self._refuse(
                 "learner_grace_s", "must be 0 (never stop) or more seconds", "pass 0 or seconds"
             )
+        # The eval log's columns belong to the eval schedule's module (which loads grpc).
+        from .evaluation import COLUMNS
+
+        for problem in (
+            self.heartbeat and unwritable(self.heartbeat, "--heartbeat"),
+            self.eval_log and unwritable(self.eval_log, "--eval-log", COLUMNS),
+        ):
+            if problem:
+                raise ConfigError(problem)
 
     def _refuse(self, name: str, rule: str, fix: str) -> None:
         flag = FIELDS[name].metadata["flag"]

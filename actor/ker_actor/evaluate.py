@@ -146,6 +146,10 @@ def append_row(path: Path, row: dict) -> None:
         w.writerow(row)
 
 
+def result_file(args: argparse.Namespace) -> Path:
+    return args.csv or args.policy.with_name("evaluation.csv")
+
+
 class Refused(Exception):
     """What makes an evaluation impossible to start, said on stderr (exit code USAGE)."""
 
@@ -153,10 +157,14 @@ class Refused(Exception):
 def open_env(args: argparse.Namespace) -> tuple[PolicyFile, gym.Env, str]:
     """The policy file, and the env it runs on (wrapped to record videos with --video);
     Refused, saying what to fix, when they do not fit together."""
+    from .output_file import unwritable
     from .policy_file import PolicyFileError, load
 
     if args.episodes < 1:
         raise Refused("--episodes must be at least 1")
+    problem = unwritable(result_file(args), "--csv", COLUMNS)
+    if problem:
+        raise Refused(problem)
     if args.video is not None:
         choose_gl_backend()
     # After the GL backend is chosen: MuJoCo reads it when gymnasium-robotics loads it.
@@ -206,7 +214,7 @@ def report(args: argparse.Namespace, pf: PolicyFile, env_id: str, result: Result
         f"final distance to the goal {result.mean_final_distance:.4f}"
     )
     append_row(
-        args.csv or args.policy.with_name("evaluation.csv"),
+        result_file(args),
         {
             "policy": str(args.policy),
             "env_id": env_id,

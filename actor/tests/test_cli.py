@@ -33,6 +33,43 @@ def test_a_config_with_no_envs_is_refused_in_code_as_on_the_command_line():
     ActorConfig(envs=1, eval=True, eval_every=5000)
 
 
+def test_files_the_actor_writes_are_checked_at_start_naming_their_flag(tmp_path):
+    # Once a traceback (a heartbeat in a missing folder), a KeyError (a CSV of other
+    # columns as the eval log) or a lost round (a log in a missing folder, found at the
+    # first row).
+    with pytest.raises(ConfigError, match=f"--heartbeat {tmp_path}/no/hb: the folder"):
+        ActorConfig(heartbeat=str(tmp_path / "no" / "hb"))
+    with pytest.raises(ConfigError, match=f"--eval-log {tmp_path}/no/eval.csv: the folder"):
+        ActorConfig(eval=True, eval_log=str(tmp_path / "no" / "eval.csv"))
+    other = tmp_path / "progress.csv"
+    other.write_text("env_steps,updates\n1,2\n")
+    with pytest.raises(
+        ConfigError, match="--eval-log .* holds other columns \\(env_steps, updates\\)"
+    ):
+        ActorConfig(eval=True, eval_log=str(other))
+    with pytest.raises(ConfigError, match="is a folder"):
+        ActorConfig(heartbeat=str(tmp_path))
+    # A new file, an empty one and the actor's own log are fine.
+    ActorConfig(eval=True, eval_log=str(tmp_path / "eval.csv"), heartbeat=str(tmp_path / "hb"))
+    (tmp_path / "empty.csv").touch()
+    ActorConfig(eval=True, eval_log=str(tmp_path / "empty.csv"))
+    from ker_actor.evaluation import COLUMNS
+
+    (tmp_path / "own.csv").write_text(",".join(COLUMNS) + "\n")
+    ActorConfig(eval=True, eval_log=str(tmp_path / "own.csv"))
+
+
+def test_an_unexpected_error_exits_with_its_own_code_and_its_traceback(monkeypatch, caplog):
+    import ker_actor.cli as cli
+
+    def broken(config):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(cli, "run_actor", broken)
+    assert cli.run_guarded(ActorConfig(actor_id="a")) == ExitCode.FAILED
+    assert "[a] failed: an unexpected error" in caplog.text and "RuntimeError: a bug" in caplog.text
+
+
 def test_every_field_has_its_flag_with_the_help_and_default_the_dataclass_gives():
     parser = build_parser()
     by_dest = {a.dest: a for a in parser._actions}
@@ -64,7 +101,11 @@ def test_exit_codes_keep_the_numbers_scripts_and_tests_read():
         "NOT_ACKNOWLEDGED": 4,
         "LEARNER_LOST": 5,
         "ACCESS_REFUSED": 6,
+        "FAILED": 7,
     }
+    # No code a run can end with is Python's own for an uncaught exception (1) but the one
+    # that means refused episodes.
+    assert ExitCode.FAILED != 1
 
 
 def test_the_grpc_adder_is_an_episode_sink():

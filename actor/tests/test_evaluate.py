@@ -183,6 +183,20 @@ def test_the_wrong_env_or_file_is_refused_with_the_fix(tmp_path):
     assert r.returncode == 2 and "--episodes" in r.stderr
 
 
+def test_a_result_file_that_cannot_take_the_row_is_refused_before_any_episode(tmp_path):
+    # Once found only after every episode had run: the result was lost to a traceback.
+    policy = write_policy(tmp_path / "reach.safetensors")
+    missing = tmp_path / "no" / "eval.csv"
+    r = evaluate("--policy", policy, "--episodes", "500", "--csv", missing)
+    assert r.returncode == 2 and f"--csv {missing}: the folder" in r.stderr, r.stderr
+    assert "evaluating" not in r.stderr, "no episode ran"
+    other = tmp_path / "other.csv"
+    other.write_text("a,b\n1,2\n")
+    r = evaluate("--policy", policy, "--episodes", "1", "--csv", other)
+    assert r.returncode == 2 and "holds other columns (a, b)" in r.stderr, r.stderr
+    assert other.read_text() == "a,b\n1,2\n"
+
+
 def test_the_wilson_interval_matches_its_known_values():
     low, high = wilson_interval(0, 10)
     assert low == 0.0 and high == pytest.approx(0.2775, abs=1e-4)
