@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import tomllib
 from safetensors.numpy import load_file
-from support import ROOT, free_port, listening
+from support import ROOT, Processes, free_port, listening, wait_for
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 LEARNER_BIN = ROOT / "target" / "release" / "learner"
@@ -198,6 +198,54 @@ def test_a_mujoco_release_that_is_no_version_number_is_refused_before_anything_s
     assert r.returncode == 2
     assert "--mujoco takes a release number such as 2.3.7, not ../3.11" in r.stderr
     assert not run_dir.exists()
+
+
+@pytest.mark.parametrize(
+    ("learner_args", "message", "fix"),
+    [
+        (["--env", "NoSuch-v0"], 'unknown env "NoSuch-v0"', "check --env"),
+        (
+            ["--env", "FetchPush-v4", "--set", "batch_size=70000"],
+            "more than the server's limit",
+            "--max-batch-size",
+        ),
+    ],
+)
+def test_a_learner_the_replay_server_will_never_serve_stops_saying_what_to_fix(
+    tmp_path, learner_args, message, fix
+):
+    # It used to ask again every 5 s for ever, "waiting for the first batch".
+    replay_port = free_port()
+    with Processes(tmp_path) as procs:
+        procs.start(
+            "replay",
+            [
+                str(ROOT / "target" / "release" / "replay"),
+                "serve",
+                "--listen",
+                f"127.0.0.1:{replay_port}",
+            ],
+        )
+        wait_for("the replay server", lambda: listening(replay_port), timeout_s=30)
+        r = subprocess.run(
+            [
+                str(LEARNER_BIN),
+                "--replay",
+                f"http://127.0.0.1:{replay_port}",
+                "--listen",
+                f"127.0.0.1:{free_port()}",
+                "--run-dir",
+                str(tmp_path / "run"),
+                *learner_args,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env={**os.environ, "RUST_BACKTRACE": "0"},
+        )
+    assert r.returncode == 1, r.stderr[-2000:]
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("Error: the replay server at") and message in last and fix in last, last
 
 
 @pytest.mark.parametrize(

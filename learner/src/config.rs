@@ -189,6 +189,67 @@ impl LearnerConfig {
         if self.batch_size == 0 || self.publish_every == 0 || self.target_every == 0 {
             return refuse("batch_size, publish_every and target_every must be positive");
         }
+        if self.layers == 0 || self.hidden == 0 {
+            return refuse("layers and hidden must be at least 1");
+        }
+        let floats = [
+            ("actor_lr", self.actor_lr),
+            ("critic_lr", self.critic_lr),
+            ("adam_epsilon", self.adam_epsilon.into()),
+            ("polyak", self.polyak.into()),
+            ("gamma", self.gamma.into()),
+            ("clip_return", self.clip_return.into()),
+            ("action_l2", self.action_l2.into()),
+            ("max_u", self.max_u.into()),
+            ("clip_obs", self.clip_obs.into()),
+            ("norm_clip", self.norm_clip.into()),
+            ("norm_eps", self.norm_eps.into()),
+            ("initial_alpha", self.initial_alpha.into()),
+            ("alpha_lr", self.alpha_lr),
+            ("target_entropy_per_dim", self.target_entropy_per_dim.into()),
+            ("log_std_min", self.log_std_min.into()),
+            ("log_std_max", self.log_std_max.into()),
+        ];
+        // Every one, read or not: a checkpoint records the whole config, and JSON has no
+        // infinity or NaN (a run whose checkpoints could not be read back would be lost).
+        if let Some((name, v)) = floats.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(InvalidConfig(format!(
+                "{name} must be a finite number, not {v} (a large one, e.g. 1e9, bounds nothing)"
+            )));
+        }
+        let value = |name: &str| floats.iter().find(|(n, _)| *n == name).map_or(0.0, |f| f.1);
+        let mut positive = vec![
+            "actor_lr",
+            "critic_lr",
+            "adam_epsilon",
+            "max_u",
+            "clip_obs",
+            "norm_clip",
+            "norm_eps",
+        ];
+        if self.algo == Algo::Ddpg {
+            positive.push("clip_return");
+        } else {
+            positive.extend(["initial_alpha", "alpha_lr"]);
+        }
+        if let Some(name) = positive.iter().find(|n| value(n) <= 0.0) {
+            return Err(InvalidConfig(format!(
+                "{name} must be positive, not {}",
+                value(name)
+            )));
+        }
+        if let Some(name) = ["polyak", "gamma"]
+            .iter()
+            .find(|n| !(0.0..=1.0).contains(&value(n)))
+        {
+            return Err(InvalidConfig(format!(
+                "{name} must be within [0, 1], not {}",
+                value(name)
+            )));
+        }
+        if self.action_l2 < 0.0 {
+            return refuse("action_l2 must not be negative (0: no penalty)");
+        }
         if self.algo == Algo::Ddpg {
             return Ok(());
         }
@@ -199,14 +260,8 @@ impl LearnerConfig {
         {
             return refuse("drop_quantiles must be below quantiles, so that a target is left");
         }
-        if self.log_std_min.is_nan()
-            || self.log_std_max.is_nan()
-            || self.log_std_min > self.log_std_max
-        {
+        if self.log_std_min > self.log_std_max {
             return refuse("log_std_min must not be above log_std_max");
-        }
-        if self.initial_alpha.is_nan() || self.initial_alpha <= 0.0 {
-            return refuse("initial_alpha must be positive (α is tuned through its logarithm)");
         }
         Ok(())
     }
@@ -314,8 +369,10 @@ mod tests {
             ("drop_quantiles=25", "below quantiles"),
             ("critics=0", "at least 1"),
             ("log_std_min=3.0", "log_std_min"),
-            ("initial_alpha=0.0", "initial_alpha"),
+            ("initial_alpha=0.0", "initial_alpha must be positive"),
+            ("alpha_lr=-1e-3", "alpha_lr must be positive"),
             ("target_every=0", "must be positive"),
+            ("log_std_max=inf", "log_std_max must be a finite number"),
         ] {
             let c = tqc.with_overrides(&[bad.into()]).unwrap();
             let e = c.check().unwrap_err().to_string();
@@ -324,6 +381,40 @@ mod tests {
         // DDPG reads none of SAC's and TQC's fields.
         let ddpg = LearnerConfig::default().with_overrides(&["critics=0".into()]);
         assert_eq!(ddpg.unwrap().check(), Ok(()));
+    }
+
+    #[test]
+    fn values_that_would_make_nan_panic_or_unreadable_checkpoints_are_refused() {
+        let ddpg = LearnerConfig::default();
+        assert_eq!(ddpg.check(), Ok(()));
+        for (bad, fix) in [
+            // Written as JSON null into every checkpoint: none could be read back.
+            (
+                "clip_return=inf",
+                "clip_return must be a finite number, not inf",
+            ),
+            ("gamma=nan", "gamma must be a finite number"),
+            // f32::clamp panics on a negative bound; a zero divides.
+            ("clip_obs=-1.0", "clip_obs must be positive, not -1"),
+            ("norm_clip=0.0", "norm_clip must be positive"),
+            ("norm_eps=0.0", "norm_eps must be positive"),
+            ("max_u=0.0", "max_u must be positive"),
+            ("actor_lr=0.0", "actor_lr must be positive"),
+            ("clip_return=-5.0", "clip_return must be positive"),
+            ("polyak=1.5", "polyak must be within [0, 1], not 1.5"),
+            ("gamma=-0.1", "gamma must be within [0, 1]"),
+            ("action_l2=-1.0", "action_l2 must not be negative"),
+            ("layers=0", "layers and hidden must be at least 1"),
+            // Not read by DDPG, but written into its checkpoints too.
+            ("initial_alpha=nan", "initial_alpha must be a finite number"),
+        ] {
+            let c = ddpg.with_overrides(&[bad.into()]).unwrap();
+            let e = c.check().unwrap_err().to_string();
+            assert!(e.contains(fix), "{bad}: {e}");
+        }
+        // DDPG does not read α's settings, so it takes them as they are.
+        let c = ddpg.with_overrides(&["initial_alpha=0.0".into()]).unwrap();
+        assert_eq!(c.check(), Ok(()));
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! available. Reconnects by itself when the server goes away. [`ReplayBatches`] is the
 //! trainer's `BatchSource` over it.
 
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use ker_proto::v1 as pb;
@@ -32,13 +33,44 @@ pub struct Sampling {
 }
 
 /// The replay server's minibatches, queued ahead by the prefetch task, and its Stats. The
-/// trainer's thread blocks on `rt` for them; a cancelled `shutdown` ends the batches.
+/// trainer's thread blocks on `rt` for them; a cancelled `shutdown` ends the batches, and
+/// so does a refusal that asking again cannot change (then [`ReplayBatches::refusal`]
+/// holds it).
 pub struct ReplayBatches {
     rt: Handle,
     batches: mpsc::Receiver<TrainBatch>,
     client: ReplayServiceClient<Authed>,
     env_id: String,
     shutdown: CancellationToken,
+    refusal: Arc<OnceLock<ServerRefusal>>,
+}
+
+/// The replay server's answer to a sample stream that no retry can change (an env it has no
+/// task for, a batch above its limit, a token it refuses), with the setting to fix.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("the replay server at {addr} refuses this learner's sample stream: {message}; {fix}")]
+pub struct ServerRefusal {
+    pub addr: String,
+    pub message: String,
+    pub fix: &'static str,
+}
+
+/// The setting to fix for a status that asking again would only meet again; None for one
+/// that may pass (the server restarting, overloaded, or the rate limiter's wait).
+fn lasting(code: Code) -> Option<&'static str> {
+    match code {
+        Code::InvalidArgument | Code::NotFound => {
+            Some("check --env against the replay server's task table (`replay tasks`)")
+        }
+        Code::ResourceExhausted => Some(
+            "lower the learner's batch_size (--set batch_size=N) or raise the server's \
+             --max-batch-size",
+        ),
+        Code::Unauthenticated | Code::PermissionDenied => {
+            Some("check --token-file (and --tls-ca) against the server's")
+        }
+        _ => None,
+    }
 }
 
 /// Starts the prefetch task on `client` (`addr` names it in logs), `depth` batches at most
@@ -53,12 +85,14 @@ pub fn spawn(
 ) -> ReplayBatches {
     let (tx, rx) = mpsc::channel(depth.max(1));
     let env_id = sampling.env_id.clone();
+    let refusal = Arc::new(OnceLock::new());
     rt.spawn(run(
         client.clone().max_decoding_message_size(256 << 20),
         addr,
         sampling,
         tx,
         shutdown.clone(),
+        refusal.clone(),
     ));
     ReplayBatches {
         rt: rt.clone(),
@@ -66,6 +100,15 @@ pub fn spawn(
         client,
         env_id,
         shutdown,
+        refusal,
+    }
+}
+
+impl ReplayBatches {
+    /// Where the prefetch task leaves a lasting refusal before it stops: once the batches
+    /// end, it tells a refused learner from a stopped one.
+    pub fn refusal(&self) -> Arc<OnceLock<ServerRefusal>> {
+        self.refusal.clone()
     }
 }
 
@@ -97,6 +140,8 @@ enum Refused {
     Unavailable(tonic::Status),
     /// The server answered and said no: retry after a pause, logging each time.
     Other,
+    /// The server said no in a way no retry changes: stop.
+    Lasting(ServerRefusal),
 }
 
 /// Opens sample streams one after another (one per reconnect, each with its own seed) and
@@ -107,6 +152,7 @@ async fn run(
     sampling: Sampling,
     tx: mpsc::Sender<TrainBatch>,
     shutdown: CancellationToken,
+    refusal: Arc<OnceLock<ServerRefusal>>,
 ) {
     let mut request = pb::SampleRequest {
         env_id: sampling.env_id,
@@ -137,6 +183,12 @@ async fn run(
                 }
             }
             Err(Refused::Other) => Duration::from_secs(5),
+            Err(Refused::Lasting(r)) => {
+                tracing::error!(error = %r, "the learner stops");
+                // The only writer; dropping `tx` then ends the trainer's batches.
+                let _ = refusal.set(r);
+                return;
+            }
             Err(Refused::Unavailable(e)) => {
                 if !warned {
                     tracing::warn!(addr, error = %e.message(), "replay server unavailable; retrying");
@@ -163,10 +215,11 @@ async fn open(
     };
     match client.clone().sample_stream(req).await {
         Ok(r) => Ok(r.into_inner()),
-        Err(e) if e.code() == Code::Unauthenticated => {
-            tracing::error!(addr, error = %e.message(), "the replay server refuses this learner; check --token-file");
-            Err(Refused::Other)
-        }
+        Err(e) if let Some(fix) = lasting(e.code()) => Err(Refused::Lasting(ServerRefusal {
+            addr: addr.to_owned(),
+            message: e.message().to_owned(),
+            fix,
+        })),
         Err(e) if e.code() != Code::Unavailable => {
             tracing::error!(addr, status = %e, "the replay server refused the sample stream; retrying");
             Err(Refused::Other)

@@ -90,6 +90,8 @@ pub enum RunError {
     Train(#[from] TrainError),
     #[error(transparent)]
     Serve(#[from] ServeError),
+    #[error(transparent)]
+    Refused(#[from] prefetch::ServerRefusal),
     #[error("cannot write the hyper-parameters as TOML: {0}")]
     Toml(#[from] toml::ser::Error),
 }
@@ -185,8 +187,10 @@ fn train(
         shutdown,
     );
     tracing::info!(replay = %config.replay_addr, env = %config.env_id, "waiting for the first batch");
+    let refusal = batches.refusal();
+    let refused = || refusal.get().cloned().map(RunError::from);
     let Some(first) = batches.next_batch() else {
-        return Ok(None);
+        return refused().map_or(Ok(None), Err);
     };
     if let Some(seed) = config.seed {
         config.device.seed(seed);
@@ -207,6 +211,10 @@ fn train(
     };
     let mut trainer = Trainer::new(agent, resume, first, run, wiring);
     let reason = trainer.run(on_progress)?;
+    // The batches ended because the server refuses them: an error, its checkpoint written.
+    if let Some(e) = refused() {
+        return Err(e);
+    }
     Ok(Some((reason, trainer.agent().updates())))
 }
 
