@@ -361,6 +361,13 @@ mod tests {
         );
     }
 
+    /// `base` with the override `bad` fails its check with a message that holds `fix`.
+    fn assert_refused(base: &LearnerConfig, bad: &str, fix: &str) {
+        let c = base.with_overrides(&[bad.into()]).unwrap();
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains(fix), "{bad}: {e}");
+    }
+
     #[test]
     fn settings_no_step_can_run_with_are_refused() {
         let tqc = LearnerConfig::defaults(Algo::Tqc);
@@ -374,9 +381,7 @@ mod tests {
             ("target_every=0", "must be positive"),
             ("log_std_max=inf", "log_std_max must be a finite number"),
         ] {
-            let c = tqc.with_overrides(&[bad.into()]).unwrap();
-            let e = c.check().unwrap_err().to_string();
-            assert!(e.contains(fix), "{bad}: {e}");
+            assert_refused(&tqc, bad, fix);
         }
         // DDPG reads none of SAC's and TQC's fields.
         let ddpg = LearnerConfig::default().with_overrides(&["critics=0".into()]);
@@ -408,9 +413,7 @@ mod tests {
             // Not read by DDPG, but written into its checkpoints too.
             ("initial_alpha=nan", "initial_alpha must be a finite number"),
         ] {
-            let c = ddpg.with_overrides(&[bad.into()]).unwrap();
-            let e = c.check().unwrap_err().to_string();
-            assert!(e.contains(fix), "{bad}: {e}");
+            assert_refused(&ddpg, bad, fix);
         }
         // DDPG does not read α's settings, so it takes them as they are.
         let c = ddpg.with_overrides(&["initial_alpha=0.0".into()]).unwrap();
