@@ -490,6 +490,55 @@ mod tests {
     use super::*;
 
     #[test]
+    fn flags_that_would_panic_stall_or_abort_the_server_are_refused_by_name() {
+        for (flags, message) in [
+            // An Instant past its range panics when a sample waits that long.
+            (
+                &["--sample-timeout-ms", "18446744073709551615"][..],
+                "--sample-timeout-ms 18446744073709551615 is more than ten years",
+            ),
+            // NaN or infinity stalls every actor for good; a negative ratio turns it off.
+            (
+                &["--samples-per-insert", "NaN"],
+                "--samples-per-insert NaN must be finite",
+            ),
+            (
+                &["--samples-per-insert", "inf"],
+                "--samples-per-insert inf must be finite",
+            ),
+            (
+                &["--samples-per-insert=-1"],
+                "--samples-per-insert -1 must be finite",
+            ),
+            // The ring is reserved whole at the first episode: past memory, that aborts.
+            (&["--capacity", "1000000000000000"], "needs"),
+            (
+                &["--max-episode-steps", "0"],
+                "--max-episode-steps must be at least 1",
+            ),
+            (
+                &["--max-episode-steps", "18446744073709551615"],
+                "cannot hold one real episode",
+            ),
+            (
+                &["--ger-copies", "100000"],
+                "--ger-copies 100000 is more than 1024",
+            ),
+            (
+                &["--max-batch-size", "0"],
+                "--max-batch-size must be at least 1",
+            ),
+        ] {
+            let cli = Cli::try_parse_from(["replay", "serve"].iter().chain(flags)).unwrap();
+            let Command::Serve(args) = cli.command else {
+                panic!("parsed the wrong subcommand")
+            };
+            let err = args.config().unwrap().check().unwrap_err().to_string();
+            assert!(err.contains(message), "{flags:?}: {err}");
+        }
+    }
+
+    #[test]
     fn defaults_are_valid() {
         let cli = Cli::try_parse_from(["replay", "serve"]).unwrap();
         let Command::Serve(args) = cli.command else {

@@ -20,7 +20,7 @@ use crate::rate_limiter::{RateLimiter, RateLimiterConfig, Waited};
 use crate::reflection::{Isometry, Transform};
 use crate::sampler::{SamplerConfig, build_batch};
 use crate::stats::{ShmCounters, TableStats};
-use crate::table::{EpisodeIds, Table};
+use crate::table::{Dims, EpisodeIds, Table};
 use crate::task::{Task, TaskTable};
 use crate::wal::{SyncPolicy, Wal};
 
@@ -80,12 +80,60 @@ pub enum ConfigError {
     GerRadius(f64),
     #[error("--spi-tolerance {0} must be positive when --samples-per-insert is set")]
     Tolerance(f64),
+    #[error("--samples-per-insert {0} must be finite and not negative (0: no ratio)")]
+    SamplesPerInsert(f64),
+    #[error("--max-episode-steps must be at least 1 (0 refuses every episode)")]
+    MaxEpisodeStepsZero,
+    #[error("--max-batch-size must be at least 1")]
+    MaxBatchSizeZero,
+    #[error("--ger-copies {0} is more than {MAX_GER_COPIES} (the paper's is 4)")]
+    GerCopies(usize),
+    #[error("--sample-timeout-ms {0} is more than ten years")]
+    SampleTimeout(u128),
+    #[error(
+        "--capacity {capacity} needs {needed_gib:.1} GiB per table for {env_id}'s transitions, more than this machine's {memory_gib:.1} GiB of memory and swap; lower it"
+    )]
+    CapacityTooLarge {
+        capacity: u64,
+        env_id: String,
+        needed_gib: f64,
+        memory_gib: f64,
+    },
+}
+
+/// A sample request's batch (before GER) when it does not say.
+pub const DEFAULT_BATCH: u32 = 256;
+
+/// The most GER goals per sampled transition a server takes: far above any setting that
+/// helps, and far below one whose batches would overflow their row counts.
+pub const MAX_GER_COPIES: usize = 1024;
+
+/// Bytes of memory and swap the kernel reports (Linux's /proc/meminfo), None elsewhere or
+/// when it cannot be read: a table's ring is reserved whole, and a reservation past them
+/// fails and ends the process.
+fn memory_and_swap_bytes() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let kib = |key: &str| {
+        info.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|rest| {
+                rest.trim()
+                    .trim_end_matches("kB")
+                    .trim()
+                    .parse::<u64>()
+                    .ok()
+            })
+    };
+    Some((kib("MemTotal:")? + kib("SwapTotal:").unwrap_or(0)) * 1024)
 }
 
 impl ReplayConfig {
     pub fn check(&self) -> Result<(), ConfigError> {
+        if self.max_episode_steps == 0 {
+            return Err(ConfigError::MaxEpisodeStepsZero);
+        }
         let trajectories = self.ker.trajectories();
-        let needed = (trajectories * self.max_episode_steps) as u64;
+        let needed = (trajectories as u64).saturating_mul(self.max_episode_steps as u64);
         if self.capacity < needed {
             return Err(ConfigError::CapacityTooSmall {
                 capacity: self.capacity,
@@ -93,6 +141,31 @@ impl ReplayConfig {
                 trajectories,
                 needed,
             });
+        }
+        if let Some(memory) = memory_and_swap_bytes() {
+            for task in self.tasks.iter() {
+                // A ring row: its floats and its success flag.
+                let row = 4 * Dims::of(task).width() as u64 + 1;
+                let bytes = self.capacity.saturating_mul(row);
+                if bytes > memory {
+                    let gib = |b: u64| b as f64 / f64::from(1u32 << 30);
+                    return Err(ConfigError::CapacityTooLarge {
+                        capacity: self.capacity,
+                        env_id: task.env_id.clone(),
+                        needed_gib: gib(bytes),
+                        memory_gib: gib(memory),
+                    });
+                }
+            }
+        }
+        if self.max_batch_size == 0 {
+            return Err(ConfigError::MaxBatchSizeZero);
+        }
+        if self.sampler.ger_copies > MAX_GER_COPIES {
+            return Err(ConfigError::GerCopies(self.sampler.ger_copies));
+        }
+        if self.sample_timeout.as_secs_f64() > ker_runtime::process::MAX_INTERVAL_S {
+            return Err(ConfigError::SampleTimeout(self.sample_timeout.as_millis()));
         }
         if self.rate_limit.min_size == 0 {
             return Err(ConfigError::MinSizeZero);
@@ -104,6 +177,10 @@ impl ReplayConfig {
             && !(r.is_finite() && r >= 0.0)
         {
             return Err(ConfigError::GerRadius(r));
+        }
+        let spi = self.rate_limit.samples_per_insert;
+        if !(spi.is_finite() && spi >= 0.0) {
+            return Err(ConfigError::SamplesPerInsert(spi));
         }
         if self.rate_limit.samples_per_insert > 0.0
             && self.rate_limit.tolerance.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
@@ -449,16 +526,17 @@ impl Replay {
         request: &pb::SampleRequest,
     ) -> Result<(Arc<EnvTable>, u32, Duration), RequestError> {
         let env = self.resolve(&request.env_id)?;
+        // The default is held to the limit too: a server may be set below it.
         let batch = match request.batch_size {
-            0 => 256,
-            b if b > self.config.max_batch_size => {
-                return Err(RequestError::BatchTooLarge {
-                    requested: b,
-                    max: self.config.max_batch_size,
-                });
-            }
+            0 => DEFAULT_BATCH,
             b => b,
         };
+        if batch > self.config.max_batch_size {
+            return Err(RequestError::BatchTooLarge {
+                requested: batch,
+                max: self.config.max_batch_size,
+            });
+        }
         let timeout = match request.timeout_ms {
             0 => self.config.sample_timeout,
             ms => Duration::from_millis(ms as u64),
