@@ -224,7 +224,7 @@ fn state_bytes(ck: &Checkpoint) -> Result<Vec<u8>, CheckpointError> {
 /// Writes `ck` under `dir` and makes it the latest; returns its folder.
 pub fn save(dir: &Path, ck: &Checkpoint) -> Result<PathBuf, CheckpointError> {
     fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let name = format!("{PREFIX}{:012}", ck.state.updates);
+    let name = free_name(dir, ck.state.updates);
     let tmp = dir.join(format!(".{name}.tmp"));
     let _ = fs::remove_dir_all(&tmp);
     fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
@@ -247,7 +247,6 @@ pub fn save(dir: &Path, ck: &Checkpoint) -> Result<PathBuf, CheckpointError> {
     let manifest = serde_json::to_vec_pretty(&manifest).expect("the manifest serialises");
     write_synced(&tmp.join(MANIFEST), &manifest)?;
     let dest = dir.join(&name);
-    let _ = fs::remove_dir_all(&dest);
     fs::rename(&tmp, &dest).map_err(io_err(&dest))?;
     let latest_tmp = dir.join(".LATEST.tmp");
     write_synced(&latest_tmp, name.as_bytes())?;
@@ -257,6 +256,18 @@ pub fn save(dir: &Path, ck: &Checkpoint) -> Result<PathBuf, CheckpointError> {
         .map_err(io_err(dir))?;
     prune(dir, &name);
     Ok(dest)
+}
+
+/// The folder name of a checkpoint after `updates` updates. One of the same count already
+/// there (a stop right after an interval checkpoint, or right after a resume) stays until
+/// the new one is in place and pruning takes it: the new one takes the next free name of
+/// that count, which sorts after it.
+fn free_name(dir: &Path, updates: u64) -> String {
+    let base = format!("{PREFIX}{updates:012}");
+    std::iter::once(base.clone())
+        .chain((1..).map(|k| format!("{base}-{k:04}")))
+        .find(|name| !dir.join(name).exists())
+        .expect("an unbounded sequence of names has a free one")
 }
 
 /// The checkpoint folders under `dir`, newest first.

@@ -131,12 +131,16 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     };
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ckpt-test");
     let _ = std::fs::remove_dir_all(&dir);
-    checkpoint::save(&dir, &ck).unwrap();
-    checkpoint::save(&dir, &ck).unwrap();
+    let first = checkpoint::save(&dir, &ck).unwrap();
+    // A second of the same update count never takes the first's place before it is whole:
+    // it lands beside it, sorts after it, and is the latest.
+    let second = checkpoint::save(&dir, &ck).unwrap();
+    assert!(first.exists() && second != first, "{second:?}");
     let loaded = checkpoint::load_latest(&dir)
         .unwrap()
         .expect("a checkpoint");
     assert!(loaded.skipped.is_empty());
+    assert_eq!(loaded.path, second);
     let back = loaded.checkpoint;
     for (name, same) in [
         (
