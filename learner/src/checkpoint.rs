@@ -270,6 +270,11 @@ fn free_name(dir: &Path, updates: u64) -> String {
         .expect("an unbounded sequence of names has a free one")
 }
 
+/// Whether `dir` holds a checkpoint folder (good or not).
+pub fn any(dir: &Path) -> bool {
+    !folders(dir).is_empty()
+}
+
 /// The checkpoint folders under `dir`, newest first.
 fn folders(dir: &Path) -> Vec<PathBuf> {
     let Ok(entries) = fs::read_dir(dir) else {

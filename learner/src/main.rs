@@ -396,16 +396,21 @@ mod tests {
         checkpoint::save(&dir, &ck).unwrap();
         let rt = tokio::runtime::Runtime::new().unwrap();
         let _guard = rt.enter();
-        let open = |extra: &[&str]| {
-            let mut args = vec![
-                "learner",
-                "--resume",
-                "--run-dir",
-                run_dir.to_str().unwrap(),
-            ];
+        let config = |extra: &[&str]| {
+            let mut args = vec!["learner", "--run-dir", run_dir.to_str().unwrap()];
             args.extend_from_slice(extra);
-            Learner::open(run_config(&Cli::try_parse_from(args).unwrap().train).unwrap())
+            run_config(&Cli::try_parse_from(args).unwrap().train).unwrap()
         };
+        let open = |extra: &[&str]| Learner::open(config(&[&["--resume"], extra].concat()));
+        // A fresh run in the folder would mix its checkpoints and progress rows with these.
+        let err = Learner::open(config(&[]))
+            .err()
+            .expect("a used folder")
+            .to_string();
+        assert!(
+            err.contains("holds a run's checkpoints: add --resume"),
+            "{err}"
+        );
         let version = |l: Learner| l.resumed().map(|c| c.policy_version);
         assert_eq!(version(open(&[]).unwrap()), Some(1));
         let err = open(&["--set", "gamma=0.9"])
@@ -423,6 +428,9 @@ mod tests {
         let mut bytes = std::fs::read(&state).unwrap();
         bytes[100] ^= 1;
         std::fs::write(&state, &bytes).unwrap();
+        // --check-config reads and writes nothing: the damaged one stays where it is.
+        Learner::check(&config(&["--resume"])).unwrap();
+        assert!(newest.exists());
         assert_eq!(version(open(&[]).unwrap()), Some(1));
         assert!(!newest.exists());
         assert!(dir.join("damaged-checkpoint-000000000005").exists());

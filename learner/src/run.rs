@@ -82,6 +82,11 @@ pub enum RunError {
         changed.join(", ")
     )]
     OtherConfig { dir: PathBuf, changed: Vec<String> },
+    #[error(
+        "{} holds a run's checkpoints: add --resume to go on with it, or give another --run-dir",
+        dir.display()
+    )]
+    UsedRunDir { dir: PathBuf },
     #[error("the checkpoint's dimensions {found:?} do not match the replay server's {replay:?}")]
     OtherDims { found: Dims, replay: Dims },
     #[error("the checkpoint does not restore: {0}")]
@@ -113,7 +118,7 @@ impl Learner {
     pub fn open(config: RunConfig) -> Result<Self, RunError> {
         std::fs::create_dir_all(&config.run_dir)
             .map_err(io("create --run-dir", &config.run_dir))?;
-        let resumed = resume_point(&config)?;
+        let resumed = resume_point(&config, true)?;
         write_resolved(&config.run_dir, &config.hparams)?;
         Ok(Self { config, resumed })
     }
@@ -161,7 +166,7 @@ impl Learner {
 
     /// What `open` would do, reading but writing nothing (`--check-config`).
     pub fn check(config: &RunConfig) -> Result<(), RunError> {
-        resume_point(config).map(|_| ())
+        resume_point(config, false).map(|_| ())
     }
 }
 
@@ -236,11 +241,15 @@ fn sinks(config: &RunConfig) -> Result<Vec<Box<dyn ProgressSink>>, RunError> {
 }
 
 /// The run folder's newest good checkpoint under `resume`; refuses one of another task, or
-/// one trained with other hyper-parameters than the config's (which would be ignored).
-fn resume_point(config: &RunConfig) -> Result<Option<Checkpoint>, RunError> {
+/// one trained with other hyper-parameters than the config's (which would be ignored), and
+/// a fresh start in a folder that holds a run's checkpoints (its checkpoints and progress
+/// rows would mix with the old run's). Damaged checkpoints are set aside only when
+/// `writes` (not for `--check-config`).
+fn resume_point(config: &RunConfig, writes: bool) -> Result<Option<Checkpoint>, RunError> {
     let dir = config.run_dir.join("checkpoints");
     let checkpoint = match config.resume {
         true => checkpoint::load_latest(&dir)?,
+        false if checkpoint::any(&dir) => return Err(RunError::UsedRunDir { dir }),
         false => None,
     };
     let Some(loaded) = checkpoint else {
@@ -250,7 +259,9 @@ fn resume_point(config: &RunConfig) -> Result<Option<Checkpoint>, RunError> {
         return Ok(None);
     };
     // Out of the way before the next save prunes, so the good one stays kept.
-    checkpoint::set_aside(&loaded.skipped)?;
+    if writes {
+        checkpoint::set_aside(&loaded.skipped)?;
+    }
     tracing::info!(path = %loaded.path.display(), "resuming from this checkpoint");
     let ck = loaded.checkpoint;
     if ck.env_id != config.env_id {
