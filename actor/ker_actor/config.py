@@ -239,6 +239,9 @@ class ActorConfig:
                 f"eval_every={self.eval_every!r}, eval_log={self.eval_log!r}): add --eval, or "
                 "drop them on a training actor"
             )
+        # The replay server takes ids of up to 128 bytes; this leaves room for -i of a process.
+        if len(self.actor_id.encode()) > 120:
+            self._refuse("actor_id", "must be at most 120 bytes", "give a shorter name")
         if self.learner_grace_s < 0:
             self._refuse(
                 "learner_grace_s", "must be 0 (never stop) or more seconds", "pass 0 or seconds"

@@ -30,6 +30,9 @@ def test_a_config_with_no_envs_is_refused_in_code_as_on_the_command_line():
         ActorConfig(eval_every=5000)
     with pytest.raises(ConfigError, match=r"--random-eps must be within \[0, 1\]"):
         ActorConfig(random_eps=1.5)
+    # The replay server refuses longer ids: every episode would be refused.
+    with pytest.raises(ConfigError, match="--actor-id must be at most 120 bytes"):
+        ActorConfig(actor_id="x" * 121)
     ActorConfig(envs=1, eval=True, eval_every=5000)
 
 

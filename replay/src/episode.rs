@@ -60,6 +60,9 @@ pub struct ValidEpisode {
 /// overflow f32 to infinity.
 pub const MAX_ABS_VALUE: f32 = 1e6;
 
+/// Longest actor id taken: ids are kept per actor in the stats and are Prometheus labels.
+pub const MAX_ACTOR_ID_BYTES: usize = 128;
+
 /// Checks every field of a wire episode against the task table; the float arrays are
 /// copied once, out of the message's bytes.
 pub fn validate(
@@ -73,6 +76,12 @@ pub fn validate(
             env_id: ep.env_id.clone(),
             known: tasks.known_ids(),
         })?;
+    if ep.actor_id.len() > MAX_ACTOR_ID_BYTES {
+        return Err(EpisodeError::ActorIdTooLong {
+            bytes: ep.actor_id.len(),
+            max: MAX_ACTOR_ID_BYTES,
+        });
+    }
     let (goal_dim, action_dim) = (task.goal_dim, task.action_dim);
     let actions = from_bytes("actions", &ep.actions)?;
     if actions.is_empty() {

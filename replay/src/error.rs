@@ -28,13 +28,17 @@ pub enum EpisodeError {
         index: usize,
         value: f32,
     },
-    #[error("{field}: value {value} at index {index} is beyond ±{max} (no Fetch quantity is)")]
+    #[error(
+        "{field}: value {value} at index {index} is beyond ±{max} (no goal task's quantity is)"
+    )]
     TooLarge {
         field: &'static str,
         index: usize,
         value: f32,
         max: f32,
     },
+    #[error("actor_id: {bytes} bytes, more than {max}")]
+    ActorIdTooLong { bytes: usize, max: usize },
 }
 
 impl From<&EpisodeError> for Status {

@@ -14,9 +14,9 @@
 //! its episodes and counted, every response that cannot be delivered is counted, and dead
 //! actors' resources (kill -9) are reclaimed within [`DEAD_ACTOR_SCAN`] and counted.
 //! Everything iceoryx2 runs on one thread. A request's inserts are polled there once,
-//! which finishes them unless the rate limiter holds one back; then they finish on the
-//! tokio runtime, which wakes this thread through an eventfd, and the request waits for its
-//! acks, so one actor held back (or its eval episodes) never stalls the others, as with
+//! which finishes them unless one has to wait (for the rate limiter, or for the write-ahead
+//! log's sync to disk with a data directory); then they finish on the tokio runtime, which
+//! wakes this thread through an eventfd, and the request waits for its acks, so one actor held back (or its eval episodes) never stalls the others, as with
 //! gRPC streams. Requests are served in rounds, each actor's first before anyone's second
 //! (see `Session::take_requests`), so no actor starves behind others that send again.
 

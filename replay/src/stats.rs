@@ -9,6 +9,12 @@ use ker_proto::v1 as pb;
 
 /// Episodes over which the recent success rates are taken.
 const RECENT: usize = 100;
+
+/// Actors a table keeps counts for by id; episodes of any more are counted together under
+/// [`OTHER_ACTORS`], so that clients inventing ids cannot grow the stats (and the
+/// Prometheus labels made from them) without bound.
+pub const MAX_ACTORS: usize = 4096;
+pub const OTHER_ACTORS: &str = "(other actors)";
 /// Rates are measured over about this window.
 const RATE_WINDOW: Duration = Duration::from_secs(10);
 
@@ -119,6 +125,8 @@ impl TableStats {
             window.pop_front();
         }
         window.push_back(success);
+        let known = r.actors.contains_key(actor_id) || r.actors.len() < MAX_ACTORS;
+        let actor_id = if known { actor_id } else { OTHER_ACTORS };
         let actor = r
             .actors
             .entry(actor_id.to_owned())
@@ -205,4 +213,33 @@ impl Default for TableStats {
 /// a / b, or 0 when b is 0.
 fn ratio(a: f64, b: f64) -> f64 {
     if b > 0.0 { a / b } else { 0.0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn actors_past_the_limit_are_counted_together_and_known_ones_still_by_id() {
+        let stats = TableStats::new();
+        for i in 0..MAX_ACTORS + 10 {
+            stats.record_episode(&format!("a{i}"), 50, false, false, 1);
+        }
+        stats.record_episode("a0", 50, false, false, 2);
+        let mut out = pb::TableStats::default();
+        stats.fill(0, 0, &mut out);
+        assert_eq!(out.actors.len(), MAX_ACTORS + 1);
+        let by_id = |id: &str| {
+            out.actors
+                .iter()
+                .find(|a| a.actor_id == id)
+                .unwrap()
+                .clone()
+        };
+        assert_eq!(by_id(OTHER_ACTORS).episodes, 10);
+        assert_eq!(
+            (by_id("a0").episodes, by_id("a0").last_policy_version),
+            (2, 2)
+        );
+    }
 }

@@ -461,6 +461,9 @@ async fn bad_episodes_are_refused_by_field_and_harm_nothing() {
     let mut e = push_episode(8);
     edit("desired_goal", &mut e.desired_goal, |v| v.push(0.0)).unwrap();
     cases.push((e, "desired_goal: 4 values, expected 3"));
+    let mut e = push_episode(13);
+    e.actor_id = "x".repeat(129);
+    cases.push((e, "actor_id: 129 bytes, more than 128"));
     cases.push((
         synthetic::episode(
             TaskTable::builtin().find("FetchPush-v4").unwrap(),
