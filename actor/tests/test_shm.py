@@ -366,6 +366,40 @@ def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_thro
     assert server.table("FetchReach-v4").real_episodes == 4
 
 
+def test_a_server_stopped_during_inserts_stores_exactly_what_it_acknowledged(
+    replay_server, tmp_path
+):
+    """With every insert waiting on the log's fsync when SIGTERM comes, the requests in
+    flight are either answered or left whole to be resent: never stored unanswered, which
+    the resend would store twice."""
+    for attempt in range(3):
+        data = tmp_path / f"data-{attempt}"
+        durable = ("--data-dir", str(data), "--wal-sync", "always")
+        service = service_name()
+        server = replay_server("--shm", "--shm-service", service, *durable)
+        adder = ShmEpisodeAdder(service, max_in_flight=4, connect_timeout_s=10)
+        rng = np.random.default_rng(attempt)
+        try:
+            for _ in range(10 + 10 * attempt):
+                adder.add(episode(rng))
+            proc = server.proc
+            proc.send_signal(signal.SIGTERM)
+
+            def stopped(proc=proc) -> bool:
+                return proc.poll() is not None
+
+            while not stopped():
+                adder.add(episode(rng), should_stop=stopped)
+            assert proc.wait(10) == 0
+            adder.flush(0.5)
+            assert not adder.rejected, adder.rejected[0]
+            stored = adder.acked
+        finally:
+            adder.close(0)
+        restored = replay_server(*durable).table("FetchReach-v4").real_episodes
+        assert restored == stored, f"attempt {attempt}: {restored} stored, {stored} acknowledged"
+
+
 def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):
     service = service_name()
     server = replay_server("--shm", "--shm-service", service)

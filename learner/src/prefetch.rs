@@ -20,6 +20,9 @@ use crate::wiring::BatchSource;
 /// How long one sample waits on the replay server's rate limiter before the stream is
 /// asked again (waiting is normal: the learner is ahead of the actors).
 const SAMPLE_TIMEOUT_MS: u32 = 5_000;
+/// How long a progress row waits for the server's stats: a server that hangs (or is
+/// gone at shutdown) costs that row, not the run.
+const STATS_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// What the prefetch task asks the replay server for.
 #[derive(Debug, Clone)]
@@ -120,17 +123,36 @@ impl BatchSource for ReplayBatches {
         })
     }
 
-    /// None while the server is unreachable (the channel reconnects).
+    /// None, with the reason logged, while the server cannot answer in [`STATS_TIMEOUT`]
+    /// (the channel reconnects).
     fn table_stats(&mut self) -> Option<pb::TableStats> {
         let (client, env_id) = (&mut self.client, &self.env_id);
-        self.rt.block_on(async {
-            let stats = client.stats(pb::StatsRequest {}).await.ok()?;
+        let answer = self.rt.block_on(async {
+            let mut request = tonic::Request::new(pb::StatsRequest {});
+            request.set_timeout(STATS_TIMEOUT);
+            client.stats(request).await
+        });
+        let found = answer.map(|stats| {
             stats
                 .into_inner()
                 .tables
                 .into_iter()
                 .find(|t| &t.env_id == env_id)
-        })
+        });
+        match found {
+            Ok(Some(table)) => Some(table),
+            Ok(None) => {
+                tracing::warn!(
+                    env_id,
+                    "the replay server's stats have no table for this env"
+                );
+                None
+            }
+            Err(status) => {
+                tracing::warn!(%status, "cannot get the replay server's stats");
+                None
+            }
+        }
     }
 }
 

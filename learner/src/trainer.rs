@@ -226,7 +226,12 @@ impl Trainer {
             self.last_checkpoint = Instant::now();
         }
         if self.window.since.elapsed() >= self.schedule.progress_every {
-            let progress = self.progress();
+            // Without the server's stats there is no true row to write: the window is
+            // dropped, and the next row's counts, all running totals, lose nothing.
+            let Some(progress) = self.progress() else {
+                self.window = Window::new(updates);
+                return Ok(None);
+            };
             for sink in &mut self.io.sinks {
                 sink.write(&progress).map_err(TrainError::Progress)?;
             }
@@ -283,9 +288,10 @@ impl Trainer {
         self.elapsed_before + self.started.elapsed().as_secs_f64()
     }
 
-    fn progress(&mut self) -> Progress {
+    /// This window's row; None when the server's stats cannot be had.
+    fn progress(&mut self) -> Option<Progress> {
         let dt = self.window.since.elapsed().as_secs_f64();
-        let t = self.io.batches.table_stats().unwrap_or_default();
+        let t = self.io.batches.table_stats()?;
         let eval = self.evals.observe(&t);
         let busy = (self.window.wait + self.window.compute).as_secs_f64();
         let row = Row {
@@ -304,10 +310,10 @@ impl Trainer {
             updates_per_s: (self.agent.updates() - self.window.updates_at_start) as f64 / dt,
             wait_fraction: self.window.wait.as_secs_f64() / busy.max(1e-9),
         };
-        Progress {
+        Some(Progress {
             row,
             losses: self.last_losses,
-        }
+        })
     }
 }
 

@@ -15,7 +15,8 @@ pub trait BatchSource {
     /// The next minibatch, waiting for it if need be; None once there are no more (the
     /// run was stopped, or the source is closed).
     fn next_batch(&mut self) -> Option<TrainBatch>;
-    /// The sampled table's stats, for a progress row; None while they cannot be had.
+    /// The sampled table's stats, for a progress row; None while they cannot be had (that
+    /// window writes no row).
     fn table_stats(&mut self) -> Option<pb::TableStats>;
 }
 

@@ -100,6 +100,30 @@ impl ProgressSink for Rows {
     }
 }
 
+/// A fresh DDPG trainer on `source` that tries a progress row after every update, into
+/// `rows`, and stops after `max_updates`.
+fn reporting_every_update(
+    dir: &Path,
+    source: QueuedBatches,
+    policies: impl PolicySink + 'static,
+    rows: &Rows,
+    max_updates: u64,
+) -> Trainer {
+    let mut io = wiring(dir, source, policies);
+    io.sinks.push(Box::new(rows.clone()));
+    let limits = Limits {
+        max_updates,
+        ..Limits::default()
+    };
+    Trainer::new(
+        Box::new(Ddpg::new(config(), DIMS, &Device::flex())),
+        Resume::default(),
+        batch(DIMS, 8),
+        spec(limits, Duration::ZERO),
+        io,
+    )
+}
+
 #[test]
 fn the_loop_publishes_when_due_reports_the_sources_stats_and_stops_at_its_limit() {
     let dir = run_dir("trainer-loop");
@@ -111,19 +135,7 @@ fn the_loop_publishes_when_due_reports_the_sources_stats_and_stops_at_its_limit(
         ..Default::default()
     });
     let (published, rows) = (Published::default(), Rows::default());
-    let mut io = wiring(&dir, source, published.clone());
-    io.sinks.push(Box::new(rows.clone()));
-    let limits = Limits {
-        max_updates: 10,
-        ..Limits::default()
-    };
-    let mut trainer = Trainer::new(
-        Box::new(Ddpg::new(config(), DIMS, &Device::flex())),
-        Resume::default(),
-        batch(DIMS, 8),
-        spec(limits, Duration::ZERO),
-        io,
-    );
+    let mut trainer = reporting_every_update(&dir, source, published.clone(), &rows, 10);
     let mut seen = 0;
     let reason = trainer.run(|_| seen += 1).unwrap();
     assert_eq!(reason, StopReason::MaxUpdates);
@@ -144,6 +156,22 @@ fn the_loop_publishes_when_due_reports_the_sources_stats_and_stops_at_its_limit(
             .all(|p| p.row.env_steps == 1_234 && p.row.samples_per_insert == 204.8)
     );
     assert_eq!(rows.last().unwrap().row.policy_version, 3);
+}
+
+#[test]
+fn a_window_without_the_servers_stats_writes_no_row_rather_than_zeros() {
+    let dir = run_dir("trainer-no-stats");
+    let source = QueuedBatches::from((0..6).map(|_| batch(DIMS, 8)).collect::<Vec<_>>());
+    let rows = Rows::default();
+    let mut trainer = reporting_every_update(&dir, source, Publisher::default(), &rows, 5);
+    let mut seen = 0;
+    assert_eq!(trainer.run(|_| seen += 1).unwrap(), StopReason::MaxUpdates);
+    assert_eq!(trainer.agent().updates(), 5, "training went on");
+    assert_eq!(
+        (rows.0.lock().unwrap().len(), seen),
+        (0, 0),
+        "no row of zeros"
+    );
 }
 
 #[test]

@@ -109,6 +109,15 @@ pub enum PersistError {
         problem: String,
     },
     #[error(
+        "{path}: {problem}: the data is whole, but this server's settings refuse what the \
+         server that wrote it accepted; start it with that server's --tasks and \
+         --max-episode-steps, or move the data directory away to start empty"
+    )]
+    Settings {
+        path: std::path::PathBuf,
+        problem: String,
+    },
+    #[error(
         "no checkpoint in {dir} checks out ({faults}); restore a good copy of one, or move \
          {dir} away to start empty"
     )]
@@ -131,6 +140,21 @@ impl PersistError {
         Self::Corrupt {
             path: path.to_owned(),
             problem: problem.to_owned(),
+        }
+    }
+
+    pub fn settings(path: &std::path::Path, problem: &str) -> Self {
+        Self::Settings {
+            path: path.to_owned(),
+            problem: problem.to_owned(),
+        }
+    }
+
+    /// A restore's refusal of one episode: damage, or a setting that differs.
+    pub fn restoring(path: &std::path::Path, e: &crate::server::RestoreError) -> Self {
+        match e.is_settings() {
+            true => Self::settings(path, &e.to_string()),
+            false => Self::corrupt(path, &e.to_string()),
         }
     }
 

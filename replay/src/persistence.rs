@@ -160,6 +160,7 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
     for env in replay.tables_now() {
         record(Record::Table(pb::CheckpointTable {
             env_id: env.task.env_id.clone(),
+            ker_digest: env.task.ker.as_ref().map(|s| s.rebuild_digest()),
         }))
         .map_err(io)?;
         record(Record::RateLimiter(env.limiter.checkpoint_record())).map_err(io)?;
@@ -370,6 +371,8 @@ fn load(replay: &Replay, path: &Path) -> Result<Summary, PersistError> {
     let mut input = reader(path)?;
     let mut summary = Summary::default();
     let mut table: Option<Arc<EnvTable>> = None;
+    // The symmetry the current table's copies were made with.
+    let mut ker_digest = None;
     // The last real episode read, which the copies after it are rebuilt from.
     let mut source = None;
     let current = |table: &Option<Arc<EnvTable>>| {
@@ -382,11 +385,10 @@ fn load(replay: &Replay, path: &Path) -> Result<Summary, PersistError> {
             .map_err(|e| corrupt(&format!("undecodable record: {e}")))?;
         match record.record.ok_or_else(|| corrupt("an empty record"))? {
             Record::Table(t) => {
-                table = Some(
-                    replay
-                        .resolve(&t.env_id)
-                        .map_err(|e| corrupt(&e.to_string()))?,
-                );
+                table = Some(replay.resolve(&t.env_id).map_err(|e| {
+                    PersistError::settings(path, &format!("table {:?}: {e}", t.env_id))
+                })?);
+                ker_digest = t.ker_digest;
                 source = None;
                 summary.tables += 1;
             }
@@ -399,8 +401,9 @@ fn load(replay: &Replay, path: &Path) -> Result<Summary, PersistError> {
                         replay.config().tasks,
                         replay.config().max_episode_steps,
                         &mut source,
+                        ker_digest,
                     )
-                    .map_err(|e| corrupt(&e.to_string()))?;
+                    .map_err(|e| PersistError::restoring(path, &e))?;
                 summary.episodes += 1;
             }
             Record::End(end) => {
@@ -452,15 +455,15 @@ fn replay_log(replay: &Replay, log: wal::Recovered, dir: &Path) -> Result<u64, P
             replay.config().tasks,
             replay.config().max_episode_steps,
         )
-        .map_err(|e| corrupt(&format!("episode {id}: {e}")))?;
+        .map_err(|e| PersistError::settings(dir, &format!("episode {id}: {e}")))?;
         let env = replay
             .resolve(&valid.task.env_id)
-            .map_err(|e| corrupt(&e.to_string()))?;
+            .map_err(|e| PersistError::settings(dir, &format!("episode {id}: {e}")))?;
         let count = counts.entry(valid.task.env_id.clone()).or_default();
         count.0 = count.0.max(record.inserted_transitions);
         count.1 = count.1.max(record.sampled_transitions);
-        env.restore_logged(id, valid.data, &record.copies)
-            .map_err(|e| corrupt(&e.to_string()))?;
+        env.restore_logged(id, valid.data, &record.copies, record.ker_digest)
+            .map_err(|e| PersistError::restoring(dir, &e))?;
         next_id = id
             .checked_add(1 + record.copies.len() as u64)
             .ok_or_else(|| corrupt(&format!("episode {id}: an id past the last one")))?;

@@ -212,18 +212,36 @@ pub enum RestoreError {
     NoSource { id: u64, source_id: u64 },
     #[error("episode {id}: a KER copy, but {env_id} has no symmetry in this server's task table")]
     NoSymmetry { id: u64, env_id: String },
+    #[error(
+        "episode {id}: a KER copy made with another symmetry of {env_id} (its layout, action \
+         vectors or pivot differ in this server's task table), which would rebuild it wrong"
+    )]
+    SymmetryChanged { id: u64, env_id: String },
+}
+
+impl RestoreError {
+    /// Whether the record is whole but this server's settings (its task table, its
+    /// `--max-episode-steps`) refuse what the server that wrote it accepted.
+    pub fn is_settings(&self) -> bool {
+        matches!(
+            self,
+            Self::Invalid { .. } | Self::NoSymmetry { .. } | Self::SymmetryChanged { .. }
+        )
+    }
 }
 
 impl EnvTable {
     /// Puts back one trajectory of a checkpoint. A KER copy stored without its data is
     /// rebuilt from `last_real`, the real episode restored just before it, which this
-    /// updates when `stored` is real. The error names the episode and what is wrong.
+    /// updates when `stored` is real, with the symmetry `ker_digest` its table's record
+    /// gives. The error names the episode and what is wrong.
     pub fn restore_record(
         &self,
         stored: pb::StoredEpisode,
         tasks: &'static TaskTable,
         max_steps: usize,
         last_real: &mut Option<(u64, EpisodeData)>,
+        ker_digest: Option<u32>,
     ) -> Result<(), RestoreError> {
         let id = stored.id;
         let transform = Transform::from_proto(stored.transform, stored.angle)
@@ -241,7 +259,7 @@ impl EnvTable {
                 Some((real_id, real))
                     if *real_id == stored.source_id && transform != Transform::Identity =>
                 {
-                    self.rebuild(id, transform, real)?
+                    self.rebuild(id, transform, real, ker_digest)?
                 }
                 _ => {
                     return Err(RestoreError::NoSource {
@@ -257,19 +275,21 @@ impl EnvTable {
     }
 
     /// Puts back a logged real episode under `id` and its KER copies after it, rebuilt from
-    /// their logged transforms by the maths that made them, and counts it as inserted.
+    /// their logged transforms by the maths that made them (with the symmetry `ker_digest`
+    /// the record gives), and counts it as inserted.
     pub fn restore_logged(
         &self,
         id: u64,
         real: EpisodeData,
         copies: &[pb::WalCopy],
+        ker_digest: Option<u32>,
     ) -> Result<(), RestoreError> {
         let copies = copies
             .iter()
             .map(|c| {
                 let transform = Transform::from_proto(c.transform, c.angle)
                     .ok_or(RestoreError::UnknownTransform { id })?;
-                Ok((transform, self.rebuild(id, transform, &real)?))
+                Ok((transform, self.rebuild(id, transform, &real, ker_digest)?))
             })
             .collect::<Result<Vec<_>, RestoreError>>()?;
         let mut evicted = self.table.restore(id, id, Transform::Identity, real);
@@ -282,21 +302,31 @@ impl EnvTable {
         Ok(())
     }
 
-    /// A KER copy made again from its real episode by the transform that made it.
+    /// A KER copy made again from its real episode by the transform that made it, under
+    /// the symmetry whose [`crate::task::Symmetry::rebuild_digest`] is `made_with` (None:
+    /// the record does not say).
     fn rebuild(
         &self,
         id: u64,
         transform: Transform,
         real: &EpisodeData,
+        made_with: Option<u32>,
     ) -> Result<EpisodeData, RestoreError> {
+        let env_id = || self.task.env_id.clone();
         let symmetry = self
             .task
             .ker
             .as_ref()
             .ok_or_else(|| RestoreError::NoSymmetry {
                 id,
-                env_id: self.task.env_id.clone(),
+                env_id: env_id(),
             })?;
+        if made_with.is_some_and(|d| d != symmetry.rebuild_digest()) {
+            return Err(RestoreError::SymmetryChanged {
+                id,
+                env_id: env_id(),
+            });
+        }
         Ok(Isometry::new(transform, symmetry).episode(symmetry, real))
     }
 
@@ -405,13 +435,33 @@ impl Replay {
     /// Validates, rate-limits, augments and stores one episode; never fails as a call: a
     /// bad episode is answered by an ack that carries the error.
     pub async fn insert(&self, episode: pb::Episode) -> pb::InsertAck {
+        match self.insert_unless(episode, std::future::pending()).await {
+            Some(ack) => ack,
+            None => unreachable!("a pending future never stops the insert"),
+        }
+    }
+
+    /// [`Replay::insert`], given up (None, nothing stored) if `stop` resolves while the
+    /// rate limiter holds the episode back. Once the limiter lets it in, it is stored,
+    /// logged and answered whatever `stop` does: an insert dropped between its store and
+    /// its ack would be stored, unacknowledged, and stored again when the actor resends it.
+    pub async fn insert_unless(
+        &self,
+        episode: pb::Episode,
+        stop: impl Future<Output = ()>,
+    ) -> Option<pb::InsertAck> {
         let sequence = episode.sequence;
         let (env, valid) = match self.admit(episode) {
             Ok(admitted) => admitted,
-            Err(answered) => return answered,
+            Err(answered) => return Some(answered),
         };
         let asked = Instant::now();
-        if env.limiter.insert(valid.data.steps() as u64).await == Waited::Yes {
+        let waited = tokio::select! {
+            biased;
+            waited = env.limiter.insert(valid.data.steps() as u64) => waited,
+            () = stop => return None,
+        };
+        if waited == Waited::Yes {
             env.metrics.insert_wait.record(asked.elapsed());
         }
         let (mut ack, unlogged) = self.store(&env, valid, sequence);
@@ -425,7 +475,7 @@ impl Replay {
                 ack.episode_id
             );
         }
-        ack
+        Some(ack)
     }
 
     /// Validates an episode and counts it in its table's stats. A training episode goes on
@@ -510,6 +560,7 @@ impl Replay {
                 copies,
                 sampled_transitions: counts.sampled,
                 inserted_transitions: counts.inserted,
+                ker_digest: env.task.ker.as_ref().map(|s| s.rebuild_digest()),
             };
             (wal, record)
         });

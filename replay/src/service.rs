@@ -62,13 +62,15 @@ impl ReplayService for Service {
                 };
                 let reply = match next {
                     None => break,
-                    // An insert waiting on the rate limiter is abandoned at shutdown: it was
-                    // not acknowledged, so the actor resends it to the next server.
-                    Some(Ok(episode)) => tokio::select! {
-                        biased;
-                        _ = shutdown.cancelled() => break,
-                        ack = replay.insert(episode) => Ok(ack),
-                    },
+                    // An insert the rate limiter holds back is abandoned at shutdown: it was
+                    // not stored, so the actor resends it to the next server. One it let in
+                    // is stored and acknowledged before the stream ends.
+                    Some(Ok(episode)) => {
+                        match replay.insert_unless(episode, shutdown.cancelled()).await {
+                            Some(ack) => Ok(ack),
+                            None => break,
+                        }
+                    }
                     // A transport error or an oversize message: report it and end the stream.
                     Some(Err(status)) => Err(oversize_to_resource_exhausted(status)),
                 };

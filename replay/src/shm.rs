@@ -19,6 +19,10 @@
 //! wakes this thread through an eventfd, and the request waits for its acks, so one actor held back (or its eval episodes) never stalls the others, as with
 //! gRPC streams. Requests are served in rounds, each actor's first before anyone's second
 //! (see `Session::take_requests`), so no actor starves behind others that send again.
+//! An answered request is held until its actor has taken the answer, and a stopping
+//! listener answers the requests whose inserts are under way and waits for them to be
+//! taken (up to [`DRAIN`]): an answer that left with the server would have its episodes
+//! stored twice by the resend.
 
 use std::collections::HashMap;
 use std::future::Future;
@@ -66,6 +70,9 @@ const TICK: Duration = Duration::from_millis(250);
 /// actors connected real work, and a dead actor only holds one of the `max_actors` slots
 /// until then.
 const DEAD_ACTOR_SCAN: Duration = Duration::from_secs(5);
+/// How long a stopping listener waits for the inserts the rate limiter had let in to be
+/// stored and logged, so that it can answer their requests before it goes.
+const DRAIN: Duration = Duration::from_secs(5);
 
 type Request = ActiveRequest<ipc::Service, [u8], EpisodeHeader, [u8], ()>;
 
@@ -269,13 +276,11 @@ impl Endpoint {
             }
             session.take_requests();
             session.answer_finished();
+            session.release_taken();
             session.reclaim_dead_actors();
         }
-        // Inserts still waiting are abandoned unanswered: their actors resend them to the next server.
-        tracing::info!(
-            abandoned = session.waiting.len(),
-            "shared-memory listener stopped"
-        );
+        let (abandoned, not_taken) = session.drain(Instant::now() + DRAIN);
+        tracing::info!(abandoned, not_taken, "shared-memory listener stopped");
     }
 }
 
@@ -288,9 +293,11 @@ struct Session<'a> {
     shutdown: &'a CancellationToken,
     /// Where held-back inserts send their acks; `finished` receives them.
     report: Report,
-    finished: std::sync::mpsc::Receiver<(u64, pb::InsertAckBatch)>,
+    finished: std::sync::mpsc::Receiver<(u64, Option<pb::InsertAckBatch>)>,
     /// Requests whose inserts the rate limiter holds back, by key.
     waiting: HashMap<u64, Request>,
+    /// Requests answered whose actors have not yet taken the answer.
+    answered: Vec<Request>,
     next_key: u64,
     last_cleanup: Instant,
 }
@@ -316,6 +323,7 @@ impl<'a> Session<'a> {
             },
             finished,
             waiting: HashMap::new(),
+            answered: Vec::new(),
             next_key: 0,
             last_cleanup: Instant::now(),
         }
@@ -359,7 +367,7 @@ impl<'a> Session<'a> {
             Err(error) => {
                 replay.shm.malformed.fetch_add(1, Ordering::Relaxed);
                 tracing::debug!(%error, sequence = header.sequence, "malformed shared-memory request");
-                respond(&request, &refusals(&header, &error), replay);
+                self.respond(request, &refusals(&header, &error));
                 return;
             }
         };
@@ -377,7 +385,7 @@ impl<'a> Session<'a> {
             key,
             &self.report,
         ) {
-            Some(acks) => respond(&request, &acks, replay),
+            Some(acks) => self.respond(request, &acks),
             None => {
                 self.waiting.insert(key, request);
             }
@@ -386,11 +394,50 @@ impl<'a> Session<'a> {
 
     /// Answers the requests whose held-back inserts have finished.
     fn answer_finished(&mut self) {
-        while let Ok((key, acks)) = self.finished.try_recv() {
-            if let Some(request) = self.waiting.remove(&key) {
-                respond(&request, &acks, self.replay);
+        while let Ok(done) = self.finished.try_recv() {
+            self.answer(done);
+        }
+    }
+
+    /// Answers a request whose inserts are done; one given up at shutdown goes unanswered
+    /// (nothing of it, or only its first episodes, stored), and its actor resends it whole.
+    fn answer(&mut self, (key, acks): (u64, Option<pb::InsertAckBatch>)) {
+        if let (Some(request), Some(acks)) = (self.waiting.remove(&key), acks) {
+            self.respond(request, &acks);
+        }
+    }
+
+    /// Sends `acks` as the response to `request`, which is held until its actor has taken
+    /// the answer: a server that went away first would take the answer with it.
+    fn respond(&mut self, request: Request, acks: &pb::InsertAckBatch) {
+        if respond(&request, acks, self.replay) {
+            self.answered.push(request);
+        }
+    }
+
+    /// Lets go of the requests whose actors have taken their answers (or are gone).
+    fn release_taken(&mut self) {
+        self.answered.retain(|r| r.is_connected());
+    }
+
+    /// After shutdown: answers the held-back requests as their inserts end (the rate limiter
+    /// gives the held ones up at once, the admitted ones are being stored), then waits for
+    /// the actors to take the answers, until `deadline`; the count of requests left
+    /// unanswered, and of answers not taken.
+    fn drain(&mut self, deadline: Instant) -> (usize, usize) {
+        while !self.waiting.is_empty() {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.finished.recv_timeout(left) {
+                Ok(done) => self.answer(done),
+                Err(_) => break,
             }
         }
+        self.release_taken();
+        while !self.answered.is_empty() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(1));
+            self.release_taken();
+        }
+        (self.waiting.len(), self.answered.len())
     }
 
     /// Every [`DEAD_ACTOR_SCAN`]: reclaims what killed actors left behind.
@@ -433,14 +480,14 @@ fn interleaved<T, K: std::hash::Hash + Eq>(items: Vec<T>, key: impl Fn(&T) -> K)
 /// How inserts the rate limiter held back hand their acks to the listener.
 #[derive(Clone)]
 struct Report {
-    /// The acks, with the key of the request they answer.
-    acks: std::sync::mpsc::Sender<(u64, pb::InsertAckBatch)>,
+    /// The acks, with the key of the request they answer (None: given up at shutdown).
+    acks: std::sync::mpsc::Sender<(u64, Option<pb::InsertAckBatch>)>,
     /// The listener's eventfd, written after each send so that it wakes.
     wake: Arc<OwnedFd>,
 }
 
 impl Report {
-    fn send(&self, key: u64, acks: pb::InsertAckBatch) {
+    fn send(&self, key: u64, acks: Option<pb::InsertAckBatch>) {
         if self.acks.send((key, acks)).is_ok() {
             let _ = rustix::io::write(&*self.wake, &1u64.to_ne_bytes());
         }
@@ -449,8 +496,8 @@ impl Report {
 
 /// Runs a request's inserts, in order, as far as they go without waiting: their acks when
 /// they are done at once (the usual case), else None after handing the rest to the runtime,
-/// which reports the acks when the rate limiter lets them through (or drops them at
-/// shutdown).
+/// which reports the acks when the rate limiter lets them through and they are logged, or
+/// that the request was given up at shutdown while the limiter held an episode back.
 fn start_inserts(
     replay: &Arc<Replay>,
     episodes: Vec<Decoded>,
@@ -460,30 +507,30 @@ fn start_inserts(
     report: &Report,
 ) -> Option<pb::InsertAckBatch> {
     let replay = replay.clone();
+    let shutdown = shutdown.clone();
     let mut inserts = Box::pin(async move {
         let mut acks = Vec::with_capacity(episodes.len());
         for episode in episodes {
             acks.push(match episode {
-                Ok(episode) => replay.insert(episode).await,
+                Ok(episode) => replay.insert_unless(episode, shutdown.cancelled()).await?,
                 Err((sequence, error)) => replay.refuse(sequence, error),
             });
         }
-        pb::InsertAckBatch { acks }
+        Some(pb::InsertAckBatch { acks })
     });
     let _context = runtime.enter();
     if let Poll::Ready(acks) = inserts
         .as_mut()
         .poll(&mut Context::from_waker(Waker::noop()))
     {
-        return Some(acks);
+        // Given up here only when shutdown came before this request: it stays unanswered.
+        return acks.or_else(|| {
+            let _ = report.acks.send((key, None));
+            None
+        });
     }
-    let (report, shutdown) = (report.clone(), shutdown.clone());
-    runtime.spawn(async move {
-        tokio::select! {
-            acks = inserts => report.send(key, acks),
-            _ = shutdown.cancelled() => {}
-        }
-    });
+    let report = report.clone();
+    runtime.spawn(async move { report.send(key, inserts.await) });
     None
 }
 
@@ -497,8 +544,8 @@ fn refusals(header: &EpisodeHeader, error: &str) -> pb::InsertAckBatch {
     pb::InsertAckBatch { acks }
 }
 
-/// Sends `acks` as the response to `request`, counting it when the actor is gone.
-fn respond(request: &Request, acks: &pb::InsertAckBatch, replay: &Replay) {
+/// Sends `acks` as the response to `request`; false, counted, when the actor is gone.
+fn respond(request: &Request, acks: &pb::InsertAckBatch, replay: &Replay) -> bool {
     let bytes = acks.encode_to_vec();
     let sent = request
         .loan_slice_uninit(bytes.len())
@@ -512,7 +559,9 @@ fn respond(request: &Request, acks: &pb::InsertAckBatch, replay: &Replay) {
         replay.shm.undelivered_acks.fetch_add(1, Ordering::Relaxed);
         let sequence = acks.acks.first().map_or(0, |a| a.sequence);
         tracing::warn!(error = %e, sequence, "cannot deliver a shared-memory ack (actor gone?)");
+        return false;
     }
+    true
 }
 
 /// One episode of a request: itself, or its sequence and why it is refused on its own.

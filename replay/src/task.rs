@@ -116,6 +116,36 @@ pub struct Symmetry {
     pub workspace: Workspace,
 }
 
+impl Symmetry {
+    /// A checksum of what rebuilding a stored KER copy from its transform depends on: the
+    /// layout, the action's vectors and the pivot (the angle bound and the workspace only
+    /// choose new copies). Stored beside the copies, so that a server whose task file has
+    /// moved these refuses to rebuild copies it would get wrong.
+    pub fn rebuild_digest(&self) -> u32 {
+        let mut bytes = Vec::with_capacity(9 * self.layout.len() + 64);
+        for slot in &self.layout {
+            bytes.push(match slot.kind {
+                SlotKind::Point => 1,
+                SlotKind::Vector => 2,
+                SlotKind::Pseudovector => 3,
+                SlotKind::Orientation => 4,
+                SlotKind::FingerPair => 5,
+                SlotKind::Scalar => 6,
+            });
+            bytes.extend((slot.start as u64).to_le_bytes());
+        }
+        bytes.push(0);
+        for &start in &self.action_vectors {
+            bytes.extend((start as u64).to_le_bytes());
+        }
+        bytes.push(0);
+        for p in self.pivot {
+            bytes.extend(p.to_le_bytes());
+        }
+        crc32c::crc32c(&bytes)
+    }
+}
+
 /// Everything the server needs to know about one environment.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Task {

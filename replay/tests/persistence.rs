@@ -228,6 +228,7 @@ async fn copies_are_stored_as_transforms_and_one_without_its_source_is_refused()
         vec![
             Record::Table(pb::CheckpointTable {
                 env_id: "FetchPush-v4".into(),
+                ker_digest: None,
             }),
             Record::Episode(orphan),
         ],
@@ -598,4 +599,76 @@ async fn a_torn_last_record_is_cut_off_and_other_damage_refused() {
         "{err}"
     );
     fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A server with `small()`'s settings but `tasks` (the built-in table's text edited) and
+/// `max_episode_steps`, restoring from `dir`: the error's text, or None when it restores.
+fn restore_with(dir: &Path, tasks: &str, max_episode_steps: usize) -> Option<String> {
+    let config = ReplayConfig {
+        tasks: replay::task::TaskTable::parse(tasks, "edited")
+            .unwrap()
+            .leak(),
+        max_episode_steps,
+        ..small()
+    };
+    persistence::restore(&Replay::new(config).unwrap(), dir)
+        .err()
+        .map(|e| e.to_string())
+}
+
+#[tokio::test]
+async fn whole_data_that_other_settings_refuse_is_refused_as_such_never_as_damage() {
+    let builtin = replay::task::TaskTable::builtin_toml();
+    let moved_pivot = builtin.replace("pivot = [0.695, 0.75, 0.0]", "pivot = [0.7, 0.75, 0.0]");
+    let other_bound = builtin.replace("theta_max = 0.1443", "theta_max = 0.1");
+    let parts: Vec<&str> = builtin.split("[[task]]").collect();
+    let reach_only = format!("{}[[task]]{}", parts[0], parts[1]);
+    assert!(reach_only.contains("FetchReach-v4") && !reach_only.contains("FetchPush-v4"));
+    let dirs = [("settings-checkpoint", true), ("settings-log", false)];
+    for (name, checkpointed) in dirs {
+        let dir = scratch(name);
+        let before = logging(&dir, SyncPolicy::Never);
+        insert(&before, 6, 4).await;
+        if checkpointed {
+            persistence::write(&before, &dir).unwrap();
+        }
+        drop(before);
+        let files = |dir: &Path| {
+            let mut names: Vec<_> = fs::read_dir(dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name())
+                .collect();
+            names.sort();
+            names
+        };
+        let untouched = files(&dir);
+        for (tasks, steps, says) in [
+            (
+                moved_pivot.as_str(),
+                50,
+                "made with another symmetry of FetchPush-v4",
+            ),
+            (
+                builtin,
+                40,
+                "50 steps is more than the server's limit of 40",
+            ),
+            (reach_only.as_str(), 50, "unknown env \"FetchPush-v4\""),
+        ] {
+            let err = restore_with(&dir, tasks, steps)
+                .unwrap_or_else(|| panic!("{name}: restored despite {says}"));
+            assert!(err.contains(says), "{name}: {err}");
+            assert!(err.contains("the data is whole"), "{name}: {err}");
+            assert!(!err.contains("restore a good copy"), "{name}: {err}");
+            assert_eq!(
+                files(&dir),
+                untouched,
+                "{name}: nothing set aside or renamed"
+            );
+        }
+        // What only chooses new copies (the angle bound) may change across a restart.
+        assert_eq!(restore_with(&dir, &other_bound, 50), None, "{name}");
+        assert_eq!(restore_with(&dir, builtin, 50), None, "{name}");
+        fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -76,6 +76,19 @@ async fn insert(addr: &str, n: u64) -> usize {
     stored
 }
 
+/// Shuts a running server down and waits until it has stopped cleanly.
+async fn stop(
+    shutdown: CancellationToken,
+    running: tokio::task::JoinHandle<Result<(), replay::run::RunError>>,
+) {
+    shutdown.cancel();
+    tokio::time::timeout(Duration::from_secs(20), running)
+        .await
+        .expect("stops in time")
+        .unwrap()
+        .unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_checkpoints_while_it_runs_and_at_shutdown_and_the_next_one_restores() {
     let dir = scratch("cycle");
@@ -97,12 +110,7 @@ async fn a_server_checkpoints_while_it_runs_and_at_shutdown_and_the_next_one_res
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     assert_eq!(insert(&addr, 2).await, 2);
-    shutdown.cancel();
-    tokio::time::timeout(Duration::from_secs(20), running)
-        .await
-        .expect("stops in time")
-        .unwrap()
-        .unwrap();
+    stop(shutdown, running).await;
 
     // The last checkpoint holds all five, with no log to replay after it.
     let (last_segment, last) = persistence::checkpoints(&dir).unwrap().pop().unwrap();
@@ -124,4 +132,58 @@ async fn a_store_that_cannot_be_restored_is_refused_before_anything_listens() {
     let err = Server::open(config(&dir, None)).err().expect("refused");
     assert!(err.to_string().contains("replay-0000000001.ckpt"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Streams FetchPush episodes into `addr` until the server ends the stream; the count the
+/// acks say were stored.
+async fn insert_until_stopped(addr: String, acked: tokio::sync::mpsc::UnboundedSender<()>) -> u64 {
+    let mut client = ReplayServiceClient::connect(addr).await.unwrap();
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    tokio::spawn(async move {
+        let task = TaskTable::builtin().find("FetchPush-v4").unwrap();
+        for i in 0.. {
+            let mut e = synthetic::episode(task, 50, &mut SmallRng::seed_from_u64(i));
+            (e.actor_id, e.sequence) = ("shutdown-test".into(), i);
+            if tx.send(e).await.is_err() {
+                break;
+            }
+        }
+    });
+    let episodes = tokio_stream::wrappers::ReceiverStream::new(rx);
+    let mut acks = client.insert(episodes).await.unwrap().into_inner();
+    let mut stored = 0;
+    while let Ok(Some(ack)) = acks.message().await {
+        assert_eq!(ack.error_code, 0, "{}", ack.error);
+        stored += 1;
+        let _ = acked.send(());
+    }
+    stored
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_shutdown_during_inserts_stores_exactly_the_episodes_it_acknowledged() {
+    // Each insert spends most of its time in the log's fsync, where a shutdown would find
+    // it; several rounds, each stopped after a different number of acks.
+    for round in 0..6u64 {
+        let dir = scratch(&format!("shutdown-{round}"));
+        let server = Server::open(config(&dir, None)).unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = format!("http://{}", listener.local_addr().unwrap());
+        let shutdown = CancellationToken::new();
+        let running = tokio::spawn(server.run(listener, shutdown.clone()));
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let actor = tokio::spawn(insert_until_stopped(addr, tx));
+        for _ in 0..3 + 2 * round {
+            rx.recv().await.expect("acks come");
+        }
+        stop(shutdown, running).await;
+        let acked = actor.await.unwrap();
+        let next = Server::open(config(&dir, None)).unwrap();
+        assert_eq!(
+            real_episodes(&next),
+            acked,
+            "round {round}: the next server holds what was acknowledged, no more, no less"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
