@@ -13,6 +13,8 @@ targets=("$@")
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --version 0.13.2
 [ -d corpus/episode ] || ../.venv/bin/python make_corpus.py
 export RUSTC_BOOTSTRAP=1
+# cargo fuzz builds for the host's triple by default.
+triple=$(rustc -vV | sed -n 's/^host: //p')
 mkdir -p logs
 # Everything is built before the first run, so edits made meanwhile do not reach later ones.
 for t in "${targets[@]}"; do
@@ -21,7 +23,7 @@ done
 for t in "${targets[@]}"; do
   mkdir -p "corpus/$t" "artifacts/$t"
   status=ok
-  "target/x86_64-unknown-linux-gnu/release/$t" "corpus/$t" -max_total_time="$seconds" -max_len=65536 -timeout=10 \
+  "target/$triple/release/$t" "corpus/$t" -max_total_time="$seconds" -max_len=65536 -timeout=10 \
     -artifact_prefix="artifacts/$t/" -print_final_stats=1 >"logs/$t.log" 2>&1 || status="FAILED (see fuzz/logs/$t.log, fuzz/artifacts/$t)"
   runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "logs/$t.log" | grep -o '[0-9]*$' || echo "?")
   cov=$(grep -o 'cov: [0-9]*' "logs/$t.log" | tail -1 | grep -o '[0-9]*' || echo "?")

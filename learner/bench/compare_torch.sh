@@ -25,7 +25,8 @@ while [ $# -gt 0 ]; do
 done
 learner/bench/setup-bench-venv.sh
 out=$(mktemp)
-trap 'rm -f "$out"' EXIT
+log=$(mktemp)
+trap 'rm -f "$out" "$log" "$log.json"' EXIT
 threads=$(nproc)
 # --workspace: the same dependency features as scripts/run.sh and the tests, so this reuses
 # their build instead of compiling the workspace again.
@@ -34,16 +35,27 @@ if [ "$gpu" = 1 ]; then
   bench+=(--features learner/vulkan)
   export LEARNER_BENCH_DEVICE=vulkan
 fi
+# The burn benchmark's figures (its JSON lines) onto $out, with RAYON_NUM_THREADS=$1 when
+# given; its output is shown and the script stops if it fails or prints none.
+burn_figures() {
+  local run=("${bench[@]}" -- "${plan[@]}")
+  [ $# -eq 0 ] || run=(env "RAYON_NUM_THREADS=$1" "${run[@]}")
+  if ! "${run[@]}" >"$log.json" 2>"$log" || ! grep '^{' "$log.json" >>"$out"; then
+    echo "compare_torch.sh: the burn benchmark failed or printed no figures:" >&2
+    tail -n 30 "$log" "$log.json" >&2
+    exit 1
+  fi
+}
 "${bench[@]}" --no-run
 if [ "$gpu" = 1 ]; then
-  "${bench[@]}" -- "${plan[@]}" 2>/dev/null | grep '^{' >>"$out"
+  burn_figures
   "$venv/bin/python" learner/bench/torch_update.py --threads "$threads" --device cuda "${plan[@]}" >>"$out"
   "$venv/bin/python" learner/bench/compare_table.py "$out" --peak-gflops "${KER_GPU_PEAK_GFLOPS:-0}"
   exit
 fi
 # The same update on one thread each, then on every core each (burn: rayon's pool).
 for n in $(printf '%s\n' 1 "$threads" | sort -un); do
-  RAYON_NUM_THREADS=$n "${bench[@]}" -- "${plan[@]}" 2>/dev/null | grep '^{' >>"$out"
+  burn_figures "$n"
   "$venv/bin/python" learner/bench/torch_update.py --threads "$n" "${plan[@]}" >>"$out"
 done
 "$venv/bin/python" learner/bench/compare_table.py "$out"

@@ -26,7 +26,9 @@ libs=$(ldconfig -p 2>/dev/null || /sbin/ldconfig -p)
 grep -q 'libvulkan\.so\.1' <<<"$libs" || fail "no Vulkan loader (libvulkan.so.1): install it (Debian, Ubuntu: apt-get install libvulkan1); NVIDIA's driver brings the ICD, which a container needs mounted (NVIDIA_DRIVER_CAPABILITIES=all, or VK_DRIVER_FILES=/path/to/nvidia_icd.json)"
 
 step "build with --features learner/vulkan"
-cargo build --release --locked --workspace --all-targets --features learner/vulkan 2>&1 | tail -n 3 | tee "$out/build.txt"
+cargo build --release --locked --workspace --all-targets --features learner/vulkan >"$out/build.txt" 2>&1 \
+  || { tail -n 30 "$out/build.txt" >&2; fail "the Vulkan build (see $out/build.txt)"; }
+tail -n 3 "$out/build.txt"
 
 step "compare table on the GPU (burn Vulkan, PyTorch CUDA)"
 learner/bench/compare_torch.sh --gpu | tee "$out/compare.txt" || fail "the compare table (see $out/compare.txt)"

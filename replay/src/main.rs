@@ -15,7 +15,7 @@ use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
 use replay::run::{RunConfig, Server};
 use replay::sampler::SamplerConfig;
 use replay::server::{Replay, ReplayConfig};
-use replay::service::MessageLimits;
+use replay::service::{MAX_DECODE_BYTES, MessageLimits};
 use replay::shm::ShmConfig;
 use replay::shm_payload::EpisodeHeader;
 use replay::task::TaskTable;
@@ -83,7 +83,7 @@ struct ServeArgs {
     #[arg(long, default_value_t = 65_536)]
     max_batch_size: u32,
     /// Largest gRPC message, and largest episode over shared memory, accepted, in bytes (a larger episode is refused: RESOURCE_EXHAUSTED over gRPC, an ack that says so over shared memory).
-    #[arg(long, default_value_t = 4 << 20)]
+    #[arg(long, default_value_t = MessageLimits::default().max_decode_bytes)]
     max_message_bytes: usize,
     /// KER: trajectories stored per real episode, the real one included (authors: 16, the real episode, 7 reflections at θ ~ U(0, θmax) and the mirror of each); 1 turns KER off.
     #[arg(long, default_value_t = 16)]
@@ -262,6 +262,12 @@ impl ServeArgs {
             .map_err(|e| anyhow::anyhow!("{e}, or 0 for a checkpoint only at shutdown"))?;
             Some(every)
         };
+        anyhow::ensure!(
+            (1..=MAX_DECODE_BYTES).contains(&self.max_message_bytes),
+            "--max-message-bytes {} must be from 1 to {MAX_DECODE_BYTES} (the largest episode \
+             the write-ahead log and checkpoints can hold and read back)",
+            self.max_message_bytes
+        );
         anyhow::ensure!(
             self.wal_sync != SyncPolicy::Interval || self.wal_sync_interval_ms > 0,
             "--wal-sync-interval-ms must be at least 1 with --wal-sync interval"
@@ -535,6 +541,24 @@ mod tests {
             };
             let err = args.config().unwrap().check().unwrap_err().to_string();
             assert!(err.contains(message), "{flags:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_message_limit_past_what_the_store_reads_back_is_refused_by_name() {
+        for (bytes, refused) in [("0", true), ("264241152", false), ("264241153", true)] {
+            let cli =
+                Cli::try_parse_from(["replay", "serve", "--max-message-bytes", bytes]).unwrap();
+            let Command::Serve(args) = cli.command else {
+                panic!("parsed the wrong subcommand")
+            };
+            match args.run_config() {
+                Ok(_) => assert!(!refused, "{bytes} was taken"),
+                Err(e) => {
+                    assert!(refused, "{bytes}: {e}");
+                    assert!(e.to_string().contains("--max-message-bytes"), "{e}");
+                }
+            }
         }
     }
 

@@ -194,6 +194,12 @@ fn oversize_to_resource_exhausted(status: Status) -> Status {
     }
 }
 
+/// The largest episode message a server may be set to take: what the write-ahead log and
+/// the checkpoints hold in one record, less room for the record's other fields, so that
+/// every episode acknowledged can be read back.
+pub const MAX_DECODE_BYTES: usize =
+    (crate::record_file::MAX_RECORD_BYTES - crate::record_file::MAX_RECORD_BYTES / 64) as usize;
+
 /// Limits on what one message may be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MessageLimits {
