@@ -160,7 +160,7 @@ pub fn write(replay: &Replay, dir: &Path) -> Result<Summary, PersistError> {
     for env in replay.tables_now() {
         record(Record::Table(pb::CheckpointTable {
             env_id: env.task.env_id.clone(),
-            ker_digest: env.task.ker.as_ref().map(|s| s.rebuild_digest()),
+            ker_digest: env.ker_digest,
         }))
         .map_err(io)?;
         record(Record::RateLimiter(env.limiter.checkpoint_record())).map_err(io)?;

@@ -195,6 +195,9 @@ impl ReplayConfig {
 #[derive(Debug)]
 pub struct EnvTable {
     pub task: &'static Task,
+    /// The task's [`crate::task::Symmetry::rebuild_digest`], written beside its copies and
+    /// checked when they are rebuilt; None without a symmetry.
+    pub ker_digest: Option<u32>,
     pub table: Table,
     pub limiter: RateLimiter,
     pub stats: TableStats,
@@ -321,7 +324,7 @@ impl EnvTable {
                 id,
                 env_id: env_id(),
             })?;
-        if made_with.is_some_and(|d| d != symmetry.rebuild_digest()) {
+        if made_with.is_some_and(|d| Some(d) != self.ker_digest) {
             return Err(RestoreError::SymmetryChanged {
                 id,
                 env_id: env_id(),
@@ -560,7 +563,7 @@ impl Replay {
                 copies,
                 sampled_transitions: counts.sampled,
                 inserted_transitions: counts.inserted,
-                ker_digest: env.task.ker.as_ref().map(|s| s.rebuild_digest()),
+                ker_digest: env.ker_digest,
             };
             (wal, record)
         });
@@ -698,6 +701,7 @@ impl Replay {
             tracing::info!(env_id = task.env_id, "new table");
             Arc::new(EnvTable {
                 task,
+                ker_digest: task.ker.as_ref().map(|s| s.rebuild_digest()),
                 table: Table::new(
                     self.config.capacity,
                     task,

@@ -385,8 +385,10 @@ impl<'a> Session<'a> {
             key,
             &self.report,
         ) {
-            Some(acks) => self.respond(request, &acks),
-            None => {
+            Poll::Ready(Some(acks)) => self.respond(request, &acks),
+            // Shutdown came before this request: it stays unanswered, to be resent.
+            Poll::Ready(None) => {}
+            Poll::Pending => {
                 self.waiting.insert(key, request);
             }
         }
@@ -495,9 +497,10 @@ impl Report {
 }
 
 /// Runs a request's inserts, in order, as far as they go without waiting: their acks when
-/// they are done at once (the usual case), else None after handing the rest to the runtime,
-/// which reports the acks when the rate limiter lets them through and they are logged, or
-/// that the request was given up at shutdown while the limiter held an episode back.
+/// they are done at once (the usual case; None: given up, shutdown having come first),
+/// else Pending after handing the rest to the runtime, which reports the acks when the
+/// rate limiter lets them through and they are logged, or that the request was given up
+/// at shutdown while the limiter held an episode back.
 fn start_inserts(
     replay: &Arc<Replay>,
     episodes: Vec<Decoded>,
@@ -505,7 +508,7 @@ fn start_inserts(
     shutdown: &CancellationToken,
     key: u64,
     report: &Report,
-) -> Option<pb::InsertAckBatch> {
+) -> Poll<Option<pb::InsertAckBatch>> {
     let replay = replay.clone();
     let shutdown = shutdown.clone();
     let mut inserts = Box::pin(async move {
@@ -519,19 +522,14 @@ fn start_inserts(
         Some(pb::InsertAckBatch { acks })
     });
     let _context = runtime.enter();
-    if let Poll::Ready(acks) = inserts
+    let now = inserts
         .as_mut()
-        .poll(&mut Context::from_waker(Waker::noop()))
-    {
-        // Given up here only when shutdown came before this request: it stays unanswered.
-        return acks.or_else(|| {
-            let _ = report.acks.send((key, None));
-            None
-        });
+        .poll(&mut Context::from_waker(Waker::noop()));
+    if now.is_pending() {
+        let report = report.clone();
+        runtime.spawn(async move { report.send(key, inserts.await) });
     }
-    let report = report.clone();
-    runtime.spawn(async move { report.send(key, inserts.await) });
-    None
+    now
 }
 
 /// The answer to a request that does not decode: `error` for each episode its header
