@@ -7,8 +7,9 @@
 #    `docker import`;
 #  - the Rust binaries: `cargo build --release` on the host (KER_SKIP_BUILD=1 skips it),
 #    copied without debug info into target/docker/bin/;
-#  - the actor's wheels: downloaded on the host into target/docker/wheels/, installed in
-#    the image without an index (containers here cannot reach PyPI through the host's proxy);
+#  - the actor's wheels: downloaded on the host into target/docker/wheels/, for the image's
+#    Python whatever the host's, and installed in the image without an index (containers
+#    here cannot reach PyPI through the host's proxy);
 #  - Debian's prometheus package: `apt-get download` on the host into target/docker/debs/
 #    (the host's own release's package, which is bookworm's on a bookworm host; on another
 #    host put bookworm's .deb there as prometheus.deb).
@@ -78,7 +79,13 @@ if wants ker-actor; then
   echo "== actor wheels into target/docker/wheels/"
   mkdir -p target/docker/wheels
   python=${PYTHON:-$(command -v python3.11 || command -v python3)}
+  # The image's interpreter, not the host's: bookworm's CPython 3.11 on glibc 2.36. pip
+  # does not widen a --platform to the older manylinux tags a glibc also runs, so all are named.
+  platforms=(--platform linux_x86_64 --platform manylinux1_x86_64 --platform manylinux2010_x86_64
+    --platform manylinux2014_x86_64)
+  for minor in $(seq 17 36); do platforms+=(--platform "manylinux_2_${minor}_x86_64"); done
   "$python" -m pip download --quiet --disable-pip-version-check --only-binary=:all: \
+    --python-version 3.11 --implementation cp --abi cp311 --abi abi3 --abi none "${platforms[@]}" \
     -r actor/requirements.txt -r actor/requirements-build.txt -d target/docker/wheels
 fi
 

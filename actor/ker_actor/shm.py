@@ -31,7 +31,7 @@ from typing import Any
 import iceoryx2 as iox2
 
 from .adder import AckCounts, ReplayUnreachable
-from .shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
+from .shm_payload import FORMAT, GIVEN_UP, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from .wire import replay_pb2
 
 log = logging.getLogger(__name__)
@@ -94,15 +94,16 @@ def _unreachable(service: str, waited_s: float, e: Exception) -> str:
 
 
 class _Pending:
-    """One request's episodes (``count`` of them from sequence ``first``): their encoded
-    batch, and the request in flight (None: to resend)."""
+    """One request's episodes (``count`` of them from sequence ``first``, each as
+    ``(sequence, encoded one-episode batch)``), and the request in flight (None: to
+    resend)."""
 
-    __slots__ = ("first", "count", "data", "response", "sent_at")
+    __slots__ = ("first", "count", "episodes", "response", "sent_at")
 
-    def __init__(self, first: int, count: int, data: bytes):
-        self.first = first
-        self.count = count
-        self.data = data
+    def __init__(self, episodes: list[tuple[int, bytes]]):
+        self.first = episodes[0][0]
+        self.count = len(episodes)
+        self.episodes = episodes
         # iceoryx2's pending response (untyped), None while the request is to be resent.
         self.response: Any = None
         self.sent_at = 0.0
@@ -220,13 +221,17 @@ class ShmEpisodeAdder(AckCounts):
             nap = min(nap * 2, longest_nap(self._round_trip_s))
 
     def _send_queued(self) -> None:
-        """Sends what is queued, in requests of up to MAX_EPISODES_PER_REQUEST, while fewer
-        than ``max_in_flight`` are unanswered."""
+        """Sends what is queued, in requests of up to MAX_EPISODES_PER_REQUEST consecutive
+        sequences, while fewer than ``max_in_flight`` are unanswered."""
         while self._queue and len(self._pending) < self.max_in_flight:
-            count = min(len(self._queue), MAX_EPISODES_PER_REQUEST)
-            batch = [self._queue.popleft() for _ in range(count)]
-            # Concatenated one-episode encodings are the encoding of the whole batch.
-            pending = _Pending(batch[0][0], count, b"".join(data for _, data in batch))
+            batch = [self._queue.popleft()]
+            while (
+                self._queue
+                and len(batch) < MAX_EPISODES_PER_REQUEST
+                and self._queue[0][0] == batch[-1][0] + 1
+            ):
+                batch.append(self._queue.popleft())
+            pending = _Pending(batch)
             self._pending[pending.first] = pending
             try:
                 self._send(pending)
@@ -241,7 +246,8 @@ class ShmEpisodeAdder(AckCounts):
                 return
 
     def _send(self, pending: _Pending) -> None:
-        data = pending.data
+        # Concatenated one-episode encodings are the encoding of the whole batch.
+        data = b"".join(data for _, data in pending.episodes)
         request = self._client.loan_slice_uninit(len(data))
         ctypes.memmove(request.payload().as_ptr(), data, len(data))
         header = request.user_header().contents
@@ -304,5 +310,15 @@ class ShmEpisodeAdder(AckCounts):
                 )
                 for s in expected
             ]
-        for ack in acks:
-            self.count_ack(ack)
+        again = []
+        for ack, queued in zip(acks, p.episodes, strict=True):
+            if ack.error_code == GIVEN_UP:
+                again.append(queued)
+            else:
+                self.count_ack(ack)
+        if again:
+            log.info(
+                "the replay server stopped before storing %d episodes; sending them again",
+                len(again),
+            )
+            self._queue = deque(sorted([*again, *self._queue], key=lambda q: q[0]))

@@ -2,7 +2,8 @@
 
 A request is this header plus a byte slice holding one encoded ``ker.v1.EpisodeBatch`` (1 to
 ``MAX_EPISODES_PER_REQUEST`` of ``proto/``'s episodes, with consecutive sequences); the
-response a byte slice holding one ``ker.v1.InsertAckBatch``, an ack per episode. iceoryx2
+response a byte slice holding one ``ker.v1.InsertAckBatch``, an ack per episode, whose
+code may be one that gRPC's never are: ``GIVEN_UP``. iceoryx2
 refuses to connect the two sides when the type name, size or alignment differ, and
 ``actor/tests/test_shm.py`` checks every field's offset against ``replay shm-layout``.
 """
@@ -12,9 +13,12 @@ from __future__ import annotations
 import ctypes
 
 # Bumped whenever the header or the payload's meaning changes (Rust: FORMAT).
-FORMAT = 2
+FORMAT = 3
 # Most episodes in one request (Rust: MAX_EPISODES_PER_REQUEST).
 MAX_EPISODES_PER_REQUEST = 16
+# The ack code (gRPC's ABORTED) of an episode that a stopping server gave up unstored, the
+# request's earlier episodes having been stored: it is sent again (Rust: GIVEN_UP).
+GIVEN_UP = 10
 
 
 class EpisodeHeader(ctypes.Structure):

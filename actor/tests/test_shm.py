@@ -1,7 +1,8 @@
 """The iceoryx2 shared-memory transport against the real replay binary: the header layout
 matches across languages, episodes round-trip with acks, episodes queued while requests
 are in flight go together in one request, actors with requests waiting are served in turn,
-bad payloads are refused and counted, a killed actor is reclaimed while the server keeps
+bad payloads are refused and counted, a request a stopping server let in partly is resent
+from its first episode not stored, a killed actor is reclaimed while the server keeps
 serving, 16 and 64 actors at once lose nothing, and an idle server sleeps."""
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections import OrderedDict, deque
 
 import grpc
 import numpy as np
@@ -29,7 +31,7 @@ from ker_actor.shm import (
     answer,
     longest_nap,
 )
-from ker_actor.shm_payload import FORMAT, MAX_EPISODES_PER_REQUEST, EpisodeHeader
+from ker_actor.shm_payload import FORMAT, GIVEN_UP, MAX_EPISODES_PER_REQUEST, EpisodeHeader
 from ker_actor.wire import f32, replay_pb2, replay_pb2_grpc
 
 # A process that streams synthetic FetchPush episodes over shared memory: N of them (0 =
@@ -93,6 +95,15 @@ def episode(rng: np.random.Generator, **fields) -> replay_pb2.Episode:
     return replay_pb2.Episode(**base)
 
 
+# The rate limiter lets the first 50-step episode in, then one more per 50 transitions sampled.
+ONE_EPISODE_PER_SAMPLE = ("--min-size", "50", "--samples-per-insert", "1", "--spi-tolerance", "1")
+
+
+def let_one_in(stub: replay_pb2_grpc.ReplayServiceStub) -> None:
+    """Samples 50 transitions: room for one more episode under ONE_EPISODE_PER_SAMPLE."""
+    stub.Sample(replay_pb2.SampleRequest(env_id="FetchReach-v4", batch_size=50), timeout=10)
+
+
 def test_header_layout_matches_the_server():
     layout = json.loads(
         subprocess.run(
@@ -102,6 +113,7 @@ def test_header_layout_matches_the_server():
     assert layout["type_name"] == EpisodeHeader.type_name()
     assert layout["format"] == FORMAT
     assert layout["max_episodes_per_request"] == MAX_EPISODES_PER_REQUEST
+    assert layout["given_up"] == GIVEN_UP
     assert (layout["size"], layout["align"]) == (
         ctypes.sizeof(EpisodeHeader),
         ctypes.alignment(EpisodeHeader),
@@ -336,12 +348,7 @@ def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_thro
         service,
         "--ker-trajectories",
         "1",
-        "--min-size",
-        "50",
-        "--samples-per-insert",
-        "1",
-        "--spi-tolerance",
-        "1",
+        *ONE_EPISODE_PER_SAMPLE,
         rate_limited=True,
     )
     adder = ShmEpisodeAdder(service, max_in_flight=1, connect_timeout_s=10)
@@ -354,10 +361,7 @@ def test_an_insert_the_rate_limiter_held_back_is_acked_as_soon_as_it_is_let_thro
             for _ in range(3):
                 adder.add(episode(rng))
                 assert not adder.flush(0.3), "the rate limiter let an insert through early"
-                stub.Sample(
-                    replay_pb2.SampleRequest(env_id="FetchReach-v4", batch_size=50),
-                    timeout=10,
-                )
+                let_one_in(stub)
                 released = time.monotonic()
                 assert adder.flush(5)
                 assert time.monotonic() - released < 0.1, "the ack waited for the listener's tick"
@@ -398,6 +402,57 @@ def test_a_server_stopped_during_inserts_stores_exactly_what_it_acknowledged(
             adder.close(0)
         restored = replay_server(*durable).table("FetchReach-v4").real_episodes
         assert restored == stored, f"attempt {attempt}: {restored} stored, {stored} acknowledged"
+
+
+def test_a_request_stopped_halfway_is_resent_from_the_first_episode_not_stored(
+    replay_server, tmp_path
+):
+    """One request of three episodes, the rate limiter letting in the first and holding the
+    second when SIGTERM comes: the first is acknowledged, the other two answered given up,
+    and only those two are sent to the next server. Resending the request whole would
+    store the first one twice."""
+    durable = ("--data-dir", str(tmp_path / "data"), "--wal-sync", "always")
+    service = service_name()
+    limited = ("--shm", "--shm-service", service, "--ker-trajectories", "1", *durable)
+    server = replay_server(*limited, *ONE_EPISODE_PER_SAMPLE, rate_limited=True)
+    adder = ShmEpisodeAdder(service, max_in_flight=1, connect_timeout_s=10)
+    rng = np.random.default_rng(7)
+    try:
+        adder.add(episode(rng))
+        assert adder.flush(10)
+        with grpc.insecure_channel(server.address) as channel:
+            stub = replay_pb2_grpc.ReplayServiceStub(channel)
+            for _ in range(4):  # the second goes out alone and is held; three queue behind it
+                adder.add(episode(rng))
+            let_one_in(stub)
+            assert not adder.flush(0.5), "the three queued episodes were let in"
+            let_one_in(stub)
+            wait_for(
+                "the request's first episode stored",
+                lambda: server.table("FetchReach-v4").real_episodes == 3,
+            )
+        server.proc.send_signal(signal.SIGTERM)
+        assert server.proc.wait(10) == 0
+        adder.flush(0.5)
+        assert (adder.acked, adder.unacked, adder.rejected) == (3, 2, [])
+        replay_server(*limited)
+        assert adder.flush(10)
+    finally:
+        adder.close(0)
+    assert not adder.rejected, adder.rejected[0]
+    assert replay_server(*durable).table("FetchReach-v4").real_episodes == 5
+
+
+def test_episodes_sent_again_go_out_in_requests_of_consecutive_sequences():
+    """A request announces its first sequence and its count, so episodes given up by a
+    stopped server, queued again beside newer ones, never share a request across a gap."""
+    adder = ShmEpisodeAdder.__new__(ShmEpisodeAdder)
+    adder.max_in_flight = 4
+    adder._pending = OrderedDict()
+    adder._queue = deque((seq, b"") for seq in (4, 5, 9, 10, 11))
+    adder._send = lambda pending: None
+    adder._send_queued()
+    assert [(p.first, p.count) for p in adder._pending.values()] == [(4, 2), (9, 3)]
 
 
 def test_killed_actor_is_reclaimed_and_a_new_one_is_served(replay_server):

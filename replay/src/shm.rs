@@ -22,7 +22,9 @@
 //! An answered request is held until its actor has taken the answer, and a stopping
 //! listener answers the requests whose inserts are under way and waits for them to be
 //! taken (up to [`DRAIN`]): an answer that left with the server would have its episodes
-//! stored twice by the resend.
+//! stored twice by the resend. Episodes that shutdown gave up while the rate limiter held
+//! them back are answered [`GIVEN_UP`], so the actor resends those and not the ones stored
+//! before them in the same request.
 
 use std::collections::HashMap;
 use std::future::Future;
@@ -47,7 +49,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::error::ShmError;
 use crate::server::{Replay, refusal};
-use crate::shm_payload::{EpisodeHeader, FORMAT};
+use crate::shm_payload::{EpisodeHeader, FORMAT, GIVEN_UP};
 
 /// How the shared-memory listener is set up.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -293,7 +295,7 @@ struct Session<'a> {
     shutdown: &'a CancellationToken,
     /// Where held-back inserts send their acks; `finished` receives them.
     report: Report,
-    finished: std::sync::mpsc::Receiver<(u64, Option<pb::InsertAckBatch>)>,
+    finished: std::sync::mpsc::Receiver<(u64, pb::InsertAckBatch)>,
     /// Requests whose inserts the rate limiter holds back, by key.
     waiting: HashMap<u64, Request>,
     /// Requests answered whose actors have not yet taken the answer.
@@ -385,9 +387,7 @@ impl<'a> Session<'a> {
             key,
             &self.report,
         ) {
-            Poll::Ready(Some(acks)) => self.respond(request, &acks),
-            // Shutdown came before this request: it stays unanswered, to be resent.
-            Poll::Ready(None) => {}
+            Poll::Ready(acks) => self.respond(request, &acks),
             Poll::Pending => {
                 self.waiting.insert(key, request);
             }
@@ -401,10 +401,9 @@ impl<'a> Session<'a> {
         }
     }
 
-    /// Answers a request whose inserts are done; one given up at shutdown goes unanswered
-    /// (nothing of it, or only its first episodes, stored), and its actor resends it whole.
-    fn answer(&mut self, (key, acks): (u64, Option<pb::InsertAckBatch>)) {
-        if let (Some(request), Some(acks)) = (self.waiting.remove(&key), acks) {
+    /// Answers a request whose inserts are done.
+    fn answer(&mut self, (key, acks): (u64, pb::InsertAckBatch)) {
+        if let Some(request) = self.waiting.remove(&key) {
             self.respond(request, &acks);
         }
     }
@@ -482,14 +481,14 @@ fn interleaved<T, K: std::hash::Hash + Eq>(items: Vec<T>, key: impl Fn(&T) -> K)
 /// How inserts the rate limiter held back hand their acks to the listener.
 #[derive(Clone)]
 struct Report {
-    /// The acks, with the key of the request they answer (None: given up at shutdown).
-    acks: std::sync::mpsc::Sender<(u64, Option<pb::InsertAckBatch>)>,
+    /// The acks, with the key of the request they answer.
+    acks: std::sync::mpsc::Sender<(u64, pb::InsertAckBatch)>,
     /// The listener's eventfd, written after each send so that it wakes.
     wake: Arc<OwnedFd>,
 }
 
 impl Report {
-    fn send(&self, key: u64, acks: Option<pb::InsertAckBatch>) {
+    fn send(&self, key: u64, acks: pb::InsertAckBatch) {
         if self.acks.send((key, acks)).is_ok() {
             let _ = rustix::io::write(&*self.wake, &1u64.to_ne_bytes());
         }
@@ -497,10 +496,11 @@ impl Report {
 }
 
 /// Runs a request's inserts, in order, as far as they go without waiting: their acks when
-/// they are done at once (the usual case; None: given up, shutdown having come first),
-/// else Pending after handing the rest to the runtime, which reports the acks when the
-/// rate limiter lets them through and they are logged, or that the request was given up
-/// at shutdown while the limiter held an episode back.
+/// they are done at once (the usual case), else Pending after handing the rest to the
+/// runtime, which reports the acks when the rate limiter lets them through and they are
+/// logged. Shutdown gives up the episodes from the first one the limiter holds back: each
+/// is answered [`given_up`], so that its actor resends those alone, never the ones before
+/// them, which are stored.
 fn start_inserts(
     replay: &Arc<Replay>,
     episodes: Vec<Decoded>,
@@ -508,18 +508,25 @@ fn start_inserts(
     shutdown: &CancellationToken,
     key: u64,
     report: &Report,
-) -> Poll<Option<pb::InsertAckBatch>> {
+) -> Poll<pb::InsertAckBatch> {
     let replay = replay.clone();
     let shutdown = shutdown.clone();
     let mut inserts = Box::pin(async move {
         let mut acks = Vec::with_capacity(episodes.len());
+        let mut stopped = false;
         for episode in episodes {
             acks.push(match episode {
-                Ok(episode) => replay.insert_unless(episode, shutdown.cancelled()).await?,
                 Err((sequence, error)) => replay.refuse(sequence, error),
+                Ok(episode) if stopped => given_up(episode.sequence),
+                Ok(episode) => {
+                    let sequence = episode.sequence;
+                    let ack = replay.insert_unless(episode, shutdown.cancelled()).await;
+                    stopped = ack.is_none();
+                    ack.unwrap_or_else(|| given_up(sequence))
+                }
             });
         }
-        Some(pb::InsertAckBatch { acks })
+        pb::InsertAckBatch { acks }
     });
     let _context = runtime.enter();
     let now = inserts
@@ -530,6 +537,16 @@ fn start_inserts(
         runtime.spawn(async move { report.send(key, inserts.await) });
     }
     now
+}
+
+/// The ack of an episode not stored because the server stopped first.
+fn given_up(sequence: u64) -> pb::InsertAck {
+    pb::InsertAck {
+        sequence,
+        error_code: GIVEN_UP as i32,
+        error: "not stored: the replay server stopped first; send it again".to_owned(),
+        ..Default::default()
+    }
 }
 
 /// The answer to a request that does not decode: `error` for each episode its header

@@ -3,7 +3,8 @@
 //! A request is this fixed header plus a byte slice holding one protobuf `ker.v1.EpisodeBatch`:
 //! the 1 to [`MAX_EPISODES_PER_REQUEST`] episodes an actor had waiting, each the same
 //! `ker.v1.Episode` the gRPC Insert stream carries, so `proto/` stays the one definition of
-//! an episode. The response is a byte slice holding one `ker.v1.InsertAckBatch`. The header's
+//! an episode. The response is a byte slice holding one `ker.v1.InsertAckBatch`, whose acks
+//! may carry one code gRPC's never do: [`GIVEN_UP`]. The header's
 //! Python twin is `actor/ker_actor/shm_payload.py`: iceoryx2 refuses to connect the two if
 //! the type name, size or alignment differ, and `actor/tests/test_shm.py` compares every
 //! field's offset against [`EpisodeHeader::layout`].
@@ -11,7 +12,11 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever the header or the payload's meaning changes.
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
+
+/// The ack code (gRPC's ABORTED) of an episode that a stopping server gave up unstored,
+/// the request's earlier episodes having been stored: the actor sends it again.
+pub const GIVEN_UP: tonic::Code = tonic::Code::Aborted;
 
 /// Most episodes in one request. Batching is what makes the transport cheap under load:
 /// iceoryx2 charges each request and response a fixed cost (a response's loan scans every
@@ -57,6 +62,7 @@ impl EpisodeHeader {
             "type_name": unsafe { <Self as ZeroCopySend>::type_name() },
             "format": FORMAT,
             "max_episodes_per_request": MAX_EPISODES_PER_REQUEST,
+            "given_up": GIVEN_UP as i32,
             "size": size_of::<Self>(),
             "align": align_of::<Self>(),
             "fields": [
