@@ -94,7 +94,7 @@ pub fn fresh(config: LearnerConfig, dims: Dims, device: &Device, seed: u64) -> B
 /// The agent a checkpoint's state describes.
 pub fn restore(state: AgentState, device: &Device) -> Result<Box<dyn Agent>, StateError> {
     Ok(match state.config.algo {
-        Algo::Ddpg => Box::new(Ddpg::from_agent_state(state, device)?),
+        Algo::Ddpg => Box::new(Ddpg::restore(state, device)?),
         Algo::Sac | Algo::Tqc => Box::new(Sac::restore(state, device)?),
     })
 }

@@ -5,12 +5,11 @@
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use ker_proto::v1 as pb;
-use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, AgentState};
 use crate::batch::{Dims, TrainBatch};
 use crate::config::LearnerConfig;
-use crate::networks::{ImportError, LayerParams, Mlp, scalar};
+use crate::networks::{ImportError, Mlp, scalar};
 use crate::normalizer::{Normalizer, network_inputs};
 
 /// Losses and diagnostics of one update, for progress output and TensorBoard.
@@ -45,20 +44,6 @@ pub struct Ddpg {
     pub obs_norm: Normalizer,
     pub goal_norm: Normalizer,
     pub updates: u64,
-}
-
-/// Network parameters and normalisers, for checkpoints.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DdpgState {
-    pub config: LearnerConfig,
-    pub dims: Dims,
-    pub updates: u64,
-    pub actor: Vec<LayerParams>,
-    pub critic: Vec<LayerParams>,
-    pub target_actor: Vec<LayerParams>,
-    pub target_critic: Vec<LayerParams>,
-    pub obs_norm: Normalizer,
-    pub goal_norm: Normalizer,
 }
 
 impl Ddpg {
@@ -233,95 +218,39 @@ impl Ddpg {
             .expect("f32 actions")
     }
 
-    pub fn state(&self) -> DdpgState {
-        DdpgState {
-            config: self.config.clone(),
-            dims: self.dims,
-            updates: self.updates,
-            actor: self.actor.export(),
-            critic: self.critic.export(),
-            target_actor: self.target_actor.export(),
-            target_critic: self.target_critic.export(),
-            obs_norm: self.obs_norm.clone(),
-            goal_norm: self.goal_norm.clone(),
-        }
-    }
-
-    /// Rebuilds a learner from a checkpoint's state and optimiser bytes.
-    pub fn restore(
-        state: DdpgState,
-        actor_optim: Vec<u8>,
-        critic_optim: Vec<u8>,
-        device: &Device,
-    ) -> Result<Self, StateError> {
+    /// Rebuilds a learner from a checkpoint's state (see [`crate::agent`] for the names).
+    pub fn restore(state: AgentState, device: &Device) -> Result<Self, StateError> {
         check_normalizers(&state.obs_norm, &state.goal_norm, state.dims)?;
         let mut d = Self::new(state.config.clone(), state.dims, device);
         let plain = d.device.clone().inner();
-        let network = |network: &'static str| {
-            move |source| StateError::Network {
-                network: network.to_owned(),
-                source,
-            }
+        let import = |net: Mlp, name: &str, device: &Device| {
+            net.import(state.network(name)?, device)
+                .map_err(|source| StateError::Network {
+                    network: name.replace('_', " "),
+                    source,
+                })
         };
-        d.actor = d
-            .actor
-            .import(&state.actor, &d.device)
-            .map_err(network("actor"))?;
-        d.critic = d
-            .critic
-            .import(&state.critic, &d.device)
-            .map_err(network("critic"))?;
-        d.target_actor = d
-            .target_actor
-            .import(&state.target_actor, &plain)
-            .map_err(network("target actor"))?;
-        d.target_critic = d
-            .target_critic
-            .import(&state.target_critic, &plain)
-            .map_err(network("target critic"))?;
+        d.actor = import(d.actor, "actor", &d.device)?;
+        d.critic = import(d.critic, "critic", &d.device)?;
+        d.target_actor = import(d.target_actor, "target_actor", &plain)?;
+        d.target_critic = import(d.target_critic, "target_critic", &plain)?;
+        let bytes = |name| {
+            state
+                .optimizer(name)
+                .map(burn::tensor::Bytes::from_bytes_vec)
+        };
         d.actor_optim = d
             .actor_optim
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(actor_optim))
+            .from_bytes(bytes("actor")?)
             .map_err(optimizer("actor"))?;
         d.critic_optim = d
             .critic_optim
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(critic_optim))
+            .from_bytes(bytes("critic")?)
             .map_err(optimizer("critic"))?;
         d.obs_norm = state.obs_norm;
         d.goal_norm = state.goal_norm;
         d.updates = state.updates;
         Ok(d)
-    }
-
-    /// The two optimisers' states (Adam moments and step counts).
-    pub fn optimizer_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), StateError> {
-        let a = self.actor_optim.into_bytes().map_err(optimizer("actor"))?;
-        let c = self
-            .critic_optim
-            .into_bytes()
-            .map_err(optimizer("critic"))?;
-        Ok((a.to_vec(), c.to_vec()))
-    }
-}
-
-impl Ddpg {
-    /// A learner from an agent state of DDPG's names (see [`crate::agent`]).
-    pub fn from_agent_state(state: AgentState, device: &Device) -> Result<Self, StateError> {
-        let actor_optim = state.optimizer("actor")?;
-        let critic_optim = state.optimizer("critic")?;
-        let network = |name| state.network(name).map(<[LayerParams]>::to_vec);
-        let ddpg = DdpgState {
-            actor: network("actor")?,
-            critic: network("critic")?,
-            target_actor: network("target_actor")?,
-            target_critic: network("target_critic")?,
-            config: state.config,
-            dims: state.dims,
-            updates: state.updates,
-            obs_norm: state.obs_norm,
-            goal_norm: state.goal_norm,
-        };
-        Self::restore(ddpg, actor_optim, critic_optim, device)
     }
 }
 
@@ -347,29 +276,32 @@ impl Agent for Ddpg {
     }
 
     fn snapshot(&self) -> Result<AgentState, StateError> {
-        let (actor_optim, critic_optim) = self.optimizer_bytes()?;
-        let s = self.state();
+        let bytes = |name: &str, optim: &ModuleOptimizer| {
+            let bytes = optim.into_bytes().map_err(optimizer(name))?;
+            Ok::<_, StateError>((name.to_owned(), bytes.to_vec()))
+        };
         Ok(AgentState {
             networks: [
-                ("actor", s.actor),
-                ("critic", s.critic),
-                ("target_actor", s.target_actor),
-                ("target_critic", s.target_critic),
+                ("actor", &self.actor),
+                ("critic", &self.critic),
+                ("target_actor", &self.target_actor),
+                ("target_critic", &self.target_critic),
             ]
             .into_iter()
-            .map(|(name, layers)| (name.to_owned(), layers))
+            .map(|(name, net)| (name.to_owned(), net.export()))
             .collect(),
             vectors: Default::default(),
-            optimizers: [("actor", actor_optim), ("critic", critic_optim)]
-                .into_iter()
-                .map(|(name, bytes)| (name.to_owned(), bytes))
-                .collect(),
-            config: s.config,
-            dims: s.dims,
-            updates: s.updates,
+            optimizers: [
+                bytes("actor", &self.actor_optim)?,
+                bytes("critic", &self.critic_optim)?,
+            ]
+            .into(),
+            config: self.config.clone(),
+            dims: self.dims,
+            updates: self.updates,
             seed: 0,
-            obs_norm: s.obs_norm,
-            goal_norm: s.goal_norm,
+            obs_norm: self.obs_norm.clone(),
+            goal_norm: self.goal_norm.clone(),
         })
     }
 }
@@ -405,9 +337,10 @@ pub(crate) fn check_normalizers(
     Ok(())
 }
 
-fn optimizer<E: std::fmt::Debug>(which: &'static str) -> impl Fn(E) -> StateError {
+fn optimizer<E: std::fmt::Debug>(which: &str) -> impl Fn(E) -> StateError {
+    let which = which.to_owned();
     move |e| StateError::Optimizer {
-        which: which.to_owned(),
+        which: which.clone(),
         reason: format!("{e:?}"),
     }
 }

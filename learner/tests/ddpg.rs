@@ -164,7 +164,7 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
     ] {
         assert!(same, "the checkpoint's {name} did not come back");
     }
-    let mut restored = Ddpg::from_agent_state(back.state, &Device::flex()).unwrap();
+    let mut restored = Ddpg::restore(back.state, &Device::flex()).unwrap();
     let probe = batch(&mut rng, 16);
     assert_eq!(
         d.act(&probe.observations, &probe.goals),
@@ -265,29 +265,33 @@ fn a_damaged_checkpoint_falls_back_to_the_one_before_or_is_refused() {
 #[test]
 fn a_state_that_does_not_fit_is_refused() {
     let (d, _) = trained(5, 1);
-    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
     let restore = |state| {
-        Ddpg::restore(
-            state,
-            actor_optim.clone(),
-            critic_optim.clone(),
-            &Device::flex(),
-        )
-        .err()
-        .map(|e| e.to_string())
+        Ddpg::restore(state, &Device::flex())
+            .err()
+            .map(|e| e.to_string())
     };
-    let mut json = serde_json::to_value(d.state()).unwrap();
-    json["obs_norm"]["sumsq"] = serde_json::json!([1.0]);
-    let short = serde_json::from_value(json).unwrap();
+    let mut short = d.snapshot().unwrap();
+    let mut json = serde_json::to_value(&short.obs_norm).unwrap();
+    json["sumsq"] = serde_json::json!([1.0]);
+    short.obs_norm = serde_json::from_value(json).unwrap();
     let e = restore(short).expect("a short normaliser is refused");
     assert!(
         e.contains("observation normaliser") && e.contains("10 wide"),
         "{e}"
     );
-    let mut state = d.state();
-    state.critic[1].bias.pop();
-    let e = restore(state).expect("a short layer is refused");
-    assert!(e.contains("the critic's parameters"), "{e}");
+    for (network, says) in [
+        ("critic", "the critic's"),
+        ("target_actor", "the target actor's"),
+    ] {
+        let mut state = d.snapshot().unwrap();
+        state.networks.get_mut(network).unwrap()[1].bias.pop();
+        let e = restore(state).expect("a short layer is refused");
+        assert!(e.contains(&format!("{says} parameters")), "{e}");
+    }
+    let mut state = d.snapshot().unwrap();
+    state.optimizers.remove("critic");
+    let e = restore(state).expect("a missing optimiser is refused");
+    assert!(e.contains("the critic optimiser"), "{e}");
 }
 
 /// As in baselines, both gradients come from the parameters before the update: however far
@@ -295,16 +299,18 @@ fn a_state_that_does_not_fit_is_refused() {
 #[test]
 fn the_actor_steps_on_the_critic_before_its_update() {
     let (mut d, mut rng) = trained(3, 3);
-    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
-    let mut state = d.state();
+    let mut state = d.snapshot().unwrap();
     state.config.critic_lr = 1e3;
-    let mut wild = Ddpg::restore(state, actor_optim, critic_optim, &Device::flex()).unwrap();
+    let mut wild = Ddpg::restore(state, &Device::flex()).unwrap();
     let next = batch(&mut rng, 64);
     d.update(&next);
     wild.update(&next);
-    let (tame, wild) = (d.state(), wild.state());
-    assert_ne!(tame.critic, wild.critic, "the critics' steps should differ");
-    for (a, b) in tame.actor.iter().zip(&wild.actor) {
+    let (tame, wild) = (d.snapshot().unwrap(), wild.snapshot().unwrap());
+    assert_ne!(
+        tame.networks["critic"], wild.networks["critic"],
+        "the critics' steps should differ"
+    );
+    for (a, b) in tame.networks["actor"].iter().zip(&wild.networks["actor"]) {
         for (x, y) in a
             .weight
             .iter()
@@ -345,12 +351,13 @@ fn a_wire_batch_trains_through_the_same_path() {
         positive_rewards: false,
     };
     let mut d = Ddpg::new(small(), DIMS, &Device::flex());
-    let (actor_optim, critic_optim) = d.optimizer_bytes().unwrap();
-    let mut twin = Ddpg::restore(d.state(), actor_optim, critic_optim, &Device::flex()).unwrap();
+    let mut twin = Ddpg::restore(d.snapshot().unwrap(), &Device::flex()).unwrap();
     let wire = TrainBatch::from_proto(&b).unwrap();
     assert_eq!(wire, by_hand);
     assert_eq!(d.update(&wire), twin.update(&by_hand));
-    assert_eq!(d.state(), twin.state());
+    let (one, two) = (d.snapshot().unwrap(), twin.snapshot().unwrap());
+    assert_eq!(one.networks, two.networks);
+    assert_eq!((one.obs_norm, one.goal_norm), (two.obs_norm, two.goal_norm));
 }
 
 // The fixed networks and batches of learner/tests/ddpg_reference.py, and the numbers it
@@ -508,14 +515,14 @@ fn reference_learner() -> Ddpg {
         ..LearnerConfig::default()
     };
     let fresh = Ddpg::new(config, REFERENCE_DIMS, &Device::flex());
-    let (actor_optim, critic_optim) = fresh.optimizer_bytes().unwrap();
-    let mut state = fresh.state();
-    for (params, net) in [
-        (&mut state.actor, ACTOR_0),
-        (&mut state.critic, CRITIC_0),
-        (&mut state.target_actor, TARGET_ACTOR_0),
-        (&mut state.target_critic, TARGET_CRITIC_0),
+    let mut state = fresh.snapshot().unwrap();
+    for (name, net) in [
+        ("actor", ACTOR_0),
+        ("critic", CRITIC_0),
+        ("target_actor", TARGET_ACTOR_0),
+        ("target_critic", TARGET_CRITIC_0),
     ] {
+        let params = state.networks.get_mut(name).unwrap();
         assert_eq!(params.len(), net.len());
         for (p, (w, b)) in params.iter_mut().zip(net) {
             assert_eq!((p.weight.len(), p.bias.len()), (w.len(), b.len()));
@@ -523,7 +530,7 @@ fn reference_learner() -> Ddpg {
             p.bias = b.iter().map(|&v| v as f32).collect();
         }
     }
-    Ddpg::restore(state, actor_optim, critic_optim, &Device::flex()).unwrap()
+    Ddpg::restore(state, &Device::flex()).unwrap()
 }
 
 fn assert_stats(got: UpdateStats, expect: [f64; 3], update: usize, which: &[usize]) {
@@ -593,13 +600,13 @@ fn the_actor_loss_has_the_action_l2_term() {
 fn two_adam_steps_move_the_networks_as_the_reference_does() {
     let mut d = reference_learner();
     d.update(&reference_batch(&BATCH_1));
-    let state = d.state();
-    assert_net(&state.actor, ACTOR_1, "actor after update 1");
-    assert_net(&state.critic, CRITIC_1, "critic after update 1");
+    let state = d.snapshot().unwrap().networks;
+    assert_net(&state["actor"], ACTOR_1, "actor after update 1");
+    assert_net(&state["critic"], CRITIC_1, "critic after update 1");
     d.update(&reference_batch(&BATCH_2));
-    let state = d.state();
-    assert_net(&state.actor, ACTOR_2, "actor after update 2");
-    assert_net(&state.critic, CRITIC_2, "critic after update 2");
+    let state = d.snapshot().unwrap().networks;
+    assert_net(&state["actor"], ACTOR_2, "actor after update 2");
+    assert_net(&state["critic"], CRITIC_2, "critic after update 2");
 }
 
 /// With target_every = 2 the targets stay put on the first update and move on the second
@@ -610,33 +617,33 @@ fn targets_move_by_polyak_averaging_when_due() {
     let mut d = reference_learner();
     assert_eq!(d.config.polyak, 0.95);
     d.update(&reference_batch(&BATCH_1));
-    let state = d.state();
+    let state = d.snapshot().unwrap().networks;
     assert_net(
-        &state.target_actor,
+        &state["target_actor"],
         TARGET_ACTOR_0,
         "target actor after update 1",
     );
     assert_net(
-        &state.target_critic,
+        &state["target_critic"],
         TARGET_CRITIC_0,
         "target critic after update 1",
     );
     d.update(&reference_batch(&BATCH_2));
-    let state = d.state();
+    let state = d.snapshot().unwrap().networks;
     assert_net(
-        &state.target_actor,
+        &state["target_actor"],
         TARGET_ACTOR_2,
         "target actor after update 2",
     );
     assert_net(
-        &state.target_critic,
+        &state["target_critic"],
         TARGET_CRITIC_2,
         "target critic after update 2",
     );
     // The same step written out on the learner's own main networks.
     for (target, before, main) in [
-        (&state.target_actor, TARGET_ACTOR_0, &state.actor),
-        (&state.target_critic, TARGET_CRITIC_0, &state.critic),
+        (&state["target_actor"], TARGET_ACTOR_0, &state["actor"]),
+        (&state["target_critic"], TARGET_CRITIC_0, &state["critic"]),
     ] {
         for (layer, ((w0, b0), m)) in target.iter().zip(before.iter().zip(main)) {
             let was = w0.iter().chain(b0.iter()).map(|&v| v as f32 as f64);
