@@ -16,8 +16,9 @@ import ctypes
 FORMAT = 3
 # Most episodes in one request (Rust: MAX_EPISODES_PER_REQUEST).
 MAX_EPISODES_PER_REQUEST = 16
-# The ack code (gRPC's ABORTED) of an episode that a stopping server gave up unstored, the
-# request's earlier episodes having been stored: it is sent again (Rust: GIVEN_UP).
+# The ack code (gRPC's ABORTED) of an episode that a stopping server gave up unstored, with
+# every later one of its request (the earlier ones are answered as usual): it is sent again
+# (Rust: GIVEN_UP).
 GIVEN_UP = 10
 
 

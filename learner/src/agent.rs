@@ -71,7 +71,7 @@ impl AgentState {
         self.optimizers
             .get(name)
             .cloned()
-            .ok_or_else(|| StateError::Missing(format!("the {name} optimiser")))
+            .ok_or_else(|| StateError::Missing(format!("{name} optimiser")))
     }
 }
 

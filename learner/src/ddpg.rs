@@ -337,7 +337,8 @@ pub(crate) fn check_normalizers(
     Ok(())
 }
 
-fn optimizer<E: std::fmt::Debug>(which: &str) -> impl Fn(E) -> StateError {
+/// Maps burn's optimiser-record error, which has only a Debug form, to `which`'s.
+pub(crate) fn optimizer<E: std::fmt::Debug>(which: &str) -> impl Fn(E) -> StateError {
     let which = which.to_owned();
     move |e| StateError::Optimizer {
         which: which.clone(),

@@ -29,7 +29,7 @@ use rand::{Rng, SeedableRng};
 use crate::agent::{Agent, AgentState, VectorParams};
 use crate::batch::{Dims, TrainBatch};
 use crate::config::{Algo, LearnerConfig};
-use crate::ddpg::{StateError, UpdateStats, check_normalizers};
+use crate::ddpg::{StateError, UpdateStats, check_normalizers, optimizer};
 use crate::gaussian_actor::GaussianActor;
 use crate::networks::{Ensemble, scalar};
 use crate::normalizer::{Normalizer, network_inputs};
@@ -370,10 +370,7 @@ impl Sac {
         s.set_log_alpha(log_alpha.id, log_alpha.values[0]);
         let restored = |name: &str, optim: ModuleOptimizer| {
             let bytes = burn::tensor::Bytes::from_bytes_vec(state.optimizer(name)?);
-            optim.from_bytes(bytes).map_err(|e| StateError::Optimizer {
-                which: name.to_owned(),
-                reason: format!("{e:?}"),
-            })
+            optim.from_bytes(bytes).map_err(optimizer(name))
         };
         s.actor_optim = restored("actor", s.actor_optim)?;
         s.critic_optim = restored("critic", s.critic_optim)?;
@@ -425,10 +422,7 @@ impl Agent for Sac {
             ("critic", &self.critic_optim),
             ("alpha", &self.alpha_optim),
         ] {
-            let bytes = optim.into_bytes().map_err(|e| StateError::Optimizer {
-                which: name.to_owned(),
-                reason: format!("{e:?}"),
-            })?;
+            let bytes = optim.into_bytes().map_err(optimizer(name))?;
             optimizers.insert(name.to_owned(), bytes.to_vec());
         }
         Ok(AgentState {

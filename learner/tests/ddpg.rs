@@ -165,6 +165,7 @@ fn a_checkpoint_restores_networks_normalisers_and_optimisers() {
         assert!(same, "the checkpoint's {name} did not come back");
     }
     let mut restored = Ddpg::restore(back.state, &Device::flex()).unwrap();
+    assert_eq!(restored.updates(), d.updates());
     let probe = batch(&mut rng, 16);
     assert_eq!(
         d.act(&probe.observations, &probe.goals),
@@ -291,7 +292,7 @@ fn a_state_that_does_not_fit_is_refused() {
     let mut state = d.snapshot().unwrap();
     state.optimizers.remove("critic");
     let e = restore(state).expect("a missing optimiser is refused");
-    assert!(e.contains("the critic optimiser"), "{e}");
+    assert_eq!(e, "the state has no critic optimiser");
 }
 
 /// As in baselines, both gradients come from the parameters before the update: however far
@@ -357,6 +358,10 @@ fn a_wire_batch_trains_through_the_same_path() {
     assert_eq!(d.update(&wire), twin.update(&by_hand));
     let (one, two) = (d.snapshot().unwrap(), twin.snapshot().unwrap());
     assert_eq!(one.networks, two.networks);
+    assert_eq!(
+        (one.updates, one.dims, &one.config),
+        (two.updates, two.dims, &two.config)
+    );
     assert_eq!((one.obs_norm, one.goal_norm), (two.obs_norm, two.goal_norm));
 }
 

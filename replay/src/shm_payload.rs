@@ -15,7 +15,8 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const FORMAT: u32 = 3;
 
 /// The ack code (gRPC's ABORTED) of an episode that a stopping server gave up unstored,
-/// the request's earlier episodes having been stored: the actor sends it again.
+/// with every later one of its request (the earlier ones are answered as usual): the
+/// actor sends it again.
 pub const GIVEN_UP: tonic::Code = tonic::Code::Aborted;
 
 /// Most episodes in one request. Batching is what makes the transport cheap under load:
