@@ -770,6 +770,79 @@ mod tests {
         );
     }
 
+    /// One request of three episodes, of which the rate limiter admits only the first: a
+    /// stop while the second waits answers the second and the third given up, by their own
+    /// sequences, and the first stored, through the report the listener wakes on.
+    #[test]
+    fn a_stop_gives_up_the_held_back_episodes_and_keeps_the_stored_one() {
+        use crate::rate_limiter::{InsertPolicy, RateLimiterConfig};
+        use crate::server::ReplayConfig;
+        use rand::SeedableRng;
+        use std::time::Duration;
+
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        // Below min_size the first is admitted; then 10 × 50 owed to the learner is past
+        // the tolerance of 100, so the second waits.
+        let replay = Arc::new(
+            Replay::new(ReplayConfig {
+                rate_limit: RateLimiterConfig {
+                    min_size: 10,
+                    samples_per_insert: 10.0,
+                    tolerance: 100.0,
+                    insert_policy: InsertPolicy::Wait,
+                },
+                seed: Some(1),
+                ..Default::default()
+            })
+            .unwrap(),
+        );
+        let push = crate::task::TaskTable::builtin()
+            .find("FetchPush-v4")
+            .unwrap();
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(1);
+        let episodes = (1..=3)
+            .map(|sequence| {
+                Ok(pb::Episode {
+                    sequence,
+                    ..crate::synthetic::episode(push, 50, &mut rng)
+                })
+            })
+            .collect();
+        let (acks, reported) = std::sync::mpsc::channel();
+        let report = Report {
+            acks,
+            wake: Arc::new(eventfd(0, EventfdFlags::NONBLOCK).unwrap()),
+        };
+        let shutdown = CancellationToken::new();
+        let started = start_inserts(&replay, episodes, runtime.handle(), &shutdown, 7, &report);
+        assert!(
+            started.is_pending(),
+            "the second episode waits for the learner"
+        );
+        assert!(reported.recv_timeout(Duration::from_millis(200)).is_err());
+
+        shutdown.cancel();
+        let (key, batch) = reported.recv_timeout(Duration::from_secs(10)).unwrap();
+        assert_eq!(key, 7);
+        let answers: Vec<_> = batch
+            .acks
+            .iter()
+            .map(|a| (a.sequence, a.error_code))
+            .collect();
+        let given_up = GIVEN_UP as i32;
+        assert_eq!(answers, [(1, 0), (2, given_up), (3, given_up)]);
+        assert!(batch.acks[0].error.is_empty(), "{}", batch.acks[0].error);
+        assert!(
+            batch.acks[1..]
+                .iter()
+                .all(|a| a.error.contains("send it again"))
+        );
+    }
+
     #[test]
     fn refusals_answer_every_announced_episode() {
         let sequences = |h: &EpisodeHeader| {
