@@ -331,6 +331,9 @@ MATRIX = [
     # Past the paper's learner: SAC and TQC (learner --algo) with KER + GER, a screen of 2
     # seeds on FetchPush first, targets stated before the runs (the crossing of 0.9 at or
     # before 60,000 steps), at the paper's samples-per-insert ratio and 1,280-row batches.
+    # The screen favours, for PickAndPlace and Slide, the algorithm with the earlier median
+    # robust crossing of 0.9 (a seed that never crosses counts as past the budget); on a
+    # tie, the higher IQM of the final policies.
     *(
         Entry(
             f"push-{algo}-ker-ger",
