@@ -21,10 +21,13 @@
 //! - [`service`]: the gRPC service, health, reflection and graceful shutdown;
 //! - [`shm`], [`shm_payload`]: the iceoryx2 shared-memory transport beside gRPC, and the
 //!   header both languages declare;
+//! - [`admin`]: an operator's questions to a running server (`replay stats`, `replay
+//!   health`);
 //! - [`run`]: one server process (restore, the transports, the checkpoints, shutdown) as
 //!   the two calls `main` makes;
 //! - [`synthetic`]: Fetch-shaped episodes without MuJoCo, for tests and benchmarks.
 
+pub mod admin;
 pub mod checkpointer;
 pub mod episode;
 pub mod error;

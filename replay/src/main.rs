@@ -6,10 +6,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ker_proto::v1 as pb;
 use ker_runtime::access::{ClientArgs, ServerArgs};
 use ker_runtime::metrics::MetricsArgs;
-use pb::replay_service_client::ReplayServiceClient;
+use replay::admin;
 use replay::kaleidoscope::KerConfig;
 use replay::rate_limiter::{InsertPolicy, RateLimiterConfig};
 use replay::run::{RunConfig, Server};
@@ -21,6 +20,7 @@ use replay::shm_payload::EpisodeHeader;
 use replay::task::TaskTable;
 use replay::wal::SyncPolicy;
 use tokio_util::sync::CancellationToken;
+use tonic_health::pb::health_check_response::ServingStatus;
 
 #[derive(Parser)]
 #[command(
@@ -370,50 +370,18 @@ async fn run_server(args: ServeArgs) -> Result<()> {
 
 async fn print_stats(args: StatsArgs) -> Result<()> {
     let (channel, token) = args.access.connect_lazy(&args.addr)?;
-    let mut client = ReplayServiceClient::with_interceptor(channel, token);
-    let stats = client
-        .stats(pb::StatsRequest {})
-        .await
-        .map_err(|s| match s.code() {
-            tonic::Code::Unavailable => anyhow::anyhow!(
-                "cannot reach the replay server at {} (start it with `replay serve`, or pass --addr): {}",
-                args.addr,
-                s.message()
-            ),
-            _ => anyhow::anyhow!("{}: {}", args.addr, s.message()),
-        })?
-        .into_inner();
+    let stats = admin::stats(channel, token, &args.addr).await?;
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&stats)?),
-        Format::Table => print!("{}", stats_table(&stats)),
+        Format::Table => print!("{}", admin::stats_table(&stats)),
     }
     Ok(())
 }
 
 async fn check_health(args: HealthArgs) -> Result<()> {
-    use tonic_health::pb::{
-        HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient,
-    };
-    let ask = async {
-        let (channel, _) = args.access.connect_lazy(&args.addr)?;
-        let mut client = HealthClient::new(channel);
-        let reply = client
-            .check(HealthCheckRequest {
-                service: args.service.clone(),
-            })
-            .await
-            .with_context(|| format!("cannot ask {} (is the server up? pass --addr)", args.addr))?
-            .into_inner();
-        anyhow::Ok(reply.status())
-    };
-    let status = tokio::time::timeout(Duration::from_millis(args.timeout_ms), ask)
-        .await
-        .with_context(|| {
-            format!(
-                "{} did not answer within {} ms (--timeout-ms)",
-                args.addr, args.timeout_ms
-            )
-        })??;
+    let (channel, _) = args.access.connect_lazy(&args.addr)?;
+    let timeout = Duration::from_millis(args.timeout_ms);
+    let status = admin::health(channel, &args.addr, &args.service, timeout).await?;
     println!("{}", status.as_str_name());
     anyhow::ensure!(
         status == ServingStatus::Serving,
@@ -423,72 +391,6 @@ async fn check_health(args: HealthArgs) -> Result<()> {
         args.service
     );
     Ok(())
-}
-
-/// One row per table, one column per figure, plus per-actor counts.
-fn stats_table(s: &pb::StatsResponse) -> String {
-    let mut out = format!(
-        "uptime {:.0} s, {} invalid episodes refused, {:.1} MiB stored\n",
-        s.uptime_s,
-        s.invalid_episodes,
-        s.memory_bytes as f64 / (1 << 20) as f64
-    );
-    if let Some(shm) = s.shm.as_ref().filter(|m| !m.service.is_empty()) {
-        out.push_str(&format!(
-            "shared memory {:?}: {} episodes in {} requests, {} malformed, {} acks undelivered, {} dead actors reclaimed\n",
-            shm.service, shm.episodes, shm.requests, shm.malformed, shm.undelivered_acks, shm.dead_actors
-        ));
-    }
-    if s.tables.is_empty() {
-        out.push_str("no tables yet (no episode received)\n");
-        return out;
-    }
-    out.push_str(&format!(
-        "{:<22} {:>9} {:>10} {:>9} {:>10} {:>8} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7}\n",
-        "env",
-        "real ep",
-        "real tr",
-        "aug ep",
-        "aug tr",
-        "rejected",
-        "evicted",
-        "ins/s",
-        "smp/s",
-        "spi",
-        "train",
-        "eval"
-    ));
-    for t in &s.tables {
-        out.push_str(&format!(
-            "{:<22} {:>9} {:>10} {:>9} {:>10} {:>8} {:>8} {:>9.0} {:>9.0} {:>7.1} {:>7.2} {:>7.2}\n",
-            t.env_id,
-            t.real_episodes,
-            t.real_transitions,
-            t.augmented_episodes,
-            t.augmented_transitions,
-            t.copies_rejected,
-            t.evicted_episodes,
-            t.inserts_per_s,
-            t.samples_per_s,
-            t.samples_per_insert,
-            t.train_success_rate,
-            t.eval_success_rate
-        ));
-    }
-    for t in &s.tables {
-        for a in &t.actors {
-            out.push_str(&format!(
-                "  {} actor {:<20} {:>7} episodes {:>9} transitions {:>5} eval, policy v{}\n",
-                t.env_id,
-                a.actor_id,
-                a.episodes,
-                a.transitions,
-                a.eval_episodes,
-                a.last_policy_version
-            ));
-        }
-    }
-    out
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@ use ker_proto::v1 as pb;
 use pb::replay_service_client::ReplayServiceClient;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
+use replay::admin;
 use replay::rate_limiter::RateLimiterConfig;
 use replay::server::{Replay, ReplayConfig};
 use replay::service::{MessageLimits, serve};
@@ -20,6 +21,7 @@ use tokio::task::JoinHandle;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
 use tonic::transport::Channel;
+use tonic_health::pb::health_check_response::ServingStatus;
 
 struct TestServer {
     addr: String,
@@ -639,18 +641,25 @@ async fn health_and_reflection_answer() {
         .connect()
         .await
         .unwrap();
-    let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
-    let status = health
-        .check(tonic_health::pb::HealthCheckRequest {
-            service: "ker.v1.ReplayService".into(),
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .status;
-    assert_eq!(
-        status,
-        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    let ask = |service: &'static str| {
+        admin::health(
+            channel.clone(),
+            &server.addr,
+            service,
+            Duration::from_secs(5),
+        )
+    };
+    for service in ["", "ker.v1.ReplayService"] {
+        assert_eq!(
+            ask(service).await.unwrap(),
+            ServingStatus::Serving,
+            "{service:?}"
+        );
+    }
+    let unknown = ask("ker.v1.Nope").await.unwrap_err().to_string();
+    assert!(
+        unknown.contains("no service \"ker.v1.Nope\" (--service"),
+        "{unknown}"
     );
 
     use tonic_reflection::pb::v1::ServerReflectionRequest;
@@ -682,6 +691,32 @@ async fn health_and_reflection_answer() {
         "{names:?}"
     );
     server.stop().await;
+}
+
+#[tokio::test]
+async fn the_operators_calls_to_an_address_without_a_server_say_so() {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = format!("http://{}", listener.local_addr().unwrap());
+    drop(listener);
+    let channel = || Channel::from_shared(addr.clone()).unwrap().connect_lazy();
+    let stats = admin::stats(channel(), Default::default(), &addr)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(stats, admin::AdminError::Unreachable { .. }),
+        "{stats}"
+    );
+    assert!(
+        stats.to_string().contains("start it with `replay serve`"),
+        "{stats}"
+    );
+    let health = admin::health(channel(), &addr, "", Duration::from_secs(5))
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(health, admin::AdminError::NoHealth { .. }),
+        "{health}"
+    );
 }
 
 #[tokio::test]
