@@ -22,8 +22,12 @@ pub enum AdminError {
     Unreachable { addr: String, message: String },
     #[error("{addr}: {message}")]
     Refused { addr: String, message: String },
-    #[error("cannot ask {addr} (is the server up? pass --addr): {message}")]
-    NoHealth { addr: String, message: String },
+    #[error("cannot ask {addr} (is the server up? pass --addr): {code:?}: {message}")]
+    NoHealth {
+        addr: String,
+        code: tonic::Code,
+        message: String,
+    },
     #[error("{addr} knows no service {service:?} (--service; empty asks about the server)")]
     UnknownService { addr: String, service: String },
     #[error("{addr} did not answer within {timeout_ms} ms (--timeout-ms)")]
@@ -70,6 +74,7 @@ pub async fn health(
         }),
         Ok(Err(s)) => Err(AdminError::NoHealth {
             addr: addr.to_owned(),
+            code: s.code(),
             message: s.message().to_owned(),
         }),
         Err(_) => Err(AdminError::Timeout {

@@ -717,6 +717,26 @@ async fn the_operators_calls_to_an_address_without_a_server_say_so() {
         matches!(health, admin::AdminError::NoHealth { .. }),
         "{health}"
     );
+    assert!(health.to_string().contains("is the server up?"), "{health}");
+}
+
+#[tokio::test]
+async fn a_health_question_to_a_listener_that_never_answers_gives_up_at_its_timeout() {
+    // Bound but never accepted: the connection opens, and nothing speaks HTTP/2 on it.
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = format!("http://{}", listener.local_addr().unwrap());
+    let channel = Channel::from_shared(addr.clone()).unwrap().connect_lazy();
+    let asked = std::time::Instant::now();
+    let err = admin::health(channel, &addr, "", Duration::from_millis(200))
+        .await
+        .unwrap_err();
+    assert!(asked.elapsed() < Duration::from_secs(10), "{err}");
+    assert!(
+        err.to_string()
+            .ends_with("did not answer within 200 ms (--timeout-ms)"),
+        "{err}"
+    );
+    drop(listener);
 }
 
 #[tokio::test]
