@@ -150,14 +150,18 @@ def test_actors_in_another_namespace_over_tls_survive_a_cut_link(hosts, tmp_path
                 [*actor_argv, "--token-file", str(token), "--actor-id", f"netns-{i}"],
                 in_ns(actor_ns),
             )
+
+        def actors() -> set[str]:
+            return {a["actor_id"] for t in stats()["tables"] for a in t["actors"]}
+
+        # Both actors, each on its own clock: one may start slower than the other one
+        # fills the count.
         wait_for(
             "episodes from both actors",
-            lambda: (now := stats()) and now["tables"] and now["tables"][0]["real_episodes"] >= 10,
+            lambda: stored() >= 10 and actors() == {"netns-0", "netns-1"},
             180,
             logs=logs.values(),
         )
-        actors = {a["actor_id"] for t in stats()["tables"] for a in t["actors"]}
-        assert actors == {"netns-0", "netns-1"}, actors
 
         # A wrong token and a plain-text client are refused.
         refused = subprocess.run(
