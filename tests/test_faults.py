@@ -133,9 +133,15 @@ def test_kills_of_actor_learner_and_replay_server_lose_no_acknowledged_episode(
         s.start_learner()
         for i in range(ACTORS):
             s.start_actor(i)
+        # Every actor must have delivered before one is killed: a fast actor can fill the
+        # count alone while a slower one is still starting.
         wait_for(
-            "the learner's first policy and 40 stored episodes",
-            lambda: s.policy_version() > 0 and s.stats().real_episodes >= 40,
+            f"the learner's first policy, 40 stored episodes and all {ACTORS} actors",
+            lambda: (
+                s.policy_version() > 0
+                and s.stats().real_episodes >= 40
+                and len({a.actor_id for a in s.stats().actors}) == ACTORS
+            ),
             120,
             logs=s.logs(),
         )
