@@ -418,6 +418,12 @@ COMPARISONS = (
         budget=100_000,
     ),
     Comparison(
+        "KER + GER against plain HER: FetchPickAndPlace to the paper's budget of 300,000 steps",
+        (("plain HER", "pickandplace-her-300k"),),
+        ("KER + GER", "pickandplace-ker-ger-300k"),
+        budget=300_000,
+    ),
+    Comparison(
         "Learning against the number of actor processes (KER + GER, 2 envs each)",
         (("4 actor processes", "push-ker-ger-actors4"),),
         ("1 actor process", "push-ker-ger"),
