@@ -33,7 +33,7 @@ use crate::ddpg::{StateError, UpdateStats, check_normalizers, optimizer};
 use crate::gaussian_actor::GaussianActor;
 use crate::networks::{Ensemble, scalar};
 use crate::normalizer::{Normalizer, network_inputs};
-use crate::quantile::{quantile_huber_loss, truncated};
+use crate::quantile::{quantile_huber, truncated};
 
 /// log α, the entropy coefficient's logarithm: the one parameter of its own optimiser.
 #[derive(Module, Debug)]
@@ -206,14 +206,15 @@ impl Sac {
         let bonus = next.log_prob.mul_scalar(alpha);
         let y = match c.algo {
             Algo::Tqc => {
-                let atoms = truncated(next_q, c.drop_quantiles);
-                let width = atoms.dims()[1];
+                let next_q = next_q.into_data().try_to_vec::<f32>().expect("f32");
+                let atoms = truncated(&next_q, c.critics, c.quantiles, c.drop_quantiles);
+                let width = atoms.len() / n;
+                let atoms = matrix(atoms, [n, width], &plain);
                 r.expand([n, width]) + (atoms - bonus.expand([n, width])).mul_scalar(c.gamma)
             }
             _ => r + (next_q.reshape([n, c.critics]).min_dim(1) - bonus).mul_scalar(c.gamma),
         };
         let target_q_mean = scalar(y.clone().mean());
-        let y = Tensor::<2>::from_data(y.into_data(), &self.device);
 
         // 3. The critics' step.
         let u: Vec<f32> = batch.actions.iter().map(|v| v / c.max_u).collect();
@@ -222,15 +223,23 @@ impl Sac {
             1,
         ));
         let q_mean = scalar(q.clone().mean());
-        let critic_loss = match c.algo {
-            Algo::Tqc => quantile_huber_loss(q, y),
+        let (critic_loss_value, critic_loss) = match c.algo {
+            Algo::Tqc => {
+                let current = q.clone().into_data().try_to_vec::<f32>().expect("f32");
+                let target = y.into_data().try_to_vec::<f32>().expect("f32");
+                let fit = quantile_huber(&current, q.dims(), &target);
+                (fit.loss, fit.surrogate(q))
+            }
             // 0.5·Σ_k mean((Q_k − y)²) = 0.5·critics·mean over every (row, k).
-            _ => (q.reshape([n, c.critics]) - y.expand([n, c.critics]))
-                .square()
-                .mean()
-                .mul_scalar(0.5 * c.critics as f32),
+            _ => {
+                let y = Tensor::<2>::from_data(y.into_data(), &self.device);
+                let loss = (q.reshape([n, c.critics]) - y.expand([n, c.critics]))
+                    .square()
+                    .mean()
+                    .mul_scalar(0.5 * c.critics as f32);
+                (scalar(loss.clone()), loss)
+            }
         };
-        let critic_loss_value = scalar(critic_loss.clone());
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critics);
         let critic_grad_norm = self.critics.grad_norm(&grads);
         self.critics = self
