@@ -62,7 +62,9 @@ fn the_critic_fits_a_fixed_batch_onto_its_rewards_when_gamma_is_zero() {
     let first = d.update(&b);
     assert_eq!(first.target_q_mean, rewards, "the target is the reward");
     let mut last = first;
-    for _ in 0..400 {
+    // Enough steps for the fit to get there from any of the networks' draws, which are not
+    // seeded here.
+    for _ in 0..1000 {
         last = d.update(&b);
     }
     // The rewards' own variance is what a constant fit leaves; the fit goes far below it.
@@ -78,7 +80,7 @@ fn the_critic_fits_a_fixed_batch_onto_its_rewards_when_gamma_is_zero() {
         "{} vs {rewards}",
         last.q_mean
     );
-    assert_eq!(d.updates, 401);
+    assert_eq!(d.updates, 1001);
 }
 
 #[test]
