@@ -152,7 +152,9 @@ async fn insert_until_stopped(addr: String, acked: tokio::sync::mpsc::UnboundedS
     let episodes = tokio_stream::wrappers::ReceiverStream::new(rx);
     let mut acks = client.insert(episodes).await.unwrap().into_inner();
     let mut stored = 0;
-    while let Ok(Some(ack)) = acks.message().await {
+    // A clean stop ends the stream with its status; a transport error here (a reset
+    // connection) could have cost acks the server sent.
+    while let Some(ack) = acks.message().await.expect("the stream ends cleanly") {
         assert_eq!(ack.error_code, 0, "{}", ack.error);
         stored += 1;
         let _ = acked.send(());

@@ -4,7 +4,8 @@
 //!   prove it;
 //! - [`metrics`]: the Prometheus endpoint (`--metrics-listen`);
 //! - [`process`]: log set-up, the signals that start a graceful shutdown, interval flags;
-//! - [`transport`]: what every gRPC server does with its listener.
+//! - [`transport`]: what every gRPC server does with its listener and its connections
+//!   (TCP_NODELAY; a close that does not reset a peer still sending).
 
 pub mod access;
 pub mod metrics;
