@@ -103,6 +103,18 @@ class Entry:
         label = METHODS[self.method][0]
         return f"{label} ({self.note})" if self.note else label
 
+    @property
+    def algo(self) -> str:
+        """The learner's algorithm: its --algo flag, or the default DDPG."""
+        flags = self.learner_flags
+        return flags[flags.index("--algo") + 1] if "--algo" in flags else "ddpg"
+
+    @property
+    def current(self) -> bool:
+        """Whether the entry is one of the current learner's own runs (DDPG at its
+        settings, noted CURRENT, or another algorithm): a run the README's table shows."""
+        return self.note == CURRENT or self.algo != "ddpg"
+
     def command(
         self, state: Path, resume: bool, ports: tuple[int, int] = (50051, 50052)
     ) -> list[str]:
@@ -424,6 +436,12 @@ COMPARISONS = (
         budget=300_000,
     ),
     Comparison(
+        "The learner under KER + GER on FetchPush: SAC and TQC against the paper's DDPG",
+        (("SAC", "push-sac-ker-ger"), ("TQC", "push-tqc-ker-ger")),
+        ("DDPG", "push-ker-ger"),
+        budget=100_000,
+    ),
+    Comparison(
         "Learning against the number of actor processes (KER + GER, 2 envs each)",
         (("4 actor processes", "push-ker-ger-actors4"),),
         ("1 actor process", "push-ker-ger"),
@@ -437,7 +455,7 @@ COMPARISON_ONLY = {
     name
     for c in COMPARISONS
     for _, name in c.rows
-    if next(e for e in MATRIX if e.name == name).note != CURRENT
+    if not next(e for e in MATRIX if e.name == name).current
 }
 
 
@@ -795,8 +813,8 @@ def paper_steps(env: str, method: str) -> str:
 
 
 def headline(state: Path) -> list[str]:
-    """The README's table: each multi-seed entry with the current learner (not a
-    comparison's own), over its finished seeds: the crossings of 0.8 and 0.9 (censored
+    """The README's table: each multi-seed entry of the current learner (DDPG, SAC or
+    TQC; not a comparison's own), over its finished seeds: the crossings of 0.8 and 0.9 (censored
     medians over seeds, min–max), the final 100-episode evaluations (per seed, with
     rliable's IQM and its interval) and wall times."""
     lines = [
@@ -806,7 +824,7 @@ def headline(state: Path) -> list[str]:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for entry in reported(state):
-        if entry.seeds < 2 or entry.note != CURRENT or entry.name in COMPARISON_ONLY:
+        if entry.seeds < 2 or not entry.current or entry.name in COMPARISON_ONLY:
             continue
         runs = expand([entry])
         finished = [r for r in runs if done(r, state / r.name)]
@@ -823,6 +841,8 @@ def headline(state: Path) -> list[str]:
             shown += f"; {stats.iqm([f for f in finals if f is not None])}"
         walls = [wall_minutes(state / r.name) for r in finished]
         label = METHODS[entry.method][0]
+        if entry.algo != "ddpg":
+            label += f", {entry.algo.upper()}"
         lines.append(
             f"| {entry.env} | [{label}](results/matrix/README.md) | {entry.budget:,} "
             f"| {len(finished)} of {len(runs)} | {reach[0]} | {reach[1]} | {shown} | "

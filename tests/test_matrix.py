@@ -397,6 +397,20 @@ def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_p
     ), row
     assert "plain HER" not in text, "an entry with no finished seed has no row"
 
+    # Another algorithm's seeds have a row of their own; an ablation's seeds have none.
+    for name in ("push-sac-ker-ger", "push-sac-ker-ger-seed1", "push-ker1", "push-ker1-seed1"):
+        folder = write_evals(state / name, [0.2, 0.9, 1.0, 1.0, 1.0], every=25_000)
+        (folder / "progress.csv").write_text("wall_s,env_steps\n3000,100000\n")
+        write_final(folder, 99)
+    matrix.write_headline(readme, state)
+    rows = [line for line in readme.read_text().splitlines() if line.startswith("| Fetch")]
+    assert len(rows) == 2, rows
+    assert rows[1] == (
+        "| FetchPush-v4 | [KER + GER, SAC](results/matrix/README.md) | 100,000 | 2 of 2 "
+        "| 50,000 (50,000–50,000) | 50,000 (50,000–50,000) | 0.99, 0.99; 0.99 | 50, 50 min "
+        "| ITER ~80,000 |"
+    ), rows[1]
+
     # A finished seed without a progress row yet has no wall time, and no crash.
     (state / "push-ker-ger-seed1" / "progress.csv").write_text("wall_s,env_steps\n")
     readme.write_text(f"{matrix.HEADLINE_BEGIN}\n{matrix.HEADLINE_END}\n")
