@@ -814,9 +814,9 @@ def paper_steps(env: str, method: str) -> str:
 
 def headline(state: Path) -> list[str]:
     """The README's table: each multi-seed entry of the current learner (DDPG, SAC or
-    TQC; not a comparison's own), over its finished seeds: the crossings of 0.8 and 0.9 (censored
-    medians over seeds, min–max), the final 100-episode evaluations (per seed, with
-    rliable's IQM and its interval) and wall times."""
+    TQC; not a comparison's own), over its finished seeds: the crossings of 0.8 and 0.9
+    (censored medians over seeds, min–max), the final 100-episode evaluations (per seed,
+    with rliable's IQM and its interval) and wall times."""
     lines = [
         "| task | method | real env steps | seeds done | crossing of 0.8 | crossing of 0.9 "
         "| final 100-episode evals: per seed; IQM [95 % CI] | wall time per seed "

@@ -2,10 +2,10 @@
 //! TCP_NODELAY set, closed by a lingering close.
 //!
 //! A server that closes its socket while the peer's bytes still wait unread in it makes
-//! the kernel answer with a TCP reset instead of a FIN, and the reset can throw away what
-//! the server wrote last: a client streaming episodes when the replay server stops would
-//! lose the final acks of episodes that were stored, and resend those episodes to the next
-//! server. So [`Connection`]'s shutdown sends its FIN, then reads and discards whatever the
+//! the kernel answer with a TCP reset instead of a FIN, and the reset breaks the peer's
+//! connection before it may have read what the server wrote last: a client streaming
+//! episodes when the replay server stops would miss the final acks of episodes that were
+//! stored, and resend those episodes to the next server. So [`Connection`]'s shutdown sends its FIN, then reads and discards whatever the
 //! peer still sends until the peer closes too or [`LINGER`] has passed, as HTTP servers'
 //! lingering close does.
 
@@ -45,7 +45,7 @@ pub struct Connection {
 }
 
 impl Connection {
-    pub fn new(stream: TcpStream) -> Self {
+    fn new(stream: TcpStream) -> Self {
         Self {
             stream,
             lingering: None,
