@@ -37,6 +37,7 @@ import argparse
 import csv
 import dataclasses
 import itertools
+import math
 import shutil
 import signal
 import subprocess
@@ -343,9 +344,7 @@ MATRIX = [
     # Past the paper's learner: SAC and TQC (learner --algo) with KER + GER, a screen of 2
     # seeds on FetchPush first, targets stated before the runs (the crossing of 0.9 at or
     # before 60,000 steps), at the paper's samples-per-insert ratio and 1,280-row batches.
-    # The screen favours, for PickAndPlace and Slide, the algorithm with the earlier median
-    # robust crossing of 0.9 (a seed that never crosses counts as past the budget); on a
-    # tie, the higher IQM of the final policies.
+    # Their comparison with DDPG picks the learner for PickAndPlace and Slide (`pick_line`).
     *(
         Entry(
             f"push-{algo}-ker-ger",
@@ -381,6 +380,9 @@ class Comparison:
     budget: int = 60_000
     # Whether the page also gives the difference of the mean curves at each eval step.
     per_step: bool = False
+    # What the comparison picks a setting for, by the rule stated before its runs (see
+    # `pick_line`); None: it picks nothing.
+    pick_for: str | None = None
 
     @property
     def slug(self) -> str:
@@ -440,6 +442,7 @@ COMPARISONS = (
         (("SAC", "push-sac-ker-ger"), ("TQC", "push-tqc-ker-ger")),
         ("DDPG", "push-ker-ger"),
         budget=100_000,
+        pick_for="the learner of the PickAndPlace and Slide runs",
     ),
     Comparison(
         "Learning against the number of actor processes (KER + GER, 2 envs each)",
@@ -755,6 +758,8 @@ def comparison_section(c: Comparison, state: Path, results: Path) -> list[str]:
             versus = stats.contrast(label, row.finals, short(final_default), own.finals)
             said.append(versus.verdict(FINAL_MEASURE))
         lines.append("- " + " ".join(said))
+    if c.pick_for:
+        lines.append(pick_line(c, data, entries))
     if c.per_step:
         lines += ["", *per_step_table(c, data)]
     if len(series) > 1:
@@ -762,6 +767,46 @@ def comparison_section(c: Comparison, state: Path, results: Path) -> list[str]:
         plot.draw(series, png, f"{entries[c.default[1]].env}: {c.question.split(':')[0]}")
         lines[2:2] = [f"![{c.question}]({png.name})", ""]
     return lines + [""]
+
+
+# The success that a comparison's pick is made on (`pick_line`).
+PICK_AT = 0.9
+
+
+def pick_line(c: Comparison, data: dict[str, Scored], entries: dict[str, Entry]) -> str:
+    """The setting `c` picks once every seed of every setting has reached the budget: the
+    earlier median robust crossing of PICK_AT (a seed that never crosses counting as past
+    the budget), and on a tie the higher IQM of the final policies."""
+    head = f"- The pick of {c.pick_for}"
+    rule = (
+        f"(the rule stated before the runs: the earlier median robust crossing of {PICK_AT}, "
+        "a seed that never crosses counting as past the budget; on a tie, the higher IQM of "
+        "the final policies)"
+    )
+    waiting = [
+        label
+        for label, name in c.levels
+        if name not in data
+        or len(data[name].curves) < entries[name].seeds
+        or data[name].finals is None
+    ]
+    if waiting:
+        return f"{head} {rule} waits for every seed of {' and '.join(waiting)}."
+
+    def median(name: str) -> float:
+        return stats.median_crossing([stats.crossing(x, PICK_AT) for x in data[name].curves])
+
+    def finals_iqm(name: str) -> float:
+        return stats.iqm(data[name].finals or []).value
+
+    ranked = sorted(c.levels, key=lambda level: (median(level[1]), -finals_iqm(level[1])))
+
+    def said(level: tuple[str, str]) -> str:
+        m = median(level[1])
+        at = f"> {c.budget:,}" if m == math.inf else f"{round(m):,}"
+        return f"{level[0]} {at}, final IQM {finals_iqm(level[1]):.2f}"
+
+    return f"{head} {rule}: **{ranked[0][0]}** ({'; '.join(said(x) for x in ranked)})."
 
 
 def short(row: tuple[str, str]) -> str:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -362,6 +363,48 @@ def test_a_comparison_tabulates_finished_seeds_and_judges_only_what_its_interval
     monkeypatch.setattr(matrix, "MATRIX", headline_only)
     page = matrix.report(state, tmp_path / "trimmed").read_text()
     assert "push-ker-ger/eval.csv" in page and "## The paper's ablations" not in page
+
+
+def test_the_learner_screen_picks_by_its_stated_rule_once_every_seed_has_finished(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import matrix
+
+    state = tmp_path / "state"
+    screen = next(c for c in matrix.COMPARISONS if c.pick_for)
+    assert [name for _, name in screen.levels] == ["push-sac-ker-ger", "push-tqc-ker-ger"]
+
+    def run(name: str, seed: int, curve: list[float], final: int) -> None:
+        folder = state / matrix.Entry(name, "", "", 0).for_seed(seed).name
+        write_final(write_evals(folder, curve, every=20_000), final)
+
+    def pick() -> str:
+        section = matrix.comparison_section(screen, state, tmp_path)
+        return next(line for line in section if line.startswith("- The pick of"))
+
+    # Robust crossings of 0.9 (3 evals in a row averaging 0.9) at 60,000 for both of SAC's
+    # seeds; TQC's first seed crosses at 40,000.
+    run("push-sac-ker-ger", 0, [0.2, 0.5, 0.9, 0.9, 1.0], 95)
+    run("push-sac-ker-ger", 1, [0.2, 0.5, 0.8, 0.9, 1.0], 97)
+    run("push-tqc-ker-ger", 0, [0.3, 0.9, 0.9, 1.0, 1.0], 99)
+    assert "waits for every seed of TQC." in pick(), "one of TQC's two seeds has finished"
+    # A seed that never crosses counts as past the budget: TQC's median is past it.
+    run("push-tqc-ker-ger", 1, [0.1, 0.2, 0.3, 0.5, 0.6], 40)
+    assert pick().endswith(
+        ": **SAC** (SAC 60,000, final IQM 0.96; TQC > 100,000, final IQM 0.70)."
+    ), pick()
+    # An earlier median wins whatever the finals: (40,000 + 60,000) / 2 against 60,000.
+    shutil.rmtree(state / "push-tqc-ker-ger-seed1")
+    run("push-tqc-ker-ger", 1, [0.1, 0.2, 0.9, 0.9, 0.9], 40)
+    assert ": **TQC** (TQC 50,000, final IQM 0.70; SAC 60,000" in pick(), pick()
+    # On a tie of the medians, the higher IQM of the final policies.
+    for seed in (0, 1):
+        shutil.rmtree(state / f"push-tqc-ker-ger{'-seed1' if seed else ''}")
+        run("push-tqc-ker-ger", seed, [0.2, 0.5, 0.9, 0.9, 1.0], 98 + seed)
+    assert ": **TQC** (TQC 60,000, final IQM 0.98; SAC 60,000, final IQM 0.96)." in pick()
+    for seed in (0, 1):
+        (state / f"push-tqc-ker-ger{'-seed1' if seed else ''}" / "final-eval.csv").unlink()
+        write_final(state / f"push-tqc-ker-ger{'-seed1' if seed else ''}", 90)
+    assert ": **SAC** (SAC 60,000, final IQM 0.96; TQC 60,000, final IQM 0.90)." in pick()
 
 
 def test_the_readme_table_quotes_the_finished_seeds_of_the_current_learner(tmp_path):
