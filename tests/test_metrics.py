@@ -134,6 +134,7 @@ def test_replay_and_learner_metrics_count_what_happened(tmp_path):
         assert value(lm, "ker_learner_env_steps") == 250
         assert np.isfinite(value(lm, "ker_learner_loss", net="critic"))
         assert np.isfinite(value(lm, "ker_learner_loss", net="actor"))
+        assert value(lm, "ker_learner_entropy_alpha") is None, "a DDPG learner has no α"
         # A policy every 40 updates (publish_every).
         assert value(lm, "ker_learner_policy_version") >= 1
         # The learner's samples show on the replay side too.

@@ -131,6 +131,9 @@ class NumpyPolicy:
                 f"log_std: a {algorithm} policy {'has none' if log_std is None else 'has one'}"
                 f", expected {'none' if algorithm == 'ddpg' else 'one'}"
             )
+        if log_std is not None and layers[-1][3] is not ACTIVATIONS_BY_NAME["tanh"]:
+            # sample() squashes with tanh whatever the layer says: the mean must be its tanh.
+            raise ValueError(f"{layers[-1][0]}: a {algorithm} policy's last layer is tanh")
         if log_std is not None:
             shape = (layers[-1][1].shape[0], inputs)
             if log_std.weight.shape != shape or log_std.bias.shape != (inputs,):

@@ -63,7 +63,8 @@ def load(path: str | Path) -> PolicyFile:
 
     if field("format") not in FORMATS:
         raise PolicyFileError(f"{path}: format {meta['format']!r}, this reader reads {FORMATS}")
-    algorithm = meta.get("algorithm", "ddpg") if meta["format"] == FORMAT else "ddpg"
+    # ker-policy/2 came with SAC and TQC: every such file names its algorithm.
+    algorithm = field("algorithm") if meta["format"] == FORMAT else "ddpg"
     if algorithm not in ALGORITHMS.values():
         raise PolicyFileError(f"{path}: algorithm {algorithm!r} is not one of ddpg, sac, tqc")
     stochastic = algorithm != "ddpg"

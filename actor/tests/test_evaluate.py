@@ -122,6 +122,7 @@ def test_a_deterministic_policy_scores_the_same_twice(tmp_path, algorithm):
     [
         ("sac", "log_std.bias", "no tensor 'log_std.bias'"),
         ("tqc", "log_std_max", "metadata has no 'log_std_max'"),
+        ("sac", "algorithm", "metadata has no 'algorithm'"),
     ],
 )
 def test_a_sac_or_tqc_file_without_its_log_std_head_is_refused(tmp_path, algorithm, drop, message):
@@ -150,6 +151,7 @@ def test_a_ddpg_file_with_a_log_std_head_is_refused(tmp_path):
         ({"layers": "2"}, "layers is 2"),
         ({"format": "ker-policy/2", "algorithm": "ppo"}, "algorithm 'ppo'"),
         ({"format": "ker-policy/2", "algorithm": "sac"}, "metadata has no 'log_std_min'"),
+        ({"algo": "tqc", "activations": "relu,relu,identity"}, "a tqc policy's last layer is tanh"),
     ],
 )
 def test_a_bad_policy_file_is_refused_naming_the_part(tmp_path, meta, message):

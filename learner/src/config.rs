@@ -32,7 +32,9 @@ impl Algo {
 }
 
 /// Fields marked "SAC/TQC" or "TQC" are read only by those algorithms; those marked "DDPG"
-/// only by DDPG.
+/// only by DDPG. SAC and TQC share the rest at DDPG's values where only baselines is named
+/// as the source: the normalisers (which the zoo's Fetch settings do without), the networks'
+/// and the batch's sizes (the zoo's are larger: see [`LearnerConfig::defaults`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearnerConfig {
@@ -42,11 +44,12 @@ pub struct LearnerConfig {
     pub layers: usize,
     /// Units per hidden layer (baselines: 256).
     pub hidden: usize,
-    /// Adam learning rate of the actor (baselines: 1e-3).
+    /// Adam learning rate of the actor (baselines and the zoo's Fetch SAC/TQC: 1e-3).
     pub actor_lr: f64,
-    /// Adam learning rate of the critic (baselines: 1e-3).
+    /// Adam learning rate of the critic (baselines and the zoo's Fetch SAC/TQC: 1e-3).
     pub critic_lr: f64,
-    /// Adam's epsilon (TensorFlow's, which baselines used: 1e-8; burn's default is 1e-5).
+    /// Adam's epsilon (TensorFlow's, which baselines used, and PyTorch's, which SB3 uses:
+    /// 1e-8; burn's default is 1e-5).
     pub adam_epsilon: f32,
     /// Target networks move as target ← polyak·target + (1 − polyak)·main (baselines: 0.95;
     /// SB3's SAC/TQC: τ = 1 − polyak, the zoo's Fetch settings τ = 0.05).
@@ -83,14 +86,15 @@ pub struct LearnerConfig {
     /// SAC/TQC: the actor's log standard deviations are clamped to [log_std_min,
     /// log_std_max] (SB3: −20, 2).
     pub log_std_min: f32,
+    /// SAC/TQC: the upper clamp of the actor's log standard deviations (SB3: 2).
     pub log_std_max: f32,
     /// SAC/TQC: critics in the ensemble (SAC: 2, the twin critics; TQC: the zoo's Fetch
     /// settings use 2, the TQC paper 5).
     pub critics: usize,
     /// TQC: quantiles each critic outputs (sb3-contrib and the TQC paper: 25).
     pub quantiles: usize,
-    /// TQC: the top quantiles dropped per critic from the pooled target (sb3-contrib and
-    /// the TQC paper's Fetch-like tasks: 2).
+    /// TQC: the top quantiles dropped per critic from the pooled target (sb3-contrib's
+    /// default, which the zoo's Fetch settings keep: 2; the TQC paper sets it per task).
     pub drop_quantiles: usize,
 }
 
@@ -274,6 +278,9 @@ impl LearnerConfig {
                 .split_once('=')
                 .ok_or_else(|| OverrideError::Syntax(pair.clone()))?;
             let key = key.trim();
+            if key == "algo" {
+                return Err(OverrideError::Algo);
+            }
             if !table.contains_key(key) {
                 let fields: Vec<&str> = table.keys().map(String::as_str).collect();
                 return Err(OverrideError::UnknownKey {
@@ -322,6 +329,10 @@ pub enum OverrideError {
     Syntax(String),
     #[error("unknown hyper-parameter {key:?}; the fields are {fields}")]
     UnknownKey { key: String, fields: String },
+    /// `--set` changes one field over the chosen algorithm's defaults; the algorithm itself
+    /// picks those defaults, so it is chosen only where they are read.
+    #[error("algo cannot be --set (it picks the defaults the rest is set over): use --algo")]
+    Algo,
     #[error("{0}")]
     Value(String),
 }
@@ -456,5 +467,14 @@ mod tests {
                 .with_overrides(&["batch_size=\"big\"".into()])
                 .is_err()
         );
+    }
+
+    #[test]
+    fn the_algorithm_is_not_set_over_another_ones_defaults() {
+        let err = LearnerConfig::default()
+            .with_overrides(&["algo=\"sac\"".into()])
+            .unwrap_err();
+        assert_eq!(err, OverrideError::Algo);
+        assert!(err.to_string().contains("--algo"), "{err}");
     }
 }

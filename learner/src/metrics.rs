@@ -22,8 +22,6 @@ pub struct UpdateMetrics {
     target_q_mean: Gauge,
     critic_grad_norm: Gauge,
     actor_grad_norm: Gauge,
-    /// SAC/TQC only: the entropy coefficient.
-    alpha: Gauge,
     policy_version: Gauge,
 }
 
@@ -40,7 +38,6 @@ impl UpdateMetrics {
             target_q_mean: gauge!("ker_learner_target_q_mean"),
             critic_grad_norm: gauge!("ker_learner_grad_norm", "net" => "critic"),
             actor_grad_norm: gauge!("ker_learner_grad_norm", "net" => "actor"),
-            alpha: gauge!("ker_learner_entropy_alpha"),
             policy_version: gauge!("ker_learner_policy_version"),
         }
     }
@@ -57,8 +54,10 @@ impl UpdateMetrics {
         self.target_q_mean.set(s.target_q_mean as f64);
         self.critic_grad_norm.set(s.critic_grad_norm as f64);
         self.actor_grad_norm.set(s.actor_grad_norm as f64);
-        if let Some(alpha) = s.alpha {
-            self.alpha.set(alpha as f64);
+        // SAC/TQC only, registered on their first update: a DDPG learner exposes no α.
+        if let (Some(alpha), Some(log_prob)) = (s.alpha, s.log_prob_mean) {
+            gauge!("ker_learner_entropy_alpha").set(alpha as f64);
+            gauge!("ker_learner_entropy_log_prob_mean").set(log_prob as f64);
         }
         self.policy_version.set(version as f64);
     }
@@ -86,5 +85,47 @@ impl ProgressSink for MetricsSink {
             gauge!("ker_learner_eval_success_rate").set(s);
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use metrics_exporter_prometheus::PrometheusBuilder;
+
+    use super::*;
+
+    /// What one update of these stats leaves on a fresh /metrics page.
+    fn page_after(stats: UpdateStats) -> String {
+        let recorder = PrometheusBuilder::new().build_recorder();
+        let handle = recorder.handle();
+        metrics::with_local_recorder(&recorder, || {
+            UpdateMetrics::new().record(Duration::ZERO, Duration::ZERO, &stats, 1)
+        });
+        handle.render()
+    }
+
+    #[test]
+    fn only_sac_and_tqc_expose_the_entropy_figures() {
+        let ddpg = UpdateStats {
+            critic_loss: 0.5,
+            ..UpdateStats::default()
+        };
+        let page = page_after(ddpg);
+        assert!(
+            page.contains("ker_learner_loss{net=\"critic\"} 0.5"),
+            "{page}"
+        );
+        assert!(!page.contains("entropy"), "a DDPG learner has no α: {page}");
+        let sac = UpdateStats {
+            alpha: Some(0.25),
+            log_prob_mean: Some(-1.5),
+            ..ddpg
+        };
+        let page = page_after(sac);
+        assert!(page.contains("ker_learner_entropy_alpha 0.25"), "{page}");
+        assert!(
+            page.contains("ker_learner_entropy_log_prob_mean -1.5"),
+            "{page}"
+        );
     }
 }

@@ -1,6 +1,6 @@
 //! The training loop apart from its start-up: one [`Trainer::step`] takes a batch, updates
-//! DDPG, publishes a policy when due, writes a checkpoint when due and a progress row when
-//! due; [`Trainer::run`] repeats it until a [`StopReason`].
+//! the agent (DDPG, SAC or TQC), publishes a policy when due, writes a checkpoint when due
+//! and a progress row when due; [`Trainer::run`] repeats it until a [`StopReason`].
 //!
 //! The trainer runs on the caller's thread (burn's CPU backend wants it); it reads batches
 //! from a `BatchSource` and publishes to a `PolicySink` (`wiring`), whichever transport is

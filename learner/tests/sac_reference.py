@@ -28,8 +28,10 @@ from sb3_contrib.common.utils import quantile_huber_loss
 
 torch.set_default_dtype(torch.float64)
 
-GAMMA, POLYAK, EPS = 0.95, 0.95, 1e-8
-ACTOR_LR, CRITIC_LR, ALPHA_LR = 1e-3, 2e-3, 3e-3
+# Adam's ε as large as the gradients, so that a step is about lr·g/(|g| + 1), not lr·sign(g):
+# the parameters after each update check every gradient element by element.
+GAMMA, POLYAK, EPS = 0.95, 0.95, 1.0
+ACTOR_LR, CRITIC_LR, ALPHA_LR = 1e-2, 2e-2, 3e-2
 INITIAL_ALPHA, TARGET_ENTROPY = 0.5, -2.0
 LOG_STD_MIN, LOG_STD_MAX = -1.0, 0.5
 QUANTILES, DROP = 3, 1
