@@ -362,25 +362,21 @@ MATRIX = [
     # PickAndPlace and Slide with KER + GER, 2 seeds each first; targets stated before the
     # runs. Slide's budget runs two evals past its target's step, so that a crossing there
     # can be seen.
-    Entry(
-        "pickandplace-tqc-ker-ger",
-        "FetchPickAndPlace-v4",
-        "ker-ger",
-        300_000,
-        targets=((0.9, 200_000),),
-        seeds=2,
-        learner_flags=("--algo", "tqc"),
-        note="TQC",
-    ),
-    Entry(
-        "fetchslide-tqc-ker-ger",
-        "FetchSlide-v4",
-        "ker-ger",
-        310_000,
-        targets=((0.8, 300_000),),
-        seeds=2,
-        learner_flags=("--algo", "tqc"),
-        note="TQC",
+    *(
+        Entry(
+            f"{task}-tqc-ker-ger",
+            env,
+            "ker-ger",
+            budget,
+            targets=(target,),
+            seeds=2,
+            learner_flags=("--algo", "tqc"),
+            note="TQC",
+        )
+        for task, env, budget, target in (
+            ("pickandplace", "FetchPickAndPlace-v4", 300_000, (0.9, 200_000)),
+            ("fetchslide", "FetchSlide-v4", 310_000, (0.8, 300_000)),
+        )
     ),
 ]
 
